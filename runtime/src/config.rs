@@ -1,0 +1,1084 @@
+//! Scenario configuration in two stages (STYLE 6): a raw serde schema that refuses
+//! unknown keys, then [`RawScenario::validate`] into a typed [`Scenario`] whose every
+//! number has been checked. Range checks are written as "value is inside the range", so
+//! NaN always fails; each message names the field, the allowed range and the value.
+//!
+//! Every parameter documents its unit, default, valid range and source.
+
+use crate::geometry::{InputLimits, Obstacle, Pose};
+use crate::reference::{Reference, Segment};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// Most obstacles a scenario may hold. The live messages carry one barrier value per
+/// obstacle in a fixed-size array, so this bounds them.
+pub const MAX_OBSTACLES: usize = 16;
+
+/// What went wrong while loading a config.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("reading config {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("parsing config {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("invalid config {path}: {errors}")]
+    Invalid { path: String, errors: Invalid },
+}
+
+/// One or more validation failures, each naming its field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid(pub Vec<FieldError>);
+
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, e) in self.0.iter().enumerate() {
+            if i > 0 {
+                write!(f, "; ")?;
+            }
+            write!(f, "{e}")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for Invalid {}
+
+/// A single field that failed validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldError {
+    /// Dotted path of the field, e.g. `obstacles[0].radius_m`.
+    pub field: String,
+    pub message: String,
+}
+
+impl fmt::Display for FieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+/// Collects field errors while validating.
+#[derive(Default)]
+pub struct Checker {
+    errors: Vec<FieldError>,
+}
+
+impl Checker {
+    pub fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
+        self.errors.push(FieldError {
+            field: field.into(),
+            message: message.into(),
+        });
+    }
+
+    /// `lo <= value <= hi`; NaN fails.
+    pub fn range(&mut self, field: &str, value: f64, lo: f64, hi: f64) {
+        if !(value >= lo && value <= hi) {
+            self.fail(
+                field,
+                format!("must be in [{lo}, {hi}], got {}", show(value)),
+            );
+        }
+    }
+
+    /// `lo < value <= hi`; NaN fails.
+    pub fn range_open_lo(&mut self, field: &str, value: f64, lo: f64, hi: f64) {
+        if !(value > lo && value <= hi) {
+            self.fail(
+                field,
+                format!("must be in ({lo}, {hi}], got {}", show(value)),
+            );
+        }
+    }
+
+    /// Finite value; NaN and infinities fail.
+    pub fn finite(&mut self, field: &str, value: f64) {
+        if !value.is_finite() {
+            self.fail(
+                field,
+                format!("must be a finite number, got {}", show(value)),
+            );
+        }
+    }
+
+    pub fn finish(self) -> Result<(), Invalid> {
+        if self.errors.is_empty() {
+            Ok(())
+        } else {
+            Err(Invalid(self.errors))
+        }
+    }
+}
+
+fn show(v: f64) -> String {
+    if v.is_nan() {
+        "NaN".to_string()
+    } else {
+        format!("{v}")
+    }
+}
+
+// ---------------------------------------------------------------------------------
+// Raw schema (what the TOML says).
+// ---------------------------------------------------------------------------------
+
+/// The whole scenario file, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    pub run: RunConfig,
+    pub reference: RawReference,
+    #[serde(default)]
+    pub initial: InitialConfig,
+    #[serde(default)]
+    pub plant: PlantConfig,
+    #[serde(default)]
+    pub controller: ControllerConfig,
+    #[serde(default)]
+    pub cbf: CbfConfig,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleConfig>,
+    #[serde(default)]
+    pub live: LiveConfig,
+}
+
+/// `[run]`: what to run and for how long.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Scenario name, used in reports and as the run folder's name.
+    pub name: String,
+    /// Run length, s. Paper: 15. Range (0, 3600].
+    pub duration_s: f64,
+    /// Control rate, Hz. Paper: 50. Range [1, 10000].
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: f64,
+    /// Seed of the sensor noise (and of anything else random).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Nominal controller.
+    #[serde(default)]
+    pub controller: ControllerKind,
+}
+
+fn default_rate_hz() -> f64 {
+    50.0
+}
+fn default_seed() -> u64 {
+    1
+}
+
+/// Which nominal controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Adaptive sliding mode control, eq. 27-43.
+    #[default]
+    Asmc,
+    /// PD on body-frame errors (section 5).
+    Pd,
+    /// Kanayama backstepping (section 5).
+    Backstepping,
+}
+
+impl std::str::FromStr for ControllerKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "asmc" => Ok(Self::Asmc),
+            "pd" => Ok(Self::Pd),
+            "backstepping" => Ok(Self::Backstepping),
+            _ => Err(format!(
+                "unknown controller `{s}` (expected asmc, pd or backstepping)"
+            )),
+        }
+    }
+}
+
+impl fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Asmc => "asmc",
+            Self::Pd => "pd",
+            Self::Backstepping => "backstepping",
+        })
+    }
+}
+
+/// `[reference]`: the trajectory to track; `kind` picks the shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum RawReference {
+    /// The paper's ellipse, eq. 81-82 (no parameters).
+    PaperEllipse {},
+    /// The paper's line, eq. 84-85, corner smoothed over `corner_blend_s` (default 0.5 s).
+    PaperLine {
+        #[serde(default = "default_blend")]
+        corner_blend_s: f64,
+    },
+    /// `X = cx + a cos(w t + phase)`, `Y = cy + b sin(w t + phase)`.
+    Ellipse {
+        #[serde(default)]
+        center_m: [f64; 2],
+        semi_axes_m: [f64; 2],
+        omega_radps: f64,
+        #[serde(default)]
+        phase_rad: f64,
+    },
+    /// `X = start + velocity t`.
+    Line {
+        #[serde(default)]
+        start_m: [f64; 2],
+        velocity_mps: [f64; 2],
+    },
+    /// `X = cx + a sin(w t)`, `Y = cy + b sin(2 w t)`.
+    FigureEight {
+        #[serde(default)]
+        center_m: [f64; 2],
+        amplitude_m: [f64; 2],
+        omega_radps: f64,
+    },
+    /// Piecewise-linear path through `points_m` at `speed_mps`, corners smoothed.
+    Waypoints {
+        points_m: Vec<[f64; 2]>,
+        speed_mps: f64,
+        #[serde(default = "default_blend")]
+        corner_blend_s: f64,
+    },
+}
+
+fn default_blend() -> f64 {
+    0.5
+}
+
+/// `[initial]`: the start pose. Default: on the reference at t = 0 with zero error.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialConfig {
+    /// Absolute start pose `[x_m, y_m, theta_rad]`; overrides `offset`.
+    #[serde(default)]
+    pub pose: Option<[f64; 3]>,
+    /// Offset `[dx_m, dy_m, dtheta_rad]` from the reference's start pose.
+    #[serde(default)]
+    pub offset: [f64; 3],
+}
+
+/// `[plant]`: the simulated robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// RK4 substeps per control period. Default 10, range [1, 1000].
+    #[serde(default = "default_substeps")]
+    pub substeps: u32,
+    /// Forward-speed limit, m/s. Paper: 3.5. Range (0, 100].
+    #[serde(default = "default_v_max")]
+    pub v_max_mps: f64,
+    /// Yaw-rate limit, rad/s. Paper: 2. Range (0, 100].
+    #[serde(default = "default_w_max")]
+    pub w_max_radps: f64,
+    #[serde(default)]
+    pub disturbance: DisturbanceConfig,
+    #[serde(default)]
+    pub noise: NoiseConfig,
+    /// Measurement delay, s: the pose measured at tick k is the true pose at
+    /// `t_k - delay`. Paper HIL: 0.001. Default 0. Range [0, period).
+    #[serde(default)]
+    pub measurement_delay_s: f64,
+}
+
+fn default_substeps() -> u32 {
+    10
+}
+fn default_v_max() -> f64 {
+    3.5
+}
+fn default_w_max() -> f64 {
+    2.0
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            substeps: default_substeps(),
+            v_max_mps: default_v_max(),
+            w_max_radps: default_w_max(),
+            disturbance: DisturbanceConfig::default(),
+            noise: NoiseConfig::default(),
+            measurement_delay_s: 0.0,
+        }
+    }
+}
+
+/// `[plant.disturbance]`: the paper's schedule of eq. 83, scaled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DisturbanceConfig {
+    /// Apply the eq. 83 disturbances. Default true (the paper's scenario).
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Multiplier on every disturbance term. Default 1, range [0, 100].
+    #[serde(default = "one")]
+    pub scale: f64,
+}
+
+impl Default for DisturbanceConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            scale: 1.0,
+        }
+    }
+}
+
+/// `[plant.noise]`: zero-mean white Gaussian sensor noise (paper section 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// Add noise to the measured pose. Default false (the paper's simulation section
+    /// has none; its HIL section does).
+    #[serde(default)]
+    pub enabled: bool,
+    /// Position ("GPS") noise variance per axis, m^2. Paper: 0.002. Range [0, 1].
+    #[serde(default = "default_pos_var")]
+    pub position_variance_m2: f64,
+    /// Heading ("encoder") noise variance, rad^2. Paper: 0.0025. Range [0, 1].
+    #[serde(default = "default_head_var")]
+    pub heading_variance_rad2: f64,
+}
+
+fn default_pos_var() -> f64 {
+    0.002
+}
+fn default_head_var() -> f64 {
+    0.0025
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            position_variance_m2: default_pos_var(),
+            heading_variance_rad2: default_head_var(),
+        }
+    }
+}
+
+/// `[controller]`: parameters of every nominal controller; `run.controller` picks one.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    #[serde(default)]
+    pub asmc: AsmcConfig,
+    #[serde(default)]
+    pub pd: PdConfig,
+    #[serde(default)]
+    pub backstepping: BacksteppingConfig,
+}
+
+/// `[controller.asmc]`: adaptive sliding mode control, eq. 27-43. Defaults: Table 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AsmcConfig {
+    /// lambda1, 1/s (eq. 37). Table 1: 0.2862. Range (0, 100].
+    #[serde(default = "d_l1")]
+    pub lambda1: f64,
+    /// lambda2, 1/s (eq. 36). Table 1: 1. Range (0, 100].
+    #[serde(default = "one")]
+    pub lambda2: f64,
+    /// c, m/rad (eq. 28). Table 1: 1. Range (0, 100].
+    #[serde(default = "one")]
+    pub c: f64,
+    /// gamma1, adaptation rate of rho1 (eq. 40). Table 1: 0.5. Range [0, 100].
+    #[serde(default = "d_g1")]
+    pub gamma1: f64,
+    /// gamma2, adaptation rate of rho2 (eq. 41). Table 1: 1. Range [0, 100].
+    #[serde(default = "one")]
+    pub gamma2: f64,
+    /// Smallest `|c + ex|` used in eq. 42, m; the divisor is held at this magnitude
+    /// (keeping its sign) when `c + ex` comes closer to 0. Default 0.05, range (0, c).
+    #[serde(default = "d_guard")]
+    pub c_ex_min: f64,
+    /// Boundary-layer width phi: `sign(s)` becomes `sat(s/phi)`. 0 = off (the paper).
+    /// Range [0, 10].
+    #[serde(default)]
+    pub boundary_layer: f64,
+    /// Leakage sigma: `rho' = gamma |s| - sigma rho`. 0 = off (the paper). Range [0, 100].
+    #[serde(default)]
+    pub leakage: f64,
+    /// Cap on each adaptive gain; absent = no cap (the paper). Range (0, 1000].
+    #[serde(default)]
+    pub rho_max: Option<f64>,
+}
+
+fn d_l1() -> f64 {
+    0.2862
+}
+fn d_g1() -> f64 {
+    0.5
+}
+fn d_guard() -> f64 {
+    0.05
+}
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
+}
+
+impl Default for AsmcConfig {
+    fn default() -> Self {
+        Self {
+            lambda1: d_l1(),
+            lambda2: 1.0,
+            c: 1.0,
+            gamma1: d_g1(),
+            gamma2: 1.0,
+            c_ex_min: d_guard(),
+            boundary_layer: 0.0,
+            leakage: 0.0,
+            rho_max: None,
+        }
+    }
+}
+
+/// `[controller.pd]`: PD on body-frame errors (section 5 gains). Structure (the paper
+/// gives none): `v = vd cos eth + kpx ex + kdx d(ex)/dt`,
+/// `w = wd + kpy ey + kdy d(ey)/dt + kpth eth`, derivatives by backward difference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdConfig {
+    #[serde(default = "d_kpx")]
+    pub kpx: f64,
+    #[serde(default = "d_kdx")]
+    pub kdx: f64,
+    #[serde(default = "d_kpy")]
+    pub kpy: f64,
+    #[serde(default = "d_kdy")]
+    pub kdy: f64,
+    #[serde(default = "d_kpth")]
+    pub kpth: f64,
+}
+
+fn d_kpx() -> f64 {
+    3.7233
+}
+fn d_kdx() -> f64 {
+    0.8001
+}
+fn d_kpy() -> f64 {
+    1.6151
+}
+fn d_kdy() -> f64 {
+    0.0773
+}
+fn d_kpth() -> f64 {
+    4.0
+}
+
+impl Default for PdConfig {
+    fn default() -> Self {
+        Self {
+            kpx: d_kpx(),
+            kdx: d_kdx(),
+            kpy: d_kpy(),
+            kdy: d_kdy(),
+            kpth: d_kpth(),
+        }
+    }
+}
+
+/// `[controller.backstepping]`: Kanayama form, `v = vd cos eth + kx ex`,
+/// `w = wd + vd (ky ey + kth sin eth)`. Paper: kx 2, ky 4, kth 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BacksteppingConfig {
+    #[serde(default = "d_kx")]
+    pub kx: f64,
+    #[serde(default = "d_ky")]
+    pub ky: f64,
+    #[serde(default = "one")]
+    pub kth: f64,
+}
+
+fn d_kx() -> f64 {
+    2.0
+}
+fn d_ky() -> f64 {
+    4.0
+}
+
+impl Default for BacksteppingConfig {
+    fn default() -> Self {
+        Self {
+            kx: 2.0,
+            ky: 4.0,
+            kth: 1.0,
+        }
+    }
+}
+
+/// Which barrier condition the filter enforces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CbfFormulation {
+    /// Convex look-ahead barrier (PAPER-NOTES section 5): a true QP in (v, w).
+    #[default]
+    Lookahead,
+    /// The paper's literal eq. 77/80 condition (bilinear; solved locally from u_nom).
+    Paper,
+}
+
+/// `[cbf]`: the safety filter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CbfConfig {
+    /// Filter the nominal command. Default true.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    #[serde(default)]
+    pub formulation: CbfFormulation,
+    /// Class-K gain alpha, 1/s. Paper: 2.25. Range (0, 1000].
+    #[serde(default = "d_alpha")]
+    pub alpha: f64,
+    /// Look-ahead distance l of the barrier point, m. Default 0.3, range (0, 5].
+    #[serde(default = "d_lookahead")]
+    pub lookahead_m: f64,
+    /// Extra safety margin added to every radius, m. Default 0.05, range [0, 5].
+    #[serde(default = "d_margin")]
+    pub margin_m: f64,
+    /// Diagonal weights `[W_v, W_w]` of the cost `(u - u_nom)' W (u - u_nom)`.
+    /// Default `[10, 1]`: a change of v costs ten times a change of w, so the filter
+    /// steers around an obstacle instead of braking in front of it (equal weights,
+    /// the paper's cost, make it brake). Range (0, 1e6] each.
+    #[serde(default = "d_weights")]
+    pub weights: [f64; 2],
+    /// Weight of the slack that keeps the QP feasible when the barrier and the input
+    /// box conflict. Default 1e6, range [1, 1e12].
+    #[serde(default = "d_slack")]
+    pub slack_weight: f64,
+}
+
+fn d_alpha() -> f64 {
+    2.25
+}
+fn d_lookahead() -> f64 {
+    0.3
+}
+fn d_margin() -> f64 {
+    0.05
+}
+fn d_weights() -> [f64; 2] {
+    [10.0, 1.0]
+}
+fn d_slack() -> f64 {
+    1e6
+}
+
+impl Default for CbfConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            formulation: CbfFormulation::Lookahead,
+            alpha: d_alpha(),
+            lookahead_m: d_lookahead(),
+            margin_m: d_margin(),
+            weights: d_weights(),
+            slack_weight: d_slack(),
+        }
+    }
+}
+
+/// `[[obstacles]]`: one circle each.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    pub center_m: [f64; 2],
+    /// Radius, m. Range (0, 1000].
+    pub radius_m: f64,
+}
+
+/// How the live plant keeps time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockMode {
+    /// Absolute-deadline ticker on the wall clock; misses apply the failsafe.
+    #[default]
+    Realtime,
+    /// Step only when command k has arrived: results equal the lab's.
+    Lockstep,
+}
+
+/// What the supervisor does when a stage dies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageFailure {
+    #[default]
+    Stop,
+    Restart,
+}
+
+/// `[live]`: the multi-process runtime.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LiveConfig {
+    #[serde(default)]
+    pub clock: ClockMode,
+    /// Periods the plant holds the last good command after a fault before braking to
+    /// zero. Default 3, range [0, 1000].
+    #[serde(default = "d_hold")]
+    pub failsafe_hold_periods: u32,
+    #[serde(default)]
+    pub on_stage_failure: StageFailure,
+    /// Bounded wait for every port to connect before the first tick, s. Default 10.
+    #[serde(default = "d_connect")]
+    pub connect_timeout_s: f64,
+}
+
+fn d_hold() -> u32 {
+    3
+}
+fn d_connect() -> f64 {
+    10.0
+}
+
+impl Default for LiveConfig {
+    fn default() -> Self {
+        Self {
+            clock: ClockMode::Realtime,
+            failsafe_hold_periods: d_hold(),
+            on_stage_failure: StageFailure::Stop,
+            connect_timeout_s: d_connect(),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------
+// Validated scenario.
+// ---------------------------------------------------------------------------------
+
+/// A validated scenario: everything a stage needs, every number checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// The raw config as loaded (written into run folders as `config.toml`).
+    pub raw: RawScenario,
+    pub name: String,
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    /// Control period `1 / rate_hz`, s.
+    pub dt_s: f64,
+    /// Number of control periods, `round(duration_s * rate_hz)`.
+    pub steps: usize,
+    pub seed: u64,
+    pub controller: ControllerKind,
+    pub reference: Reference,
+    pub initial: Pose,
+    pub limits: InputLimits,
+    pub plant: PlantConfig,
+    pub controllers: ControllerConfig,
+    pub cbf: CbfConfig,
+    pub obstacles: Vec<Obstacle>,
+    pub live: LiveConfig,
+}
+
+impl Scenario {
+    /// Read, parse and validate a TOML file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &shown)
+    }
+
+    /// Parse and validate TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        raw.validate().map_err(|errors| ConfigError::Invalid {
+            path: origin.to_string(),
+            errors,
+        })
+    }
+
+    /// The config as TOML, as it was run (after command-line overrides).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(&self.raw).unwrap_or_else(|e| format!("# not serialisable: {e}\n"))
+    }
+
+    /// Time of control period `k`, s.
+    pub fn t_of(&self, k: usize) -> f64 {
+        k as f64 * self.dt_s
+    }
+}
+
+impl RawScenario {
+    /// Check every field and build the typed scenario. All failures are reported at
+    /// once.
+    pub fn validate(&self) -> Result<Scenario, Invalid> {
+        let mut c = Checker::default();
+        let r = &self.run;
+        if r.name.trim().is_empty() {
+            c.fail("run.name", "must not be empty");
+        }
+        c.range_open_lo("run.duration_s", r.duration_s, 0.0, 3600.0);
+        c.range("run.rate_hz", r.rate_hz, 1.0, 10_000.0);
+
+        let p = &self.plant;
+        if !(1..=1000).contains(&p.substeps) {
+            c.fail(
+                "plant.substeps",
+                format!("must be in [1, 1000], got {}", p.substeps),
+            );
+        }
+        c.range_open_lo("plant.v_max_mps", p.v_max_mps, 0.0, 100.0);
+        c.range_open_lo("plant.w_max_radps", p.w_max_radps, 0.0, 100.0);
+        c.range("plant.disturbance.scale", p.disturbance.scale, 0.0, 100.0);
+        c.range(
+            "plant.noise.position_variance_m2",
+            p.noise.position_variance_m2,
+            0.0,
+            1.0,
+        );
+        c.range(
+            "plant.noise.heading_variance_rad2",
+            p.noise.heading_variance_rad2,
+            0.0,
+            1.0,
+        );
+        let period = 1.0 / r.rate_hz;
+        if !(p.measurement_delay_s >= 0.0 && p.measurement_delay_s < period) {
+            c.fail(
+                "plant.measurement_delay_s",
+                format!(
+                    "must be in [0, {period}) (one control period), got {}",
+                    show(p.measurement_delay_s)
+                ),
+            );
+        }
+
+        let a = &self.controller.asmc;
+        c.range_open_lo("controller.asmc.lambda1", a.lambda1, 0.0, 100.0);
+        c.range_open_lo("controller.asmc.lambda2", a.lambda2, 0.0, 100.0);
+        c.range_open_lo("controller.asmc.c", a.c, 0.0, 100.0);
+        c.range("controller.asmc.gamma1", a.gamma1, 0.0, 100.0);
+        c.range("controller.asmc.gamma2", a.gamma2, 0.0, 100.0);
+        if !(a.c_ex_min > 0.0 && a.c_ex_min < a.c) {
+            c.fail(
+                "controller.asmc.c_ex_min",
+                format!("must be in (0, c = {}), got {}", a.c, show(a.c_ex_min)),
+            );
+        }
+        c.range(
+            "controller.asmc.boundary_layer",
+            a.boundary_layer,
+            0.0,
+            10.0,
+        );
+        c.range("controller.asmc.leakage", a.leakage, 0.0, 100.0);
+        if let Some(m) = a.rho_max {
+            c.range_open_lo("controller.asmc.rho_max", m, 0.0, 1000.0);
+        }
+        let pd = &self.controller.pd;
+        for (n, v) in [
+            ("kpx", pd.kpx),
+            ("kdx", pd.kdx),
+            ("kpy", pd.kpy),
+            ("kdy", pd.kdy),
+            ("kpth", pd.kpth),
+        ] {
+            c.range(&format!("controller.pd.{n}"), v, 0.0, 1000.0);
+        }
+        let bs = &self.controller.backstepping;
+        for (n, v) in [("kx", bs.kx), ("ky", bs.ky), ("kth", bs.kth)] {
+            c.range(&format!("controller.backstepping.{n}"), v, 0.0, 1000.0);
+        }
+
+        let f = &self.cbf;
+        c.range_open_lo("cbf.alpha", f.alpha, 0.0, 1000.0);
+        c.range_open_lo("cbf.lookahead_m", f.lookahead_m, 0.0, 5.0);
+        c.range("cbf.margin_m", f.margin_m, 0.0, 5.0);
+        c.range_open_lo("cbf.weights[0]", f.weights[0], 0.0, 1e6);
+        c.range_open_lo("cbf.weights[1]", f.weights[1], 0.0, 1e6);
+        c.range("cbf.slack_weight", f.slack_weight, 1.0, 1e12);
+
+        if self.obstacles.len() > MAX_OBSTACLES {
+            c.fail(
+                "obstacles",
+                format!(
+                    "at most {MAX_OBSTACLES} obstacles are supported, got {}",
+                    self.obstacles.len()
+                ),
+            );
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            c.finite(&format!("obstacles[{i}].center_m[0]"), o.center_m[0]);
+            c.finite(&format!("obstacles[{i}].center_m[1]"), o.center_m[1]);
+            c.range_open_lo(&format!("obstacles[{i}].radius_m"), o.radius_m, 0.0, 1000.0);
+        }
+
+        let l = &self.live;
+        if l.failsafe_hold_periods > 1000 {
+            c.fail(
+                "live.failsafe_hold_periods",
+                format!("must be in [0, 1000], got {}", l.failsafe_hold_periods),
+            );
+        }
+        c.range_open_lo("live.connect_timeout_s", l.connect_timeout_s, 0.0, 600.0);
+
+        let reference = self.reference_checked(&mut c);
+        for (i, v) in self.initial.offset.iter().enumerate() {
+            c.finite(&format!("initial.offset[{i}]"), *v);
+        }
+        if let Some(pose) = self.initial.pose {
+            for (i, v) in pose.iter().enumerate() {
+                c.finite(&format!("initial.pose[{i}]"), *v);
+            }
+        }
+        // Stop here if anything is wrong: the checks below need sane numbers.
+        c.finish()?;
+        let reference = reference.expect("checked above");
+        let mut c = Checker::default();
+
+        let (vmin, tmin) = reference.min_speed(r.duration_s, 20_000);
+        if !(vmin > 1e-3) {
+            c.fail(
+                "reference",
+                format!(
+                    "desired speed vd must stay above 0.001 m/s over the run (eq. 9 divides \
+                     by vd^2), but it is {vmin:.3e} m/s at t = {tmin:.3} s"
+                ),
+            );
+        }
+        let start = reference.sample(0.0);
+        let initial = match self.initial.pose {
+            Some([x, y, th]) => Pose::new(x, y, th),
+            None => Pose::new(
+                start.x_m + self.initial.offset[0],
+                start.y_m + self.initial.offset[1],
+                start.theta_rad + self.initial.offset[2],
+            ),
+        };
+        let obstacles: Vec<Obstacle> = self
+            .obstacles
+            .iter()
+            .map(|o| Obstacle {
+                center_x_m: o.center_m[0],
+                center_y_m: o.center_m[1],
+                radius_m: o.radius_m,
+            })
+            .collect();
+        for (i, o) in obstacles.iter().enumerate() {
+            let cl = o.clearance_m(initial.x_m, initial.y_m);
+            if !(cl > 0.0) {
+                c.fail(
+                    "initial",
+                    format!(
+                        "start pose ({:.3}, {:.3}) is inside obstacles[{i}] (centre ({}, {}), \
+                         radius {}): clearance {cl:.3} m",
+                        initial.x_m, initial.y_m, o.center_x_m, o.center_y_m, o.radius_m
+                    ),
+                );
+            }
+        }
+        c.finish()?;
+
+        Ok(Scenario {
+            raw: self.clone(),
+            name: r.name.clone(),
+            duration_s: r.duration_s,
+            rate_hz: r.rate_hz,
+            dt_s: period,
+            steps: (r.duration_s * r.rate_hz).round() as usize,
+            seed: r.seed,
+            controller: r.controller,
+            reference,
+            initial,
+            limits: InputLimits {
+                v_max_mps: p.v_max_mps,
+                w_max_radps: p.w_max_radps,
+            },
+            plant: p.clone(),
+            controllers: self.controller.clone(),
+            cbf: f.clone(),
+            obstacles,
+            live: l.clone(),
+        })
+    }
+
+    fn reference_checked(&self, c: &mut Checker) -> Option<Reference> {
+        let before = c.errors.len();
+        let r = match &self.reference {
+            RawReference::PaperEllipse {} => Reference::paper_ellipse(),
+            RawReference::PaperLine { corner_blend_s } => {
+                // Segments of 6 s: the blend window must fit in half of one.
+                c.range("reference.corner_blend_s", *corner_blend_s, 0.0, 6.0);
+                Reference::paper_line(*corner_blend_s)
+            }
+            RawReference::Ellipse {
+                center_m,
+                semi_axes_m,
+                omega_radps,
+                phase_rad,
+            } => {
+                c.finite("reference.center_m[0]", center_m[0]);
+                c.finite("reference.center_m[1]", center_m[1]);
+                c.range_open_lo("reference.semi_axes_m[0]", semi_axes_m[0], 0.0, 1e4);
+                c.range_open_lo("reference.semi_axes_m[1]", semi_axes_m[1], 0.0, 1e4);
+                c.finite("reference.omega_radps", *omega_radps);
+                c.finite("reference.phase_rad", *phase_rad);
+                Reference::Ellipse {
+                    center_m: *center_m,
+                    semi_axes_m: *semi_axes_m,
+                    omega_radps: *omega_radps,
+                    phase_rad: *phase_rad,
+                }
+            }
+            RawReference::Line {
+                start_m,
+                velocity_mps,
+            } => {
+                for i in 0..2 {
+                    c.finite(&format!("reference.start_m[{i}]"), start_m[i]);
+                    c.finite(&format!("reference.velocity_mps[{i}]"), velocity_mps[i]);
+                }
+                Reference::Piecewise {
+                    start_m: *start_m,
+                    segments: vec![Segment {
+                        duration_s: f64::INFINITY,
+                        velocity_mps: *velocity_mps,
+                    }],
+                    corner_blend_s: 0.0,
+                }
+            }
+            RawReference::FigureEight {
+                center_m,
+                amplitude_m,
+                omega_radps,
+            } => {
+                c.finite("reference.center_m[0]", center_m[0]);
+                c.finite("reference.center_m[1]", center_m[1]);
+                c.range_open_lo("reference.amplitude_m[0]", amplitude_m[0], 0.0, 1e4);
+                c.range_open_lo("reference.amplitude_m[1]", amplitude_m[1], 0.0, 1e4);
+                c.finite("reference.omega_radps", *omega_radps);
+                Reference::FigureEight {
+                    center_m: *center_m,
+                    amplitude_m: *amplitude_m,
+                    omega_radps: *omega_radps,
+                }
+            }
+            RawReference::Waypoints {
+                points_m,
+                speed_mps,
+                corner_blend_s,
+            } => {
+                if points_m.len() < 2 {
+                    c.fail(
+                        "reference.points_m",
+                        format!("needs at least 2 points, got {}", points_m.len()),
+                    );
+                }
+                for (i, p) in points_m.iter().enumerate() {
+                    c.finite(&format!("reference.points_m[{i}][0]"), p[0]);
+                    c.finite(&format!("reference.points_m[{i}][1]"), p[1]);
+                }
+                for (i, w) in points_m.windows(2).enumerate() {
+                    if w[0] == w[1] {
+                        c.fail(
+                            format!("reference.points_m[{}]", i + 1),
+                            "repeats the point before it (a zero-length segment)",
+                        );
+                    }
+                }
+                c.range_open_lo("reference.speed_mps", *speed_mps, 0.0, 100.0);
+                c.range("reference.corner_blend_s", *corner_blend_s, 0.0, 1e4);
+                if c.errors.len() > before {
+                    return None;
+                }
+                let r = Reference::waypoints(points_m, *speed_mps, *corner_blend_s);
+                if let Reference::Piecewise { segments, .. } = &r {
+                    for (i, s) in segments.iter().enumerate() {
+                        if *corner_blend_s > s.duration_s {
+                            c.fail(
+                                "reference.corner_blend_s",
+                                format!(
+                                    "must be at most the shortest segment's duration \
+                                     ({:.3} s, segment {i}), got {corner_blend_s}",
+                                    s.duration_s
+                                ),
+                            );
+                        }
+                    }
+                }
+                r
+            }
+        };
+        (c.errors.len() == before).then_some(r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+[run]
+name = "t"
+duration_s = 15.0
+[reference]
+kind = "paper_ellipse"
+"#;
+
+    #[test]
+    fn minimal_config_takes_paper_defaults() {
+        let s = Scenario::from_toml_str(MIN, "min").unwrap();
+        assert_eq!(s.steps, 750);
+        assert_eq!(s.dt_s, 0.02);
+        assert_eq!(s.controllers.asmc, AsmcConfig::default());
+        assert_eq!(s.initial, Pose::new(6.0, 0.0, std::f64::consts::FRAC_PI_2));
+        assert!(s.obstacles.is_empty());
+    }
+
+    #[test]
+    fn nan_is_refused_with_field_range_and_value() {
+        let text = format!("{MIN}\n[cbf]\nalpha = nan\n");
+        let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
+        assert!(
+            e.contains("cbf.alpha") && e.contains("(0, 1000]") && e.contains("NaN"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn several_errors_are_reported_together() {
+        let text = format!("{MIN}\n[plant]\nv_max_mps = -1\nw_max_radps = 0\n");
+        let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
+        assert!(
+            e.contains("plant.v_max_mps") && e.contains("plant.w_max_radps"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_everywhere() {
+        for extra in ["[run2]\nx = 1\n", "[cbf]\nalfa = 1.0\n"] {
+            let text = format!("{MIN}\n{extra}");
+            let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
+            assert!(e.contains("unknown field"), "{e}");
+        }
+        let text = MIN.replace(
+            "kind = \"paper_ellipse\"",
+            "kind = \"paper_line\"\nblend = 1.0",
+        );
+        let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
+        assert!(e.contains("unknown field") && e.contains("blend"), "{e}");
+    }
+}
