@@ -8,6 +8,8 @@
 
 pub mod config;
 pub mod geometry;
+pub mod log;
+pub mod metrics;
 pub mod reference;
 
 pub use config::{ConfigError, Scenario};
