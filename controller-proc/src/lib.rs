@@ -1,1 +1,123 @@
-//! placeholder
+//! Nominal tracking controllers for the unicycle: the paper's adaptive sliding mode
+//! controller (eq. 27-43) and the two baselines of its section 5 (PD and Kanayama
+//! backstepping). Each is a plain struct with a `step` and no I/O (STYLE 3); the
+//! [`Controller`] enum picks one from the scenario.
+//!
+//! Commands are **not** saturated here: the safety filter enforces the input box.
+//!
+//! **Finite output.** Every `step` returns a finite command. If an input is not finite
+//! (a NaN or infinite pose, reference or `dt`), or the law itself overflows, the
+//! step returns [`Command::ZERO`] (a stop) with `s = [0, 0]`, and leaves the
+//! controller's state (adaptive gains, stored errors) unchanged.
+//!
+//! ```
+//! use controller_proc::{Asmc, ControlOutput};
+//! use runtime::{config::AsmcConfig, Pose, Reference};
+//! let mut c = Asmc::new(&AsmcConfig::default());
+//! let r = Reference::paper_ellipse().sample(0.0);
+//! let out: ControlOutput = c.step(&r, &Pose::new(6.0, 0.0, 1.5707963267948966), 0.02);
+//! // On the reference with zero error: v = vd, w = wd (eq. 42-43).
+//! assert!((out.u.v_mps - 1.5).abs() < 1e-12 && (out.u.w_radps - 1.0).abs() < 1e-12);
+//! ```
+
+pub mod asmc;
+pub mod backstepping;
+pub mod pd;
+
+pub use asmc::Asmc;
+pub use backstepping::Backstepping;
+pub use pd::Pd;
+
+use runtime::config::ControllerKind;
+use runtime::{Command, Pose, RefSample, Scenario};
+
+/// What a controller step produces.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControlOutput {
+    /// Nominal command (not saturated), always finite.
+    pub u: Command,
+    /// Adaptive gains `[rho1_hat, rho2_hat]` used to compute `u` (before this step's
+    /// adaptation update); 0 for PD and backstepping.
+    pub gains: [f64; 2],
+    /// Sliding variables `[s1, s2]` (eq. 27-28); 0 where not applicable.
+    pub s: [f64; 2],
+}
+
+/// One of the nominal controllers, chosen by `run.controller`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Controller {
+    Asmc(Asmc),
+    Pd(Pd),
+    Backstepping(Backstepping),
+}
+
+impl Controller {
+    /// The controller `s.controller` names, with its parameters from `s.controllers`.
+    pub fn from_scenario(s: &Scenario) -> Controller {
+        let p = &s.controllers;
+        match s.controller {
+            ControllerKind::Asmc => Controller::Asmc(Asmc::new(&p.asmc)),
+            ControllerKind::Pd => Controller::Pd(Pd::new(&p.pd)),
+            ControllerKind::Backstepping => {
+                Controller::Backstepping(Backstepping::new(&p.backstepping))
+            }
+        }
+    }
+
+    /// Which controller this is.
+    pub fn kind(&self) -> ControllerKind {
+        match self {
+            Controller::Asmc(_) => ControllerKind::Asmc,
+            Controller::Pd(_) => ControllerKind::Pd,
+            Controller::Backstepping(_) => ControllerKind::Backstepping,
+        }
+    }
+
+    /// One control step for reference sample `r` and the measured pose; `dt_s` is the
+    /// control period (used by the ASMC adaptation and the PD derivative). Not
+    /// saturated; always finite (see the crate docs for non-finite inputs).
+    pub fn step(&mut self, r: &RefSample, measured: &Pose, dt_s: f64) -> ControlOutput {
+        match self {
+            Controller::Asmc(c) => c.step(r, measured, dt_s),
+            Controller::Pd(c) => c.step(r, measured, dt_s),
+            Controller::Backstepping(c) => c.step(r, measured, dt_s),
+        }
+    }
+
+    /// Current adaptive gains `[rho1_hat, rho2_hat]` (the ones the next step uses);
+    /// `[0, 0]` for PD and backstepping.
+    pub fn gains(&self) -> [f64; 2] {
+        match self {
+            Controller::Asmc(c) => c.gains(),
+            _ => [0.0; 2],
+        }
+    }
+
+    /// Overwrite the adaptive gains (HIL takeover). No effect on PD or backstepping.
+    /// See [`Asmc::set_gains`] for how bad values are treated.
+    pub fn set_gains(&mut self, g: [f64; 2]) {
+        if let Controller::Asmc(c) = self {
+            c.set_gains(g);
+        }
+    }
+
+    /// Back to the initial state (gains 0, no stored errors).
+    pub fn reset(&mut self) {
+        match self {
+            Controller::Asmc(c) => c.reset(),
+            Controller::Pd(c) => c.reset(),
+            Controller::Backstepping(_) => {}
+        }
+    }
+}
+
+/// True when everything a step reads is finite.
+pub(crate) fn inputs_finite(r: &RefSample, pose: &Pose, dt_s: f64) -> bool {
+    pose.is_finite()
+        && r.x_m.is_finite()
+        && r.y_m.is_finite()
+        && r.theta_rad.is_finite()
+        && r.v_mps.is_finite()
+        && r.w_radps.is_finite()
+        && dt_s.is_finite()
+}
