@@ -10,7 +10,9 @@ pub mod config;
 pub mod geometry;
 pub mod log;
 pub mod metrics;
+pub mod plots;
 pub mod reference;
+pub mod report;
 
 pub use config::{ConfigError, Scenario};
 pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};

@@ -1,0 +1,502 @@
+//! PNG plots of a run, after the paper's figures: the XY path with the reference and
+//! the obstacles (Fig. 5), X and Y against their references (Fig. 3), the heading
+//! (Fig. 4, unwrapped so it is continuous), v and w nominal vs safe (Fig. 6), the
+//! tracking errors (Fig. 7), the barrier values h(t) with the clearance, and the
+//! adaptive gains.
+//!
+//! Drawn with plotters' bitmap backend; text uses the DejaVu Sans font compiled into the
+//! binary (`assets/DejaVuSans.ttf`, registered with `ab_glyph` on first use), so no
+//! system font library is needed.
+
+use crate::config::Scenario;
+use crate::log::LogRow;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../assets/DejaVuSans.ttf"
+));
+static REGISTER: Once = Once::new();
+
+/// Width and height of every plot, px.
+pub const SIZE_PX: (u32, u32) = (1200, 800);
+
+/// File names [`write_all`] produces, in order.
+pub const PLOT_FILES: [&str; 7] = [
+    "xy.png",
+    "position.png",
+    "heading.png",
+    "controls.png",
+    "errors.png",
+    "barrier.png",
+    "gains.png",
+];
+
+/// A plot could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("plot {file}: {message}")]
+pub struct PlotError {
+    pub file: String,
+    pub message: String,
+}
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The font is compiled in and known to be valid; a failure would only mean
+        // text is missing, which the plot tests would catch, so it is not fatal.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+}
+
+const BLUE_: RGBColor = RGBColor(31, 119, 180);
+const ORANGE_: RGBColor = RGBColor(255, 127, 14);
+const GREEN_: RGBColor = RGBColor(44, 160, 44);
+const RED_: RGBColor = RGBColor(214, 39, 40);
+const PURPLE_: RGBColor = RGBColor(148, 103, 189);
+const BROWN_: RGBColor = RGBColor(140, 86, 75);
+const GREY_: RGBColor = RGBColor(110, 110, 110);
+const PALETTE: [RGBColor; 6] = [BLUE_, ORANGE_, GREEN_, RED_, PURPLE_, BROWN_];
+
+/// One line of a panel.
+struct Series {
+    label: String,
+    points: Vec<(f64, f64)>,
+    color: RGBColor,
+    dashed: bool,
+}
+
+impl Series {
+    fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+        Self {
+            label: label.into(),
+            points,
+            color,
+            dashed: false,
+        }
+    }
+    fn dashed(mut self) -> Self {
+        self.dashed = true;
+        self
+    }
+}
+
+/// Finite range of the series' y values (x if `use_x`), padded by 5 %; a flat or
+/// empty range is widened so the axis is still drawn.
+fn range_of<'a>(vals: impl Iterator<Item = &'a f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !(lo <= hi) {
+        return (-1.0, 1.0);
+    }
+    let span = hi - lo;
+    if span < 1e-9 {
+        let pad = lo.abs().max(1.0) * 0.1;
+        return (lo - pad, hi + pad);
+    }
+    (lo - 0.05 * span, hi + 0.05 * span)
+}
+
+fn err(file: &str) -> impl Fn(String) -> PlotError + '_ {
+    move |message| PlotError {
+        file: file.to_string(),
+        message,
+    }
+}
+
+/// Draw a time-series panel into `area`.
+fn panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<(), String> {
+    let (x0, x1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.0)));
+    let (y0, y1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.1)));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 26))
+        .margin(12)
+        .x_label_area_size(52)
+        .y_label_area_size(86)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for s in series {
+        let style = s.color.stroke_width(2);
+        let pts = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite());
+        let anno = if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts, 10, 6, style))
+                .map_err(|e| e.to_string())?
+        } else {
+            chart
+                .draw_series(LineSeries::new(pts, style))
+                .map_err(|e| e.to_string())?
+        };
+        let c = s.color;
+        anno.label(s.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], c.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(GREY_)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// A figure of stacked panels written to `path`.
+fn figure(path: &Path, panels: &[(&str, &str, Vec<Series>)]) -> Result<(), PlotError> {
+    let file = path.display().to_string();
+    let e = err(&file);
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, (title, y_label, series)) in areas.iter().zip(panels) {
+        panel(area, title, "time t [s]", y_label, series).map_err(&e)?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+/// Unwrap an angle sequence so consecutive values differ by less than pi.
+pub fn unwrap_angles(a: impl IntoIterator<Item = f64>) -> Vec<f64> {
+    let mut out: Vec<f64> = Vec::new();
+    for v in a {
+        match out.last() {
+            Some(&p) if p.is_finite() && v.is_finite() => {
+                out.push(p + crate::geometry::wrap_angle(v - p));
+            }
+            _ => out.push(v),
+        }
+    }
+    out
+}
+
+fn ts(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
+    rows.iter().map(|r| (r.t_s, f(r))).collect()
+}
+
+fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
+    (0..=96)
+        .map(|i| {
+            let a = i as f64 / 96.0 * std::f64::consts::TAU;
+            (cx + r * a.cos(), cy + r * a.sin())
+        })
+        .collect()
+}
+
+/// Fig. 5: the path in the plane, equal scale on both axes.
+fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
+    let file = path.display().to_string();
+    let e = err(&file);
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut xs: Vec<f64> = rows.iter().flat_map(|r| [r.pose.x_m, r.xd_m]).collect();
+    let mut ys: Vec<f64> = rows.iter().flat_map(|r| [r.pose.y_m, r.yd_m]).collect();
+    for o in &s.obstacles {
+        xs.extend([o.center_x_m - o.radius_m, o.center_x_m + o.radius_m]);
+        ys.extend([o.center_y_m - o.radius_m, o.center_y_m + o.radius_m]);
+    }
+    let (mut x0, mut x1) = range_of(xs.iter());
+    let (mut y0, mut y1) = range_of(ys.iter());
+    // Equal scale: widen the narrower axis to the plot area's aspect ratio
+    // (approximate plot area: the figure minus label areas and caption).
+    let aspect = (SIZE_PX.0 as f64 - 130.0) / (SIZE_PX.1 as f64 - 130.0);
+    let (w, h) = (x1 - x0, y1 - y0);
+    if w / h < aspect {
+        let grow = (h * aspect - w) / 2.0;
+        x0 -= grow;
+        x1 += grow;
+    } else {
+        let grow = (w / aspect - h) / 2.0;
+        y0 -= grow;
+        y1 += grow;
+    }
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{}: path in the plane ({})", s.name, s.controller),
+            (FONT, 28),
+        )
+        .margin(14)
+        .x_label_area_size(56)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("X [m]")
+        .y_desc("Y [m]")
+        .label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (i, o) in s.obstacles.iter().enumerate() {
+        let pts = circle_points(o.center_x_m, o.center_y_m, o.radius_m);
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                pts.clone(),
+                RED_.mix(0.3).filled(),
+            )))
+            .map_err(|x| e(x.to_string()))?;
+        let anno = chart
+            .draw_series(std::iter::once(PathElement::new(pts, RED_.stroke_width(2))))
+            .map_err(|x| e(x.to_string()))?;
+        if i == 0 {
+            anno.label("obstacle").legend(|(x, y)| {
+                Rectangle::new([(x, y - 7), (x + 28, y + 7)], RED_.mix(0.3).filled())
+            });
+        }
+    }
+    chart
+        .draw_series(DashedLineSeries::new(
+            rows.iter().map(|r| (r.xd_m, r.yd_m)),
+            10,
+            6,
+            BLACK.stroke_width(2),
+        ))
+        .map_err(|x| e(x.to_string()))?
+        .label("reference (Xd, Yd)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], BLACK.stroke_width(3)));
+    chart
+        .draw_series(LineSeries::new(
+            rows.iter()
+                .map(|r| (r.pose.x_m, r.pose.y_m))
+                .filter(|p| p.0.is_finite() && p.1.is_finite()),
+            BLUE_.stroke_width(3),
+        ))
+        .map_err(|x| e(x.to_string()))?
+        .label("robot (X, Y)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], BLUE_.stroke_width(3)));
+    if let Some(r0) = rows.first() {
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (r0.pose.x_m, r0.pose.y_m),
+                7,
+                GREEN_.filled(),
+            )))
+            .map_err(|x| e(x.to_string()))?
+            .label("start")
+            .legend(|(x, y)| Circle::new((x + 14, y), 6, GREEN_.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(GREY_)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))
+}
+
+/// Write every plot of [`PLOT_FILES`] into `dir`; returns the paths written.
+pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    let p = |name: &str| dir.join(name);
+    let ctl = s.controller.to_string();
+
+    xy_plot(&p(PLOT_FILES[0]), s, rows)?;
+
+    figure(
+        &p(PLOT_FILES[1]),
+        &[
+            (
+                "X position against reference (Fig. 3)",
+                "X [m]",
+                vec![
+                    Series::new("reference Xd", ts(rows, |r| r.xd_m), BLACK).dashed(),
+                    Series::new(format!("{ctl} X"), ts(rows, |r| r.pose.x_m), BLUE_),
+                ],
+            ),
+            (
+                "Y position against reference (Fig. 3)",
+                "Y [m]",
+                vec![
+                    Series::new("reference Yd", ts(rows, |r| r.yd_m), BLACK).dashed(),
+                    Series::new(format!("{ctl} Y"), ts(rows, |r| r.pose.y_m), BLUE_),
+                ],
+            ),
+        ],
+    )?;
+
+    let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
+    let th = unwrap_angles(rows.iter().map(|r| r.pose.theta_rad));
+    let thd = unwrap_angles(rows.iter().map(|r| r.thd_rad));
+    // Put the reference on the same branch as the robot's heading at the start.
+    let shift = match (th.first(), thd.first()) {
+        (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
+            std::f64::consts::TAU * ((a - b) / std::f64::consts::TAU).round()
+        }
+        _ => 0.0,
+    };
+    let zip = |v: &[f64], off: f64| t.iter().zip(v).map(|(a, b)| (*a, b + off)).collect();
+    figure(
+        &p(PLOT_FILES[2]),
+        &[(
+            "Heading against reference, unwrapped (Fig. 4)",
+            "heading [rad]",
+            vec![
+                Series::new("reference thd", zip(&thd, shift), BLACK).dashed(),
+                Series::new(format!("{ctl} theta"), zip(&th, 0.0), BLUE_),
+            ],
+        )],
+    )?;
+
+    let lim = s.limits;
+    let flat = |v: f64| vec![(0.0, v), (s.duration_s, v)];
+    let v_title = format!(
+        "Forward speed v: nominal and safe (Fig. 6; limit |v| <= {} m/s)",
+        lim.v_max_mps
+    );
+    let w_title = format!(
+        "Yaw rate w: nominal and safe (Fig. 6; limit |w| <= {} rad/s)",
+        lim.w_max_radps
+    );
+    figure(
+        &p(PLOT_FILES[3]),
+        &[
+            (
+                &v_title,
+                "v [m/s]",
+                vec![
+                    Series::new("nominal v", ts(rows, |r| r.u_nom.v_mps), ORANGE_),
+                    Series::new("safe v (applied)", ts(rows, |r| r.u_applied.v_mps), BLUE_),
+                    Series::new("reference vd", ts(rows, |r| r.vd_mps), BLACK).dashed(),
+                ],
+            ),
+            (
+                &w_title,
+                "w [rad/s]",
+                vec![
+                    Series::new("nominal w", ts(rows, |r| r.u_nom.w_radps), ORANGE_),
+                    Series::new("safe w (applied)", ts(rows, |r| r.u_applied.w_radps), BLUE_),
+                    Series::new("reference wd", ts(rows, |r| r.wd_radps), BLACK).dashed(),
+                ],
+            ),
+        ],
+    )?;
+
+    figure(
+        &p(PLOT_FILES[4]),
+        &[
+            (
+                "Error in X: Xd - X (Fig. 7)",
+                "e_x [m]",
+                vec![Series::new("Xd - X", ts(rows, |r| r.err_x_m), BLUE_)],
+            ),
+            (
+                "Error in Y: Yd - Y (Fig. 7)",
+                "e_y [m]",
+                vec![Series::new("Yd - Y", ts(rows, |r| r.err_y_m), ORANGE_)],
+            ),
+            (
+                "Heading error: wrap(thd - theta) (Fig. 7)",
+                "e_theta [rad]",
+                vec![Series::new(
+                    "wrap(thd - theta)",
+                    ts(rows, |r| r.err_theta_rad),
+                    GREEN_,
+                )],
+            ),
+        ],
+    )?;
+
+    let n = rows.first().map_or(0, |r| r.n_obstacles);
+    let h: Vec<Series> = (0..n)
+        .map(|i| {
+            Series::new(
+                format!("h_{i}"),
+                ts(rows, |r| r.h[i]),
+                PALETTE[i % PALETTE.len()],
+            )
+        })
+        .collect();
+    let mut clear: Vec<Series> = (0..n)
+        .map(|i| {
+            Series::new(
+                format!("obstacle {i}"),
+                ts(rows, |r| r.clearance_m[i]),
+                PALETTE[i % PALETTE.len()],
+            )
+        })
+        .collect();
+    if n > 0 {
+        clear.push(Series::new("collision (0)", flat(0.0), RED_).dashed());
+    }
+    figure(
+        &p(PLOT_FILES[5]),
+        &[
+            (
+                "Barrier value h(t) per obstacle (filter's formulation)",
+                "h [m^2]",
+                h,
+            ),
+            (
+                "Clearance: robot centre to obstacle edge (min over substeps)",
+                "clearance [m]",
+                clear,
+            ),
+        ],
+    )?;
+
+    figure(
+        &p(PLOT_FILES[6]),
+        &[(
+            "Adaptive gains (eq. 40-41)",
+            "gain",
+            vec![
+                Series::new("rho1_hat", ts(rows, |r| r.rho[0]), BLUE_),
+                Series::new("rho2_hat", ts(rows, |r| r.rho[1]), ORANGE_),
+            ],
+        )],
+    )?;
+
+    Ok(PLOT_FILES.iter().map(|f| p(f)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unwrap_removes_two_pi_jumps() {
+        let a = [3.0, -3.1, -2.9, 3.1];
+        let u = unwrap_angles(a);
+        for w in u.windows(2) {
+            assert!((w[1] - w[0]).abs() < std::f64::consts::PI, "{u:?}");
+        }
+        assert!((u[1] - (-3.1 + std::f64::consts::TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ranges_survive_nan_and_flat_data() {
+        assert_eq!(range_of([f64::NAN].iter()), (-1.0, 1.0));
+        let (lo, hi) = range_of([2.0, 2.0].iter());
+        assert!(lo < 2.0 && hi > 2.0);
+    }
+}
