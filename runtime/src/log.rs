@@ -524,7 +524,7 @@ mod tests {
             thd_rad: f64::MIN_POSITIVE,
             vd_mps: 1.5,
             wd_radps: -1e22,
-            err_x_m: 123456789.123456789,
+            err_x_m: 123_456_789.123_456_79,
             err_y_m: 2.0f64.sqrt(),
             err_theta_rad: -std::f64::consts::E,
             body: BodyError {

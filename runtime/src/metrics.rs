@@ -167,7 +167,7 @@ impl Metrics {
         m.infeasible_steps = infeasible;
         m.min_clearance_m = clear.iter().copied().reduce(f64::min);
         // NaN clearance counts as a collision: a broken run is never reported safe.
-        m.collision = m.min_clearance_m.is_some_and(|c| !(c >= 0.0));
+        m.collision = m.min_clearance_m.is_some_and(|c| c.is_nan() || c < 0.0);
         m.min_clearance_per_obstacle_m = clear;
         m
     }

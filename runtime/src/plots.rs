@@ -92,7 +92,7 @@ fn range_of<'a>(vals: impl Iterator<Item = &'a f64>) -> (f64, f64) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
-    if !(lo <= hi) {
+    if lo > hi {
         return (-1.0, 1.0);
     }
     let span = hi - lo;
