@@ -110,16 +110,32 @@ fn err(file: &str) -> impl Fn(String) -> PlotError + '_ {
     }
 }
 
-/// Draw a time-series panel into `area`.
+/// Tick label with a precision suited to a tick step of about `step`, never "-0".
+fn tick_label(v: f64, step: f64) -> String {
+    let prec = (-step.abs().max(1e-12).log10().floor()).clamp(0.0, 6.0) as usize;
+    let s = format!("{v:.prec$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
+    }
+}
+
+/// Draw a time-series panel into `area`; `legend_at` places the legend and
+/// `y_ticks` bounds the number of y labels (fewer for short stacked panels).
 fn panel(
     area: &DrawingArea<BitMapBackend<'_>, Shift>,
     title: &str,
     x_label: &str,
     y_label: &str,
     series: &[Series],
+    legend_at: SeriesLabelPosition,
+    y_ticks: usize,
 ) -> Result<(), String> {
     let (x0, x1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.0)));
     let (y0, y1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.1)));
+    let (xs, ys) = (x1 - x0, y1 - y0);
+    let fx = move |v: &f64| tick_label(*v, xs / 10.0);
+    let fy = move |v: &f64| tick_label(*v, ys / y_ticks as f64);
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT, 26))
         .margin(12)
@@ -131,6 +147,9 @@ fn panel(
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
+        .y_labels(y_ticks)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
         .label_style((FONT, 18))
         .axis_desc_style((FONT, 20))
         .light_line_style(RGBColor(235, 235, 235))
@@ -162,21 +181,31 @@ fn panel(
         .label_font((FONT, 18))
         .background_style(WHITE.mix(0.85))
         .border_style(GREY_)
-        .position(SeriesLabelPosition::UpperRight)
+        .position(legend_at)
         .draw()
         .map_err(|e| e.to_string())?;
     Ok(())
 }
 
-/// A figure of stacked panels written to `path`.
-fn figure(path: &Path, panels: &[(&str, &str, Vec<Series>)]) -> Result<(), PlotError> {
+/// A figure of stacked panels written to `path`, legends at `legend_at`.
+fn figure(
+    path: &Path,
+    panels: &[(&str, &str, Vec<Series>)],
+    legend_at: SeriesLabelPosition,
+) -> Result<(), PlotError> {
     let file = path.display().to_string();
     let e = err(&file);
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
     let areas = root.split_evenly((panels.len(), 1));
+    let y_ticks = match panels.len() {
+        1 => 12,
+        2 => 8,
+        _ => 6,
+    };
     for (area, (title, y_label, series)) in areas.iter().zip(panels) {
-        panel(area, title, "time t [s]", y_label, series).map_err(&e)?;
+        let at = legend_at.clone();
+        panel(area, title, "time t [s]", y_label, series, at, y_ticks).map_err(&e)?;
     }
     root.present().map_err(|x| e(x.to_string()))
 }
@@ -342,6 +371,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 ],
             ),
         ],
+        SeriesLabelPosition::UpperRight,
     )?;
 
     let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
@@ -365,6 +395,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 Series::new(format!("{ctl} theta"), zip(&th, 0.0), BLUE_),
             ],
         )],
+        SeriesLabelPosition::UpperLeft,
     )?;
 
     let lim = s.limits;
@@ -399,6 +430,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 ],
             ),
         ],
+        SeriesLabelPosition::UpperRight,
     )?;
 
     figure(
@@ -424,10 +456,11 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 )],
             ),
         ],
+        SeriesLabelPosition::UpperRight,
     )?;
 
     let n = rows.first().map_or(0, |r| r.n_obstacles);
-    let h: Vec<Series> = (0..n)
+    let mut h_series: Vec<Series> = (0..n)
         .map(|i| {
             Series::new(
                 format!("h_{i}"),
@@ -446,6 +479,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
         })
         .collect();
     if n > 0 {
+        h_series.push(Series::new("boundary h = 0", flat(0.0), RED_).dashed());
         clear.push(Series::new("collision (0)", flat(0.0), RED_).dashed());
     }
     figure(
@@ -454,7 +488,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
             (
                 "Barrier value h(t) per obstacle (filter's formulation)",
                 "h [m^2]",
-                h,
+                h_series,
             ),
             (
                 "Clearance: robot centre to obstacle edge (min over substeps)",
@@ -462,18 +496,20 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 clear,
             ),
         ],
+        SeriesLabelPosition::UpperRight,
     )?;
 
     figure(
         &p(PLOT_FILES[6]),
         &[(
             "Adaptive gains (eq. 40-41)",
-            "gain",
+            "rho1_hat [m/s], rho2_hat [m rad/s]",
             vec![
                 Series::new("rho1_hat", ts(rows, |r| r.rho[0]), BLUE_),
                 Series::new("rho2_hat", ts(rows, |r| r.rho[1]), ORANGE_),
             ],
         )],
+        SeriesLabelPosition::UpperLeft,
     )?;
 
     Ok(PLOT_FILES.iter().map(|f| p(f)).collect())
@@ -491,6 +527,14 @@ mod tests {
             assert!((w[1] - w[0]).abs() < std::f64::consts::PI, "{u:?}");
         }
         assert!((u[1] - (-3.1 + std::f64::consts::TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tick_labels_fit_the_span_and_never_show_minus_zero() {
+        assert_eq!(tick_label(-0.0001, 0.05), "0.00");
+        assert_eq!(tick_label(0.25, 0.05), "0.25");
+        assert_eq!(tick_label(12.0, 10.0), "12");
+        assert_eq!(tick_label(2.0, 1.5), "2");
     }
 
     #[test]

@@ -1,0 +1,235 @@
+//! The lab: all stages (plant, controller, safety filter) in one thread, lock-step, as
+//! fast as the CPU goes; and the `lab` command line around it.
+//!
+//! # The lock-step loop
+//!
+//! [`simulate`] runs, for each tick `k = 0 .. steps-1`, exactly this order (the live
+//! runtime reproduces it across processes, so the two give identical logs):
+//!
+//! 1. `t = k * dt`
+//! 2. `meas = plant.measure()` (true pose at `t - delay`, plus seeded noise)
+//! 3. `r = scenario.reference.sample(t)`
+//! 4. `out = controller.step(&r, &meas, dt)` (nominal command, gains used, sliding vars)
+//! 5. `f = filter.filter(&meas, out.u)` (safe command, barrier values, flags)
+//! 6. record row k (true pose at `t`, measurement, reference, errors, commands, ...)
+//! 7. `applied = plant.advance(f.u)`; complete row k with the applied command and the
+//!    plant's clearance over the substeps of `[t, t + dt]`.
+//!
+//! The metrics are then computed from the rows and the plant's running minimum
+//! clearance ([`runtime::metrics::Metrics::from_rows`]).
+
+use anyhow::Context;
+use cbf_proc::{FilterOutput, SafetyFilter};
+use clap::{Args, Parser, Subcommand};
+use controller_proc::{ControlOutput, Controller};
+use plant_proc::Plant;
+use runtime::config::{ConfigError, ControllerKind, RawReference};
+use runtime::log::{FilterPath, LogRow};
+use runtime::metrics::Metrics;
+use runtime::{report, Scenario};
+use std::path::PathBuf;
+
+/// Everything one lab run produces.
+#[derive(Debug, Clone)]
+pub struct SimResult {
+    /// One row per control period.
+    pub rows: Vec<LogRow>,
+    /// Scores of the run.
+    pub metrics: Metrics,
+    /// The plant's running minimum clearance per obstacle (substeps included), m.
+    pub min_clearance_m: Vec<f64>,
+    /// Adaptive gains after the last step.
+    pub final_gains: [f64; 2],
+}
+
+/// Options of a lab run beyond the scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimOptions {
+    /// Use the filter's closed-form path when one constraint is active (default). False:
+    /// every filter step goes through clarabel (for comparisons and benchmarks).
+    pub fast_path: bool,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self { fast_path: true }
+    }
+}
+
+/// Map the filter's path onto the log's (the runtime cannot depend on `cbf-proc`).
+pub fn log_path(p: cbf_proc::FilterPath) -> FilterPath {
+    match p {
+        cbf_proc::FilterPath::Disabled => FilterPath::Disabled,
+        cbf_proc::FilterPath::Unconstrained => FilterPath::Unconstrained,
+        cbf_proc::FilterPath::ClosedForm => FilterPath::ClosedForm,
+        cbf_proc::FilterPath::Qp => FilterPath::Qp,
+        cbf_proc::FilterPath::Fallback => FilterPath::Fallback,
+    }
+}
+
+/// Fill the controller's and filter's parts of a row (shared with the live runtime's
+/// logger so both write the same values).
+pub fn fill_row(row: &mut LogRow, out: &ControlOutput, f: &FilterOutput) {
+    row.u_nom = out.u;
+    row.rho = out.gains;
+    row.s = out.s;
+    row.u_safe = f.u;
+    row.n_obstacles = f.n_obstacles;
+    row.h = f.h;
+    row.filter_path = log_path(f.path);
+    row.filter_active = f.active;
+    row.filter_infeasible = f.infeasible;
+}
+
+/// Run the scenario lock-step (see the module docs for the exact order).
+pub fn simulate(s: &Scenario) -> anyhow::Result<SimResult> {
+    simulate_with(s, SimOptions::default())
+}
+
+/// [`simulate`] with options.
+pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult> {
+    let mut plant = Plant::new(s);
+    let mut controller = Controller::from_scenario(s);
+    let mut filter = SafetyFilter::from_scenario(s)
+        .map_err(|e| anyhow::anyhow!("building the safety filter: {e}"))?;
+    filter.set_fast_path(opts.fast_path);
+    let dt = s.dt_s;
+    let mut rows = Vec::with_capacity(s.steps);
+    for k in 0..s.steps {
+        let t = s.t_of(k);
+        let meas = plant.measure();
+        let r = s.reference.sample(t);
+        let out = controller.step(&r, &meas, dt);
+        let f = filter.filter(&meas, out.u);
+        let mut row = LogRow::new(k as u64, t, plant.true_pose(), meas, &r);
+        fill_row(&mut row, &out, &f);
+        row.u_applied = plant.advance(f.u);
+        let clear = plant.step_clearance_m();
+        row.clearance_m[..clear.len()].copy_from_slice(clear);
+        rows.push(row);
+    }
+    let min_clearance_m = plant.min_clearance_m().to_vec();
+    let metrics = Metrics::from_rows(&rows, dt, &min_clearance_m);
+    Ok(SimResult {
+        rows,
+        metrics,
+        min_clearance_m,
+        final_gains: controller.gains(),
+    })
+}
+
+/// Apply command-line overrides to a scenario and validate it again, so the config
+/// written to the run folder is the one that ran.
+pub fn with_overrides(
+    s: &Scenario,
+    controller: Option<ControllerKind>,
+    seed: Option<u64>,
+) -> anyhow::Result<Scenario> {
+    let mut raw = s.raw.clone();
+    if let Some(c) = controller {
+        raw.run.controller = c;
+    }
+    if let Some(seed) = seed {
+        raw.run.seed = seed;
+    }
+    raw.validate()
+        .map_err(|e| anyhow::anyhow!("invalid config after overrides: {e}"))
+}
+
+// ---------------------------------------------------------------------------------
+// Command line.
+// ---------------------------------------------------------------------------------
+
+/// Lock-step simulation and studies of the ASMC + CBF unicycle.
+#[derive(Debug, Parser)]
+#[command(name = "lab", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate one scenario lock-step, print its metrics and write a run folder
+    /// (config.toml, log.csv, report.json, PNG plots).
+    Sim(SimArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Scenario file (TOML), e.g. configs/ellipse.toml.
+    pub config: PathBuf,
+    /// Run folder to write [default: runs/<name>-<controller>-seed<seed>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Nominal controller, overriding `run.controller`: asmc, pd or backstepping.
+    #[arg(long, value_name = "NAME")]
+    pub controller: Option<ControllerKind>,
+    /// Seed of the sensor noise, overriding `run.seed`.
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Skip the PNG plots (config, log and report are still written).
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// Run a parsed command line; what `main` calls.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Sim(a) => sim(a),
+    }
+}
+
+/// Paper Table 2 (ellipse RMSE X, Y, theta) for the controllers it lists.
+fn paper_table2(kind: ControllerKind) -> Option<[f64; 3]> {
+    match kind {
+        ControllerKind::Asmc => Some([0.11772, 0.078428, 0.048034]),
+        ControllerKind::Pd => Some([0.12749, 0.13997, 0.060488]),
+        ControllerKind::Backstepping => None,
+    }
+}
+
+fn sim(a: SimArgs) -> anyhow::Result<()> {
+    let loaded = Scenario::load(&a.config)?;
+    let s = with_overrides(&loaded, a.controller, a.seed)?;
+    let res = simulate(&s).with_context(|| format!("simulating {}", a.config.display()))?;
+    let dir = a.out.unwrap_or_else(|| report::default_run_dir(&s));
+    let json = res
+        .metrics
+        .to_json(&s.name, &s.controller.to_string(), s.seed);
+    let folder = report::write_run(&dir, &s, &res.rows, &json, !a.no_plots)
+        .with_context(|| format!("writing run folder {}", dir.display()))?;
+
+    println!(
+        "lab sim: {} | controller {} | seed {} | {} obstacle(s) | cbf {}",
+        s.name,
+        s.controller,
+        s.seed,
+        s.obstacles.len(),
+        if s.cbf.enabled { "on" } else { "off" }
+    );
+    print!("{}", res.metrics.table());
+    if matches!(s.raw.reference, RawReference::PaperEllipse {}) {
+        if let Some(p) = paper_table2(s.controller) {
+            println!(
+                "{:<22} {:>10.5} {:>10.5} {:>10.5}   (paper Table 2, {}+CBF; not expected to match exactly)",
+                "paper RMSE", p[0], p[1], p[2], s.controller
+            );
+        }
+    }
+    println!("run folder: {}", folder.dir.display());
+    Ok(())
+}
+
+/// The message `lab` prints for an error: a config error lists each bad field on its
+/// own line; anything else is shown with its chain of causes.
+pub fn render_error(e: &anyhow::Error) -> String {
+    if let Some(ConfigError::Invalid { path, errors }) = e.downcast_ref::<ConfigError>() {
+        let mut s = format!("invalid config {path}:");
+        for f in &errors.0 {
+            s.push_str(&format!("\n  - {f}"));
+        }
+        return s;
+    }
+    format!("{e:#}")
+}
