@@ -118,7 +118,11 @@ impl Asmc {
             // eq. 40-41 (+ optional leakage), explicit Euler, after computing u.
             for (i, si) in [s1, s2].into_iter().enumerate() {
                 let rate = self.gamma[i] * si.abs() - self.sigma * self.rho[i];
-                self.rho[i] = (self.rho[i] + dt_s * rate).clamp(0.0, self.rho_max);
+                let next = self.rho[i] + dt_s * rate;
+                // An absurd dt or error could overflow: keep the last finite gain.
+                if next.is_finite() {
+                    self.rho[i] = next.clamp(0.0, self.rho_max);
+                }
             }
         }
         ControlOutput {
