@@ -144,6 +144,9 @@ pub struct RawScenario {
     pub obstacles: Vec<ObstacleConfig>,
     #[serde(default)]
     pub live: LiveConfig,
+    /// `[hil]`: present = hardware in the loop (hil-gateway replaces controller-proc).
+    #[serde(default)]
+    pub hil: Option<HilConfig>,
 }
 
 /// `[run]`: what to run and for how long.
@@ -657,6 +660,138 @@ impl Default for LiveConfig {
     }
 }
 
+/// What the HIL gateway does after `link_loss_periods` consecutive lost replies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkLoss {
+    /// Stop publishing and exit non-zero: the plant's failsafe holds then brakes, and
+    /// the supervisor ends the run naming the gateway.
+    #[default]
+    Stop,
+    /// The host ASMC continues from the board's last reported adaptive gains (no jump);
+    /// the gateway keeps trying to reconnect and hands back to the board when it can.
+    Takeover,
+}
+
+/// `[hil]`: hardware in the loop (paper section 7). The `hil-gateway` process stands in
+/// for `controller-proc` and forwards each state to the board over a serial link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HilConfig {
+    /// Serial port of the board, e.g. `/dev/ttyACM0`. Required unless `emulator`.
+    #[serde(default)]
+    pub port: Option<String>,
+    /// UART baud; must equal the firmware's `make BAUD=` (default 115200). The paper
+    /// used 9600, which the link budget refuses at 50 Hz. Range [300, 2000000].
+    #[serde(default = "d_baud")]
+    pub baud: u32,
+    /// Run the firmware on an emulated ATmega328P (simavr) started by the gateway,
+    /// instead of a real board on `port`. Default false.
+    #[serde(default)]
+    pub emulator: bool,
+    /// Deadline for the board's reply after the state is sent, ms. Default 15, range
+    /// (0, period).
+    #[serde(default = "d_reply_timeout")]
+    pub reply_timeout_ms: f64,
+    /// Consecutive lost replies (timeout, bad frame) that count as a lost link.
+    /// Default 3, range [1, 1000].
+    #[serde(default = "d_hold")]
+    pub link_loss_periods: u32,
+    #[serde(default)]
+    pub on_link_loss: LinkLoss,
+    /// The board zeroes its output when no valid frame arrives for this long, ms.
+    /// Default 100, range [1, 65535].
+    #[serde(default = "d_board_watchdog")]
+    pub board_watchdog_ms: u32,
+    /// Largest fraction of the period the serial round trip may use (link budget).
+    /// Default 0.5, range (0, 1].
+    #[serde(default = "d_budget")]
+    pub max_link_load: f64,
+    /// Wait for the board's Ack at connect, s (a real UNO resets when the port opens
+    /// and its bootloader takes 1-2 s). Default 5, range (0, 600].
+    #[serde(default = "d_hil_connect")]
+    pub connect_timeout_s: f64,
+}
+
+fn d_baud() -> u32 {
+    115_200
+}
+fn d_reply_timeout() -> f64 {
+    15.0
+}
+fn d_board_watchdog() -> u32 {
+    100
+}
+fn d_budget() -> f64 {
+    0.5
+}
+fn d_hil_connect() -> f64 {
+    5.0
+}
+
+impl Default for HilConfig {
+    fn default() -> Self {
+        Self {
+            port: None,
+            baud: d_baud(),
+            emulator: false,
+            reply_timeout_ms: d_reply_timeout(),
+            link_loss_periods: d_hold(),
+            on_link_loss: LinkLoss::Stop,
+            board_watchdog_ms: d_board_watchdog(),
+            max_link_load: d_budget(),
+            connect_timeout_s: d_hil_connect(),
+        }
+    }
+}
+
+impl HilConfig {
+    fn check(&self, c: &mut Checker, period_s: f64) {
+        if !(300..=2_000_000).contains(&self.baud) {
+            c.fail(
+                "hil.baud",
+                format!("must be in [300, 2000000], got {}", self.baud),
+            );
+        }
+        let period_ms = period_s * 1e3;
+        if !(self.reply_timeout_ms > 0.0 && self.reply_timeout_ms < period_ms) {
+            c.fail(
+                "hil.reply_timeout_ms",
+                format!(
+                    "must be in (0, {period_ms}) (one control period), got {}",
+                    show(self.reply_timeout_ms)
+                ),
+            );
+        }
+        if !(1..=1000).contains(&self.link_loss_periods) {
+            c.fail(
+                "hil.link_loss_periods",
+                format!("must be in [1, 1000], got {}", self.link_loss_periods),
+            );
+        }
+        if !(1..=65_535).contains(&self.board_watchdog_ms) {
+            c.fail(
+                "hil.board_watchdog_ms",
+                format!("must be in [1, 65535], got {}", self.board_watchdog_ms),
+            );
+        }
+        c.range_open_lo("hil.max_link_load", self.max_link_load, 0.0, 1.0);
+        c.range_open_lo("hil.connect_timeout_s", self.connect_timeout_s, 0.0, 600.0);
+        match (&self.port, self.emulator) {
+            (None, false) => c.fail(
+                "hil.port",
+                "must name the board's serial port (e.g. \"/dev/ttyACM0\") unless hil.emulator = true",
+            ),
+            (Some(_), true) => c.fail(
+                "hil.port",
+                "must not be set when hil.emulator = true (the emulator makes its own pty)",
+            ),
+            (Some(p), false) if p.trim().is_empty() => c.fail("hil.port", "must not be empty"),
+            _ => {}
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------
 // Validated scenario.
 // ---------------------------------------------------------------------------------
@@ -683,6 +818,8 @@ pub struct Scenario {
     pub cbf: CbfConfig,
     pub obstacles: Vec<Obstacle>,
     pub live: LiveConfig,
+    /// Hardware in the loop, when configured.
+    pub hil: Option<HilConfig>,
 }
 
 impl Scenario {
@@ -833,6 +970,9 @@ impl RawScenario {
             );
         }
         c.range_open_lo("live.connect_timeout_s", l.connect_timeout_s, 0.0, 600.0);
+        if let Some(h) = &self.hil {
+            h.check(&mut c, period);
+        }
 
         let reference = self.reference_checked(&mut c);
         for (i, v) in self.initial.offset.iter().enumerate() {
@@ -911,6 +1051,7 @@ impl RawScenario {
             cbf: f.clone(),
             obstacles,
             live: l.clone(),
+            hil: self.hil.clone(),
         })
     }
 
