@@ -18,6 +18,9 @@
 //! The metrics are then computed from the rows and the plant's running minimum
 //! clearance ([`runtime::metrics::Metrics::from_rows`]).
 
+#[cfg(feature = "studies")]
+pub mod studies;
+
 use anyhow::Context;
 use cbf_proc::{FilterOutput, SafetyFilter};
 use clap::{Args, Parser, Subcommand};
