@@ -22,6 +22,7 @@
 
 pub mod asmc;
 pub mod backstepping;
+pub mod mpc;
 pub mod pd;
 
 pub use asmc::Asmc;

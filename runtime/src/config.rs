@@ -143,6 +143,8 @@ pub struct RawScenario {
     #[serde(default)]
     pub obstacles: Vec<ObstacleConfig>,
     #[serde(default)]
+    pub tune: TuneConfig,
+    #[serde(default)]
     pub live: LiveConfig,
     /// `[hil]`: present = hardware in the loop (hil-gateway replaces controller-proc).
     #[serde(default)]
@@ -380,6 +382,8 @@ pub struct ControllerConfig {
     pub pd: PdConfig,
     #[serde(default)]
     pub backstepping: BacksteppingConfig,
+    #[serde(default)]
+    pub mpc: MpcConfig,
 }
 
 /// `[controller.asmc]`: adaptive sliding mode control, eq. 27-43. Defaults: Table 1.
@@ -793,6 +797,314 @@ impl HilConfig {
 }
 
 // ---------------------------------------------------------------------------------
+// Studies (issue 5): the MPC baseline and the PSO tuner. Both sections are optional;
+// their defaults are documented field by field.
+// ---------------------------------------------------------------------------------
+
+/// `[controller.mpc]`: the linear MPC baseline of the paper's line study (eq. 86-88).
+///
+/// Each period it minimises, over a horizon of `N` periods,
+/// `sum_k e_k' Q e_k + du_k' R du_k + e_N' (terminal_factor Q) e_N` for the body-frame
+/// error kinematics (eq. 13-15) linearised about the reference, with `du = u - (vd, wd)`
+/// the deviation from the reference's feed-forward, subject to the input box and (when
+/// `cbf_constraint`) the look-ahead CBF condition of `[cbf]` at every predicted pose.
+/// The paper gives no horizon or weights; the defaults below are ours.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcConfig {
+    /// Prediction horizon N, control periods. Default 15 (0.3 s at 50 Hz), range
+    /// [1, 200]; 0 is refused.
+    #[serde(default = "d_mpc_horizon")]
+    pub horizon: usize,
+    /// Diagonal error weights Q on `[ex, ey, eth]` (eq. 86), 1/m^2, 1/m^2, 1/rad^2.
+    /// Default `[10, 10, 1]`, range [0, 1e6] each.
+    #[serde(default = "d_mpc_q")]
+    pub q: [f64; 3],
+    /// Diagonal input weights R on `[v - vd, w - wd]` (eq. 86). Default `[1, 0.5]`,
+    /// range (0, 1e6] each (R > 0 keeps the QP strictly convex).
+    #[serde(default = "d_mpc_r")]
+    pub r: [f64; 2],
+    /// Terminal weight `Q_N = terminal_factor Q`. Default 5, range [0, 1e6].
+    #[serde(default = "d_mpc_terminal")]
+    pub terminal_factor: f64,
+    /// Impose the CBF condition (eq. 88; our convex look-ahead form with `cbf.alpha`,
+    /// `cbf.lookahead_m`, `cbf.margin_m`) at every predicted step. Default true.
+    #[serde(default = "yes")]
+    pub cbf_constraint: bool,
+}
+
+fn d_mpc_horizon() -> usize {
+    15
+}
+fn d_mpc_q() -> [f64; 3] {
+    [10.0, 10.0, 1.0]
+}
+fn d_mpc_r() -> [f64; 2] {
+    [1.0, 0.5]
+}
+fn d_mpc_terminal() -> f64 {
+    5.0
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        Self {
+            horizon: d_mpc_horizon(),
+            q: d_mpc_q(),
+            r: d_mpc_r(),
+            terminal_factor: d_mpc_terminal(),
+            cbf_constraint: true,
+        }
+    }
+}
+
+impl MpcConfig {
+    /// Range checks of `[controller.mpc]`.
+    pub fn check(&self, c: &mut Checker) {
+        if !(1..=200).contains(&self.horizon) {
+            c.fail(
+                "controller.mpc.horizon",
+                format!("must be in [1, 200] control periods, got {}", self.horizon),
+            );
+        }
+        for (i, v) in self.q.iter().enumerate() {
+            c.range(&format!("controller.mpc.q[{i}]"), *v, 0.0, 1e6);
+        }
+        for (i, v) in self.r.iter().enumerate() {
+            c.range_open_lo(&format!("controller.mpc.r[{i}]"), *v, 0.0, 1e6);
+        }
+        c.range("controller.mpc.terminal_factor", self.terminal_factor, 0.0, 1e6);
+    }
+}
+
+/// `[tune]`: particle swarm optimisation of the ASMC parameters jointly with the CBF
+/// parameters (`lab tune`), over the paper's cost eq. 63 plus a safety penalty:
+///
+/// `J = sum_k (q1 ex^2 + q2 ey^2 + q3 eth^2 + b1 v^2 + b2 w^2) dt`
+/// `  + penalty_weight * sum_k max(0, safety_margin_m - clearance_k) dt`
+/// `  + collision_penalty` (once, if the robot centre entered an obstacle),
+///
+/// with the body-frame errors of the true pose (eq. 7-8) and the applied command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TuneConfig {
+    /// Swarm size. Paper: not given; default 30. Range [1, 10000]; 0 is refused.
+    #[serde(default = "d_particles")]
+    pub particles: usize,
+    /// PSO iterations. Paper: 50. Range [1, 100000].
+    #[serde(default = "d_iterations")]
+    pub iterations: u64,
+    /// Seed of the swarm's random numbers; the same seed repeats the run exactly.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Error weights `[q1, q2, q3]` of eq. 63. Paper: 5, 5, 5. Range [0, 1e6].
+    #[serde(default = "d_tune_q")]
+    pub q: [f64; 3],
+    /// Input weights `[b1, b2]` of eq. 63. Paper: 2, 10. Range [0, 1e6].
+    #[serde(default = "d_tune_b")]
+    pub b: [f64; 2],
+    /// Clearance below which the penalty applies, m. Default 0.05 (the default
+    /// `cbf.margin_m`). Range [0, 10].
+    #[serde(default = "d_margin")]
+    pub safety_margin_m: f64,
+    /// Weight of the margin violation, per m s. Default 1e4. Range [0, 1e12].
+    #[serde(default = "d_penalty")]
+    pub penalty_weight: f64,
+    /// Added once when the run collides. Default 1e6. Range [0, 1e12].
+    #[serde(default = "d_collision_penalty")]
+    pub collision_penalty: f64,
+    #[serde(default)]
+    pub bounds: TuneBounds,
+}
+
+fn d_particles() -> usize {
+    30
+}
+fn d_iterations() -> u64 {
+    50
+}
+fn d_tune_q() -> [f64; 3] {
+    [5.0, 5.0, 5.0]
+}
+fn d_tune_b() -> [f64; 2] {
+    [2.0, 10.0]
+}
+fn d_penalty() -> f64 {
+    1e4
+}
+fn d_collision_penalty() -> f64 {
+    1e6
+}
+
+impl Default for TuneConfig {
+    fn default() -> Self {
+        Self {
+            particles: d_particles(),
+            iterations: d_iterations(),
+            seed: default_seed(),
+            q: d_tune_q(),
+            b: d_tune_b(),
+            safety_margin_m: d_margin(),
+            penalty_weight: d_penalty(),
+            collision_penalty: d_collision_penalty(),
+            bounds: TuneBounds::default(),
+        }
+    }
+}
+
+/// `[tune.bounds]`: the search box, `[lower, upper]` per parameter (lower <= upper;
+/// lower = upper fixes a parameter). The filter weights enter as the ratio
+/// `weight_ratio = W_v / W_w` (the tuned config gets `weights = [ratio, 1]`): the QP's
+/// optimum is unchanged when `W` is scaled, so only the ratio is a real parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TuneBounds {
+    /// lambda1, 1/s. Default [0.05, 5].
+    #[serde(default = "d_b_lambda")]
+    pub lambda1: [f64; 2],
+    /// lambda2, 1/s. Default [0.05, 5].
+    #[serde(default = "d_b_lambda")]
+    pub lambda2: [f64; 2],
+    /// c, m/rad. Default [0.2, 5]; the lower bound must exceed `controller.asmc.c_ex_min`.
+    #[serde(default = "d_b_c")]
+    pub c: [f64; 2],
+    /// gamma1. Default [0, 5].
+    #[serde(default = "d_b_gamma")]
+    pub gamma1: [f64; 2],
+    /// gamma2. Default [0, 5].
+    #[serde(default = "d_b_gamma")]
+    pub gamma2: [f64; 2],
+    /// CBF alpha, 1/s. Default [0.25, 10].
+    #[serde(default = "d_b_alpha")]
+    pub alpha: [f64; 2],
+    /// Filter weight ratio W_v / W_w. Default [0.1, 100].
+    #[serde(default = "d_b_ratio")]
+    pub weight_ratio: [f64; 2],
+}
+
+fn d_b_lambda() -> [f64; 2] {
+    [0.05, 5.0]
+}
+fn d_b_c() -> [f64; 2] {
+    [0.2, 5.0]
+}
+fn d_b_gamma() -> [f64; 2] {
+    [0.0, 5.0]
+}
+fn d_b_alpha() -> [f64; 2] {
+    [0.25, 10.0]
+}
+fn d_b_ratio() -> [f64; 2] {
+    [0.1, 100.0]
+}
+
+impl Default for TuneBounds {
+    fn default() -> Self {
+        Self {
+            lambda1: d_b_lambda(),
+            lambda2: d_b_lambda(),
+            c: d_b_c(),
+            gamma1: d_b_gamma(),
+            gamma2: d_b_gamma(),
+            alpha: d_b_alpha(),
+            weight_ratio: d_b_ratio(),
+        }
+    }
+}
+
+impl TuneBounds {
+    /// Parameter names in the order of [`TuneBounds::as_array`].
+    pub const NAMES: [&'static str; 7] = [
+        "lambda1",
+        "lambda2",
+        "c",
+        "gamma1",
+        "gamma2",
+        "alpha",
+        "weight_ratio",
+    ];
+
+    /// The bounds in the order of [`TuneBounds::NAMES`].
+    pub fn as_array(&self) -> [[f64; 2]; 7] {
+        [
+            self.lambda1,
+            self.lambda2,
+            self.c,
+            self.gamma1,
+            self.gamma2,
+            self.alpha,
+            self.weight_ratio,
+        ]
+    }
+}
+
+impl TuneConfig {
+    /// Range checks of `[tune]`. Each bound must lie inside the range its parameter
+    /// accepts elsewhere in this schema, with lower <= upper.
+    pub fn check(&self, c: &mut Checker) {
+        if !(1..=10_000).contains(&self.particles) {
+            c.fail(
+                "tune.particles",
+                format!("must be in [1, 10000], got {}", self.particles),
+            );
+        }
+        if !(1..=100_000).contains(&self.iterations) {
+            c.fail(
+                "tune.iterations",
+                format!("must be in [1, 100000], got {}", self.iterations),
+            );
+        }
+        for (i, v) in self.q.iter().enumerate() {
+            c.range(&format!("tune.q[{i}]"), *v, 0.0, 1e6);
+        }
+        for (i, v) in self.b.iter().enumerate() {
+            c.range(&format!("tune.b[{i}]"), *v, 0.0, 1e6);
+        }
+        c.range("tune.safety_margin_m", self.safety_margin_m, 0.0, 10.0);
+        c.range("tune.penalty_weight", self.penalty_weight, 0.0, 1e12);
+        c.range("tune.collision_penalty", self.collision_penalty, 0.0, 1e12);
+        // (lo_open, lo, hi): the parameter's own range elsewhere in the schema.
+        let allowed: [(bool, f64, f64); 7] = [
+            (true, 0.0, 100.0),
+            (true, 0.0, 100.0),
+            (true, 0.0, 100.0),
+            (false, 0.0, 100.0),
+            (false, 0.0, 100.0),
+            (true, 0.0, 1000.0),
+            (true, 0.0, 1e6),
+        ];
+        for ((name, [lo, hi]), (open, min, max)) in TuneBounds::NAMES
+            .iter()
+            .zip(self.bounds.as_array())
+            .zip(allowed)
+        {
+            let field = format!("tune.bounds.{name}");
+            let inside = |v: f64| if open { v > min && v <= max } else { v >= min && v <= max };
+            let shown = if open {
+                format!("({min}, {max}]")
+            } else {
+                format!("[{min}, {max}]")
+            };
+            if !(inside(lo) && inside(hi)) {
+                c.fail(
+                    &field,
+                    format!(
+                        "both bounds must be in {shown}, got [{}, {}]",
+                        show(lo),
+                        show(hi)
+                    ),
+                );
+            } else if lo > hi {
+                c.fail(
+                    &field,
+                    format!("lower bound {lo} is greater than upper bound {hi}"),
+                );
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------
 // Validated scenario.
 // ---------------------------------------------------------------------------------
 
@@ -818,6 +1130,8 @@ pub struct Scenario {
     pub cbf: CbfConfig,
     pub obstacles: Vec<Obstacle>,
     pub live: LiveConfig,
+    /// `[tune]`: the PSO study's settings (used by `lab tune` only).
+    pub tune: TuneConfig,
     /// Hardware in the loop, when configured.
     pub hil: Option<HilConfig>,
 }
@@ -938,6 +1252,19 @@ impl RawScenario {
         for (n, v) in [("kx", bs.kx), ("ky", bs.ky), ("kth", bs.kth)] {
             c.range(&format!("controller.backstepping.{n}"), v, 0.0, 1000.0);
         }
+        self.controller.mpc.check(&mut c);
+        self.tune.check(&mut c);
+        if !(self.tune.bounds.c[0] > a.c_ex_min) {
+            c.fail(
+                "tune.bounds.c",
+                format!(
+                    "lower bound must exceed controller.asmc.c_ex_min = {} (eq. 42's guard \
+                     needs c > c_ex_min), got {}",
+                    a.c_ex_min,
+                    show(self.tune.bounds.c[0])
+                ),
+            );
+        }
 
         let f = &self.cbf;
         c.range_open_lo("cbf.alpha", f.alpha, 0.0, 1000.0);
@@ -1051,6 +1378,7 @@ impl RawScenario {
             cbf: f.clone(),
             obstacles,
             live: l.clone(),
+            tune: self.tune.clone(),
             hil: self.hil.clone(),
         })
     }
