@@ -64,6 +64,8 @@ pub struct Plant {
     step_clearance_m: Vec<f64>,
     min_clearance_m: Vec<f64>,
     last_applied: Command,
+    /// Reference position at the end of the last RK4 step: the next step's start.
+    ref_cache: Option<(f64, [f64; 2])>,
 }
 
 impl Plant {
@@ -96,6 +98,7 @@ impl Plant {
             step_clearance_m: clear.clone(),
             min_clearance_m: clear,
             last_applied: Command::ZERO,
+            ref_cache: None,
         }
     }
 
@@ -237,46 +240,80 @@ impl Plant {
     }
 
     /// One classical RK4 step of the disturbed unicycle from `a` to `b` under `u`.
+    ///
+    /// The time-dependent inputs (disturbance, and the reference position when the
+    /// yaw-rate disturbance couples to the errors) are evaluated once per distinct
+    /// stage time `a`, `a + h/2`, `b`; the reference at `a` is the previous step's `b`.
     fn rk4(&mut self, a: f64, b: f64, u: Command) {
         let h = b - a;
         if h.is_nan() || h <= 0.0 {
             return;
         }
+        let m = a + 0.5 * h;
         // The disturbance piece active on the open interval (a, b): the midpoint
         // decides, so a step ending exactly on a switching time uses the left piece.
-        let branch_t = 0.5 * (a + b);
+        let (da, dm, db) = if self.disturbance.enabled {
+            let sc = self.disturbance.scale;
+            (
+                disturbance::disturbance_piece(a, m, sc),
+                disturbance::disturbance_piece(m, m, sc),
+                disturbance::disturbance_piece(b, m, sc),
+            )
+        } else {
+            ([0.0; 3], [0.0; 3], [0.0; 3])
+        };
+        // dth is constant on a piece: the errors are needed on the whole step or not
+        // at all (see `disturbed_rates`).
+        let (ra, rm, rb) = if dm[2] != 0.0 {
+            let ra = match self.ref_cache {
+                Some((t, r)) if t == a => r,
+                _ => self.ref_position(a),
+            };
+            let rb = self.ref_position(b);
+            self.ref_cache = Some((b, rb));
+            (ra, self.ref_position(m), rb)
+        } else {
+            ([0.0; 2], [0.0; 2], [0.0; 2])
+        };
         let x0 = self.state;
-        let k1 = self.deriv(a, &x0, u, branch_t);
+        let k1 = deriv(&x0, u, da, ra);
         let x1 = axpy(&x0, 0.5 * h, &k1);
-        let k2 = self.deriv(a + 0.5 * h, &x1, u, branch_t);
+        let k2 = deriv(&x1, u, dm, rm);
         let x2 = axpy(&x0, 0.5 * h, &k2);
-        let k3 = self.deriv(a + 0.5 * h, &x2, u, branch_t);
+        let k3 = deriv(&x2, u, dm, rm);
         let x3 = axpy(&x0, h, &k3);
-        let k4 = self.deriv(b, &x3, u, branch_t);
+        let k4 = deriv(&x3, u, db, rb);
         for i in 0..3 {
             self.state[i] = x0[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
     }
 
-    /// State derivative of the disturbed unicycle at time `t` (see [`disturbed_rates`]).
-    fn deriv(&self, t: f64, x: &[f64; 3], u: Command, branch_t: f64) -> [f64; 3] {
-        let d = if self.disturbance.enabled {
-            disturbance::disturbance_piece(t, branch_t, self.disturbance.scale)
-        } else {
-            [0.0; 3]
-        };
-        let pose = Pose::new(x[0], x[1], x[2]);
-        // Only the yaw-rate disturbance couples to the tracking errors; skip the
-        // reference when it is zero.
-        let e = if d[2] != 0.0 {
-            let r = self.reference.sample(t);
-            BodyError::between(r.x_m, r.y_m, r.theta_rad, &pose)
-        } else {
-            BodyError::default()
-        };
-        let rates = disturbed_rates(u, d, &e);
-        world_rates(&rates, x[2])
+    /// Reference position `(Xd, Yd)` at `t_s`, m.
+    fn ref_position(&self, t_s: f64) -> [f64; 2] {
+        let r = self.reference.sample(t_s);
+        [r.x_m, r.y_m]
     }
+}
+
+/// World-frame derivative `[X', Y', th']` of the disturbed unicycle in state `x`
+/// under `u`, disturbance `d` and reference position `r` (read only when `dth != 0`).
+/// One `sin_cos` serves both the body-frame errors (eq. 7-8) and the rotation back
+/// to the world frame.
+#[inline]
+fn deriv(x: &[f64; 3], u: Command, d: [f64; 3], r: [f64; 2]) -> [f64; 3] {
+    let (s, c) = x[2].sin_cos();
+    let e = if d[2] != 0.0 {
+        let (dx, dy) = (r[0] - x[0], r[1] - x[1]);
+        BodyError {
+            ex_m: dx * c + dy * s,  // eq. 7
+            ey_m: -dx * s + dy * c, // eq. 8
+            eth_rad: 0.0,           // not used by the mapping
+        }
+    } else {
+        BodyError::default()
+    };
+    let [p, q, w] = disturbed_rates(u, d, &e);
+    [p * c - q * s, p * s + q * c, w]
 }
 
 /// Body-frame rates `[p, q, r]` of the disturbed robot: forward speed `p`, lateral
@@ -312,12 +349,6 @@ pub fn disturbed_rates(u: Command, d: [f64; 3], e: &BodyError) -> [f64; 3] {
         dth * e.ex_m - dy,
         u.w_radps - dth,
     ]
-}
-
-/// World-frame state derivative `[X', Y', th']` from body-frame rates `[p, q, r]`.
-fn world_rates(b: &[f64; 3], theta: f64) -> [f64; 3] {
-    let (s, c) = theta.sin_cos();
-    [b[0] * c - b[1] * s, b[0] * s + b[1] * c, b[2]]
 }
 
 fn axpy(x: &[f64; 3], a: f64, k: &[f64; 3]) -> [f64; 3] {
