@@ -54,8 +54,8 @@ fn run(extra: &str, controller: &str) -> Run {
             rd.y_m - p.y_m,
             wrap_angle(rd.theta_rad - p.theta_rad),
         ];
-        for i in 0..3 {
-            sq[i] += e[i] * e[i];
+        for (acc, ei) in sq.iter_mut().zip(e) {
+            *acc += ei * ei;
         }
         let pos = e[0].hypot(e[1]);
         max_err = max_err.max(pos);

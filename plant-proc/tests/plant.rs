@@ -187,28 +187,31 @@ fn zero_delay_measures_the_current_true_pose_exactly() {
 
 #[test]
 fn delayed_measurement_is_the_exact_pose_at_t_minus_delay() {
-    // Undisturbed arc: the pose at t_k - 7 ms is known in closed form. Linear
+    // Undisturbed arc: the pose at t_k - delay is known in closed form. Linear
     // interpolation between ticks would be off by the arc's sagitta, ~1e-4 m here.
-    let extra = format!("{OFF}[plant]\nmeasurement_delay_s = 0.007\n");
-    let s = common::scenario(50.0, common::ELLIPSE, &extra);
-    let mut plant = Plant::new(&s);
-    let p0 = plant.true_pose();
-    let (v, w) = (2.5, 1.8);
-    assert_eq!(plant.measure(), p0, "tick 0: at rest before t = 0");
-    let mut worst = 0.0f64;
-    for _ in 0..100 {
-        plant.advance(Command::new(v, w));
-        let exact = arc(p0, v, w, plant.time_s() - 0.007);
-        let got = plant.measure();
-        worst = worst.max(dist(got, exact));
-        assert!(
-            dist(got, exact) < 1e-11,
-            "tick {}: {got:?} vs {exact:?}",
-            plant.tick()
-        );
-        assert!(dist(got, plant.true_pose()) > 1e-3, "the delay is visible");
+    // Delays: inside a substep, exactly one substep (2 ms), just under a period.
+    for delay in [0.007, 0.002, 0.0199] {
+        let extra = format!("{OFF}[plant]\nmeasurement_delay_s = {delay}\n");
+        let s = common::scenario(50.0, common::ELLIPSE, &extra);
+        let mut plant = Plant::new(&s);
+        let p0 = plant.true_pose();
+        let (v, w) = (2.5, 1.8);
+        assert_eq!(plant.measure(), p0, "tick 0: at rest before t = 0");
+        let mut worst = 0.0f64;
+        for _ in 0..100 {
+            plant.advance(Command::new(v, w));
+            let exact = arc(p0, v, w, plant.time_s() - delay);
+            let got = plant.measure();
+            worst = worst.max(dist(got, exact));
+            assert!(
+                dist(got, exact) < 1e-11,
+                "delay {delay}, tick {}: {got:?} vs {exact:?}",
+                plant.tick()
+            );
+            assert!(dist(got, plant.true_pose()) > 1e-3, "the delay is visible");
+        }
+        eprintln!("delay {delay}: worst delayed-measurement error on the arc {worst:.2e}");
     }
-    eprintln!("worst delayed-measurement error on the arc: {worst:.2e}");
 }
 
 #[test]
