@@ -1,7 +1,7 @@
 //! One full 15 s ellipse simulation (750 control periods, 10 RK4 substeps each), the
 //! lab's unit of work for studies. Target on the 2-core machine: under 5 ms with the
-//! filter's closed-form fast path. The clarabel-only variant shows what the fast path
-//! saves. Run: `cargo bench -p lab --bench sim`.
+//! filter's closed-form fast path. The clarabel-only variant (closed form off, so every
+//! constrained filter step is a QP solve) shows what the fast path saves. Run: `cargo bench -p lab --bench sim`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use runtime::Scenario;

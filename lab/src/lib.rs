@@ -49,7 +49,7 @@ pub struct SimResult {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SimOptions {
     /// Use the filter's closed-form path when one constraint is active (default). False:
-    /// every filter step goes through clarabel (for comparisons and benchmarks).
+    /// every constrained filter step goes through clarabel (comparisons, benchmarks).
     pub fast_path: bool,
 }
 
