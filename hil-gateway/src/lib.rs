@@ -15,6 +15,8 @@
 
 pub mod budget;
 pub mod emulator;
+pub mod gateway;
 pub mod link;
+pub mod proxy;
 pub mod vectors;
 pub mod wire;
