@@ -644,6 +644,10 @@ pub struct LiveConfig {
     /// Bounded wait for every port to connect before the first tick, s. Default 10.
     #[serde(default = "d_connect")]
     pub connect_timeout_s: f64,
+    /// Lockstep only: pace the ticks at `run.rate_hz` (true, default) or run as fast as
+    /// the ring answers (false; `runtime run --rate-hz 0`). Realtime always paces.
+    #[serde(default = "yes")]
+    pub paced: bool,
 }
 
 fn d_hold() -> u32 {
@@ -660,6 +664,7 @@ impl Default for LiveConfig {
             failsafe_hold_periods: d_hold(),
             on_stage_failure: StageFailure::Stop,
             connect_timeout_s: d_connect(),
+            paced: true,
         }
     }
 }

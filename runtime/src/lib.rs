@@ -8,11 +8,14 @@
 
 pub mod config;
 pub mod geometry;
+pub mod live;
 pub mod log;
 pub mod metrics;
+pub mod msg;
 pub mod plots;
 pub mod reference;
 pub mod report;
+pub mod services;
 
 pub use config::{ConfigError, Scenario};
 pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};

@@ -1,0 +1,31 @@
+//! `cbf-proc`: the safety filter as a live stage. Thin: parse arguments, load the
+//! scenario, build the filter, run the loop of `runtime::live::stage`
+//! (Nominal k -> Safe k).
+
+use cbf_proc::{FilterPath, SafetyFilter};
+use runtime::live::stage::{run_filter, SafeOut};
+use runtime::log::FilterPath as LogPath;
+
+fn main() -> std::process::ExitCode {
+    runtime::live::stage_main("cbf-proc", |args| {
+        let (s, run) = args.load()?;
+        let mut f = SafetyFilter::from_scenario(&s)?;
+        run_filter(&s, &run, |pose, u_nom| {
+            let o = f.filter(pose, u_nom);
+            SafeOut {
+                u: o.u,
+                h: o.h,
+                n_obstacles: o.n_obstacles,
+                active: o.active,
+                infeasible: o.infeasible,
+                path: match o.path {
+                    FilterPath::Disabled => LogPath::Disabled,
+                    FilterPath::Unconstrained => LogPath::Unconstrained,
+                    FilterPath::ClosedForm => LogPath::ClosedForm,
+                    FilterPath::Qp => LogPath::Qp,
+                    FilterPath::Fallback => LogPath::Fallback,
+                },
+            }
+        })
+    })
+}

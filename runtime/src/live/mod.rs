@@ -1,0 +1,82 @@
+//! The live executor: each stage of the loop in its own OS process, wired by iceoryx2
+//! (see [`crate::msg`] for the messages and [`crate::services`] for the names).
+//!
+//! The stage binaries (`plant-proc`, `controller-proc`, `cbf-proc`) are thin: they
+//! parse [`StageArgs`], load the scenario, build their stage from its library and hand
+//! it to a loop here ([`plant::run`], [`stage::run_controller`], [`stage::run_filter`]),
+//! so every line of protocol, timing and failsafe logic is in one tested place.
+//! [`supervisor`] is the `runtime run` command that starts and watches them; [`bench`]
+//! is `runtime bench`; [`latency`] turns the plant's records into histograms, the
+//! latency section of `report.json` and its plot.
+//!
+//! The process shells use `anyhow` (errors end a process with a message), the pure
+//! parts ([`failsafe`]) plain types.
+
+pub mod bench;
+pub mod clock;
+pub mod failsafe;
+pub mod latency;
+pub mod plant;
+pub mod stage;
+pub mod supervisor;
+
+use crate::services::RunId;
+use crate::Scenario;
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Arguments every stage binary takes (the supervisor passes them).
+#[derive(Debug, Clone, clap::Parser)]
+pub struct StageArgs {
+    /// Scenario file (the supervisor writes the config as run into the run folder).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Prefix of every iceoryx2 service and node of this run.
+    #[arg(long)]
+    pub run_id: String,
+}
+
+impl StageArgs {
+    /// Load and validate the scenario, check the run id.
+    pub fn load(&self) -> Result<(Scenario, RunId)> {
+        let s = Scenario::load(&self.config)?;
+        let run = RunId::parse(&self.run_id)?;
+        Ok((s, run))
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Install the SIGINT/SIGTERM/SIGHUP handler (once per process) and return the flag it
+/// sets. Loops check it at least every [`STOP_POLL_NS`].
+pub fn stop_flag() -> &'static AtomicBool {
+    static INSTALLED: std::sync::Once = std::sync::Once::new();
+    INSTALLED.call_once(|| {
+        // A second handler (tests in one process) is not an error worth failing on.
+        let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    });
+    &STOP
+}
+
+/// How often a waiting loop looks at the stop flag, ns.
+pub const STOP_POLL_NS: u64 = 50_000_000;
+
+/// The stage's standard `main`: parse args, run `body`, print the error chain and
+/// exit 1 on failure. Also makes the process die with its supervisor (PDEATHSIG is set
+/// by the supervisor when it spawns the stage; this sets the iceoryx2 log level).
+pub fn stage_main(
+    name: &str,
+    body: impl FnOnce(StageArgs) -> Result<()>,
+) -> std::process::ExitCode {
+    use clap::Parser;
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let args = StageArgs::parse();
+    match body(args).with_context(|| format!("{name} failed")) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

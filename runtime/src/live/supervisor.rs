@@ -1,0 +1,793 @@
+//! `runtime run CONFIG`: the supervisor of a live run.
+//!
+//! 1. Loads and validates the scenario (with the command-line overrides applied)
+//!    before anything starts; finds the stage binaries beside its own executable.
+//! 2. Takes the run folder (a lock file refuses a second run writing the same folder),
+//!    removes the resources of dead iceoryx2 nodes left by crashed earlier runs, makes
+//!    a fresh run id (every service and node name starts with it), writes the config as
+//!    run and starts `plant-proc`, `controller-proc` and `cbf-proc` in their own process
+//!    group (a terminal Ctrl-C reaches only the supervisor, which then stops them in
+//!    order) with `PR_SET_PDEATHSIG` (they die with the supervisor).
+//! 3. Waits (bounded) for the plant's `Started` record: the plant sends it once every
+//!    port of the ring is connected.
+//! 4. Collects one record per period, shows progress, and watches the children every
+//!    10 ms. A stage that dies ends the run (`on_stage_failure = "stop"`) or, for the
+//!    controller and the filter, is restarted after its node's resources are cleaned
+//!    (`"restart"`; the plant's failsafe covers the gap). The plant cannot be restarted:
+//!    it owns the simulated state.
+//! 5. At the end (or on Ctrl-C) stops every stage, cleans up after any that had to be
+//!    killed, checks that no service or node of the run is left, and writes the run
+//!    folder: the same files as `lab sim` plus `live.csv`, the latency histograms and
+//!    `latency.png`, with the latency keys merged into `report.json`.
+//!
+//! Exit status: 0 for a completed run (deadline misses are reported, not fatal), 2 when
+//! a stage failed, 130 when interrupted; setup errors exit 1 with a message.
+
+use super::latency::Latency;
+use super::{clock, stop_flag};
+use crate::config::{ClockMode, RawScenario, StageFailure};
+use crate::log::LogRow;
+use crate::metrics::Metrics;
+use crate::msg::{now_ns, Record, RecordKind};
+use crate::services::{self, RunId};
+use crate::Scenario;
+use anyhow::{anyhow, bail, Context, Result};
+use serde_json::{json, Map, Value};
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::Ordering;
+
+/// `runtime run` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Scenario file (TOML), e.g. configs/ellipse.toml.
+    pub config: PathBuf,
+    /// Override `[live] clock`.
+    #[arg(long, value_parser = parse_clock)]
+    pub clock: Option<ClockMode>,
+    /// Override `run.duration_s`, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Override `run.rate_hz`; 0 (lockstep only) runs as fast as the ring answers.
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Run folder (default `runs/<name>-<controller>-seed<seed>-live`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override `[live] on_stage_failure`.
+    #[arg(long, value_parser = parse_failure)]
+    pub on_stage_failure: Option<StageFailure>,
+    /// Folder of the stage binaries (default: the folder of this executable).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// No progress bar (for scripts and tests).
+    #[arg(long)]
+    pub quiet: bool,
+    /// Skip the PNG plots (faster; tests).
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+fn parse_clock(s: &str) -> Result<ClockMode, String> {
+    match s {
+        "realtime" => Ok(ClockMode::Realtime),
+        "lockstep" => Ok(ClockMode::Lockstep),
+        _ => Err(format!(
+            "unknown clock `{s}` (expected realtime or lockstep)"
+        )),
+    }
+}
+
+fn parse_failure(s: &str) -> Result<StageFailure, String> {
+    match s {
+        "stop" => Ok(StageFailure::Stop),
+        "restart" => Ok(StageFailure::Restart),
+        _ => Err(format!(
+            "unknown on_stage_failure `{s}` (expected stop or restart)"
+        )),
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Completed,
+    StageFailed { stage: String, detail: String },
+    Interrupted,
+}
+
+impl Outcome {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Outcome::Completed => 0,
+            Outcome::StageFailed { .. } => 2,
+            Outcome::Interrupted => 130,
+        }
+    }
+    fn as_str(&self) -> &'static str {
+        match self {
+            Outcome::Completed => "completed",
+            Outcome::StageFailed { .. } => "stage_failed",
+            Outcome::Interrupted => "interrupted",
+        }
+    }
+}
+
+/// The stage binaries, in start order. `node` is the stage's node name suffix.
+pub const STAGES: [(&str, &str); 3] = [
+    ("cbf-proc", "cbf"),
+    ("controller-proc", "controller"),
+    ("plant-proc", "plant"),
+];
+
+/// Apply the command-line overrides and validate.
+pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
+    let s = Scenario::load(&args.config)?;
+    let mut raw: RawScenario = s.raw.clone();
+    if let Some(c) = args.clock {
+        raw.live.clock = c;
+    }
+    if let Some(d) = args.duration {
+        raw.run.duration_s = d;
+    }
+    if let Some(f) = args.on_stage_failure {
+        raw.live.on_stage_failure = f;
+    }
+    if let Some(r) = args.rate_hz {
+        if r == 0.0 {
+            if raw.live.clock != ClockMode::Lockstep {
+                bail!(
+                    "--rate-hz 0 (as fast as possible) needs the lockstep clock: add \
+                     --clock lockstep"
+                );
+            }
+            raw.live.paced = false;
+        } else {
+            raw.run.rate_hz = r;
+        }
+    }
+    raw.validate().map_err(|errors| {
+        anyhow!(
+            "invalid config {} (after command-line overrides): {errors}",
+            args.config.display()
+        )
+    })
+}
+
+/// Find the stage binaries in `dir`; the error names every missing one and how to
+/// build them.
+pub fn find_stage_binaries(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut found = Vec::new();
+    let mut missing = Vec::new();
+    for (name, _) in STAGES {
+        let p = dir.join(name);
+        if p.is_file() {
+            found.push(p);
+        } else {
+            missing.push(p.display().to_string());
+        }
+    }
+    if !missing.is_empty() {
+        bail!(
+            "stage binaries not found: {} (they must sit beside the runtime executable; \
+             build them with `cargo build --release --workspace`)",
+            missing.join(", ")
+        );
+    }
+    Ok(found)
+}
+
+fn default_bin_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the runtime executable")?;
+    Ok(exe
+        .parent()
+        .ok_or_else(|| anyhow!("executable {} has no folder", exe.display()))?
+        .to_path_buf())
+}
+
+/// Exclusive lock on a run folder: `<dir>/.run.lock` holding the owner's pid.
+pub struct FolderLock {
+    path: PathBuf,
+}
+
+fn pid_alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks that the process exists.
+    pid > 0
+        && (unsafe { libc::kill(pid, 0) } == 0
+            || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+}
+
+impl FolderLock {
+    pub fn take(dir: &Path) -> Result<FolderLock> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join(".run.lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
+                Ok(mut f) => {
+                    write!(f, "{}", std::process::id())
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    return Ok(FolderLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let pid: i32 = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|t| t.trim().parse().ok())
+                        .unwrap_or(0);
+                    if pid_alive(pid) {
+                        bail!(
+                            "another run (pid {pid}) is writing to {}; wait for it or pick \
+                             another folder with --out",
+                            dir.display()
+                        );
+                    }
+                    eprintln!(
+                        "note: removing the stale lock of a crashed earlier run (pid {pid}) in {}",
+                        dir.display()
+                    );
+                    let _ = std::fs::remove_file(&path);
+                }
+                Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+            }
+        }
+        bail!("could not take the lock {}", path.display())
+    }
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// One running stage process.
+struct Stage {
+    name: &'static str,
+    bin: PathBuf,
+    child: Child,
+    log: PathBuf,
+    spawned_ns: u64,
+    /// Last CPU sample: (cpu ns, wall ns since spawn).
+    cpu: (u64, u64),
+    restarts: u32,
+    exited: Option<ExitStatus>,
+}
+
+fn clk_tck() -> u64 {
+    // SAFETY: sysconf has no preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 {
+        t as u64
+    } else {
+        100
+    }
+}
+
+/// utime + stime of a process, ns (from /proc/<pid>/stat).
+fn proc_cpu_ns(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime, stime are fields 14, 15.
+    let rest = &text[text.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ut: u64 = f.get(11)?.parse().ok()?;
+    let st: u64 = f.get(12)?.parse().ok()?;
+    Some((ut + st) * 1_000_000_000 / clk_tck())
+}
+
+fn spawn(
+    name: &'static str,
+    bin: &Path,
+    cfg: &Path,
+    run: &RunId,
+    dir: &Path,
+    n: u32,
+) -> Result<Stage> {
+    let log = dir.join(if n == 0 {
+        format!("{name}.log")
+    } else {
+        format!("{name}.{n}.log")
+    });
+    let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let err = out.try_clone().context("duplicating a log handle")?;
+    let mut cmd = Command::new(bin);
+    cmd.arg("--config")
+        .arg(cfg)
+        .arg("--run-id")
+        .arg(run.as_str())
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .process_group(0);
+    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("starting {}", bin.display()))?;
+    Ok(Stage {
+        name,
+        bin: bin.to_path_buf(),
+        child,
+        log,
+        spawned_ns: now_ns(),
+        cpu: (0, 0),
+        restarts: n,
+        exited: None,
+    })
+}
+
+impl Stage {
+    fn running(&mut self) -> bool {
+        if self.exited.is_some() {
+            return false;
+        }
+        match self.child.try_wait() {
+            Ok(Some(st)) => {
+                self.exited = Some(st);
+                false
+            }
+            _ => true,
+        }
+    }
+
+    fn sample_cpu(&mut self) {
+        if self.exited.is_none() {
+            if let Some(c) = proc_cpu_ns(self.child.id()) {
+                self.cpu = (c, now_ns() - self.spawned_ns);
+            }
+        }
+    }
+
+    fn signal(&self, sig: i32) {
+        if self.exited.is_none() {
+            // SAFETY: sending a signal to our own child.
+            unsafe { libc::kill(self.child.id() as i32, sig) };
+        }
+    }
+
+    /// Tail of the stage's own output, for error messages.
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        lines[lines.len().saturating_sub(5)..].join(" | ")
+    }
+
+    fn describe_exit(&self) -> String {
+        match self.exited {
+            Some(st) => {
+                use std::os::unix::process::ExitStatusExt;
+                match (st.code(), st.signal()) {
+                    (_, Some(sig)) => format!("killed by signal {sig}"),
+                    (Some(c), _) => format!("exited with status {c}"),
+                    _ => "ended".to_string(),
+                }
+            }
+            None => "running".to_string(),
+        }
+    }
+}
+
+/// Stop stages: SIGTERM, wait up to `grace_ms`, then SIGKILL. Returns whether any had
+/// to be killed.
+fn stop_stages(stages: &mut [Stage], grace_ms: u64, mut pump: impl FnMut()) -> bool {
+    for st in stages.iter_mut() {
+        st.sample_cpu();
+        st.signal(libc::SIGTERM);
+    }
+    let until = now_ns() + grace_ms * 1_000_000;
+    while stages.iter_mut().any(|s| s.running()) && now_ns() < until {
+        pump();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let mut killed = false;
+    for st in stages.iter_mut() {
+        if st.running() {
+            st.signal(libc::SIGKILL);
+            let _ = st.child.wait().map(|s| st.exited = Some(s));
+            killed = true;
+        }
+    }
+    killed
+}
+
+/// What the collector gathered.
+struct Collected {
+    rows: BTreeMap<u64, Record>,
+    started: bool,
+    finished: bool,
+    duplicates: u64,
+}
+
+/// Run the supervisor. Setup errors are `Err`; a run that started always writes its
+/// folder and returns its outcome.
+pub fn run(args: &RunArgs) -> Result<Outcome> {
+    let s = load_scenario(args)?;
+    let bin_dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => default_bin_dir()?,
+    };
+    let bins = find_stage_binaries(&bin_dir)?;
+    let dir = args.out.clone().unwrap_or_else(|| {
+        let mut d = crate::report::default_run_dir(&s);
+        d.set_file_name(format!(
+            "{}-live",
+            d.file_name().and_then(|n| n.to_str()).unwrap_or("run")
+        ));
+        d
+    });
+    let _lock = FolderLock::take(&dir)?;
+    let stop = stop_flag();
+
+    let run = RunId::generate();
+    let node = services::node(&run, "supervisor")?;
+    let (cleaned, failed) = services::cleanup_dead_nodes(&node);
+    if cleaned > 0 {
+        eprintln!(
+            "note: removed the iceoryx2 resources of {cleaned} dead node(s) left by earlier runs"
+        );
+    }
+    if failed > 0 {
+        eprintln!("warning: {failed} dead iceoryx2 node(s) could not be cleaned (permissions?)");
+    }
+    let cfg_path = dir.join(crate::report::CONFIG_FILE);
+    std::fs::write(&cfg_path, s.to_toml())
+        .with_context(|| format!("writing {}", cfg_path.display()))?;
+    let record_ch = services::record(&node, &run)?;
+    let record_rx = record_ch.receiver()?;
+
+    let period_ns = (s.dt_s * 1e9).round() as u64;
+    let mut latency = Latency::new(period_ns);
+    let mut col = Collected {
+        rows: BTreeMap::new(),
+        started: false,
+        finished: false,
+        duplicates: 0,
+    };
+    let mut stages: Vec<Stage> = Vec::new();
+    for ((name, _), bin) in STAGES.iter().zip(&bins) {
+        stages.push(spawn(name, bin, &cfg_path, &run, &dir, 0)?);
+    }
+    let wall_start = now_ns();
+    eprintln!(
+        "live run {} ({} clock, {} Hz, {} periods), run id {run}, folder {}",
+        s.name,
+        match s.live.clock {
+            ClockMode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+        },
+        s.rate_hz,
+        s.steps,
+        dir.display()
+    );
+
+    let mut inbox: Vec<Record> = Vec::with_capacity(services::RECORD_BUFFER);
+    let mut take = |col: &mut Collected, latency: &mut Latency| -> Result<()> {
+        loop {
+            inbox.clear();
+            record_rx.drain(&mut inbox)?;
+            if inbox.is_empty() {
+                return Ok(());
+            }
+            for r in &inbox {
+                match r.kind() {
+                    Some(RecordKind::Started) => col.started = true,
+                    Some(RecordKind::Finished) => col.finished = true,
+                    Some(RecordKind::Period) => {
+                        if col.rows.insert(r.seq, *r).is_some() {
+                            col.duplicates += 1;
+                        } else {
+                            latency.add(r);
+                        }
+                    }
+                    None => {}
+                }
+            }
+        }
+    };
+
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new(s.steps as u64);
+        if let Ok(st) = indicatif::ProgressStyle::default_bar()
+            .template("{bar:40} {pos}/{len} periods {elapsed} {msg}")
+        {
+            b.set_style(st);
+        }
+        b
+    };
+
+    let connect_deadline = now_ns() + ((s.live.connect_timeout_s + 10.0) * 1e9) as u64;
+    let mut outcome = Outcome::Completed;
+    let mut failure_detect_ns: Option<u64> = None;
+    let mut next_ui = 0u64;
+    let mut setup_error: Option<anyhow::Error> = None;
+    loop {
+        clock::wait_readable_until(record_rx.fd(), now_ns() + 10_000_000);
+        take(&mut col, &mut latency)?;
+        if col.finished {
+            break;
+        }
+        if stop.load(Ordering::SeqCst) {
+            outcome = Outcome::Interrupted;
+            break;
+        }
+        if !col.started && now_ns() > connect_deadline {
+            setup_error = Some(anyhow!(
+                "the stages did not connect within live.connect_timeout_s + 10 s ({} s); see \
+                 the stage logs in {}",
+                s.live.connect_timeout_s + 10.0,
+                dir.display()
+            ));
+            break;
+        }
+        // Watch the children.
+        let mut dead: Option<usize> = None;
+        for (i, st) in stages.iter_mut().enumerate() {
+            if !st.running() {
+                dead = Some(i);
+                break;
+            }
+        }
+        if let Some(i) = dead {
+            let detected = now_ns();
+            let st = &stages[i];
+            let detail = format!(
+                "{} {}; its last output: {}",
+                st.name,
+                st.describe_exit(),
+                st.log_tail()
+            );
+            if !col.started {
+                setup_error = Some(anyhow!("{} failed during start-up: {detail}", st.name));
+                break;
+            }
+            let restartable = st.name != "plant-proc" && st.restarts < 5;
+            if s.live.on_stage_failure == StageFailure::Restart && restartable {
+                bar.suspend(|| eprintln!("{detail}; restarting it"));
+                let (n, _) = services::cleanup_dead_nodes(&node);
+                let old = &stages[i];
+                let fresh = spawn(
+                    old.name,
+                    &old.bin.clone(),
+                    &cfg_path,
+                    &run,
+                    &dir,
+                    old.restarts + 1,
+                )?;
+                stages[i] = fresh;
+                let _ = n;
+                continue;
+            }
+            failure_detect_ns = Some(detected);
+            bar.suspend(|| eprintln!("stage failed: {detail}"));
+            outcome = Outcome::StageFailed {
+                stage: st.name.to_string(),
+                detail,
+            };
+            break;
+        }
+        let now = now_ns();
+        if now >= next_ui {
+            next_ui = now + 200_000_000;
+            for st in stages.iter_mut() {
+                st.sample_cpu();
+            }
+            bar.set_position(col.rows.len() as u64);
+            bar.set_message(format!(
+                "misses {} faults {}",
+                latency.deadline_misses(),
+                latency.faults_total()
+            ));
+        }
+    }
+    bar.finish_and_clear();
+    let wall_ns = now_ns() - wall_start;
+
+    // Stop: the plant first (it sends its last records), then the others.
+    let plant_idx = stages
+        .iter()
+        .position(|s| s.name == "plant-proc")
+        .unwrap_or(0);
+    let mut plant = vec![stages.remove(plant_idx)];
+    let mut killed = stop_stages(&mut plant, 2_000, || {
+        let _ = take(&mut col, &mut latency);
+    });
+    killed |= stop_stages(&mut stages, 2_000, || {});
+    stages.extend(plant);
+    // Records already delivered stay readable after the plant has gone.
+    take(&mut col, &mut latency)?;
+    let any_died = stages.iter().any(|s| {
+        use std::os::unix::process::ExitStatusExt;
+        s.exited.is_some_and(|e| e.signal() == Some(libc::SIGKILL))
+    });
+    if killed || any_died || matches!(outcome, Outcome::StageFailed { .. }) {
+        services::cleanup_dead_nodes(&node);
+    }
+    drop(record_rx);
+    drop(record_ch);
+    drop(node);
+    let mut leftovers = services::leftovers(&run).unwrap_or_else(|e| vec![format!("{e:#}")]);
+    if !leftovers.is_empty() {
+        // A last attempt (a node killed at the very end may only now be seen dead).
+        if let Ok(n) = services::node(&run, "cleanup") {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            services::cleanup_dead_nodes(&n);
+        }
+        leftovers = services::leftovers(&run).unwrap_or_else(|e| vec![format!("{e:#}")]);
+        if !leftovers.is_empty() {
+            eprintln!(
+                "warning: iceoryx2 resources of run {run} left behind: {}",
+                leftovers.join(", ")
+            );
+        }
+    }
+    if let Some(e) = setup_error {
+        return Err(e);
+    }
+
+    // The run folder.
+    let records: Vec<Record> = col.rows.values().copied().collect();
+    let rows: Vec<LogRow> = records.iter().map(|r| r.to_log_row()).collect();
+    let expected = records.last().map_or(0, |r| r.seq + 1);
+    let lost = expected - records.len() as u64;
+    let metrics = Metrics::from_rows(&rows, s.dt_s, &[]);
+    let mut report = metrics.to_json(&s.name, &s.controller.to_string(), s.seed);
+    report.extend(latency.to_json());
+    report.extend(live_keys(
+        &s,
+        &run,
+        &outcome,
+        &stages,
+        wall_ns,
+        lost,
+        col.duplicates,
+        failure_detect_ns,
+        &leftovers,
+    ));
+    let folder =
+        crate::report::write_run(&dir, &s, &rows, &report, !args.no_plots && !rows.is_empty())?;
+    write_live_csv(&dir.join("live.csv"), &records)?;
+    latency.write_histograms(&dir)?;
+    if !args.no_plots {
+        if let Err(e) = super::latency::plot(&latency, &dir.join("latency.png")) {
+            eprintln!("warning: latency plot: {e:#}");
+        }
+    }
+
+    println!("{}", metrics.table());
+    println!("{}", latency.table());
+    for st in &stages {
+        let (cpu, wall) = st.cpu;
+        if wall > 0 {
+            println!(
+                "cpu {:<16} {:>6.2} % of one core",
+                st.name,
+                cpu as f64 / wall as f64 * 100.0
+            );
+        }
+    }
+    match &outcome {
+        Outcome::Completed => println!("run completed: {} periods", rows.len()),
+        Outcome::StageFailed { stage, detail } => {
+            println!("run FAILED: stage {stage} died ({detail})")
+        }
+        Outcome::Interrupted => println!("run interrupted after {} periods", rows.len()),
+    }
+    println!("run folder: {}", folder.dir.display());
+    Ok(outcome)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn live_keys(
+    s: &Scenario,
+    run: &RunId,
+    outcome: &Outcome,
+    stages: &[Stage],
+    wall_ns: u64,
+    lost: u64,
+    duplicates: u64,
+    failure_detect_ns: Option<u64>,
+    leftovers: &[String],
+) -> Map<String, Value> {
+    let mut m = Map::new();
+    m.insert("executor".into(), json!("live"));
+    m.insert("live.run_id".into(), json!(run.as_str()));
+    m.insert(
+        "live.clock".into(),
+        json!(match s.live.clock {
+            ClockMode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+        }),
+    );
+    m.insert("live.paced".into(), json!(s.live.paced));
+    m.insert("live.outcome".into(), json!(outcome.as_str()));
+    m.insert(
+        "live.completed".into(),
+        json!(*outcome == Outcome::Completed),
+    );
+    m.insert(
+        "live.failed_stage".into(),
+        match outcome {
+            Outcome::StageFailed { stage, .. } => json!(stage),
+            _ => Value::Null,
+        },
+    );
+    m.insert(
+        "live.failure_detected_ns".into(),
+        failure_detect_ns.map_or(Value::Null, |t| json!(t)),
+    );
+    m.insert("live.wall_s".into(), json!(wall_ns as f64 / 1e9));
+    m.insert("live.lost_rows".into(), json!(lost));
+    m.insert("live.duplicate_rows".into(), json!(duplicates));
+    m.insert("live.leftover_resources".into(), json!(leftovers));
+    for st in stages {
+        let key = st.name.trim_end_matches("-proc");
+        let (cpu, wall) = st.cpu;
+        m.insert(
+            format!("cpu.{key}_pct"),
+            if wall > 0 {
+                json!(cpu as f64 / wall as f64 * 100.0)
+            } else {
+                Value::Null
+            },
+        );
+        m.insert(format!("live.restarts.{key}"), json!(st.restarts));
+    }
+    m
+}
+
+fn write_live_csv(path: &Path, records: &[Record]) -> Result<()> {
+    let mut text = String::from(
+        "seq,t_s,fault,command,faults_total,e2e_ns,plant_to_controller_ns,controller_to_cbf_ns,\
+         cbf_to_plant_ns,controller_compute_ns,cbf_compute_ns,plant_compute_ns,tick_overshoot_ns\n",
+    );
+    for r in records {
+        let s = &r.stamps;
+        let d = |a: u64, b: u64| {
+            if a != 0 && b >= a {
+                (b - a).to_string()
+            } else {
+                String::new()
+            }
+        };
+        let fresh = r.plant_recv_ns != 0;
+        text += &format!(
+            "{},{:?},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.seq,
+            r.t_s,
+            r.fault().as_str(),
+            r.source().as_str(),
+            r.faults_total,
+            d(s.state_pub_ns, r.plant_recv_ns),
+            d(s.state_pub_ns, s.ctrl_recv_ns),
+            d(s.ctrl_pub_ns, s.cbf_recv_ns),
+            d(s.cbf_pub_ns, r.plant_recv_ns),
+            if fresh {
+                s.ctrl_compute_ns.to_string()
+            } else {
+                String::new()
+            },
+            if fresh {
+                s.cbf_compute_ns.to_string()
+            } else {
+                String::new()
+            },
+            r.plant_compute_ns,
+            r.tick_overshoot_ns
+        );
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}

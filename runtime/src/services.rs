@@ -1,0 +1,379 @@
+//! Every iceoryx2 service and node name of the live runtime, in one place, and the one
+//! function per service that opens it with its quality-of-service settings (every
+//! process opens a service through the same function, so their settings always agree).
+//!
+//! All names start with a *run id* ([`RunId`]): the supervisor makes a fresh one per
+//! run and passes it to its stages, so two runs, or tests running in parallel, never
+//! share a service. Layout (`<id>` is the run id):
+//!
+//! | service              | pattern        | payload                     | from -> to            |
+//! |----------------------|----------------|-----------------------------|-----------------------|
+//! | `<id>/state`         | publish/subscr | [`State`]                   | plant -> controller   |
+//! | `<id>/state/ev`      | event          |                             | plant -> controller   |
+//! | `<id>/nominal`       | publish/subscr | [`Nominal`]                 | controller -> filter  |
+//! | `<id>/nominal/ev`    | event          |                             | controller -> filter  |
+//! | `<id>/safe`          | publish/subscr | [`Safe`]                    | filter -> plant       |
+//! | `<id>/safe/ev`       | event          |                             | filter -> plant       |
+//! | `<id>/record`        | publish/subscr | [`Record`]                  | plant -> supervisor   |
+//! | `<id>/record/ev`     | event          |                             | plant -> supervisor   |
+//!
+//! Nodes are named `<id>/<stage>` (`plant`, `controller`, `cbf`, `supervisor`,
+//! `bench-a`, ...), so leftovers of a run can be found by name ([`leftovers`]).
+
+use crate::msg::{Nominal, Ping, Record, Safe, State};
+use anyhow::{anyhow, Context, Result};
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::fmt;
+
+/// The iceoryx2 service flavour of the runtime: inter-process, shared memory.
+pub type Ipc = ipc::Service;
+
+/// Queue depth of every subscriber on the control ring. The ring holds one message per
+/// period in flight; a deeper queue only matters when a stage was paused, and then the
+/// oldest messages are dropped (safe overflow) and show up as stale seqs.
+pub const RING_BUFFER: usize = 8;
+
+/// Queue depth of the supervisor's record subscriber: 4 s at 1 kHz, so a paused
+/// supervisor loses nothing.
+pub const RECORD_BUFFER: usize = 4096;
+
+/// Up to this many publishers/subscribers per ring service: room for a restarted
+/// stage while the dead one's ports are being cleaned, and for a HIL gateway.
+const MAX_PORTS: usize = 4;
+
+/// A run id: `[A-Za-z0-9_-]{1,64}`, the prefix of every name of one run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunId(String);
+
+impl RunId {
+    /// A fresh id from this process's pid and the monotonic clock: unique on the host.
+    pub fn generate() -> Self {
+        let t = crate::msg::now_ns();
+        RunId(format!("rt{}x{:x}", std::process::id(), t % (1 << 40)))
+    }
+
+    /// Check a user-given id.
+    pub fn parse(s: &str) -> Result<Self> {
+        let ok = !s.is_empty()
+            && s.len() <= 64
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if ok {
+            Ok(RunId(s.to_string()))
+        } else {
+            Err(anyhow!(
+                "run id `{s}` must be 1 to 64 characters of [A-Za-z0-9_-]"
+            ))
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// Name of the service `suffix` of this run.
+    pub fn service(&self, suffix: &str) -> String {
+        format!("{}/{suffix}", self.0)
+    }
+
+    /// Name of the node of `stage` in this run.
+    pub fn node(&self, stage: &str) -> String {
+        format!("{}/{stage}", self.0)
+    }
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Service name suffixes (see the module table).
+pub mod names {
+    pub const STATE: &str = "state";
+    pub const NOMINAL: &str = "nominal";
+    pub const SAFE: &str = "safe";
+    pub const RECORD: &str = "record";
+    /// Suffix of the event service that goes with a data service.
+    pub const EVENT: &str = "ev";
+    /// Bare-ring benchmark hops: `bench/0`, `bench/1`, `bench/2`.
+    pub const BENCH: &str = "bench";
+}
+
+/// Create a node named `<run>/<stage>`. Signal handling is left to the process (the
+/// stages use `ctrlc`), so iceoryx2 installs no handlers of its own.
+pub fn node(run: &RunId, stage: &str) -> Result<Node<Ipc>> {
+    let name = run.node(stage);
+    let node_name = NodeName::new(&name).map_err(|e| anyhow!("node name `{name}`: {e:?}"))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .with_context(|| format!("creating iceoryx2 node {name}"))
+}
+
+fn service_name(s: &str) -> Result<ServiceName> {
+    ServiceName::new(s).map_err(|e| anyhow!("service name `{s}`: {e:?}"))
+}
+
+/// A publish/subscribe service plus the event service that wakes its subscribers.
+pub struct Channel<T: std::fmt::Debug + ZeroCopySend + 'static> {
+    pub name: String,
+    pub data: PubSubFactory<Ipc, T, ()>,
+    pub event: EventFactory<Ipc>,
+}
+
+fn channel<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    name: String,
+    buffer: usize,
+) -> Result<Channel<T>> {
+    let data = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(buffer)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(MAX_PORTS)
+        .max_subscribers(MAX_PORTS)
+        .max_nodes(2 * MAX_PORTS + 2)
+        .open_or_create()
+        .with_context(|| format!("opening iceoryx2 service {name}"))?;
+    let ev_name = format!("{name}/{}", names::EVENT);
+    let event = node
+        .service_builder(&service_name(&ev_name)?)
+        .event()
+        .max_notifiers(MAX_PORTS)
+        .max_listeners(MAX_PORTS)
+        .max_nodes(2 * MAX_PORTS + 2)
+        .open_or_create()
+        .with_context(|| format!("opening iceoryx2 event service {ev_name}"))?;
+    Ok(Channel { name, data, event })
+}
+
+impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
+    /// Sending end: a publisher and a notifier.
+    pub fn sender(&self) -> Result<Sender<T>> {
+        let publisher = self
+            .data
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .with_context(|| format!("creating a publisher on {}", self.name))?;
+        let notifier = self
+            .event
+            .notifier_builder()
+            .create()
+            .with_context(|| format!("creating a notifier on {}", self.name))?;
+        Ok(Sender {
+            publisher,
+            notifier,
+        })
+    }
+
+    /// Receiving end: a subscriber and a listener.
+    pub fn receiver(&self) -> Result<Receiver<T>> {
+        let subscriber = self
+            .data
+            .subscriber_builder()
+            .create()
+            .with_context(|| format!("creating a subscriber on {}", self.name))?;
+        let listener = self
+            .event
+            .listener_builder()
+            .create()
+            .with_context(|| format!("creating a listener on {}", self.name))?;
+        Ok(Receiver {
+            subscriber,
+            listener,
+        })
+    }
+
+    /// Publishers and subscribers currently on the data service.
+    pub fn counts(&self) -> (usize, usize) {
+        let d = self.data.dynamic_config();
+        (d.number_of_publishers(), d.number_of_subscribers())
+    }
+
+    /// Notifiers and listeners currently on the event service.
+    pub fn event_counts(&self) -> (usize, usize) {
+        let d = self.event.dynamic_config();
+        (d.number_of_notifiers(), d.number_of_listeners())
+    }
+}
+
+/// Publisher + notifier of one channel.
+pub struct Sender<T: std::fmt::Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+}
+
+impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+    /// Copy `value` into a loaned shared-memory sample, send it and wake the
+    /// receivers. Returns the number of subscribers that got it.
+    pub fn send(&self, value: T) -> Result<usize> {
+        let sample = self.publisher.loan_uninit().context("loaning a sample")?;
+        let n = sample.write_payload(value).send().context("sending")?;
+        self.notifier.notify().context("notifying")?;
+        Ok(n)
+    }
+}
+
+/// Subscriber + listener of one channel.
+pub struct Receiver<T: std::fmt::Debug + ZeroCopySend + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    listener: Listener<Ipc>,
+}
+
+impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+    /// The listener's file descriptor, to wait on with `poll`.
+    pub fn fd(&self) -> i32 {
+        unsafe { self.listener.file_descriptor().native_handle() }
+    }
+
+    /// Consume pending wake-ups (without blocking) and take every queued message.
+    pub fn drain(&self, out: &mut Vec<T>) -> Result<()> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| anyhow!("listener: {e:?}"))?;
+        while let Some(s) = self.subscriber.receive().context("receiving")? {
+            out.push(*s);
+        }
+        Ok(())
+    }
+
+    /// Take one queued message, if any (wake-ups are not consumed).
+    pub fn take(&self) -> Result<Option<T>> {
+        Ok(self.subscriber.receive().context("receiving")?.map(|s| *s))
+    }
+
+    /// Consume pending wake-ups without blocking.
+    pub fn clear_events(&self) -> Result<()> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| anyhow!("listener: {e:?}"))
+    }
+}
+
+/// `<run>/state`: plant -> controller.
+pub fn state(node: &Node<Ipc>, run: &RunId) -> Result<Channel<State>> {
+    channel(node, run.service(names::STATE), RING_BUFFER)
+}
+
+/// `<run>/nominal`: controller -> filter.
+pub fn nominal(node: &Node<Ipc>, run: &RunId) -> Result<Channel<Nominal>> {
+    channel(node, run.service(names::NOMINAL), RING_BUFFER)
+}
+
+/// `<run>/safe`: filter -> plant.
+pub fn safe(node: &Node<Ipc>, run: &RunId) -> Result<Channel<Safe>> {
+    channel(node, run.service(names::SAFE), RING_BUFFER)
+}
+
+/// `<run>/record`: plant -> supervisor.
+pub fn record(node: &Node<Ipc>, run: &RunId) -> Result<Channel<Record>> {
+    channel(node, run.service(names::RECORD), RECORD_BUFFER)
+}
+
+/// `<run>/bench/<hop>`: the bare benchmark ring.
+pub fn bench(node: &Node<Ipc>, run: &RunId, hop: usize) -> Result<Channel<Ping>> {
+    channel(
+        node,
+        run.service(&format!("{}/{hop}", names::BENCH)),
+        RING_BUFFER,
+    )
+}
+
+/// Remove the resources of every dead iceoryx2 node on this host (stages that were
+/// SIGKILLed, runs that crashed). Returns (cleaned, failed).
+pub fn cleanup_dead_nodes(node: &Node<Ipc>) -> (u64, u64) {
+    let s = node.try_cleanup_dead_nodes();
+    (s.cleanups, s.failed_cleanups)
+}
+
+/// Names of the services and nodes of `run` that still exist (a clean run leaves
+/// none). Dead nodes count: their resources are still there.
+pub fn leftovers(run: &RunId) -> Result<Vec<String>> {
+    let prefix = format!("{}/", run.as_str());
+    let mut found = Vec::new();
+    let config = Config::global_config();
+    Ipc::list(config, |s| {
+        let name = s.static_details.name().to_string();
+        if name.starts_with(&prefix) {
+            found.push(format!("service {name}"));
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow!("listing iceoryx2 services: {e:?}"))?;
+    Node::<Ipc>::list(config, |n| {
+        let (state, details) = match &n {
+            NodeState::Alive(v) => ("alive", v.details().clone()),
+            NodeState::Dead(v) => ("dead", v.details().clone()),
+            _ => return CallbackProgression::Continue,
+        };
+        if let Some(d) = details {
+            let name = d.name().to_string();
+            if name.starts_with(&prefix) {
+                found.push(format!("{state} node {name}"));
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow!("listing iceoryx2 nodes: {e:?}"))?;
+    Ok(found)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_unique_and_valid() {
+        let a = RunId::generate();
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        let b = RunId::generate();
+        assert_ne!(a, b);
+        assert!(RunId::parse(a.as_str()).is_ok());
+        assert_eq!(a.service("state"), format!("{a}/state"));
+    }
+
+    #[test]
+    fn bad_run_ids_are_refused_with_the_rule() {
+        for bad in ["", "a/b", "x y", &"z".repeat(65)] {
+            let e = RunId::parse(bad).unwrap_err().to_string();
+            assert!(e.contains("[A-Za-z0-9_-]"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_channel_carries_messages_and_leaves_nothing_behind() {
+        let run = RunId::parse(&format!("svc-test-{}", std::process::id())).unwrap();
+        {
+            let node = node(&run, "t").unwrap();
+            let ch = state(&node, &run).unwrap();
+            let tx = ch.sender().unwrap();
+            let rx = ch.receiver().unwrap();
+            assert_eq!(ch.counts(), (1, 1));
+            let m = State {
+                seq: 7,
+                x_m: 1.5,
+                ..State::default()
+            };
+            assert_eq!(tx.send(m).unwrap(), 1);
+            let mut got = Vec::new();
+            rx.drain(&mut got).unwrap();
+            assert_eq!(got, vec![m]);
+            assert!(!leftovers(&run).unwrap().is_empty());
+        }
+        assert_eq!(leftovers(&run).unwrap(), Vec::<String>::new());
+    }
+}
