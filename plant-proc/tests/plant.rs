@@ -323,3 +323,27 @@ fn substeps_are_split_at_the_switching_times_of_eq_83() {
         plant.true_pose()
     );
 }
+
+proptest::proptest! {
+    #[test]
+    fn any_command_sequence_keeps_the_state_finite_and_the_input_in_the_box(
+        cmds in proptest::collection::vec(
+            (proptest::num::f64::ANY, proptest::num::f64::ANY), 1..200),
+        delay in 0.0f64..0.0199,
+    ) {
+        let extra = format!(
+            "[plant]\nmeasurement_delay_s = {delay:?}\n[plant.noise]\nenabled = true\n\
+             [[obstacles]]\ncenter_m = [-4.0, 2.0]\nradius_m = 0.4\n"
+        );
+        let s = common::scenario(50.0, common::ELLIPSE, &extra);
+        let mut plant = Plant::new(&s);
+        for (v, w) in cmds {
+            proptest::prop_assert!(plant.measure().is_finite());
+            let applied = plant.advance(Command::new(v, w));
+            proptest::prop_assert!(applied.is_finite() && applied.within(&s.limits));
+            proptest::prop_assert!(plant.true_pose().is_finite());
+            proptest::prop_assert!(plant.step_clearance_m()[0].is_finite());
+            proptest::prop_assert!(plant.min_clearance_m()[0] <= plant.step_clearance_m()[0]);
+        }
+    }
+}
