@@ -61,6 +61,17 @@ const BROWN_: RGBColor = RGBColor(140, 86, 75);
 const GREY_: RGBColor = RGBColor(110, 110, 110);
 const PALETTE: [RGBColor; 6] = [BLUE_, ORANGE_, GREEN_, RED_, PURPLE_, BROWN_];
 
+/// A legend sample at `(x, y)`: a line, or two dashes for a dashed series.
+macro_rules! legend_line {
+    ($x:expr, $y:expr, $c:expr, $dashed:expr) => {{
+        let st = $c.stroke_width(3);
+        let gap = if $dashed { 6 } else { 0 };
+        EmptyElement::at(($x, $y))
+            + PathElement::new(vec![(0, 0), (11, 0)], st)
+            + PathElement::new(vec![(11 + gap, 0), (28, 0)], st)
+    }};
+}
+
 /// One line of a panel.
 struct Series {
     label: String,
@@ -120,19 +131,58 @@ fn tick_label(v: f64, step: f64) -> String {
     }
 }
 
-/// Draw a time-series panel into `area`; `legend_at` places the legend and
-/// `y_ticks` bounds the number of y labels (fewer for short stacked panels).
+/// The corner of the plot with the fewest data points under a legend-sized box
+/// (a third of the width, `frac_h` of the height), so the legend hides the least.
+fn emptiest_corner(
+    points: impl Iterator<Item = (f64, f64)>,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    frac_h: f64,
+) -> SeriesLabelPosition {
+    let (wx, wy) = ((x1 - x0) / 3.0, (y1 - y0) * frac_h);
+    // Upper right, upper left, lower right, lower left (preference on ties).
+    let mut count = [0usize; 4];
+    for (x, y) in points {
+        let right = x > x1 - wx;
+        let left = x < x0 + wx;
+        let top = y > y1 - wy;
+        let bottom = y < y0 + wy;
+        count[0] += usize::from(top && right);
+        count[1] += usize::from(top && left);
+        count[2] += usize::from(bottom && right);
+        count[3] += usize::from(bottom && left);
+    }
+    let best = (0..4).min_by_key(|&i| count[i]).unwrap_or(0);
+    [
+        SeriesLabelPosition::UpperRight,
+        SeriesLabelPosition::UpperLeft,
+        SeriesLabelPosition::LowerRight,
+        SeriesLabelPosition::LowerLeft,
+    ][best]
+        .clone()
+}
+
+/// Draw a time-series panel into `area`, the legend in its emptiest corner; `y_ticks`
+/// bounds the number of y labels (fewer for short stacked panels).
 fn panel(
     area: &DrawingArea<BitMapBackend<'_>, Shift>,
     title: &str,
     x_label: &str,
     y_label: &str,
     series: &[Series],
-    legend_at: SeriesLabelPosition,
     y_ticks: usize,
 ) -> Result<(), String> {
     let (x0, x1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.0)));
     let (y0, y1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.1)));
+    // Legend height: about 28 px per entry out of the panel's plot height.
+    let plot_h = (area.dim_in_pixel().1 as f64 - 110.0).max(50.0);
+    let frac_h = ((series.len() as f64 * 28.0 + 16.0) / plot_h).min(0.9);
+    let legend_at = emptiest_corner(
+        series.iter().flat_map(|s| s.points.iter().copied()),
+        (x0, x1),
+        (y0, y1),
+        frac_h,
+    );
     let (xs, ys) = (x1 - x0, y1 - y0);
     let fx = move |v: &f64| tick_label(*v, xs / 10.0);
     let fy = move |v: &f64| tick_label(*v, ys / y_ticks as f64);
@@ -172,9 +222,9 @@ fn panel(
                 .draw_series(LineSeries::new(pts, style))
                 .map_err(|e| e.to_string())?
         };
-        let c = s.color;
+        let (c, dashed) = (s.color, s.dashed);
         anno.label(s.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], c.stroke_width(3)));
+            .legend(move |(x, y)| legend_line!(x, y, c, dashed));
     }
     chart
         .configure_series_labels()
@@ -187,12 +237,8 @@ fn panel(
     Ok(())
 }
 
-/// A figure of stacked panels written to `path`, legends at `legend_at`.
-fn figure(
-    path: &Path,
-    panels: &[(&str, &str, Vec<Series>)],
-    legend_at: SeriesLabelPosition,
-) -> Result<(), PlotError> {
+/// A figure of stacked panels written to `path`.
+fn figure(path: &Path, panels: &[(&str, &str, Vec<Series>)]) -> Result<(), PlotError> {
     let file = path.display().to_string();
     let e = err(&file);
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
@@ -204,8 +250,7 @@ fn figure(
         _ => 6,
     };
     for (area, (title, y_label, series)) in areas.iter().zip(panels) {
-        let at = legend_at.clone();
-        panel(area, title, "time t [s]", y_label, series, at, y_ticks).map_err(&e)?;
+        panel(area, title, "time t [s]", y_label, series, y_ticks).map_err(&e)?;
     }
     root.present().map_err(|x| e(x.to_string()))
 }
@@ -284,6 +329,15 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
         .bold_line_style(RGBColor(205, 205, 205))
         .draw()
         .map_err(|x| e(x.to_string()))?;
+    let pts_xy = rows
+        .iter()
+        .flat_map(|r| [(r.pose.x_m, r.pose.y_m), (r.xd_m, r.yd_m)])
+        .chain(
+            s.obstacles
+                .iter()
+                .flat_map(|o| circle_points(o.center_x_m, o.center_y_m, o.radius_m)),
+        );
+    let legend_at = emptiest_corner(pts_xy, (x0, x1), (y0, y1), 0.22);
     for (i, o) in s.obstacles.iter().enumerate() {
         let pts = circle_points(o.center_x_m, o.center_y_m, o.radius_m);
         chart
@@ -310,7 +364,7 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
         ))
         .map_err(|x| e(x.to_string()))?
         .label("reference (Xd, Yd)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], BLACK.stroke_width(3)));
+        .legend(|(x, y)| legend_line!(x, y, BLACK, true));
     chart
         .draw_series(LineSeries::new(
             rows.iter()
@@ -337,7 +391,7 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
         .label_font((FONT, 18))
         .background_style(WHITE.mix(0.85))
         .border_style(GREY_)
-        .position(SeriesLabelPosition::UpperRight)
+        .position(legend_at)
         .draw()
         .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))
@@ -371,7 +425,6 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 ],
             ),
         ],
-        SeriesLabelPosition::UpperRight,
     )?;
 
     let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
@@ -395,7 +448,6 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 Series::new(format!("{ctl} theta"), zip(&th, 0.0), BLUE_),
             ],
         )],
-        SeriesLabelPosition::UpperLeft,
     )?;
 
     let lim = s.limits;
@@ -430,7 +482,6 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 ],
             ),
         ],
-        SeriesLabelPosition::UpperRight,
     )?;
 
     figure(
@@ -456,7 +507,6 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 )],
             ),
         ],
-        SeriesLabelPosition::UpperRight,
     )?;
 
     let n = rows.first().map_or(0, |r| r.n_obstacles);
@@ -496,7 +546,6 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 clear,
             ),
         ],
-        SeriesLabelPosition::UpperRight,
     )?;
 
     figure(
@@ -509,7 +558,6 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 Series::new("rho2_hat", ts(rows, |r| r.rho[1]), ORANGE_),
             ],
         )],
-        SeriesLabelPosition::UpperLeft,
     )?;
 
     Ok(PLOT_FILES.iter().map(|f| p(f)).collect())
