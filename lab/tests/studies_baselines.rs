@@ -44,7 +44,10 @@ fn every_controller_tracks_an_obstacle_free_ellipse_from_an_offset_start() {
             .iter()
             .map(|row| row.err_x_m.hypot(row.err_y_m))
             .fold(0.0, f64::max);
-        assert!(worst < 0.1, "{which}: position error {worst:.4} m in the last 5 s");
+        assert!(
+            worst < 0.1,
+            "{which}: position error {worst:.4} m in the last 5 s"
+        );
         assert_eq!(r.mpc_fallbacks, 0, "{which}");
     }
 }

@@ -817,16 +817,21 @@ impl HilConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MpcConfig {
-    /// Prediction horizon N, control periods. Default 15 (0.3 s at 50 Hz), range
-    /// [1, 200]; 0 is refused.
+    /// Prediction horizon N, control periods. Default 10 (0.2 s at 50 Hz), range
+    /// [1, 200]; 0 is refused. Longer horizons see the obstacle earlier and, with the
+    /// CBF rows at every predicted pose, swerve wider (measured: N = 25 doubles the
+    /// ellipse RMSE).
     #[serde(default = "d_mpc_horizon")]
     pub horizon: usize,
     /// Diagonal error weights Q on `[ex, ey, eth]` (eq. 86), 1/m^2, 1/m^2, 1/rad^2.
-    /// Default `[10, 10, 1]`, range [0, 1e6] each.
+    /// Default `[20, 20, 2]`, range [0, 1e6] each.
     #[serde(default = "d_mpc_q")]
     pub q: [f64; 3],
-    /// Diagonal input weights R on `[v - vd, w - wd]` (eq. 86). Default `[1, 0.5]`,
-    /// range (0, 1e6] each (R > 0 keeps the QP strictly convex).
+    /// Diagonal input weights R on `[v - vd, w - wd]` (eq. 86). Default `[10, 0.2]`:
+    /// changing v costs more than changing w, so the MPC steers around an obstacle
+    /// rather than braking in front of it (as the filter's `cbf.weights`; with
+    /// `[1, 0.5]` it brakes and falls 1.7 m behind on the ellipse). Range (0, 1e6]
+    /// each (R > 0 keeps the QP strictly convex).
     #[serde(default = "d_mpc_r")]
     pub r: [f64; 2],
     /// Terminal weight `Q_N = terminal_factor Q`. Default 5, range [0, 1e6].
@@ -839,13 +844,13 @@ pub struct MpcConfig {
 }
 
 fn d_mpc_horizon() -> usize {
-    15
+    10
 }
 fn d_mpc_q() -> [f64; 3] {
-    [10.0, 10.0, 1.0]
+    [20.0, 20.0, 2.0]
 }
 fn d_mpc_r() -> [f64; 2] {
-    [1.0, 0.5]
+    [10.0, 0.2]
 }
 fn d_mpc_terminal() -> f64 {
     5.0

@@ -166,13 +166,18 @@ pub struct StudyRun {
     pub times: Option<StepTimes>,
 }
 
-/// `s` with the filter switched on or off, validated again.
+/// `s` with the filter switched on or off, validated again. Off also drops the MPC's
+/// own CBF constraint (`controller.mpc.cbf_constraint`), so "without the filter" means
+/// no barrier anywhere, for every controller.
 pub fn with_filter(s: &Scenario, enabled: bool) -> anyhow::Result<Scenario> {
-    if s.cbf.enabled == enabled {
+    if s.cbf.enabled == enabled && (enabled || !s.controllers.mpc.cbf_constraint) {
         return Ok(s.clone());
     }
     let mut raw = s.raw.clone();
     raw.cbf.enabled = enabled;
+    if !enabled {
+        raw.controller.mpc.cbf_constraint = false;
+    }
     raw.validate()
         .map_err(|e| anyhow::anyhow!("invalid config with cbf.enabled = {enabled}: {e}"))
 }

@@ -14,5 +14,236 @@
 //! [`exec`] is the lock-step loop they share (the same as `lab sim`'s), [`pso`] the
 //! particle swarm (argmin), [`plot`] the comparison figures.
 
+pub mod compare;
+pub mod complexity;
 pub mod exec;
+pub mod flops;
+pub mod plot;
 pub mod pso;
+pub mod report;
+pub mod sensitivity;
+pub mod tune;
+
+use anyhow::Context;
+use clap::Args;
+use runtime::Scenario;
+use std::path::{Path, PathBuf};
+
+/// `lab compare CONFIG`.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Scenario file (TOML), e.g. configs/ellipse.toml.
+    pub config: PathBuf,
+    /// Folder for the figures [default: runs/compare-<name>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Also run every controller without the CBF filter.
+    #[arg(long)]
+    pub unfiltered: bool,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// `lab tune CONFIG`.
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// Scenario file (TOML); its `[tune]` section holds bounds, swarm and cost weights.
+    pub config: PathBuf,
+    /// Swarm size, overriding `tune.particles`.
+    #[arg(long, value_name = "N")]
+    pub particles: Option<usize>,
+    /// Iterations, overriding `tune.iterations`.
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<u64>,
+    /// Seed of the swarm, overriding `tune.seed`.
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Folder for tuned.toml, tune.json and the convergence PNG [default: runs/tune-<name>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Skip the PNG figure.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `lab sensitivity CONFIG`.
+#[derive(Debug, Args)]
+pub struct SensitivityArgs {
+    /// Scenario file (TOML).
+    pub config: PathBuf,
+    /// Folder for the figures [default: runs/sensitivity-<name>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// `lab complexity CONFIG`.
+#[derive(Debug, Args)]
+pub struct ComplexityArgs {
+    /// Scenario file (TOML).
+    pub config: PathBuf,
+    /// Runs per controller whose step times are pooled.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    pub repeats: usize,
+    /// Folder for the figures [default: runs/complexity-<name>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+fn out_dir(out: Option<PathBuf>, study: &str, s: &Scenario) -> PathBuf {
+    out.unwrap_or_else(|| Path::new("runs").join(format!("{study}-{}", s.name)))
+}
+
+fn print_figures(figs: &[(String, PathBuf)]) {
+    for (label, path) in figs {
+        println!("  {label}: {}", path.display());
+    }
+}
+
+/// `lab compare`.
+pub fn run_compare(a: CompareArgs) -> anyhow::Result<()> {
+    let s = Scenario::load(&a.config)?;
+    let c = compare::compare(&s, a.unfiltered)?;
+    println!(
+        "lab compare: {} ({} obstacle(s))\n",
+        s.name,
+        s.obstacles.len()
+    );
+    print!("{}", compare::table(&c));
+    if let Some(t) = compare::paper_table(&c) {
+        println!("\n{t}");
+    }
+    if !a.no_plots {
+        let dir = out_dir(a.out, "compare", &s);
+        let figs = compare::write_figures(&c, &dir)?;
+        println!("figures:");
+        print_figures(&figs);
+    }
+    Ok(())
+}
+
+/// `lab tune`.
+pub fn run_tune(a: TuneArgs) -> anyhow::Result<()> {
+    let s = Scenario::load(&a.config)?;
+    let settings = tune::settings(&s, a.particles, a.iterations, a.seed);
+    println!(
+        "lab tune: {} | {} particles x {} iterations, seed {} | {} rayon threads",
+        s.name,
+        settings.particles,
+        settings.iterations,
+        settings.seed,
+        rayon::current_num_threads()
+    );
+    let o = tune::tune(&s, settings, !a.quiet)?;
+    println!(
+        "{} evaluations of one {} s scenario in {:.3} s ({:.2} ms per evaluation per thread)\n",
+        o.pso.evaluations,
+        s.duration_s,
+        o.elapsed_s,
+        1e3 * o.elapsed_s * o.threads as f64 / o.pso.evaluations.max(1) as f64
+    );
+    print!("{}", tune::table(&o));
+    let dir = out_dir(a.out, "tune", &s);
+    let toml = tune::write_outputs(&dir, &o, &a.config.display().to_string(), !a.no_plots)?;
+    println!(
+        "\ntuned config: {}  (run it: lab sim {})",
+        toml.display(),
+        toml.display()
+    );
+    Ok(())
+}
+
+/// `lab sensitivity`.
+pub fn run_sensitivity(a: SensitivityArgs) -> anyhow::Result<()> {
+    let s = Scenario::load(&a.config)?;
+    let st = sensitivity::sensitivity(&s)?;
+    println!(
+        "lab sensitivity: {} | {} cases (ASMC+CBF)\n",
+        s.name,
+        st.cases.len()
+    );
+    print!("{}", sensitivity::table(&st));
+    let p = sensitivity::problems(&st);
+    if p.is_empty() {
+        println!("\nevery case is collision-free");
+    } else {
+        println!("\ncases with a collision or a failure:");
+        for l in p {
+            println!("  {l}");
+        }
+    }
+    if !a.no_plots {
+        let dir = out_dir(a.out, "sensitivity", &s);
+        let figs = sensitivity::write_figures(&st, &dir).context("writing the figures")?;
+        println!("figures:");
+        print_figures(&figs);
+    }
+    Ok(())
+}
+
+/// `lab complexity`.
+pub fn run_complexity(a: ComplexityArgs) -> anyhow::Result<()> {
+    let s = Scenario::load(&a.config)?;
+    let c = complexity::complexity(&s, a.repeats)?;
+    println!(
+        "lab complexity: {} | {} runs x {} steps per controller, period {} us (this machine: wall clock)\n",
+        s.name, c.repeats, s.steps, c.period_us
+    );
+    print!("{}", complexity::table(&c));
+    if !a.no_plots {
+        let dir = out_dir(a.out, "complexity", &s);
+        let figs = complexity::write_figures(&c, &dir)?;
+        println!("figures:");
+        print_figures(&figs);
+    }
+    Ok(())
+}
+
+/// `lab report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Folder with ellipse.toml, line.toml and line-obstacle.toml.
+    #[arg(long, value_name = "DIR", default_value = "configs")]
+    pub configs: PathBuf,
+    /// Output folder (report.md and its PNGs).
+    #[arg(long, value_name = "DIR", default_value = "runs/report")]
+    pub out: PathBuf,
+    /// Short runs (4 s, a 6 x 3 swarm): for tests and a quick look.
+    #[arg(long)]
+    pub quick: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `lab report`.
+pub fn run_report(a: ReportArgs) -> anyhow::Result<()> {
+    let start = std::time::Instant::now();
+    let out = report::generate(&report::ReportOptions {
+        configs: a.configs,
+        out: a.out,
+        quick: a.quick,
+        progress: !a.quiet,
+    })?;
+    println!(
+        "lab report: {} ({} figures) in {:.1} s",
+        out.markdown.display(),
+        out.figures.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The FLOP table of the report and of `lab complexity` (see [`flops`]).
+pub fn flops_section() -> String {
+    flops::section()
+}

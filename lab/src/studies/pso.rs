@@ -157,12 +157,14 @@ where
     let solver = ParticleSwarm::new((lower.to_vec(), upper.to_vec()), settings.particles)
         .with_rng_generator(rand::rngs::StdRng::seed_from_u64(settings.seed));
     let history = History {
-        best: Arc::new(Mutex::new(Vec::with_capacity(settings.iterations as usize + 1))),
+        best: Arc::new(Mutex::new(Vec::with_capacity(
+            settings.iterations as usize + 1,
+        ))),
         bar,
     };
     let best = Arc::clone(&history.best);
     let res = Executor::new(Problem { f }, solver)
-        .configure(|state| state.max_iters(settings.iterations))
+        .configure(|state| state.max_iters(settings.iterations).counting(true))
         .add_observer(history, ObserverMode::Always)
         .run()
         .map_err(|e| PsoError::Solver(e.to_string()))?;
@@ -208,7 +210,11 @@ mod tests {
         )
         .unwrap();
         assert_eq!(r.history.len(), 21);
-        assert!(r.history.windows(2).all(|w| w[1] <= w[0]), "{:?}", r.history);
+        assert!(
+            r.history.windows(2).all(|w| w[1] <= w[0]),
+            "{:?}",
+            r.history
+        );
         assert_eq!(r.evaluations, 10 * 21);
         assert_eq!(r.best_cost, *r.history.last().unwrap());
     }

@@ -1,0 +1,504 @@
+//! The studies' PNG figures: several controllers on one axis (paper Figs. 3-11), the
+//! PSO convergence curve (Fig. 17), sensitivity paths (Figs. 18-19) and the step-time
+//! figures (Figs. 12-13). Same look as `runtime::plots` (plotters' bitmap backend, the
+//! DejaVu Sans font compiled in, 1200 x 800 px, axis labels with units, legends).
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use runtime::Obstacle;
+use std::path::Path;
+use std::sync::Once;
+
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../assets/DejaVuSans.ttf"
+));
+static REGISTER: Once = Once::new();
+
+/// Width and height of every figure, px.
+pub const SIZE_PX: (u32, u32) = (1200, 800);
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // Compiled in and valid; a failure would only lose the text (caught by eye).
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+}
+
+/// Colours for up to 10 lines (matplotlib's tab10).
+pub const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// One line of a figure.
+#[derive(Clone, Debug)]
+pub struct Line {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: RGBColor,
+    pub dashed: bool,
+    pub width: u32,
+}
+
+impl Line {
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+        Self {
+            label: label.into(),
+            points,
+            color,
+            dashed: false,
+            width: 2,
+        }
+    }
+    /// A dashed black reference line.
+    pub fn reference(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            dashed: true,
+            ..Self::new(label, points, BLACK)
+        }
+    }
+}
+
+/// One panel of stacked time series.
+#[derive(Clone, Debug)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub lines: Vec<Line>,
+}
+
+fn range_of(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if lo > hi {
+        return (-1.0, 1.0);
+    }
+    let span = hi - lo;
+    if span < 1e-9 {
+        let pad = lo.abs().max(1.0) * 0.1;
+        return (lo - pad, hi + pad);
+    }
+    (lo - 0.05 * span, hi + 0.05 * span)
+}
+
+fn tick(v: f64, span: f64) -> String {
+    let prec = (2.0 - span.abs().max(1e-12).log10().floor()).clamp(0.0, 6.0) as usize;
+    let s = format!("{v:.prec$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
+    }
+}
+
+fn e<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
+    move |x| anyhow::anyhow!("plot {}: {x}", path.display())
+}
+
+fn draw_lines<DB: DrawingBackend>(
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    lines: &[Line],
+) -> Result<(), String> {
+    for l in lines {
+        let style = l.color.stroke_width(l.width);
+        let pts: Vec<(f64, f64)> = l
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
+        let anno = if l.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts, 10, 6, style))
+                .map_err(|x| x.to_string())?
+        } else {
+            chart
+                .draw_series(LineSeries::new(pts, style))
+                .map_err(|x| x.to_string())?
+        };
+        if !l.label.is_empty() {
+            let c = l.color;
+            anno.label(l.label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 28, y)], c.stroke_width(3))
+            });
+        }
+    }
+    Ok(())
+}
+
+fn panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    p: &Panel,
+    y_ticks: usize,
+) -> Result<(), String> {
+    let (x0, x1) = range_of(p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.0)));
+    let (y0, y1) = range_of(p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.1)));
+    let (xs, ys) = (x1 - x0, y1 - y0);
+    let fx = move |v: &f64| tick(*v, xs);
+    let fy = move |v: &f64| tick(*v, ys);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 24))
+        .margin(12)
+        .x_label_area_size(50)
+        .y_label_area_size(86)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|x| x.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(&p.x_label)
+        .y_desc(&p.y_label)
+        .y_labels(y_ticks)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(|x| x.to_string())?;
+    draw_lines(&mut chart, &p.lines)?;
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 17))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(110, 110, 110))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|x| x.to_string())?;
+    Ok(())
+}
+
+/// Stacked panels sharing a figure.
+pub fn panels(path: &Path, ps: &[Panel]) -> anyhow::Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(e(path))?;
+    let areas = root.split_evenly((ps.len().max(1), 1));
+    let y_ticks = match ps.len() {
+        1 => 12,
+        2 => 8,
+        _ => 5,
+    };
+    for (a, p) in areas.iter().zip(ps) {
+        panel(a, p, y_ticks).map_err(e(path))?;
+    }
+    root.present().map_err(e(path))
+}
+
+fn circle(o: &Obstacle) -> Vec<(f64, f64)> {
+    (0..=96)
+        .map(|i| {
+            let a = i as f64 / 96.0 * std::f64::consts::TAU;
+            (
+                o.center_x_m + o.radius_m * a.cos(),
+                o.center_y_m + o.radius_m * a.sin(),
+            )
+        })
+        .collect()
+}
+
+/// Paths in the plane with the obstacles, equal scale on both axes.
+pub fn xy(path: &Path, title: &str, obstacles: &[Obstacle], lines: &[Line]) -> anyhow::Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(e(path))?;
+    xy_on(&root, title, obstacles, lines).map_err(e(path))?;
+    root.present().map_err(e(path))
+}
+
+fn xy_on(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    title: &str,
+    obstacles: &[Obstacle],
+    lines: &[Line],
+) -> Result<(), String> {
+    let mut xs: Vec<f64> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.0))
+        .collect();
+    let mut ys: Vec<f64> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.1))
+        .collect();
+    for o in obstacles {
+        xs.extend([o.center_x_m - o.radius_m, o.center_x_m + o.radius_m]);
+        ys.extend([o.center_y_m - o.radius_m, o.center_y_m + o.radius_m]);
+    }
+    let (mut x0, mut x1) = range_of(xs.into_iter());
+    let (mut y0, mut y1) = range_of(ys.into_iter());
+    let (w_px, h_px) = area.dim_in_pixel();
+    let aspect = (w_px as f64 - 130.0) / (h_px as f64 - 120.0);
+    let (w, h) = (x1 - x0, y1 - y0);
+    if w / h < aspect {
+        let g = (h * aspect - w) / 2.0;
+        x0 -= g;
+        x1 += g;
+    } else {
+        let g = (w / aspect - h) / 2.0;
+        y0 -= g;
+        y1 += g;
+    }
+    let (xs_, ys_) = (x1 - x0, y1 - y0);
+    let fx = move |v: &f64| tick(*v, xs_);
+    let fy = move |v: &f64| tick(*v, ys_);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 24))
+        .margin(12)
+        .x_label_area_size(52)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|x| x.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("X [m]")
+        .y_desc("Y [m]")
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(|x| x.to_string())?;
+    let red = RGBColor(214, 39, 40);
+    for (i, o) in obstacles.iter().enumerate() {
+        let pts = circle(o);
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                pts.clone(),
+                red.mix(0.3).filled(),
+            )))
+            .map_err(|x| x.to_string())?;
+        let a = chart
+            .draw_series(std::iter::once(PathElement::new(pts, red.stroke_width(2))))
+            .map_err(|x| x.to_string())?;
+        if i == 0 {
+            a.label("obstacle").legend(move |(x, y)| {
+                Rectangle::new([(x, y - 7), (x + 28, y + 7)], red.mix(0.3).filled())
+            });
+        }
+    }
+    draw_lines(&mut chart, lines)?;
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 17))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(110, 110, 110))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|x| x.to_string())?;
+    Ok(())
+}
+
+/// An XY panel beside a time-series panel (Figs. 18-19: paths and error norm).
+pub fn xy_and_panel(
+    path: &Path,
+    xy_title: &str,
+    obstacles: &[Obstacle],
+    xy_lines: &[Line],
+    right: &Panel,
+) -> anyhow::Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (1600, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(e(path))?;
+    let (l, r) = root.split_horizontally(800);
+    xy_on(&l, xy_title, obstacles, xy_lines).map_err(e(path))?;
+    panel(&r, right, 10).map_err(e(path))?;
+    root.present().map_err(e(path))
+}
+
+/// Fig. 17: best cost per iteration (iteration 0 = the initial swarm).
+pub fn convergence(path: &Path, history: &[f64]) -> anyhow::Result<()> {
+    let pts = history
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| (i as f64, c))
+        .collect();
+    panels(
+        path,
+        &[Panel {
+            title: "PSO convergence: best cost J (eq. 63 + safety penalty) per iteration (Fig. 17)"
+                .into(),
+            x_label: "iteration".into(),
+            y_label: "best J".into(),
+            lines: vec![Line::new("global best", pts, PALETTE[0])],
+        }],
+    )
+}
+
+/// Grouped bars: `groups[i] = (label, values per series)`, one colour per series.
+pub fn bars(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    series: &[&str],
+    groups: &[(String, Vec<f64>)],
+) -> anyhow::Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(e(path))?;
+    let ymax = groups
+        .iter()
+        .flat_map(|g| g.1.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-9)
+        * 1.15;
+    let n = groups.len().max(1) as f64;
+    let k = series.len().max(1) as f64;
+    let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
+    let fx = move |v: &f64| {
+        let i = v.floor() as usize;
+        if (v - v.floor() - 0.5).abs() < 1e-6 && i < labels.len() {
+            labels[i].clone()
+        } else {
+            String::new()
+        }
+    };
+    let fy = move |v: &f64| tick(*v, ymax);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 24))
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(90)
+        .build_cartesian_2d(0.0..n, 0.0..ymax)
+        .map_err(e(path))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(2 * groups.len() + 1)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .y_desc(y_label)
+        .label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(e(path))?;
+    let w = 0.8 / k;
+    for (j, name) in series.iter().enumerate() {
+        let c = PALETTE[j % PALETTE.len()];
+        let rects: Vec<Rectangle<(f64, f64)>> = groups
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| g.1.get(j).is_some_and(|v| v.is_finite()))
+            .map(|(i, g)| {
+                let x = i as f64 + 0.1 + j as f64 * w;
+                Rectangle::new([(x, 0.0), (x + w * 0.92, g.1[j])], c.filled())
+            })
+            .collect();
+        chart
+            .draw_series(rects)
+            .map_err(e(path))?
+            .label(*name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 7), (x + 28, y + 7)], c.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 17))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(110, 110, 110))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(e(path))?;
+    root.present().map_err(e(path))
+}
+
+/// Fig. 13: empirical CDF of step times on a log time axis, with the deadline.
+pub fn cdf_log(
+    path: &Path,
+    title: &str,
+    curves: &[(String, Vec<f64>)],
+    deadline_us: f64,
+) -> anyhow::Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(e(path))?;
+    let lo = curves
+        .iter()
+        .flat_map(|c| c.1.iter().copied())
+        .filter(|v| *v > 0.0)
+        .fold(f64::INFINITY, f64::min)
+        .min(deadline_us)
+        .max(1e-3)
+        / 2.0;
+    let hi = deadline_us * 2.0;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 24))
+        .margin(14)
+        .x_label_area_size(52)
+        .y_label_area_size(80)
+        .build_cartesian_2d((lo..hi).log_scale(), 0.0..1.02)
+        .map_err(e(path))?;
+    chart
+        .configure_mesh()
+        .x_desc("step time [us] (log scale)")
+        .y_desc("fraction of steps <= t")
+        .x_label_formatter(&|v: &f64| {
+            if *v >= 1.0 {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.2}")
+            }
+        })
+        .label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(e(path))?;
+    for (i, (name, v)) in curves.iter().enumerate() {
+        let mut s: Vec<f64> = v.iter().copied().filter(|x| *x > 0.0).collect();
+        s.sort_by(f64::total_cmp);
+        let n = s.len().max(1) as f64;
+        let pts: Vec<(f64, f64)> = s
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| (t, (k + 1) as f64 / n))
+            .collect();
+        let c = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(3)))
+            .map_err(e(path))?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], c.stroke_width(3)));
+    }
+    let red = RGBColor(214, 39, 40);
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(deadline_us, 0.0), (deadline_us, 1.02)],
+            10,
+            6,
+            red.stroke_width(3),
+        ))
+        .map_err(e(path))?
+        .label(format!("deadline {:.0} ms (50 Hz)", deadline_us / 1000.0))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], red.stroke_width(3)));
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 17))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(110, 110, 110))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(e(path))?;
+    root.present().map_err(e(path))
+}
