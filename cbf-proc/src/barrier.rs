@@ -157,7 +157,10 @@ pub fn project(u: Command, row: &Row, weights: [f64; 2]) -> Command {
     let wa = [row.a[0] / weights[0], row.a[1] / weights[1]]; // W^-1 a
     let awa = row.a[0] * wa[0] + row.a[1] * wa[1]; // a' W^-1 a
     let gap = -row.residual(u); // b - a . u
-    if !(awa > 0.0) || !(gap > 0.0) {
+                                // `awa > 0 && gap > 0`, written so that NaN also leaves `u` unchanged
+    if awa.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+        || gap.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+    {
         return u;
     }
     let lambda = gap / awa;
@@ -210,10 +213,8 @@ mod tests {
         let dt = 1e-6;
         // exact flow of the unicycle for constant (v, w) over dt
         let th1 = pose.theta_rad + u.w_radps * dt;
-        let x1 =
-            pose.x_m + u.v_mps / u.w_radps * (th1.sin() - pose.theta_rad.sin());
-        let y1 =
-            pose.y_m - u.v_mps / u.w_radps * (th1.cos() - pose.theta_rad.cos());
+        let x1 = pose.x_m + u.v_mps / u.w_radps * (th1.sin() - pose.theta_rad.sin());
+        let y1 = pose.y_m - u.v_mps / u.w_radps * (th1.cos() - pose.theta_rad.cos());
         let (h1, _) = lookahead(&Pose::new(x1, y1, th1), &OBS, 2.25, 0.3, 0.05);
         let hdot_fd = (h1 - h0) / dt;
         let hdot = row.a[0] * u.v_mps + row.a[1] * u.w_radps;
@@ -224,7 +225,10 @@ mod tests {
     fn projection_in_weighted_metric_by_hand() {
         // Row v + w >= 1, u = (0, 0), W = diag(10, 1): W^-1 a = (0.1, 1),
         // a' W^-1 a = 1.1, lambda = 1/1.1, x = (0.1/1.1, 1/1.1).
-        let row = Row { a: [1.0, 1.0], b: 1.0 };
+        let row = Row {
+            a: [1.0, 1.0],
+            b: 1.0,
+        };
         let x = project(Command::ZERO, &row, [10.0, 1.0]);
         assert!((x.v_mps - 0.1 / 1.1).abs() < 1e-15, "{x:?}");
         assert!((x.w_radps - 1.0 / 1.1).abs() < 1e-15, "{x:?}");
@@ -246,7 +250,10 @@ mod tests {
         assert!((b.g(u) + 3.7475).abs() < 1e-12, "{}", b.g(u));
         // grad: dg/dv = 4 v + 2 w dpar + 4 alpha dpar = 4 - 1 - 9 = -6; dg/dw = 2 v dpar = -2.
         let gr = b.grad(u);
-        assert!((gr[0] + 6.0).abs() < 1e-12 && (gr[1] + 2.0).abs() < 1e-12, "{gr:?}");
+        assert!(
+            (gr[0] + 6.0).abs() < 1e-12 && (gr[1] + 2.0).abs() < 1e-12,
+            "{gr:?}"
+        );
         // At u = 0 the condition reduces to alpha^2 h.
         assert!((b.g(Command::ZERO) - 2.25 * 2.25 * 0.84).abs() < 1e-12);
     }

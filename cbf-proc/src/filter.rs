@@ -40,7 +40,10 @@ pub const VIOLATION_TOL: f64 = 1e-6;
 
 /// A nominal command component is clamped to this many times its limit before it
 /// enters the cost, so absurd inputs cannot overflow the QP data.
-pub const NOMINAL_CLAMP: f64 = 1e3;
+pub const NOMINAL_CLAMP: f64 = 10.0;
+
+/// Most barrier rows a filter holds (one per obstacle).
+pub const MAX_ROWS: usize = MAX_OBSTACLES;
 
 /// Linearise-and-solve rounds for [`CbfFormulation::Paper`].
 pub const PAPER_ITERATIONS: usize = 8;
@@ -158,10 +161,20 @@ impl SafetyFilter {
         check("cbf.weights[0]", wv, wv > 0.0 && wv <= 1e6, "(0, 1e6]")?;
         check("cbf.weights[1]", ww, ww > 0.0 && ww <= 1e6, "(0, 1e6]")?;
         let rho = cfg.slack_weight;
-        check("cbf.slack_weight", rho, (1.0..=1e12).contains(&rho), "[1, 1e12]")?;
+        check(
+            "cbf.slack_weight",
+            rho,
+            (1.0..=1e12).contains(&rho),
+            "[1, 1e12]",
+        )?;
         let (vm, wm) = (limits.v_max_mps, limits.w_max_radps);
         check("limits.v_max_mps", vm, vm > 0.0 && vm <= 100.0, "(0, 100]")?;
-        check("limits.w_max_radps", wm, wm > 0.0 && wm <= 100.0, "(0, 100]")?;
+        check(
+            "limits.w_max_radps",
+            wm,
+            wm > 0.0 && wm <= 100.0,
+            "(0, 100]",
+        )?;
         for (index, o) in obstacles.iter().enumerate() {
             let what = if !(o.center_x_m.is_finite() && o.center_y_m.is_finite()) {
                 Some("centre must be finite")
@@ -347,7 +360,9 @@ impl SafetyFilter {
                 FilterPath::Qp => path = FilterPath::Qp,
                 _ => {}
             }
-            let step = (next.v_mps - u.v_mps).abs().max((next.w_radps - u.w_radps).abs());
+            let step = (next.v_mps - u.v_mps)
+                .abs()
+                .max((next.w_radps - u.w_radps).abs());
             u = next;
             if step < 1e-9 {
                 break;

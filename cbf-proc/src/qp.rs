@@ -15,11 +15,23 @@
 //! The slack penalty is linear (an exact penalty): whenever the rows can be met inside
 //! the box and `rho` exceeds every row's Lagrange multiplier, the optimum has `s = 0`
 //! and equals that of the hard-constrained QP, so the closed form and clarabel agree.
-//! With rows of unit norm a multiplier is `|2 W (u - u_nom)|`, at most about
-//! `2 max(W) * 2 max(v_max, w_max)`, i.e. 140 for the defaults against `rho = 1e6`.
 //! When the rows conflict with the box the QP stays feasible and returns the command of
-//! least total violation (ties broken by distance to `u_nom`). Without slack the only
-//! alternative would be no answer at all.
+//! least total violation (ties broken by distance to `u_nom`); without slack there
+//! would be no answer at all.
+//!
+//! Scaling: clarabel sees the cost divided by `max(W)` (the same minimiser) and
+//! `rho = min(slack_weight / max(W), RHO_MAX)`, `RHO_MAX = 1e3`. Larger values stall the
+//! interior-point method (measured: `rho = 1e6` against `W ~ 10` hit the iteration
+//! limit or reported a spurious dual infeasibility). With unit rows a multiplier is at
+//! most about `2 |u - u_nom|` in the scaled cost, i.e. below 1e3 for any nominal
+//! command within [`crate::filter::NOMINAL_CLAMP`] times the limits (a row nearly
+//! parallel to an active box face can exceed it; then a little slack is used and
+//! reported as `infeasible`). The default `slack_weight = 1e6` thus acts as `1e3`.
+//!
+//! Accuracy: an interior-point solution is only near the optimum (measured up to
+//! 5e-6 off at tolerance 1e-10), so [`polish`] recovers the exact optimum from its
+//! active set, which makes clarabel agree with the closed form to ~1e-12 and also
+//! rescues a solve that stopped at the iteration limit.
 //!
 //! Clarabel form: `min 1/2 x' P x + q' x` s.t. `A x + s = b`, `s` in the non-negative
 //! cone, i.e. every row reads `A_r x <= b_r`. Presolve is off and structural zeros are
@@ -41,8 +53,100 @@ use clarabel::solver::{
 };
 use runtime::{Command, InputLimits};
 
-/// Largest slack weight handed to clarabel (see the module docs).
-pub const RHO_MAX: f64 = 1e8;
+/// Largest slack weight handed to clarabel, relative to the normalised cost (see the
+/// module docs).
+pub const RHO_MAX: f64 = 1e3;
+
+/// A constraint counts as active for [`polish`] when its residual at clarabel's
+/// solution is below this (units of the normalised rows).
+pub const ACTIVE_TOL: f64 = 1e-3;
+
+/// Exact optimum from clarabel's approximate one, by active-set polishing (in the
+/// spirit of OSQP's `polish`): take the constraints (barrier rows and box faces) that
+/// are active at `u_c` within [`ACTIVE_TOL`], solve the equality-constrained problem
+/// for every single one and every pair of them in closed form (a projection onto a
+/// line, or the intersection of two lines), and return the cheapest candidate that
+/// meets every constraint exactly (`>= -1e-12`). When clarabel's active set is right
+/// the true optimum is among the candidates, and no feasible point is cheaper than the
+/// optimum, so the result is exact. `None` when no candidate is feasible (e.g. the
+/// rows conflict with the box and slack is needed) or none is as cheap as `u_c`
+/// (up to 1e-6 relative: `u_c` may be slightly infeasible and so slightly cheaper).
+pub fn polish(
+    u_nom: Command,
+    u_c: Command,
+    rows: &[Row],
+    weights: [f64; 2],
+    limits: &InputLimits,
+) -> Option<Command> {
+    let box_rows = [
+        Row {
+            a: [-1.0, 0.0],
+            b: -limits.v_max_mps,
+        }, // v <= v_max
+        Row {
+            a: [1.0, 0.0],
+            b: -limits.v_max_mps,
+        }, // v >= -v_max
+        Row {
+            a: [0.0, -1.0],
+            b: -limits.w_max_radps,
+        }, // w <= w_max
+        Row {
+            a: [0.0, 1.0],
+            b: -limits.w_max_radps,
+        }, // w >= -w_max
+    ];
+    let all = || rows.iter().chain(box_rows.iter());
+    let mut active = [Row::default(); crate::filter::MAX_ROWS + 4];
+    let mut na = 0;
+    for r in all() {
+        if r.residual(u_c) <= ACTIVE_TOL && na < active.len() {
+            active[na] = *r;
+            na += 1;
+        }
+    }
+    let cost = |u: Command| {
+        let dv = u.v_mps - u_nom.v_mps;
+        let dw = u.w_radps - u_nom.w_radps;
+        weights[0] * dv * dv + weights[1] * dw * dw
+    };
+    let feasible = |u: Command| u.is_finite() && all().all(|r| r.residual(u) >= -1e-12);
+    let mut best: Option<(f64, Command)> = None;
+    let mut consider = |u: Command| {
+        if feasible(u) {
+            let c = cost(u);
+            if best.is_none_or(|(b, _)| c < b) {
+                best = Some((c, u));
+            }
+        }
+    };
+    let active = &active[..na];
+    for (i, r) in active.iter().enumerate() {
+        // on the line a . u = b: u = u_nom + lambda W^-1 a
+        let wa = [r.a[0] / weights[0], r.a[1] / weights[1]];
+        let awa = r.a[0] * wa[0] + r.a[1] * wa[1];
+        if awa > 0.0 {
+            let lambda = -r.residual(u_nom) / awa;
+            consider(Command::new(
+                u_nom.v_mps + lambda * wa[0],
+                u_nom.w_radps + lambda * wa[1],
+            ));
+        }
+        for s in &active[i + 1..] {
+            // the intersection of the two lines
+            let det = r.a[0] * s.a[1] - r.a[1] * s.a[0];
+            if det.abs() > 1e-9 {
+                consider(Command::new(
+                    (r.b * s.a[1] - r.a[1] * s.b) / det,
+                    (r.a[0] * s.b - r.b * s.a[0]) / det,
+                ));
+            }
+        }
+    }
+    let (c, u) = best?;
+    let c_ref = cost(u_c);
+    (c <= c_ref + 1e-6 * (1.0 + c_ref)).then_some(u)
+}
 
 /// Result of one QP solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,6 +156,10 @@ pub struct QpSolution {
     pub u: Command,
     /// Largest row violation of `u`, `max_i max(0, b_i - a_i . u)`, in the rows' units.
     pub max_violation: f64,
+    /// clarabel's own `(v, w)`, before polishing and clamping.
+    pub raw: Command,
+    /// `u` is the polished (exact active-set) optimum, see [`polish`].
+    pub polished: bool,
 }
 
 /// Why a QP solve gave no usable answer.
@@ -73,6 +181,7 @@ pub enum QpError {
 pub struct CbfQp {
     n: usize,
     weights: [f64; 2],
+    weights_int: [f64; 2],
     slack_weight: f64,
     limits: InputLimits,
     solver: DefaultSolver<f64>,
@@ -110,15 +219,17 @@ impl CbfQp {
         // equilibration computed from it is kept for every later update.
         let s = std::f64::consts::FRAC_1_SQRT_2;
         let rows = vec![Row { a: [s, s], b: 0.0 }; n];
-        let slack_weight = slack_weight.min(RHO_MAX);
-        let (P, q, A, b) = Self::problem(n, weights, slack_weight, limits, Command::new(1.0, 0.5), &rows);
+        let (weights_int, rho) = Self::internal_cost(weights, slack_weight);
+        let (P, q, A, b) =
+            Self::problem(n, weights_int, rho, limits, Command::new(1.0, 0.5), &rows);
         let cones = [NonnegativeConeT(2 * n + 4)];
         let solver = DefaultSolver::new(&P, &q, &A, &b, &cones, Self::settings())
             .map_err(|e| format!("building the clarabel solver: {e}"))?;
         Ok(CbfQp {
             n,
             weights,
-            slack_weight,
+            weights_int,
+            slack_weight: rho,
             limits,
             solver,
             q,
@@ -149,7 +260,10 @@ impl CbfQp {
         let P = CscMatrix::new(
             nx,
             nx,
-            [0, 1].into_iter().chain(std::iter::repeat_n(2, n + 1)).collect(),
+            [0, 1]
+                .into_iter()
+                .chain(std::iter::repeat_n(2, n + 1))
+                .collect(),
             vec![0, 1],
             vec![2.0 * weights[0], 2.0 * weights[1]],
         );
@@ -229,8 +343,8 @@ impl CbfQp {
             });
         }
         let n = self.n;
-        self.q[0] = -2.0 * self.weights[0] * u_nom.v_mps;
-        self.q[1] = -2.0 * self.weights[1] * u_nom.w_radps;
+        self.q[0] = -2.0 * self.weights_int[0] * u_nom.v_mps;
+        self.q[1] = -2.0 * self.weights_int[1] * u_nom.w_radps;
         for (i, r) in rows.iter().enumerate() {
             self.b[i] = -r.b;
         }
@@ -241,28 +355,57 @@ impl CbfQp {
             .and_then(|_| self.solver.update_b(&self.b))
             .map_err(|_| QpError::Update)?;
         self.solver.solve();
-        Self::extract(&self.solver, rows, &self.limits)
+        Self::extract(&self.solver, u_nom, rows, self.weights, &self.limits)
+    }
+
+    /// The cost clarabel sees: `W / max(W)` and `rho = min(slack_weight / max(W),
+    /// RHO_MAX)` (same minimiser as `W`, `slack_weight / max(W)`; see the module docs).
+    pub fn internal_cost(weights: [f64; 2], slack_weight: f64) -> ([f64; 2], f64) {
+        let m = weights[0].max(weights[1]);
+        (
+            [weights[0] / m, weights[1] / m],
+            (slack_weight / m).min(RHO_MAX),
+        )
     }
 
     fn extract(
         solver: &DefaultSolver<f64>,
+        u_nom: Command,
         rows: &[Row],
+        weights: [f64; 2],
         limits: &InputLimits,
     ) -> Result<QpSolution, QpError> {
         let status = solver.solution.status;
-        if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-            return Err(QpError::Status(status));
-        }
         let x = &solver.solution.x;
         if !(x[0].is_finite() && x[1].is_finite()) {
             return Err(QpError::NonFinite);
         }
-        let u = Command::new(x[0], x[1]).saturate(limits);
+        let raw = Command::new(x[0], x[1]);
+        let solved = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved);
+        // A stalled solve (iteration limit, slow progress) still ends near the
+        // optimum; polishing can recover it exactly and proves it feasible.
+        let stalled = matches!(
+            status,
+            SolverStatus::MaxIterations | SolverStatus::InsufficientProgress
+        );
+        if !solved && !stalled {
+            return Err(QpError::Status(status));
+        }
+        let polished = polish(u_nom, raw.saturate(limits), rows, weights, limits);
+        if !solved && polished.is_none() {
+            return Err(QpError::Status(status));
+        }
+        let u = polished.unwrap_or(raw).saturate(limits);
         let max_violation = rows
             .iter()
             .map(|r| (-r.residual(u)).max(0.0))
             .fold(0.0, f64::max);
-        Ok(QpSolution { u, max_violation })
+        Ok(QpSolution {
+            u,
+            max_violation,
+            raw,
+            polished: polished.is_some(),
+        })
     }
 
     /// Solve the same problem with a solver built from scratch (for tests: the
@@ -275,13 +418,13 @@ impl CbfQp {
         rows: &[Row],
     ) -> Result<QpSolution, QpError> {
         let n = rows.len();
-        let slack_weight = slack_weight.min(RHO_MAX);
-        let (P, q, A, b) = Self::problem(n, weights, slack_weight, limits, u_nom, rows);
+        let (weights_int, rho) = Self::internal_cost(weights, slack_weight);
+        let (P, q, A, b) = Self::problem(n, weights_int, rho, limits, u_nom, rows);
         let cones = [NonnegativeConeT(2 * n + 4)];
         let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, Self::settings())
             .map_err(|_| QpError::Build)?;
         solver.solve();
-        Self::extract(&solver, rows, &limits)
+        Self::extract(&solver, u_nom, rows, weights, &limits)
     }
 
     /// The slack weight `rho` this solver uses.

@@ -37,7 +37,13 @@ fn far_from_obstacle_the_clipped_nominal_passes_through() {
     assert!(out.active, "clipping changes the command");
     assert!(!out.infeasible);
     assert_eq!(out.n_obstacles, 1);
-    let (h, _) = barrier::lookahead(&Pose::new(6.0, 0.0, 1.57), &paper_obstacle(), 2.25, 0.3, 0.05);
+    let (h, _) = barrier::lookahead(
+        &Pose::new(6.0, 0.0, 1.57),
+        &paper_obstacle(),
+        2.25,
+        0.3,
+        0.05,
+    );
     assert_eq!(out.h[0], h);
     assert!(out.h[1..].iter().all(|&x| x == 0.0));
 }
@@ -50,7 +56,13 @@ fn head_on_approach_takes_the_closed_form_and_meets_the_row_with_equality() {
     let pose = Pose::new(-5.2, 1.95, 0.0);
     let out = f.filter(&pose, Command::new(2.0, 0.0));
     assert_eq!(out.path, FilterPath::ClosedForm);
-    let (_, row) = barrier::lookahead(&pose, &paper_obstacle(), cfg.alpha, cfg.lookahead_m, cfg.margin_m);
+    let (_, row) = barrier::lookahead(
+        &pose,
+        &paper_obstacle(),
+        cfg.alpha,
+        cfg.lookahead_m,
+        cfg.margin_m,
+    );
     assert!(row.residual(out.u).abs() < 1e-12, "{:?}", out.u);
     // the same answer as the hand formula
     let x = barrier::project(Command::new(2.0, 0.0), &row, cfg.weights);
@@ -74,11 +86,20 @@ fn updated_solver_equals_a_freshly_built_one() {
         let u_nom = Command::new(3.0 * (0.7 * t).cos(), 2.5 * (1.3 * t).sin());
         let rows: Vec<Row> = obstacles
             .iter()
-            .map(|o| barrier::lookahead(&pose, o, cfg.alpha, cfg.lookahead_m, cfg.margin_m).1.normalized())
+            .map(|o| {
+                barrier::lookahead(&pose, o, cfg.alpha, cfg.lookahead_m, cfg.margin_m)
+                    .1
+                    .normalized()
+            })
             .collect();
         let a = qp.solve(u_nom, &rows).unwrap();
         let b = CbfQp::solve_fresh(cfg.weights, cfg.slack_weight, LIM, u_nom, &rows).unwrap();
-        assert!(close(a.u, b.u, 1e-8), "step {i}: updated {:?} fresh {:?}", a.u, b.u);
+        assert!(
+            close(a.u, b.u, 1e-8),
+            "step {i}: updated {:?} fresh {:?}",
+            a.u,
+            b.u
+        );
         assert!((a.max_violation - b.max_violation).abs() < 1e-8);
         if rows.iter().any(|r| r.residual(u_nom.saturate(&LIM)) < 0.0) {
             k += 1;
@@ -92,7 +113,11 @@ fn multiple_obstacles_every_row_is_met() {
     // Two obstacles either side of the heading, both close: no single projection
     // works, clarabel decides; the result meets both rows.
     let cfg = CbfConfig::default();
-    let o = [obs(1.0, 0.55, 0.4), obs(1.0, -0.55, 0.4), obs(9.0, 9.0, 1.0)];
+    let o = [
+        obs(1.0, 0.55, 0.4),
+        obs(1.0, -0.55, 0.4),
+        obs(9.0, 9.0, 1.0),
+    ];
     let mut f = SafetyFilter::new(&cfg, &o, LIM).unwrap();
     let pose = Pose::new(0.0, 0.0, 0.0);
     let out = f.filter(&pose, Command::new(3.0, 0.0));
@@ -124,7 +149,10 @@ fn inside_the_inflated_circle_slack_is_used_and_flagged() {
 fn non_finite_inputs_never_produce_nan() {
     let cfg = CbfConfig::default();
     for form in [CbfFormulation::Lookahead, CbfFormulation::Paper] {
-        let cfg = CbfConfig { formulation: form, ..cfg.clone() };
+        let cfg = CbfConfig {
+            formulation: form,
+            ..cfg.clone()
+        };
         let mut f = SafetyFilter::new(&cfg, &[paper_obstacle(), obs(0.0, 0.0, 1.0)], LIM).unwrap();
         let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300];
         for &b in &bad {
@@ -141,7 +169,10 @@ fn non_finite_inputs_never_produce_nan() {
                     Command::new(2.0, 0.0),
                 ] {
                     let out = f.filter(&pose, u);
-                    assert!(out.u.is_finite() && out.u.within(&LIM), "{pose:?} {u:?} {out:?}");
+                    assert!(
+                        out.u.is_finite() && out.u.within(&LIM),
+                        "{pose:?} {u:?} {out:?}"
+                    );
                     assert!(out.h.iter().all(|h| !h.is_nan()), "{pose:?} {u:?} {out:?}");
                     if !pose.is_finite() {
                         assert_eq!(out.path, FilterPath::Fallback);
@@ -156,25 +187,40 @@ fn non_finite_inputs_never_produce_nan() {
 
 #[test]
 fn bad_parameters_are_refused_with_field_and_value() {
-    let cfg = CbfConfig { alpha: f64::NAN, ..CbfConfig::default() };
+    let cfg = CbfConfig {
+        alpha: f64::NAN,
+        ..CbfConfig::default()
+    };
     let e = SafetyFilter::new(&cfg, &[], LIM).err().unwrap().to_string();
     assert!(e.contains("cbf.alpha") && e.contains("NaN"), "{e}");
-    let cfg = CbfConfig { weights: [0.0, 1.0], ..CbfConfig::default() };
+    let cfg = CbfConfig {
+        weights: [0.0, 1.0],
+        ..CbfConfig::default()
+    };
     let e = SafetyFilter::new(&cfg, &[], LIM).err().unwrap().to_string();
-    assert!(e.contains("cbf.weights[0]") && e.contains("(0, 1e6]"), "{e}");
+    assert!(
+        e.contains("cbf.weights[0]") && e.contains("(0, 1e6]"),
+        "{e}"
+    );
     let e = SafetyFilter::new(&CbfConfig::default(), &[obs(0.0, 0.0, -1.0)], LIM)
         .err()
         .unwrap()
         .to_string();
     assert!(e.contains("obstacles[0]") && e.contains("radius"), "{e}");
     let many = vec![obs(0.0, 0.0, 1.0); MAX_OBSTACLES + 1];
-    let e = SafetyFilter::new(&CbfConfig::default(), &many, LIM).err().unwrap().to_string();
+    let e = SafetyFilter::new(&CbfConfig::default(), &many, LIM)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("17 obstacles") && e.contains("16"), "{e}");
 }
 
 #[test]
 fn disabled_filter_only_clips() {
-    let cfg = CbfConfig { enabled: false, ..CbfConfig::default() };
+    let cfg = CbfConfig {
+        enabled: false,
+        ..CbfConfig::default()
+    };
     let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();
     let out = f.filter(&Pose::new(-5.0, 2.0, 0.0), Command::new(9.0, 0.0));
     assert_eq!(out.path, FilterPath::Disabled);
@@ -184,7 +230,10 @@ fn disabled_filter_only_clips() {
 
 #[test]
 fn paper_formulation_meets_its_own_condition_from_a_violating_nominal() {
-    let cfg = CbfConfig { formulation: CbfFormulation::Paper, ..CbfConfig::default() };
+    let cfg = CbfConfig {
+        formulation: CbfFormulation::Paper,
+        ..CbfConfig::default()
+    };
     let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();
     let pose = Pose::new(-5.0, 2.1, 0.0);
     let u_nom = Command::new(3.0, 0.0);

@@ -34,7 +34,13 @@ pub fn rk4(p: &Pose, u: Command, h: f64) -> Pose {
 
 /// Advance one control period `dt` with `substeps` RK4 steps; calls `visit` with every
 /// substep pose (not the start).
-pub fn advance(p: &Pose, u: Command, dt: f64, substeps: usize, mut visit: impl FnMut(&Pose)) -> Pose {
+pub fn advance(
+    p: &Pose,
+    u: Command,
+    dt: f64,
+    substeps: usize,
+    mut visit: impl FnMut(&Pose),
+) -> Pose {
     let h = dt / substeps as f64;
     let mut q = *p;
     for _ in 0..substeps {
