@@ -392,13 +392,13 @@ impl Mpc {
         let n_obs = self.rows_cbf.len() / n;
         if n_obs > 0 {
             let mut p = *pose;
-            for k in 0..n {
+            for (k, rk) in refs.iter().enumerate() {
                 let u = self
                     .plan
                     .get(k + 1)
                     .or(self.plan.last())
                     .copied()
-                    .unwrap_or(Command::new(refs[k].v_mps, refs[k].w_radps));
+                    .unwrap_or(Command::new(rk.v_mps, rk.w_radps));
                 for (i, o) in self.obstacles.iter().enumerate() {
                     let (a, b) = lookahead_row(
                         &p,
@@ -452,11 +452,11 @@ impl Mpc {
             self.b[rb + 3] = wm + s.w_radps;
         }
         let row_cbf = row_box + 4 * n;
-        for k in 0..n {
+        for (k, rk) in refs.iter().enumerate() {
             for i in 0..n_obs {
                 let [a0, a1, bb] = self.rows_cbf[k * n_obs + i];
                 // a . (u_ref + du) >= b  <=>  -a . du <= a . u_ref - b
-                self.b[row_cbf + k * n_obs + i] = a0 * refs[k].v_mps + a1 * refs[k].w_radps - bb;
+                self.b[row_cbf + k * n_obs + i] = a0 * rk.v_mps + a1 * rk.w_radps - bb;
             }
         }
         if self.A_nz.iter().chain(&self.b).any(|v| !v.is_finite()) {

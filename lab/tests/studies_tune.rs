@@ -119,9 +119,12 @@ fn the_tuned_toml_loads_and_carries_the_best_parameters() {
 
 #[test]
 fn cost_is_eq_63_plus_the_margin_penalty() {
-    let mut cfg = runtime::config::TuneConfig::default(); // q = 5, 5, 5; b = 2, 10
-    cfg.safety_margin_m = 0.05;
-    cfg.penalty_weight = 1e4;
+    // q = 5, 5, 5; b = 2, 10 (the paper's)
+    let cfg = runtime::config::TuneConfig {
+        safety_margin_m: 0.05,
+        penalty_weight: 1e4,
+        ..Default::default()
+    };
     let mut row = LogRow {
         body: BodyError {
             ex_m: 1.0,

@@ -1264,7 +1264,8 @@ impl RawScenario {
         }
         self.controller.mpc.check(&mut c);
         self.tune.check(&mut c);
-        if !(self.tune.bounds.c[0] > a.c_ex_min) {
+        let c_lo = self.tune.bounds.c[0];
+        if c_lo.is_nan() || c_lo <= a.c_ex_min {
             c.fail(
                 "tune.bounds.c",
                 format!(

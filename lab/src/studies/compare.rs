@@ -173,7 +173,8 @@ pub fn table(c: &Comparison) -> String {
 /// paper X | ... |`, or `None` when the paper has no table for it.
 pub fn paper_table(c: &Comparison) -> Option<String> {
     let pt = PaperTable::of(&c.scenario);
-    let (name, get, metric): (&str, fn(Which) -> Option<[f64; 3]>, &str) = match pt {
+    type PaperValues = fn(Which) -> Option<[f64; 3]>;
+    let (name, get, metric): (&str, PaperValues, &str) = match pt {
         PaperTable::Table2 => ("Table 2 (ellipse)", paper_table2, "RMSE"),
         PaperTable::Table3 => ("Table 3 (line)", paper_table3, "ISE"),
         PaperTable::None => return None,

@@ -160,7 +160,7 @@ pub fn write_figures(c: &Complexity, dir: &Path) -> anyhow::Result<Vec<(String, 
     plot::bars(
         &f,
         &format!("{n}: compute time per 50 Hz step (Fig. 12), this machine"),
-        "time per step [us]",
+        "time per step [us] (log scale)",
         &[
             "controller only, mean",
             "filter only, mean",

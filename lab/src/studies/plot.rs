@@ -343,7 +343,8 @@ pub fn convergence(path: &Path, history: &[f64]) -> anyhow::Result<()> {
     )
 }
 
-/// Grouped bars: `groups[i] = (label, values per series)`, one colour per series.
+/// Grouped bars on a log value axis (the values span several decades):
+/// `groups[i] = (label, values per series)`, one colour per series.
 pub fn bars(
     path: &Path,
     title: &str,
@@ -354,13 +355,14 @@ pub fn bars(
     register_font();
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
     root.fill(&WHITE).map_err(e(path))?;
-    let ymax = groups
-        .iter()
-        .flat_map(|g| g.1.iter().copied())
-        .filter(|v| v.is_finite())
-        .fold(0.0, f64::max)
-        .max(1e-9)
-        * 1.15;
+    let vals = || {
+        groups
+            .iter()
+            .flat_map(|g| g.1.iter().copied())
+            .filter(|v| v.is_finite() && *v > 0.0)
+    };
+    let ymax = vals().fold(1e-9, f64::max) * 3.0;
+    let ymin = (vals().fold(f64::INFINITY, f64::min) / 3.0).min(ymax / 10.0);
     let n = groups.len().max(1) as f64;
     let k = series.len().max(1) as f64;
     let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
@@ -372,13 +374,19 @@ pub fn bars(
             String::new()
         }
     };
-    let fy = move |v: &f64| tick(*v, ymax);
+    let fy = |v: &f64| {
+        if *v >= 1.0 {
+            format!("{v:.0}")
+        } else {
+            format!("{v}")
+        }
+    };
     let mut chart = ChartBuilder::on(&root)
         .caption(title, (FONT, 24))
         .margin(14)
         .x_label_area_size(50)
         .y_label_area_size(90)
-        .build_cartesian_2d(0.0..n, 0.0..ymax)
+        .build_cartesian_2d(0.0..n, (ymin..ymax).log_scale())
         .map_err(e(path))?;
     chart
         .configure_mesh()
@@ -399,10 +407,10 @@ pub fn bars(
         let rects: Vec<Rectangle<(f64, f64)>> = groups
             .iter()
             .enumerate()
-            .filter(|(_, g)| g.1.get(j).is_some_and(|v| v.is_finite()))
+            .filter(|(_, g)| g.1.get(j).is_some_and(|v| v.is_finite() && *v > 0.0))
             .map(|(i, g)| {
                 let x = i as f64 + 0.1 + j as f64 * w;
-                Rectangle::new([(x, 0.0), (x + w * 0.92, g.1[j])], c.filled())
+                Rectangle::new([(x, ymin), (x + w * 0.92, g.1[j])], c.filled())
             })
             .collect();
         chart
@@ -416,7 +424,7 @@ pub fn bars(
         .label_font((FONT, 17))
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(110, 110, 110))
-        .position(SeriesLabelPosition::UpperRight)
+        .position(SeriesLabelPosition::UpperLeft)
         .draw()
         .map_err(e(path))?;
     root.present().map_err(e(path))
@@ -481,17 +489,16 @@ pub fn cdf_log(
             .label(name.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], c.stroke_width(3)));
     }
-    let red = RGBColor(214, 39, 40);
     chart
         .draw_series(DashedLineSeries::new(
             vec![(deadline_us, 0.0), (deadline_us, 1.02)],
             10,
             6,
-            red.stroke_width(3),
+            BLACK.stroke_width(3),
         ))
         .map_err(e(path))?
         .label(format!("deadline {:.0} ms (50 Hz)", deadline_us / 1000.0))
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], red.stroke_width(3)));
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], BLACK.stroke_width(3)));
     chart
         .configure_series_labels()
         .label_font((FONT, 17))
