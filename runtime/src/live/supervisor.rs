@@ -482,7 +482,12 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
             }
             for r in &inbox {
                 match r.kind() {
-                    Some(RecordKind::Started) => col.started = true,
+                    Some(RecordKind::Started) => {
+                        if !col.started {
+                            eprintln!("all ports connected; running");
+                        }
+                        col.started = true;
+                    }
                     Some(RecordKind::Finished) => col.finished = true,
                     Some(RecordKind::Period) => {
                         if col.rows.insert(r.seq, *r).is_some() {
@@ -594,6 +599,32 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         }
     }
     bar.finish_and_clear();
+    if matches!(outcome, Outcome::StageFailed { .. })
+        && s.live.clock == ClockMode::Realtime
+        && stages
+            .iter_mut()
+            .any(|st| st.name == "plant-proc" && st.running())
+    {
+        // Controlled stop: let the plant's failsafe run its course (hold, then brake to
+        // zero) so the run ends with the robot commanded to a stop, then stop it.
+        let seen = col.rows.keys().next_back().copied().unwrap_or(0);
+        let budget = (u64::from(s.live.failsafe_hold_periods) + 3) * period_ns + 500_000_000;
+        let until = now_ns() + budget;
+        while now_ns() < until {
+            clock::wait_readable_until(record_rx.fd(), now_ns() + 10_000_000);
+            take(&mut col, &mut latency)?;
+            let braked = col
+                .rows
+                .range(seen + 1..)
+                .any(|(_, r)| r.source() == crate::msg::CommandSource::Brake);
+            let plant_gone = !stages
+                .iter_mut()
+                .any(|st| st.name == "plant-proc" && st.running());
+            if braked || plant_gone || col.finished {
+                break;
+            }
+        }
+    }
     let wall_ns = now_ns() - wall_start;
 
     // Stop: the plant first (it sends its last records), then the others.

@@ -1,0 +1,647 @@
+//! The live runtime with real processes and real shared memory: the supervisor
+//! (`runtime run`) starting the three stage binaries, compared with `lab sim`, under
+//! faults (SIGKILL, SIGSTOP/SIGCONT, a NaN-emitting controller, Ctrl-C), and with bad
+//! input. Every test has its own run folder and its own iceoryx2 run id (the supervisor
+//! makes a fresh one), so the tests run in parallel.
+//!
+//! The binaries are the ones beside `runtime` in the target folder: `cargo test
+//! --workspace --release` builds every workspace binary in the same invocation, so the
+//! stage binaries and `lab` share one feature resolution (two separately built sets can
+//! differ by ~1e-10 in the QP solver's numerics, which the equality test would see).
+//!
+//! No test asserts wall-clock timing: deadline misses happen on this machine (its host
+//! pauses the VM); the realtime equality test compares the rows before the first miss.
+//! Each run has a watchdog that kills it (and fails the test) after 120 s.
+
+use runtime::log::read_csv;
+use runtime::msg::now_ns;
+use runtime::services::{leftovers, RunId};
+use serde_json::Value;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const WATCHDOG: Duration = Duration::from_secs(120);
+
+fn runtime_exe() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_runtime"))
+}
+
+fn bin_dir() -> PathBuf {
+    let dir = runtime_exe().parent().unwrap().to_path_buf();
+    for b in ["plant-proc", "controller-proc", "cbf-proc", "lab"] {
+        assert!(
+            dir.join(b).is_file(),
+            "{} is missing: build every workspace binary in one invocation, e.g. `cargo test \
+             --workspace --release` or `cargo build --release --workspace`",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn ellipse() -> PathBuf {
+    repo().join("configs/ellipse.toml")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("live-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A supervisor run in the background, its stderr lines forwarded to a channel.
+struct Run {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    started: Instant,
+}
+
+fn start(out: &Path, args: &[&str], env: &[(&str, &str)]) -> Run {
+    let mut cmd = Command::new(runtime_exe());
+    cmd.arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet")
+        .arg("--no-plots")
+        .arg("--bin-dir")
+        .arg(bin_dir())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().expect("starting runtime run");
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    let tx2 = tx.clone();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx2.send(l);
+        }
+    });
+    let so = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(so).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    Run {
+        child,
+        lines: rx,
+        started: Instant::now(),
+    }
+}
+
+impl Run {
+    /// Wait for a line containing `needle`; returns everything read so far.
+    fn wait_for(&self, needle: &str) -> String {
+        let mut seen = String::new();
+        loop {
+            let left = WATCHDOG.saturating_sub(self.started.elapsed());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    seen += &l;
+                    seen.push('\n');
+                    if l.contains(needle) {
+                        return seen;
+                    }
+                }
+                Err(_) => panic!("no `{needle}` from the supervisor; it said:\n{seen}"),
+            }
+        }
+    }
+
+    /// Wait for the exit (watchdog: kill and fail after WATCHDOG). Returns the status
+    /// and all output.
+    fn finish(mut self) -> (ExitStatus, String) {
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if self.started.elapsed() > WATCHDOG {
+                let _ = self.child.kill();
+                panic!("runtime run did not finish within {WATCHDOG:?}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        std::thread::sleep(Duration::from_millis(50));
+        let text: Vec<String> = self.lines.try_iter().collect();
+        (status, text.join("\n"))
+    }
+
+    /// Pid of the supervisor's child running `stage`.
+    fn stage_pid(&self, stage: &str) -> i32 {
+        let pid = self.child.id();
+        let kids =
+            std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
+        for k in kids.split_whitespace() {
+            let comm = std::fs::read_to_string(format!("/proc/{k}/comm")).unwrap_or_default();
+            if comm.trim() == stage {
+                return k.parse().unwrap();
+            }
+        }
+        panic!("no child process {stage} of the supervisor (children: {kids})");
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    // SAFETY: signalling a process this test started (through the supervisor).
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
+}
+
+fn report(dir: &Path) -> serde_json::Map<String, Value> {
+    runtime::report::read_report_json(&dir.join("report.json")).unwrap()
+}
+
+/// `live.csv` as (seq, fault, command) rows.
+fn live_rows(dir: &Path) -> Vec<(u64, String, String)> {
+    let text = std::fs::read_to_string(dir.join("live.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[2].to_string(), f[3].to_string())
+        })
+        .collect()
+}
+
+fn assert_no_leftovers(dir: &Path) {
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    let r = report(dir);
+    let run = RunId::parse(r["live.run_id"].as_str().unwrap()).unwrap();
+    assert_eq!(r["live.leftover_resources"], serde_json::json!([]));
+    assert_eq!(
+        leftovers(&run).unwrap(),
+        Vec::<String>::new(),
+        "iceoryx2 resources of run {run} left behind"
+    );
+}
+
+/// Seqs are 0, 1, 2, ... with nothing lost.
+fn assert_one_row_per_period(dir: &Path) {
+    let rows = live_rows(dir);
+    for (i, (seq, _, _)) in rows.iter().enumerate() {
+        assert_eq!(*seq, i as u64, "row {i} has seq {seq}");
+    }
+    let log = read_csv(dir.join("log.csv")).unwrap();
+    assert_eq!(log.len(), rows.len());
+    for (i, r) in log.iter().enumerate() {
+        assert_eq!(r.seq, i as u64);
+    }
+    assert_eq!(report(dir)["live.lost_rows"], serde_json::json!(0));
+}
+
+fn lab_sim(config: &Path, out: &Path) {
+    let st = Command::new(bin_dir().join("lab"))
+        .arg("sim")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "lab sim failed");
+}
+
+/// Compare two log.csv files field by field (numbers within `tol`), first `n` rows.
+fn assert_logs_equal(a: &Path, b: &Path, n: usize, tol: f64) {
+    let ta = std::fs::read_to_string(a).unwrap();
+    let tb = std::fs::read_to_string(b).unwrap();
+    let la: Vec<&str> = ta.lines().collect();
+    let lb: Vec<&str> = tb.lines().collect();
+    assert_eq!(la[0], lb[0], "different columns");
+    let cols: Vec<&str> = la[0].split(',').collect();
+    assert!(la.len() > n && lb.len() > n, "fewer than {n} rows");
+    let mut worst = 0.0f64;
+    for i in 1..=n {
+        for (j, (x, y)) in la[i].split(',').zip(lb[i].split(',')).enumerate() {
+            match (x.parse::<f64>(), y.parse::<f64>()) {
+                (Ok(p), Ok(q)) => {
+                    let d = (p - q).abs();
+                    worst = worst.max(d);
+                    assert!(
+                        d <= tol,
+                        "row {} column {}: {p} vs {q} (|d| = {d:e})",
+                        i - 1,
+                        cols[j]
+                    );
+                }
+                _ => assert_eq!(x, y, "row {} column {}", i - 1, cols[j]),
+            }
+        }
+    }
+    eprintln!("{n} rows equal, largest difference {worst:e}");
+}
+
+#[test]
+fn lockstep_live_run_equals_lab_sim() {
+    let d = scratch("lockstep");
+    let run = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--rate-hz",
+            "0",
+        ],
+        &[],
+    );
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(0), "{out}");
+    lab_sim(&ellipse(), &d.join("lab"));
+    assert_logs_equal(&d.join("lab/log.csv"), &d.join("live/log.csv"), 750, 1e-9);
+    assert_one_row_per_period(&d.join("live"));
+    assert_no_leftovers(&d.join("live"));
+    let r = report(&d.join("live"));
+    assert_eq!(r["live.outcome"], "completed");
+    assert_eq!(r["faults.total"], 0);
+    for k in [
+        "latency.e2e.p50",
+        "latency.e2e.p99_9",
+        "latency.cbf_to_plant.max",
+    ] {
+        assert!(r[k].as_u64().unwrap() > 0, "{k}");
+    }
+    assert!(d.join("live/latency/latency.e2e.hdr").is_file());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
+    let d = scratch("realtime");
+    let run = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "4",
+        ],
+        &[],
+    );
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(0), "misses are not fatal: {out}");
+    lab_sim(&ellipse(), &d.join("lab"));
+    let rows = live_rows(&d.join("live"));
+    assert_eq!(rows.len(), 200);
+    let clean = rows
+        .iter()
+        .position(|(_, fault, _)| fault != "none")
+        .unwrap_or(rows.len());
+    eprintln!("{clean} of {} periods before the first fault", rows.len());
+    if clean > 0 {
+        assert_logs_equal(&d.join("lab/log.csv"), &d.join("live/log.csv"), clean, 1e-9);
+    }
+    assert_one_row_per_period(&d.join("live"));
+    assert_no_leftovers(&d.join("live"));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+fn sigkill_fails_the_run(stage: &str) {
+    let d = scratch(&format!("kill-{stage}"));
+    let run = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "10",
+        ],
+        &[],
+    );
+    run.wait_for("all ports connected");
+    std::thread::sleep(Duration::from_millis(1500));
+    let killed_ns = now_ns();
+    signal(run.stage_pid(stage), libc::SIGKILL);
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(2), "a dead stage fails the run: {out}");
+    assert!(out.contains(stage) && out.contains("signal 9"), "{out}");
+    let dir = d.join("live");
+    let r = report(&dir);
+    assert_eq!(r["live.outcome"], "stage_failed");
+    assert_eq!(r["live.failed_stage"], stage);
+    let detected = r["live.failure_detected_ns"].as_u64().unwrap();
+    eprintln!(
+        "supervisor noticed the SIGKILL after {:.1} ms",
+        (detected.saturating_sub(killed_ns)) as f64 / 1e6
+    );
+    // The failsafe engaged at the first period without a command, held the last good
+    // command for failsafe_hold_periods (3) and then braked; no period was skipped.
+    let rows = live_rows(&dir);
+    let last_fresh = rows
+        .iter()
+        .rposition(|(_, _, c)| c == "fresh")
+        .expect("fresh periods before the kill");
+    let after: Vec<&str> = rows[last_fresh + 1..]
+        .iter()
+        .map(|r| r.2.as_str())
+        .collect();
+    assert!(after.len() >= 4, "{after:?}");
+    assert_eq!(&after[..4], &["hold", "hold", "hold", "brake"], "{after:?}");
+    let log = read_csv(dir.join("log.csv")).unwrap();
+    let last = log.last().unwrap();
+    assert_eq!(
+        last.u_applied,
+        runtime::Command::ZERO,
+        "ends commanded to a stop"
+    );
+    assert_one_row_per_period(&dir);
+    assert_no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn sigkill_of_the_controller_engages_the_failsafe_and_fails_the_run() {
+    sigkill_fails_the_run("controller-proc");
+}
+
+#[test]
+fn sigkill_of_the_cbf_filter_engages_the_failsafe_and_fails_the_run() {
+    sigkill_fails_the_run("cbf-proc");
+}
+
+#[test]
+fn sigstop_of_a_stage_counts_misses_and_the_run_recovers_after_sigcont() {
+    let d = scratch("sigstop");
+    let run = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "6",
+        ],
+        &[],
+    );
+    run.wait_for("all ports connected");
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = run.stage_pid("cbf-proc");
+    signal(pid, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(400));
+    signal(pid, libc::SIGCONT);
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(0), "the run recovers and completes: {out}");
+    let dir = d.join("live");
+    let r = report(&dir);
+    assert!(r["deadline_misses"].as_u64().unwrap() >= 1, "{r:?}");
+    let rows = live_rows(&dir);
+    let first_bad = rows.iter().position(|(_, f, _)| f != "none").unwrap();
+    assert_eq!(rows[first_bad].2, "hold", "failsafe engaged");
+    assert!(
+        rows[first_bad..].iter().any(|(_, _, c)| c == "fresh"),
+        "fresh commands again after SIGCONT"
+    );
+    assert_one_row_per_period(&dir);
+    assert_no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn restart_policy_respawns_a_killed_controller_and_the_run_completes() {
+    let d = scratch("restart");
+    let run = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "6",
+            "--on-stage-failure",
+            "restart",
+        ],
+        &[],
+    );
+    run.wait_for("all ports connected");
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(run.stage_pid("controller-proc"), libc::SIGKILL);
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(0), "{out}");
+    assert!(out.contains("restarting"), "{out}");
+    let dir = d.join("live");
+    let r = report(&dir);
+    assert_eq!(r["live.restarts.controller"], 1);
+    assert_eq!(r["live.outcome"], "completed");
+    let rows = live_rows(&dir);
+    let first_bad = rows.iter().position(|(_, _, c)| c != "fresh").unwrap();
+    assert!(
+        rows[first_bad..].iter().any(|(_, _, c)| c == "fresh"),
+        "the respawned controller drives the plant again"
+    );
+    assert_one_row_per_period(&dir);
+    assert_no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn nan_from_the_controller_is_rejected_counted_and_safe() {
+    let d = scratch("nan");
+    let run = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--rate-hz",
+            "0",
+        ],
+        &[(runtime::live::stage::INJECT_NAN_ENV, "100..110")],
+    );
+    let (st, out) = run.finish();
+    assert_eq!(
+        st.code(),
+        Some(0),
+        "rejected commands are counted, not fatal: {out}"
+    );
+    let dir = d.join("live");
+    let r = report(&dir);
+    assert_eq!(r["faults.non_finite"], 10);
+    assert_eq!(r["faults.total"], 10);
+    assert_eq!(r["collision"], false);
+    let rows = live_rows(&dir);
+    let cmds: Vec<&str> = rows[100..110].iter().map(|r| r.2.as_str()).collect();
+    assert_eq!(
+        cmds,
+        ["hold", "hold", "hold", "brake", "brake", "brake", "brake", "brake", "brake", "brake"]
+    );
+    assert!(rows[..100].iter().all(|r| r.1 == "none"));
+    assert_eq!(rows[110].2, "fresh");
+    let log = read_csv(dir.join("log.csv")).unwrap();
+    for row in &log {
+        assert!(row.u_applied.is_finite() && row.u_safe.is_finite() && row.u_nom.is_finite());
+    }
+    assert_one_row_per_period(&dir);
+    assert_no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn ctrl_c_stops_every_stage_and_keeps_every_row() {
+    let d = scratch("ctrlc");
+    let run = start(
+        &d.join("live"),
+        &[ellipse().to_str().unwrap(), "--clock", "lockstep"],
+        &[],
+    );
+    run.wait_for("all ports connected");
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(run.child.id() as i32, libc::SIGINT);
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(130), "{out}");
+    let dir = d.join("live");
+    assert_eq!(report(&dir)["live.outcome"], "interrupted");
+    assert!(!live_rows(&dir).is_empty());
+    assert_one_row_per_period(&dir);
+    assert_no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+fn run_to_end(args: &[&str], out: &Path) -> (ExitStatus, String) {
+    start(out, args, &[]).finish()
+}
+
+#[test]
+fn an_invalid_config_is_refused_before_anything_starts() {
+    let d = scratch("badcfg");
+    let text = std::fs::read_to_string(ellipse())
+        .unwrap()
+        .replace("alpha = 2.25", "alpha = nan");
+    let cfg = d.join("bad.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let (st, out) = run_to_end(&[cfg.to_str().unwrap()], &d.join("live"));
+    assert_eq!(st.code(), Some(1));
+    assert!(out.contains("cbf.alpha") && out.contains("NaN"), "{out}");
+    assert!(
+        !d.join("live/plant-proc.log").exists(),
+        "no stage was started"
+    );
+    let (st, out) = run_to_end(
+        &[ellipse().to_str().unwrap(), "--rate-hz", "0"],
+        &d.join("live2"),
+    );
+    assert_eq!(st.code(), Some(1));
+    assert!(out.contains("--clock lockstep"), "{out}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn missing_stage_binaries_are_named_with_how_to_build_them() {
+    let d = scratch("nobins");
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let st = Command::new(runtime_exe())
+        .args(["run", ellipse().to_str().unwrap(), "--bin-dir"])
+        .arg(&empty)
+        .arg("--out")
+        .arg(d.join("live"))
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(
+        err.contains("plant-proc") && err.contains("cargo build --release --workspace"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_second_run_into_the_same_folder_is_refused_and_a_parallel_one_works() {
+    let d = scratch("parallel");
+    let first = start(
+        &d.join("live"),
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--duration",
+            "3",
+        ],
+        &[],
+    );
+    first.wait_for("all ports connected");
+    let (st, out) = run_to_end(
+        &[ellipse().to_str().unwrap(), "--clock", "lockstep"],
+        &d.join("live"),
+    );
+    assert_eq!(st.code(), Some(1));
+    assert!(out.contains("another run (pid"), "{out}");
+    // A second run elsewhere, at the same time: its own run id, its own services.
+    let (st2, out2) = run_to_end(
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--rate-hz",
+            "0",
+            "--duration",
+            "2",
+        ],
+        &d.join("other"),
+    );
+    assert_eq!(st2.code(), Some(0), "{out2}");
+    let (st1, out1) = first.finish();
+    assert_eq!(st1.code(), Some(0), "{out1}");
+    assert_no_leftovers(&d.join("live"));
+    assert_no_leftovers(&d.join("other"));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn the_leftovers_of_a_killed_stage_are_cleaned_by_the_next_run() {
+    let d = scratch("stale");
+    // A "crashed earlier run": a stage process that is SIGKILLed, nobody cleans up.
+    let run = RunId::parse(&format!("stale{}", std::process::id())).unwrap();
+    let mut orphan = Command::new(bin_dir().join("controller-proc"))
+        .arg("--config")
+        .arg(ellipse())
+        .arg("--run-id")
+        .arg(run.as_str())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while leftovers(&run).unwrap().is_empty() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the stage never came up"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    orphan.kill().unwrap();
+    orphan.wait().unwrap();
+    // (A supervisor of a test running in parallel may clean it up first: every run
+    // removes every dead node it finds.)
+    eprintln!("left by the killed stage: {:?}", leftovers(&run).unwrap());
+    let (st, out) = run_to_end(
+        &[
+            ellipse().to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--rate-hz",
+            "0",
+            "--duration",
+            "1",
+        ],
+        &d.join("live"),
+    );
+    assert_eq!(st.code(), Some(0), "{out}");
+    assert_eq!(leftovers(&run).unwrap(), Vec::<String>::new());
+    let _ = std::fs::remove_dir_all(&d);
+}
