@@ -290,8 +290,7 @@ impl Plant {
 
     /// Reference position `(Xd, Yd)` at `t_s`, m.
     fn ref_position(&self, t_s: f64) -> [f64; 2] {
-        let r = self.reference.sample(t_s);
-        [r.x_m, r.y_m]
+        self.reference.position(t_s)
     }
 }
 

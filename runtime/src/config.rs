@@ -5,6 +5,10 @@
 //!
 //! Every parameter documents its unit, default, valid range and source.
 
+// `!(x > lo)` is deliberate throughout: unlike `x <= lo` it is true for NaN, so a NaN
+// can never pass a range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::geometry::{InputLimits, Obstacle, Pose};
 use crate::reference::{Reference, Segment};
 use serde::{Deserialize, Serialize};

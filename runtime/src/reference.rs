@@ -184,6 +184,35 @@ impl Reference {
         }
     }
 
+    /// Reference position `(Xd, Yd)` at `t_s`, m: the same numbers as
+    /// `sample(t_s).{x_m, y_m}` without the derivatives, atan2 and `vd`, `wd` (the
+    /// plant needs only this, four times per RK4 step).
+    pub fn position(&self, t_s: f64) -> [f64; 2] {
+        match self {
+            Reference::Ellipse {
+                center_m,
+                semi_axes_m: [a, b],
+                omega_radps: w,
+                phase_rad,
+            } => {
+                let (s, c) = (w * t_s + phase_rad).sin_cos();
+                [center_m[0] + a * c, center_m[1] + b * s]
+            }
+            Reference::FigureEight {
+                center_m,
+                amplitude_m: [a, b],
+                omega_radps: w,
+            } => [
+                center_m[0] + a * (w * t_s).sin(),
+                center_m[1] + b * (2.0 * w * t_s).sin(),
+            ],
+            Reference::Piecewise { .. } => {
+                let r = self.sample(t_s);
+                [r.x_m, r.y_m]
+            }
+        }
+    }
+
     /// Smallest `vd` on a grid of `n` samples over `[0, duration_s]`, with the time.
     pub fn min_speed(&self, duration_s: f64, n: usize) -> (f64, f64) {
         (0..=n)
@@ -317,6 +346,26 @@ mod tests {
                     assert!((dd[0] - s.ddx_mps2).abs() < 1e-4, "{r:?} t={t}");
                     assert!((dd[1] - s.ddy_mps2).abs() < 1e-4, "{r:?} t={t}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn position_equals_sample_bit_for_bit() {
+        let refs = [
+            Reference::paper_ellipse(),
+            Reference::FigureEight {
+                center_m: [1.0, -1.0],
+                amplitude_m: [4.0, 2.0],
+                omega_radps: 0.3,
+            },
+            Reference::paper_line(0.5),
+        ];
+        for r in &refs {
+            for k in 0..500 {
+                let t = 0.013 * k as f64;
+                let s = r.sample(t);
+                assert_eq!(r.position(t), [s.x_m, s.y_m], "{r:?} t={t}");
             }
         }
     }
