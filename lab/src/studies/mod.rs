@@ -199,6 +199,7 @@ pub fn run_complexity(a: ComplexityArgs) -> anyhow::Result<()> {
         s.name, c.repeats, s.steps, c.period_us
     );
     print!("{}", complexity::table(&c));
+    print!("{}", flops_section());
     if !a.no_plots {
         let dir = out_dir(a.out, "complexity", &s);
         let figs = complexity::write_figures(&c, &dir)?;

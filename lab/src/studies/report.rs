@@ -233,6 +233,9 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             p.tv_w,
         );
     }
+    if let Some(txt) = passage_note(&c_ell) {
+        md.push_str(&txt);
+    }
     let _ = writeln!(md, "\nAll metrics, with and without the filter:\n");
     md.push_str(&compare::table(&c_ell));
     let unsafe_runs: Vec<String> = c_ell
@@ -398,4 +401,93 @@ fn closest_approach(c: &Comparison, o: &runtime::Obstacle) -> f64 {
                 .fold(f64::INFINITY, f64::min)
         })
         .unwrap_or(f64::NAN)
+}
+
+/// RMSE of `rows` over the samples with `keep(t)`, per axis.
+fn rmse_where(rows: &[runtime::log::LogRow], keep: impl Fn(f64) -> bool) -> [f64; 3] {
+    let (mut n, mut sq) = (0usize, [0.0; 3]);
+    for r in rows.iter().filter(|r| keep(r.t_s)) {
+        n += 1;
+        sq[0] += r.err_x_m * r.err_x_m;
+        sq[1] += r.err_y_m * r.err_y_m;
+        sq[2] += r.err_theta_rad * r.err_theta_rad;
+    }
+    sq.map(|v| {
+        if n > 0 {
+            (v / n as f64).sqrt()
+        } else {
+            f64::NAN
+        }
+    })
+}
+
+/// The measured share of the obstacle passage in ASMC's RMSE: the window from the
+/// first to the last step where the filter changed ASMC's command, plus 2 s of
+/// recovery; and where the paper's values fall between our filtered and unfiltered
+/// runs.
+fn passage_note(c: &Comparison) -> Option<String> {
+    let f = c
+        .runs
+        .iter()
+        .find(|r| r.which == Which::Asmc && r.filtered)?;
+    use runtime::log::FilterPath;
+    // A barrier row shaped the command (not mere clipping to the box).
+    let barrier = |r: &&runtime::log::LogRow| {
+        matches!(
+            r.filter_path,
+            FilterPath::ClosedForm | FilterPath::Qp | FilterPath::Fallback
+        )
+    };
+    let t0 = f.rows.iter().find(barrier)?.t_s;
+    let t1 = f.rows.iter().rev().find(barrier)?.t_s + 2.0;
+    let inside = rmse_where(&f.rows, |t| t >= t0 && t <= t1);
+    let outside = rmse_where(&f.rows, |t| t < t0 || t > t1);
+    let mut s = format!(
+        "\nMeasured: a barrier row shapes ASMC's command between t = {t0:.2} s and {:.2} s; \
+         over that window plus 2 s of recovery ASMC+CBF's RMSE is X {:.4}, Y {:.4}, th \
+         {:.4}, and over the rest of the run X {:.4}, Y {:.4}, th {:.4}.",
+        t1 - 2.0,
+        inside[0],
+        inside[1],
+        inside[2],
+        outside[0],
+        outside[1],
+        outside[2]
+    );
+    if let Some(u) = c
+        .runs
+        .iter()
+        .find(|r| r.which == Which::Asmc && !r.filtered)
+    {
+        let m = &u.metrics;
+        let ours_f = [f.metrics.rmse.x, f.metrics.rmse.y, f.metrics.rmse.theta];
+        let ours_u = [m.rmse.x, m.rmse.y, m.rmse.theta];
+        s.push_str(&format!(
+            " Without the filter (through the obstacle) ASMC scores X {:.4}, Y {:.4}, th \
+             {:.4}. Against the paper's ASMC+CBF values:",
+            m.rmse.x, m.rmse.y, m.rmse.theta
+        ));
+        if let Some(p) = super::compare::paper_table2(Which::Asmc) {
+            for (i, axis) in ["X", "Y", "th"].iter().enumerate() {
+                let (lo, hi) = (ours_u[i].min(ours_f[i]), ours_u[i].max(ours_f[i]));
+                let where_ = if p[i] >= lo && p[i] <= hi {
+                    "between our unfiltered and filtered runs".to_string()
+                } else if p[i] > hi {
+                    format!("{:.0} % above our filtered run", 100.0 * (p[i] / hi - 1.0))
+                } else {
+                    format!(
+                        "{:.0} % below our unfiltered run",
+                        100.0 * (1.0 - p[i] / lo)
+                    )
+                };
+                s.push_str(&format!(" {axis} {} is {where_};", p[i]));
+            }
+            s.push_str(
+                " where the paper lies between, its filter deviated less from the reference \
+                 than ours does around the obstacle.",
+            );
+        }
+    }
+    s.push('\n');
+    Some(s)
 }
