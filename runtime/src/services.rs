@@ -225,6 +225,13 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<T> {
         self.notifier.notify().context("notifying")?;
         Ok(n)
     }
+
+    /// Send without waking the receivers (they poll): for telemetry that must not
+    /// compete with the control ring for a CPU.
+    pub fn send_quiet(&self, value: T) -> Result<usize> {
+        let sample = self.publisher.loan_uninit().context("loaning a sample")?;
+        sample.write_payload(value).send().context("sending")
+    }
 }
 
 /// Subscriber + listener of one channel.

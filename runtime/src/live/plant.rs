@@ -286,7 +286,9 @@ pub fn run<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Pl
         }
         plant_compute = now_ns() - work_start;
         rec.stamp_ns = now_ns();
-        record_tx.send(rec)?;
+        // No wake-up: the supervisor drains the records every 10 ms, so it never
+        // competes with the controller for a CPU right after State is published.
+        record_tx.send_quiet(rec)?;
     }
     record_tx.send(Record {
         kind: RecordKind::Finished as u8,
