@@ -176,6 +176,21 @@ impl Mpc {
         )
     }
 
+    /// The MPC for a validated scenario, infallible: `Scenario` validation checks the
+    /// same ranges as [`Mpc::new`] (horizon in [1, 200], weights, alpha, look-ahead,
+    /// limits; `dt = 1 / rate_hz` with `rate_hz >= 1`). What `Controller::from_scenario`
+    /// uses.
+    pub fn from_validated(s: &Scenario) -> Mpc {
+        Mpc::build(
+            &s.controllers.mpc,
+            &s.cbf,
+            &s.obstacles,
+            s.limits,
+            s.reference.clone(),
+            s.dt_s,
+        )
+    }
+
     /// Check the parameters (ranges as in `runtime::config`) and set up the problem
     /// structure; the solver itself is built at the first step.
     pub fn new(

@@ -145,11 +145,9 @@ pub fn run_tune(a: TuneArgs) -> anyhow::Result<()> {
     );
     let o = tune::tune(&s, settings, !a.quiet)?;
     println!(
-        "{} evaluations of one {} s scenario in {:.3} s ({:.2} ms per evaluation per thread)\n",
-        o.pso.evaluations,
-        s.duration_s,
-        o.elapsed_s,
-        1e3 * o.elapsed_s * o.threads as f64 / o.pso.evaluations.max(1) as f64
+        "{} evaluations of one {} s scenario in {:.3} s wall time on {} rayon threads \
+         (target: 30 x 50 in under 5 s)\n",
+        o.pso.evaluations, s.duration_s, o.elapsed_s, o.threads
     );
     print!("{}", tune::table(&o));
     let dir = out_dir(a.out, "tune", &s);
