@@ -28,6 +28,8 @@ static uint8_t is_fin(float x)
 
 static float wrap_angle(float a)
 {
+    if (a >= -PI_F && a < PI_F)
+        return a; /* the usual case: skips ~1,000 cycles of fmodf */
     float r = fmodf(a + PI_F, TWO_PI_F);
     if (r < 0.0f)
         r += TWO_PI_F;

@@ -40,6 +40,9 @@ pub struct Output {
     pub u: Command,
     /// Gains used for `u` (the board's previous report, or the shadow's).
     pub rho: [f64; 2],
+    /// Sliding variables `s1 = ex`, `s2 = ey + c eth` (eq. 27-28) of this state, computed
+    /// on the host for the log.
+    pub s: [f64; 2],
     pub source: Source,
 }
 
@@ -261,7 +264,12 @@ impl Gateway {
                 port: self.port.clone(),
             }),
         };
-        let step = self.on_reply(reply, t0);
+        let e = runtime::BodyError::between(r.x_m, r.y_m, r.theta_rad, pose);
+        let sliding = [e.ex_m, e.ey_m + self.asmc_cfg.c * e.eth_rad];
+        let mut step = self.on_reply(reply, t0);
+        if let Step::Publish(o) = &mut step {
+            o.s = sliding;
+        }
         if step == Step::Lost && self.taken_over {
             // The link was just declared lost: the host answers this very period.
             return self.host_step(r, pose, dt_s);
@@ -276,6 +284,7 @@ impl Gateway {
         Step::Publish(Output {
             u: out.u,
             rho,
+            s: out.s,
             source: Source::Host,
         })
     }
@@ -297,6 +306,7 @@ impl Gateway {
                 Step::Publish(Output {
                     u: Command::new(c.v_mps as f64, c.w_radps as f64),
                     rho: used,
+                    s: [0.0; 2],
                     source: Source::Board,
                 })
             }

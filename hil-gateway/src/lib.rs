@@ -13,6 +13,7 @@
 //! The firmware and its emulator harness live in `firmware/` (see its README section in
 //! the project README).
 
+pub mod bench;
 pub mod budget;
 pub mod emulator;
 pub mod gateway;

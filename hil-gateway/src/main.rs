@@ -1,0 +1,79 @@
+//! `hil-gateway`: stands in for `controller-proc` in the live loop (same arguments,
+//! same iceoryx2 node and services): each `State` goes to the board over serial, the
+//! board's reply is published as `Nominal` with the state's seq and stamps.
+//!
+//! - `hil-gateway --config RUN/config.toml --run-id ID` (started by the supervisor for a
+//!   scenario with a `[hil]` section); writes the `hil.*` counters and the serial
+//!   round-trip percentiles to `RUN/hil.json` (every 50 periods and at exit).
+//! - `hil-gateway bench [--duration S] [--baud B] [--rate-hz R] [--out FILE]`: serial
+//!   round trip and the board's step time on the emulated board.
+//!
+//! A lost reply publishes a NaN command (the filter rejects it, the plant counts the
+//! fault and holds its last good command). A lost link with `on_link_loss = "stop"`
+//! exits with status 3 after writing the report; the supervisor ends the run.
+
+use anyhow::Context;
+use hil_gateway::gateway::{Gateway, Step};
+use runtime::live::stage::{run_controller, NominalOut};
+use runtime::Command;
+use std::path::Path;
+
+fn write_report(path: Option<&Path>, g: &Gateway) {
+    let Some(path) = path else { return };
+    let text =
+        serde_json::to_string_pretty(&serde_json::Value::Object(g.report())).unwrap_or_default();
+    let tmp = path.with_extension("json.tmp");
+    if std::fs::write(&tmp, text).is_ok() {
+        let _ = std::fs::rename(&tmp, path);
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    let argv: Vec<String> = std::env::args().collect();
+    if argv.get(1).map(String::as_str) == Some("bench") {
+        return hil_gateway::bench::main(&argv[2..]);
+    }
+    runtime::live::stage_main("hil-gateway", |args| {
+        let (s, run) = args.load()?;
+        let report = args.config.parent().map(|d| d.join("hil.json"));
+        let mut g = Gateway::connect(&s).context("connecting to the board")?;
+        eprintln!(
+            "hil-gateway: board on {} acknowledged the parameters ({} baud)",
+            g.port(),
+            s.hil.as_ref().map_or(0, |h| h.baud)
+        );
+        let mut periods = 0u64;
+        let r = run_controller(&s, &run, |r, pose, dt_s| {
+            let seq = (r.t_s / dt_s).round().max(0.0) as u64;
+            let out = match g.step(seq, r, pose, dt_s) {
+                Step::Publish(o) => NominalOut {
+                    u: o.u,
+                    rho: o.rho,
+                    s: o.s,
+                },
+                Step::Lost => NominalOut {
+                    u: Command::new(f64::NAN, f64::NAN),
+                    rho: g.gains(),
+                    s: [0.0; 2],
+                },
+                Step::LinkLost => {
+                    write_report(report.as_deref(), &g);
+                    eprintln!(
+                        "error: hil-gateway: link to the board on {} lost ({} consecutive replies \
+                         missing) and hil.on_link_loss = \"stop\"",
+                        g.port(),
+                        s.hil.as_ref().map_or(0, |h| h.link_loss_periods)
+                    );
+                    std::process::exit(3);
+                }
+            };
+            periods += 1;
+            if periods % 50 == 0 {
+                write_report(report.as_deref(), &g);
+            }
+            out
+        });
+        write_report(report.as_deref(), &g);
+        r
+    })
+}
