@@ -649,6 +649,31 @@ mod tests {
     }
 
     #[test]
+    fn the_updated_solver_agrees_with_a_freshly_built_one() {
+        // No obstacle, so the plan does not enter the data: a solver updated over many
+        // periods and one built for this period alone solve the same QP.
+        let reference = Reference::paper_ellipse();
+        let mut long_lived = mpc(12, &[]);
+        for k in 0..60 {
+            let t = k as f64 * 0.02;
+            let r = reference.sample(t);
+            let pose = Pose::new(
+                r.x_m + 0.2 * (0.3 * t).sin(),
+                r.y_m - 0.1,
+                r.theta_rad + 0.05 * (0.7 * t).cos(),
+            );
+            let a = long_lived.step(&r, &pose, 0.02);
+            let b = mpc(12, &[]).step(&r, &pose, 0.02);
+            assert!(
+                (a.u.v_mps - b.u.v_mps).abs() < 1e-6 && (a.u.w_radps - b.u.w_radps).abs() < 1e-6,
+                "period {k}: {a:?} vs {b:?}"
+            );
+        }
+        assert_eq!(long_lived.solves(), 60);
+        assert_eq!(long_lived.fallback_steps(), 0);
+    }
+
+    #[test]
     fn non_finite_input_gives_a_stop() {
         let mut m = mpc(5, &[]);
         let r = Reference::paper_ellipse().sample(0.0);
