@@ -180,6 +180,45 @@ pub fn find_stage_binaries(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(found)
 }
 
+/// Under `cargo run` (cargo sets `CARGO` and `CARGO_MANIFEST_DIR` for the program it
+/// runs), build every workspace binary first, in one invocation and with the profile
+/// this executable was built with, so `cargo run --release -p runtime -- run CONFIG`
+/// works on a fresh clone and never runs stale stage binaries. One invocation matters:
+/// binaries built by separate `cargo build -p` calls may resolve the shared
+/// dependencies' features differently and then differ in the last bits of the QP
+/// solver's results. Not done when `--bin-dir` is given (tests, installed binaries).
+fn build_under_cargo_run(bin_dir: &Path) -> Result<()> {
+    let (Ok(cargo), Ok(manifest_dir)) =
+        (std::env::var("CARGO"), std::env::var("CARGO_MANIFEST_DIR"))
+    else {
+        return Ok(());
+    };
+    let root = Path::new(&manifest_dir)
+        .parent()
+        .ok_or_else(|| anyhow!("CARGO_MANIFEST_DIR {manifest_dir} has no parent"))?;
+    let release = bin_dir.file_name().is_some_and(|n| n == "release");
+    let mut cmd = Command::new(&cargo);
+    cmd.arg("build")
+        .arg("--workspace")
+        .arg("--bins")
+        .arg("--manifest-path")
+        .arg(root.join("Cargo.toml"));
+    if release {
+        cmd.arg("--release");
+    }
+    eprintln!(
+        "building the stage binaries: cargo build --workspace --bins{}",
+        if release { " --release" } else { "" }
+    );
+    let st = cmd
+        .status()
+        .with_context(|| format!("running {cargo} to build the stage binaries"))?;
+    if !st.success() {
+        bail!("building the stage binaries failed ({st})");
+    }
+    Ok(())
+}
+
 fn default_bin_dir() -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the runtime executable")?;
     Ok(exe
@@ -416,7 +455,11 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     let s = load_scenario(args)?;
     let bin_dir = match &args.bin_dir {
         Some(d) => d.clone(),
-        None => default_bin_dir()?,
+        None => {
+            let d = default_bin_dir()?;
+            build_under_cargo_run(&d)?;
+            d
+        }
     };
     let bins = find_stage_binaries(&bin_dir)?;
     let dir = args.out.clone().unwrap_or_else(|| {
