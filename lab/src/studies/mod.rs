@@ -150,6 +150,10 @@ pub fn run_tune(a: TuneArgs) -> anyhow::Result<()> {
         o.pso.evaluations, s.duration_s, o.elapsed_s, o.threads
     );
     print!("{}", tune::table(&o));
+    let edge = tune::at_bounds(&o);
+    if !edge.is_empty() {
+        println!("on a bound of the search box: {}", edge.join(", "));
+    }
     let dir = out_dir(a.out, "tune", &s);
     let toml = tune::write_outputs(&dir, &o, &a.config.display().to_string(), !a.no_plots)?;
     println!(

@@ -197,6 +197,22 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             .unwrap_or(f64::NAN),
     );
 
+    let edge = tune::at_bounds(&t);
+    if !edge.is_empty() {
+        let _ = writeln!(
+            md,
+            "On a bound of the search box: {} (the optimum of our model may lie beyond \
+             it; the bounds are `[tune.bounds]`).{}\n",
+            edge.join(", "),
+            if t.pso.best[4] < 1e-9 {
+                " gamma2 = 0 switches the adaptive gain of w off, which removes most of \
+                 the chatter that the effort term b2 w^2 punishes."
+            } else {
+                ""
+            }
+        );
+    }
+
     // Table 2.
     let _ = writeln!(md, "## Table 2: ellipse, RMSE (Figs. 3-9)\n");
     md.push_str(&compare::paper_table(&c_ell).unwrap_or_default());

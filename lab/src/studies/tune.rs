@@ -220,6 +220,22 @@ pub fn tuned_toml(o: &TuneOutcome, source: &str) -> String {
     s
 }
 
+/// Names of the tuned parameters that ended on a bound of the search box (within
+/// 0.1 % of its width): the optimum may lie beyond it.
+pub fn at_bounds(o: &TuneOutcome) -> Vec<&'static str> {
+    let b = o.tuned.tune.bounds.as_array();
+    NAMES
+        .iter()
+        .zip(b)
+        .zip(&o.pso.best)
+        .filter(|((_, [lo, hi]), x)| {
+            let tol = 1e-3 * (hi - lo);
+            hi > lo && (**x - lo <= tol || hi - **x <= tol)
+        })
+        .map(|((n, _), _)| *n)
+        .collect()
+}
+
 /// The table `lab tune` prints.
 pub fn table(o: &TuneOutcome) -> String {
     let mut t = String::new();
