@@ -116,12 +116,23 @@ impl Outcome {
     }
 }
 
-/// The stage binaries, in start order. `node` is the stage's node name suffix.
-pub const STAGES: [(&str, &str); 3] = [
-    ("cbf-proc", "cbf"),
-    ("controller-proc", "controller"),
-    ("plant-proc", "plant"),
-];
+/// The stage binaries, in start order.
+pub const STAGES: [&str; 3] = ["cbf-proc", "controller-proc", "plant-proc"];
+
+/// The stages of scenario `s`: with a `[hil]` section, `hil-gateway` (same arguments,
+/// same node and services) stands in for `controller-proc` (issue 4).
+pub fn stages_of(s: &Scenario) -> Vec<&'static str> {
+    STAGES
+        .iter()
+        .map(|&n| {
+            if n == "controller-proc" && s.hil.is_some() {
+                "hil-gateway"
+            } else {
+                n
+            }
+        })
+        .collect()
+}
 
 /// Apply the command-line overrides and validate.
 pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
@@ -159,10 +170,10 @@ pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
 
 /// Find the stage binaries in `dir`; the error names every missing one and how to
 /// build them.
-pub fn find_stage_binaries(dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn find_stage_binaries(dir: &Path, names: &[&str]) -> Result<Vec<PathBuf>> {
     let mut found = Vec::new();
     let mut missing = Vec::new();
-    for (name, _) in STAGES {
+    for name in names {
         let p = dir.join(name);
         if p.is_file() {
             found.push(p);
@@ -461,7 +472,8 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
             d
         }
     };
-    let bins = find_stage_binaries(&bin_dir)?;
+    let names = stages_of(&s);
+    let bins = find_stage_binaries(&bin_dir, &names)?;
     let dir = args.out.clone().unwrap_or_else(|| {
         let mut d = crate::report::default_run_dir(&s);
         d.set_file_name(format!(
@@ -499,7 +511,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         duplicates: 0,
     };
     let mut stages: Vec<Stage> = Vec::new();
-    for ((name, _), bin) in STAGES.iter().zip(&bins) {
+    for (name, bin) in names.iter().zip(&bins) {
         stages.push(spawn(name, bin, &cfg_path, &run, &dir, 0)?);
     }
     let wall_start = now_ns();
@@ -720,6 +732,10 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     let metrics = Metrics::from_rows(&rows, s.dt_s, &[]);
     let mut report = metrics.to_json(&s.name, &s.controller.to_string(), s.seed);
     report.extend(latency.to_json());
+    // The HIL gateway's counters (`hil.*`), when it ran.
+    if let Ok(hil) = crate::report::read_report_json(&dir.join("hil.json")) {
+        report.extend(hil);
+    }
     report.extend(live_keys(
         &s,
         &run,
