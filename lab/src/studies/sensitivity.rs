@@ -233,9 +233,28 @@ pub fn write_figures(st: &Sensitivity, dir: &Path) -> anyhow::Result<Vec<(String
         .map(|r| r.rows.iter().map(|row| (row.xd_m, row.yd_m)).collect())
         .unwrap_or_default();
 
-    // Fig. 18: colour per parameter, the nominal in black.
+    // Fig. 18: colour per parameter, the nominal in black (drawn first, below).
     let mut xy = vec![Line::reference("reference", reference.clone())];
     let mut en = Vec::new();
+    if let Some(Ok(r)) = nominal.map(|c| &c.run) {
+        let mut l = Line::new(
+            "nominal (below)",
+            r.rows
+                .iter()
+                .map(|row| (row.pose.x_m, row.pose.y_m))
+                .collect(),
+            plotters::style::RGBColor(0, 0, 0),
+        );
+        l.width = 4;
+        xy.push(l);
+        let mut l = Line::new(
+            "nominal (below)",
+            err_norm(r),
+            plotters::style::RGBColor(0, 0, 0),
+        );
+        l.width = 4;
+        en.push(l);
+    }
     for (gi, g) in [Group::Lambda1, Group::Lambda2, Group::C]
         .iter()
         .enumerate()
@@ -258,21 +277,6 @@ pub fn write_figures(st: &Sensitivity, dir: &Path) -> anyhow::Result<Vec<(String
                 en.push(Line::new(label, err_norm(r), PALETTE[gi]));
             }
         }
-    }
-    if let Some(Ok(r)) = nominal.map(|c| &c.run) {
-        let mut l = Line::new(
-            "nominal",
-            r.rows
-                .iter()
-                .map(|row| (row.pose.x_m, row.pose.y_m))
-                .collect(),
-            plotters::style::RGBColor(0, 0, 0),
-        );
-        l.width = 3;
-        xy.push(l);
-        let mut l = Line::new("nominal", err_norm(r), plotters::style::RGBColor(0, 0, 0));
-        l.width = 3;
-        en.push(l);
     }
     let f = dir.join(format!("{n}_fig18_sensitivity_parameters.png"));
     plot::xy_and_panel(
