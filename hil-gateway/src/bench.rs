@@ -143,6 +143,9 @@ pub fn run(duration_s: f64, baud: u32, rate_hz: f64) -> Result<serde_json::Value
         budget.wire_s / period * 100.0,
         period * 1e3
     );
+    if let Err(e) = budget.check(0.5, period * 0.95) {
+        println!("NOTE: the gateway would refuse this configuration: {e}");
+    }
     let floor = pty_floor(budget.up_bytes, budget.down_bytes, 2000).context("pty floor")?;
     line("floor: bare pty round trip", &floor, 1e3, "us");
 

@@ -149,8 +149,22 @@ pub struct Emulator {
 impl Emulator {
     /// Start `hilsim ELF` and wait (up to 10 s) for its pty line.
     pub fn start(hilsim: &Path, elf: &Path) -> Result<Self, EmulatorError> {
-        let mut child = Command::new(hilsim)
-            .arg("--die-with-parent")
+        Self::start_linked(hilsim, elf, None)
+    }
+
+    /// As [`Emulator::start`], and make `link` a symlink to the pty while it runs (a
+    /// stable path, as a real board's port; removed when the harness stops).
+    pub fn start_linked(
+        hilsim: &Path,
+        elf: &Path,
+        link: Option<&Path>,
+    ) -> Result<Self, EmulatorError> {
+        let mut cmd = Command::new(hilsim);
+        cmd.arg("--die-with-parent");
+        if let Some(l) = link {
+            cmd.arg("--link").arg(l);
+        }
+        let mut child = cmd
             .arg(elf)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
