@@ -26,7 +26,7 @@
 //! most about `2 |u - u_nom|` in the scaled cost, i.e. below 1e3 for any nominal
 //! command within [`crate::filter::NOMINAL_CLAMP`] times the limits (a row nearly
 //! parallel to an active box face can exceed it; then a little slack is used and
-//! reported as `infeasible`). The default `slack_weight = 1e6` thus acts as `1e3`.
+//! reported as `infeasible`). With the default weights `[10, 1]`, the default `slack_weight = 1e4` is exactly `1e3`.
 //!
 //! Accuracy: an interior-point solution is only near the optimum (measured up to
 //! 5e-6 off at tolerance 1e-10), so [`polish`] recovers the exact optimum from its

@@ -569,7 +569,9 @@ pub struct CbfConfig {
     #[serde(default = "d_weights")]
     pub weights: [f64; 2],
     /// Weight of the slack that keeps the QP feasible when the barrier and the input
-    /// box conflict. Default 1e6, range [1, 1e12].
+    /// box conflict. The solver sees `min(slack_weight / max(weights), 1e3)`: larger
+    /// values stall clarabel (cbf-proc `qp.rs` explains). Default 1e4 (with the
+    /// default weights exactly the cap), range [1, 1e12].
     #[serde(default = "d_slack")]
     pub slack_weight: f64,
 }
@@ -587,7 +589,7 @@ fn d_weights() -> [f64; 2] {
     [10.0, 1.0]
 }
 fn d_slack() -> f64 {
-    1e6
+    1e4
 }
 
 impl Default for CbfConfig {
