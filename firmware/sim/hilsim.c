@@ -2,7 +2,7 @@
  * hilsim - run a firmware ELF on an emulated ATmega328P (libsimavr) at wall-clock speed,
  * with its UART0 behind a fresh pseudo-terminal.
  *
- *   hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--die-with-parent] FIRMWARE.elf
+ *   hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--tick-us US] [--die-with-parent] FIRMWARE.elf
  *
  * Prints one line "hilsim: pty /dev/pts/N" on stdout once the board runs (and, with
  * --link, makes PATH a symlink to it, removed at exit). Every instance opens its own
@@ -11,7 +11,7 @@
  * time on stderr at exit.
  *
  * Single-threaded, instead of simavr's uart_pty part (whose stop hangs and which makes
- * a fixed /tmp link): a cycle timer every TICK_US of simulated time (1) paces the
+ * a fixed /tmp link): a cycle timer every tick_us of simulated time (1) paces the
  * simulation to the wall clock (sleeping in ppoll on the pty), (2) moves host bytes
  * into the UART while it signals XON, (3) flushes board bytes to the pty. The UART's
  * output IRQ queues board bytes. AVR_UART_FLAG_POLL_SLEEP is cleared (it would sleep
@@ -41,7 +41,9 @@
 #include "sim_irq.h"
 #include "sim_cycle_timers.h"
 
-#define TICK_US 100
+/* Simulated time between pacing/pty services, us (--tick-us). Smaller: host bytes reach
+ * the UART sooner, more host CPU (measured: 100 us ~11 % of a core idle, 250 us ~5 %). */
+static unsigned tick_us = 250;
 
 static volatile sig_atomic_t stop_requested;
 static void on_signal(int sig)
@@ -137,7 +139,7 @@ static int64_t ns_since_start(void)
     return (int64_t)(t.tv_sec - t0.tv_sec) * 1000000000LL + (t.tv_nsec - t0.tv_nsec);
 }
 
-/* Every TICK_US simulated: wait until the wall clock has caught up, serving the pty. */
+/* Every tick_us simulated: wait until the wall clock has caught up, serving the pty. */
 static avr_cycle_count_t on_tick(struct avr_t *a, avr_cycle_count_t when, void *param)
 {
     (void)param;
@@ -168,7 +170,7 @@ static void no_sleep(struct avr_t *a, avr_cycle_count_t how_long)
 
 static void usage(void)
 {
-    fprintf(stderr, "usage: hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--die-with-parent] "
+    fprintf(stderr, "usage: hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--tick-us US] [--die-with-parent] "
                     "FIRMWARE.elf\n");
 }
 
@@ -184,6 +186,8 @@ int main(int argc, char **argv)
             mcu = argv[++i];
         else if (!strcmp(argv[i], "--freq") && i + 1 < argc)
             freq = (uint32_t)strtoul(argv[++i], NULL, 10);
+        else if (!strcmp(argv[i], "--tick-us") && i + 1 < argc)
+            tick_us = (unsigned)strtoul(argv[++i], NULL, 10);
         else if (!strcmp(argv[i], "--die-with-parent"))
             die_with_parent = 1;
         else if (argv[i][0] == '-') {
@@ -192,7 +196,7 @@ int main(int argc, char **argv)
         } else
             elf = argv[i];
     }
-    if (!elf || freq == 0) {
+    if (!elf || freq == 0 || tick_us == 0 || tick_us > 10000) {
         usage();
         return 2;
     }
@@ -262,7 +266,7 @@ int main(int argc, char **argv)
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
                             on_xoff, NULL);
 
-    tick_cycles = (avr_cycle_count_t)((uint64_t)avr->frequency * TICK_US / 1000000ULL);
+    tick_cycles = (avr_cycle_count_t)((uint64_t)avr->frequency * tick_us / 1000000ULL);
     if (tick_cycles == 0)
         tick_cycles = 1;
     avr_cycle_timer_register(avr, tick_cycles, on_tick, NULL);
