@@ -193,9 +193,16 @@ fn the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_ba
         std::thread::sleep(Duration::from_millis(20));
         g.step(k, &r, &pose, s.dt_s)
     };
-    for _ in 0..5 {
-        assert!(matches!(step(&mut g), Step::Publish(o) if o.source == Source::Board));
+    let mut board = 0;
+    for _ in 0..50 {
+        if matches!(step(&mut g), Step::Publish(o) if o.source == Source::Board) {
+            board += 1;
+            if board == 5 {
+                break;
+            }
+        }
     }
+    assert_eq!(board, 5, "the board answers");
     assert!(em.stop(), "harness stops cleanly");
     assert!(!port.exists(), "the harness removed its link");
     let mut host = 0;

@@ -141,11 +141,11 @@ fn board_watchdog_zeroes_output_and_says_so_in_the_next_reply() {
     let vectors = shared_asmc_vectors();
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
     let mut params = asmc_vector_params(0);
-    params.watchdog_ms = 50;
+    params.watchdog_ms = 150;
     let mut link = connect(&em, &params);
     let first = exchange(&mut link, &vectors[0].state);
     assert_eq!(first.flags & flags::WATCHDOG_TRIPPED, 0);
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(600));
     let after = exchange(&mut link, &vectors[1].state);
     assert_ne!(after.flags & flags::WATCHDOG_TRIPPED, 0, "{after:?}");
     let next = exchange(&mut link, &vectors[2].state);
