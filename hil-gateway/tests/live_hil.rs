@@ -1,10 +1,8 @@
-//! The whole loop with the board in it: `runtime run configs/hil-sim.toml` with
-//! hil-gateway as the controller stage (the real firmware on the emulated board, the
-//! real serial path) against the same config with the host controller. Collision-free,
-//! RMSE within 25 % of the host run. Skips loudly without avr-gcc/simavr.
-//!
-//! The supervisor is given a bin folder in which `controller-proc` is hil-gateway (the
-//! two take the same arguments and open the same node and services).
+//! The whole loop with the board in it: `runtime run configs/hil-sim.toml` (the
+//! supervisor starts hil-gateway in place of controller-proc; the real firmware on the
+//! emulated board, the real serial path) against the same scenario without `[hil]`
+//! (the host controller). Collision-free, RMSE within 25 % of the host run, and the
+//! `hil.*` counters in the run's report. Skips loudly without avr-gcc/simavr.
 
 use hil_gateway::emulator;
 use std::path::{Path, PathBuf};
@@ -41,26 +39,21 @@ fn ensure_stage_binaries(dir: &Path) {
     }
 }
 
-fn run(bins: &Path, out: &Path) -> serde_json::Value {
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/hil-sim.toml");
+fn run(config: &Path, out: &Path) -> serde_json::Value {
+    let bins = bin_dir();
     let o = Command::new(bins.join("runtime"))
-        .args([
-            "run",
-            config,
-            "--clock",
-            "lockstep",
-            "--rate-hz",
-            "0",
-            "--bin-dir",
-        ])
-        .arg(bins)
+        .arg("run")
+        .arg(config)
+        .args(["--clock", "lockstep", "--rate-hz", "0", "--bin-dir"])
+        .arg(&bins)
         .arg("--out")
         .arg(out)
         .output()
         .unwrap();
     assert!(
         o.status.success(),
-        "runtime run failed:\n{}\n{}",
+        "runtime run {} failed:\n{}\n{}",
+        config.display(),
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
@@ -74,26 +67,22 @@ fn hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_co
     ) else {
         return;
     };
-    let real = bin_dir();
-    ensure_stage_binaries(&real);
+    ensure_stage_binaries(&bin_dir());
     let tmp = std::env::temp_dir().join(format!("hil-live-{}", std::process::id()));
-    let hil_bins = tmp.join("bin");
-    std::fs::create_dir_all(&hil_bins).unwrap();
-    for b in ["runtime", "plant-proc", "cbf-proc"] {
-        std::os::unix::fs::symlink(real.join(b), hil_bins.join(b)).unwrap();
-    }
-    std::os::unix::fs::symlink(
-        env!("CARGO_BIN_EXE_hil-gateway"),
-        hil_bins.join("controller-proc"),
-    )
-    .unwrap();
+    std::fs::create_dir_all(&tmp).unwrap();
+    let hil_config = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/hil-sim.toml"
+    ));
+    let text = std::fs::read_to_string(&hil_config).unwrap();
+    let host_config = tmp.join("host.toml");
+    let cut = text
+        .find("\n[hil]")
+        .expect("hil-sim.toml has a [hil] section");
+    std::fs::write(&host_config, &text[..cut]).unwrap();
 
-    let host = run(&real, &tmp.join("host"));
-    let hil = run(&hil_bins, &tmp.join("hil"));
-    let hil_stats: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(tmp.join("hil/hil.json")).expect("hil.json written"),
-    )
-    .unwrap();
+    let host = run(&host_config, &tmp.join("host"));
+    let hil = run(&hil_config, &tmp.join("hil"));
 
     assert_eq!(hil["collision"], serde_json::Value::Bool(false), "{hil}");
     assert!(hil["min_clearance_m"].as_f64().unwrap() > 0.0);
@@ -101,8 +90,16 @@ fn hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_co
         let (h, b) = (host[axis].as_f64().unwrap(), hil[axis].as_f64().unwrap());
         assert!((b - h).abs() <= 0.25 * h, "{axis}: board {b} vs host {h}");
     }
+    let hil_stats: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(tmp.join("hil/hil.json")).expect("hil.json written"),
+    )
+    .unwrap();
     let steps = hil_stats["hil.board_steps"].as_u64().unwrap();
     assert!(steps >= 700, "the board computed the commands: {hil_stats}");
     assert_eq!(hil_stats["hil.takeovers"].as_u64(), Some(0));
+    assert!(
+        host.get("hil.board_steps").is_none(),
+        "the host run had no board"
+    );
     let _ = std::fs::remove_dir_all(&tmp);
 }
