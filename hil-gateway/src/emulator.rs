@@ -131,7 +131,11 @@ pub fn for_tests(test: &str) -> Option<Built> {
             if required {
                 panic!("{test}: the emulator is required here (CI or HIL_REQUIRE_EMULATOR=1): {e}");
             }
-            eprintln!(
+            // Straight to fd 2, not eprintln!: the test harness captures that for
+            // passing tests, and a skip must be seen.
+            use std::io::Write as _;
+            let _ = writeln!(
+                std::io::stderr(),
                 "\n######## SKIP {test}: {e}\n######## (emulator tests did NOT run; under CI=true this fails)\n"
             );
             None
