@@ -494,7 +494,10 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         );
     }
     if failed > 0 {
-        eprintln!("warning: {failed} dead iceoryx2 node(s) could not be cleaned (permissions?)");
+        eprintln!(
+            "note: {failed} dead iceoryx2 node(s) of other processes could not be cleaned up \
+             (incomplete or in use by another cleaner); they do not affect this run"
+        );
     }
     let cfg_path = dir.join(crate::report::CONFIG_FILE);
     std::fs::write(&cfg_path, s.to_toml())
