@@ -329,7 +329,7 @@ pub fn plot(l: &Latency, path: &Path) -> Result<()> {
         .iter()
         .map(|&i| ms(l.series[i].hist.max()))
         .fold(period_ms * 2.0, f64::max)
-        * 1.5;
+        * 12.0; // head room: the legend sits above the deadline line
     let ymin = shown
         .iter()
         .filter(|&&i| !l.series[i].hist.is_empty())
@@ -346,6 +346,7 @@ pub fn plot(l: &Latency, path: &Path) -> Result<()> {
             (FONT, 26),
         )
         .margin(14)
+        .margin_right(48)
         .x_label_area_size(56)
         .y_label_area_size(86)
         .build_cartesian_2d(0.0..max_nines, (ymin..ymax).log_scale())
