@@ -645,3 +645,48 @@ fn the_leftovers_of_a_killed_stage_are_cleaned_by_the_next_run() {
     assert_eq!(leftovers(&run).unwrap(), Vec::<String>::new());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn bench_measures_floor_bare_ring_and_live_loop_into_bench_json() {
+    let d = scratch("bench");
+    let mut child = Command::new(runtime_exe())
+        .args(["bench", "--duration", "1", "--rate-hz", "50", "--out"])
+        .arg(&d)
+        .arg("--bin-dir")
+        .arg(bin_dir())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            panic!("runtime bench did not finish within {WATCHDOG:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("ratio (c)/(b)"), "{text}");
+    let b = runtime::report::read_report_json(&d.join("bench.json")).unwrap();
+    for part in ["floor.overshoot", "bare.e2e", "live.e2e"] {
+        for q in ["p50", "p90", "p99", "p99_9", "max"] {
+            assert!(b[&format!("{part}.{q}")].is_u64(), "{part}.{q}");
+        }
+        assert_eq!(
+            b[&format!("{part}.count")],
+            50,
+            "{part}: one sample per period"
+        );
+    }
+    for m in ["floor.misses", "bare.misses", "live.misses"] {
+        assert!(b[m].is_u64(), "{m}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
