@@ -679,12 +679,16 @@ fn bench_measures_floor_bare_ring_and_live_loop_into_bench_json() {
         for q in ["p50", "p90", "p99", "p99_9", "max"] {
             assert!(b[&format!("{part}.{q}")].is_u64(), "{part}.{q}");
         }
-        assert_eq!(
-            b[&format!("{part}.count")],
-            50,
-            "{part}: one sample per period"
+        // One sample per period, except periods whose reply never came (misses).
+        let head = part.split('.').next().unwrap();
+        let count = b[&format!("{part}.count")].as_u64().unwrap();
+        let misses = b[&format!("{head}.misses")].as_u64().unwrap();
+        assert!(
+            count <= 50 && count + misses >= 50,
+            "{part}: {count} samples, {misses} misses"
         );
     }
+    assert_eq!(b["floor.overshoot.count"], 50);
     for m in ["floor.misses", "bare.misses", "live.misses"] {
         assert!(b[m].is_u64(), "{m}");
     }
