@@ -439,11 +439,15 @@ fn restart_policy_respawns_a_killed_controller_and_the_run_completes() {
     assert_eq!(r["live.restarts.controller"], 1);
     assert_eq!(r["live.outcome"], "completed");
     let rows = live_rows(&dir);
-    let first_bad = rows.iter().position(|(_, _, c)| c != "fresh").unwrap();
-    assert!(
-        rows[first_bad..].iter().any(|(_, _, c)| c == "fresh"),
-        "the respawned controller drives the plant again"
-    );
+    // The respawn can beat the next deadline (then no period misses at all); when it
+    // does not, the failsafe covers the gap and fresh commands follow.
+    if let Some(first_bad) = rows.iter().position(|(_, _, c)| c != "fresh") {
+        assert!(
+            rows[first_bad..].iter().any(|(_, _, c)| c == "fresh"),
+            "the respawned controller drives the plant again"
+        );
+    }
+    assert_eq!(rows.len(), 300);
     assert_one_row_per_period(&dir);
     assert_no_leftovers(&dir);
     let _ = std::fs::remove_dir_all(&d);
