@@ -20,10 +20,15 @@
 //! The gains start at 0. Each step uses the current `rho_k` for `u_k`, then updates
 //! `rho_{k+1} = rho_k + dt (g |s_k| - sigma rho_k)` (explicit Euler), clamped to
 //! `[0, rho_max]`. `sign(0) = 0`.
+//!
+//! The math is [`Asmc::step_generic`], written over [`Real`] so that `lab complexity`
+//! can count its floating-point operations on a counting type; [`Asmc::step`] is that
+//! function on `f64`.
 
+use crate::scalar::{body_error, Real};
 use crate::{inputs_finite, ControlOutput};
 use runtime::config::AsmcConfig;
-use runtime::{BodyError, Command, Pose, RefSample};
+use runtime::{Command, Pose, RefSample};
 
 /// The adaptive sliding mode controller and its two adaptive gains.
 #[derive(Clone, Debug, PartialEq)]
@@ -93,38 +98,15 @@ impl Asmc {
                 s: [0.0; 2],
             };
         }
-        let e = BodyError::between(r.x_m, r.y_m, r.theta_rad, pose); // eq. 7-8
-        let (ex, ey, eth) = (e.ex_m, e.ey_m, e.eth_rad);
-        let (vd, wd) = (r.v_mps, r.w_radps);
-        let [l1, l2] = self.lambda;
-        let c = self.c;
-        let [rho1, rho2] = self.rho;
-
-        let s1 = ex; // eq. 27
-        let s2 = ey + c * eth; // eq. 28
-        let (sin_eth, cos_eth) = eth.sin_cos();
-        let den = guard(c + ex, self.c_ex_min);
-        let w = (vd * sin_eth + c * wd + l2 * s2 + rho2 * self.sw(s2)) / den; // eq. 42
-        let v = vd * cos_eth + w * ey + l1 * s1 + rho1 * self.sw(s1); // eq. 43
-        if !(v.is_finite() && w.is_finite()) {
+        let mut rho = self.rho;
+        let Some([v, w, s1, s2]) = self.step_generic::<f64>(&mut rho, r, pose, dt_s) else {
             return ControlOutput {
                 u: Command::ZERO,
                 gains,
                 s: [0.0; 2],
             };
-        }
-
-        if dt_s > 0.0 {
-            // eq. 40-41 (+ optional leakage), explicit Euler, after computing u.
-            for (i, si) in [s1, s2].into_iter().enumerate() {
-                let rate = self.gamma[i] * si.abs() - self.sigma * self.rho[i];
-                let next = self.rho[i] + dt_s * rate;
-                // An absurd dt or error could overflow: keep the last finite gain.
-                if next.is_finite() {
-                    self.rho[i] = next.clamp(0.0, self.rho_max);
-                }
-            }
-        }
+        };
+        self.rho = rho;
         ControlOutput {
             u: Command::new(v, w),
             gains,
@@ -132,11 +114,63 @@ impl Asmc {
         }
     }
 
+    /// The law of [`Asmc::step`] on any [`Real`]: eq. 27-28, 42-43 with this
+    /// controller's parameters for the errors of `pose` against `r`, then the
+    /// adaptation update of `rho` over `dt_s` (eq. 40-41, skipped when `dt_s <= 0`).
+    /// Returns `[v, w, s1, s2]`, or `None` (and `rho` untouched) when the command is
+    /// not finite. Inputs are not checked here ([`Asmc::step`] does).
+    #[inline]
+    pub fn step_generic<T: Real>(
+        &self,
+        rho: &mut [T; 2],
+        r: &RefSample,
+        pose: &Pose,
+        dt_s: f64,
+    ) -> Option<[T; 4]> {
+        let k = T::c;
+        let [ex, ey, eth] = body_error(
+            k(r.x_m),
+            k(r.y_m),
+            k(r.theta_rad),
+            k(pose.x_m),
+            k(pose.y_m),
+            k(pose.theta_rad),
+        ); // eq. 7-8
+        let (vd, wd) = (k(r.v_mps), k(r.w_radps));
+        let (l1, l2) = (k(self.lambda[0]), k(self.lambda[1]));
+        let c = k(self.c);
+        let [rho1, rho2] = *rho;
+
+        let s1 = ex; // eq. 27
+        let s2 = ey + c * eth; // eq. 28
+        let (sin_eth, cos_eth) = eth.sin_cos();
+        let den = guard(c + ex, k(self.c_ex_min));
+        let w = (vd * sin_eth + c * wd + l2 * s2 + rho2 * self.sw(s2)) / den; // eq. 42
+        let v = vd * cos_eth + w * ey + l1 * s1 + rho1 * self.sw(s1); // eq. 43
+        if !(v.is_finite() && w.is_finite()) {
+            return None;
+        }
+
+        if dt_s > 0.0 {
+            // eq. 40-41 (+ optional leakage), explicit Euler, after computing u.
+            let dt = k(dt_s);
+            for (i, si) in [s1, s2].into_iter().enumerate() {
+                let rate = k(self.gamma[i]) * si.abs() - k(self.sigma) * rho[i];
+                let next = rho[i] + dt * rate;
+                // An absurd dt or error could overflow: keep the last finite gain.
+                if next.is_finite() {
+                    rho[i] = clamp(next, k(0.0), k(self.rho_max));
+                }
+            }
+        }
+        Some([v, w, s1, s2])
+    }
+
     /// The switching function: `sign(s)` (with `sign(0) = 0`), or `sat(s / phi)`.
     #[inline]
-    fn sw(&self, s: f64) -> f64 {
+    fn sw<T: Real>(&self, s: T) -> T {
         if self.phi > 0.0 {
-            (s / self.phi).clamp(-1.0, 1.0)
+            clamp(s / T::c(self.phi), T::c(-1.0), T::c(1.0))
         } else {
             sign(s)
         }
@@ -145,23 +179,36 @@ impl Asmc {
 
 /// `sign(x)` with `sign(0) = 0` (Rust's `signum` gives 1 for +0).
 #[inline]
-pub fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
+pub fn sign<T: Real>(x: T) -> T {
+    let zero = T::c(0.0);
+    if x > zero {
+        T::c(1.0)
+    } else if x < zero {
+        T::c(-1.0)
     } else {
-        0.0
+        zero
+    }
+}
+
+/// `x` clamped to `[lo, hi]`, as `f64::clamp` (NaN passes through).
+#[inline]
+pub fn clamp<T: Real>(x: T, lo: T, hi: T) -> T {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
     }
 }
 
 /// The divisor `c + ex` of eq. 42 held at magnitude `min` when it comes closer to 0,
 /// keeping its sign (`+` at exactly 0).
 #[inline]
-pub fn guard(c_plus_ex: f64, min: f64) -> f64 {
+pub fn guard<T: Real>(c_plus_ex: T, min: T) -> T {
     if c_plus_ex.abs() >= min {
         c_plus_ex
-    } else if c_plus_ex < 0.0 {
+    } else if c_plus_ex < T::c(0.0) {
         -min
     } else {
         min

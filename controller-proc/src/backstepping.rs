@@ -8,9 +8,10 @@
 //!
 //! Memoryless: `dt` is not used.
 
+use crate::scalar::{body_error, Real};
 use crate::{inputs_finite, ControlOutput};
 use runtime::config::BacksteppingConfig;
-use runtime::{BodyError, Command, Pose, RefSample};
+use runtime::{Command, Pose, RefSample};
 
 /// Kanayama tracking controller.
 #[derive(Clone, Debug, PartialEq)]
@@ -28,17 +29,36 @@ impl Backstepping {
         if !inputs_finite(r, pose, dt_s) {
             return ControlOutput::default();
         }
-        let e = BodyError::between(r.x_m, r.y_m, r.theta_rad, pose);
-        let k = &self.cfg;
-        let v = r.v_mps * e.eth_rad.cos() + k.kx * e.ex_m;
-        let w = r.w_radps + r.v_mps * (k.ky * e.ey_m + k.kth * e.eth_rad.sin());
-        if !(v.is_finite() && w.is_finite()) {
+        let Some([v, w]) = self.step_generic::<f64>(r, pose) else {
             return ControlOutput::default();
-        }
+        };
         ControlOutput {
             u: Command::new(v, w),
             gains: [0.0; 2],
             s: [0.0; 2],
         }
+    }
+
+    /// The law of [`Backstepping::step`] on any [`Real`] (for FLOP counting):
+    /// `[v, w]`, or `None` when not finite. Inputs are not checked here.
+    #[inline]
+    pub fn step_generic<T: Real>(&self, r: &RefSample, pose: &Pose) -> Option<[T; 2]> {
+        let c = T::c;
+        let [ex, ey, eth] = body_error(
+            c(r.x_m),
+            c(r.y_m),
+            c(r.theta_rad),
+            c(pose.x_m),
+            c(pose.y_m),
+            c(pose.theta_rad),
+        );
+        let k = &self.cfg;
+        let vd = c(r.v_mps);
+        let v = vd * eth.cos() + c(k.kx) * ex;
+        let w = c(r.w_radps) + vd * (c(k.ky) * ey + c(k.kth) * eth.sin());
+        if !(v.is_finite() && w.is_finite()) {
+            return None;
+        }
+        Some([v, w])
     }
 }

@@ -24,6 +24,7 @@ pub mod asmc;
 pub mod backstepping;
 pub mod mpc;
 pub mod pd;
+pub mod scalar;
 
 pub use asmc::Asmc;
 pub use backstepping::Backstepping;

@@ -10,9 +10,10 @@
 //! are 0. The derivatives are backward differences of the errors of successive
 //! steps, `(e_k - e_{k-1}) / dt`, zero on the first step (and whenever `dt <= 0`).
 
+use crate::scalar::{body_error, Real};
 use crate::{inputs_finite, ControlOutput};
 use runtime::config::PdConfig;
-use runtime::{BodyError, Command, Pose, RefSample};
+use runtime::{Command, Pose, RefSample};
 
 /// PD controller with its previous errors `(ex, ey)`.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,22 +40,49 @@ impl Pd {
         if !inputs_finite(r, pose, dt_s) {
             return ControlOutput::default();
         }
-        let e = BodyError::between(r.x_m, r.y_m, r.theta_rad, pose);
-        let (dex, dey) = match self.prev {
-            Some([px, py]) if dt_s > 0.0 => ((e.ex_m - px) / dt_s, (e.ey_m - py) / dt_s),
-            _ => (0.0, 0.0),
-        };
-        let k = &self.cfg;
-        let v = r.v_mps * e.eth_rad.cos() + k.kpx * e.ex_m + k.kdx * dex;
-        let w = r.w_radps + k.kpy * e.ey_m + k.kdy * dey + k.kpth * e.eth_rad;
-        if !(v.is_finite() && w.is_finite()) {
+        let mut prev = self.prev;
+        let Some([v, w]) = self.step_generic::<f64>(&mut prev, r, pose, dt_s) else {
             return ControlOutput::default();
-        }
-        self.prev = Some([e.ex_m, e.ey_m]);
+        };
+        self.prev = prev;
         ControlOutput {
             u: Command::new(v, w),
             gains: [0.0; 2],
             s: [0.0; 2],
         }
+    }
+
+    /// The law of [`Pd::step`] on any [`Real`] (for FLOP counting): returns `[v, w]`
+    /// and stores this step's `(ex, ey)` in `prev`, or `None` (and `prev` untouched)
+    /// when the command is not finite. Inputs are not checked here.
+    #[inline]
+    pub fn step_generic<T: Real>(
+        &self,
+        prev: &mut Option<[T; 2]>,
+        r: &RefSample,
+        pose: &Pose,
+        dt_s: f64,
+    ) -> Option<[T; 2]> {
+        let c = T::c;
+        let [ex, ey, eth] = body_error(
+            c(r.x_m),
+            c(r.y_m),
+            c(r.theta_rad),
+            c(pose.x_m),
+            c(pose.y_m),
+            c(pose.theta_rad),
+        );
+        let (dex, dey) = match *prev {
+            Some([px, py]) if dt_s > 0.0 => ((ex - px) / c(dt_s), (ey - py) / c(dt_s)),
+            _ => (c(0.0), c(0.0)),
+        };
+        let k = &self.cfg;
+        let v = c(r.v_mps) * eth.cos() + c(k.kpx) * ex + c(k.kdx) * dex;
+        let w = c(r.w_radps) + c(k.kpy) * ey + c(k.kdy) * dey + c(k.kpth) * eth;
+        if !(v.is_finite() && w.is_finite()) {
+            return None;
+        }
+        *prev = Some([ex, ey]);
+        Some([v, w])
     }
 }
