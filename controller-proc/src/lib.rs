@@ -1,7 +1,10 @@
 //! Nominal tracking controllers for the unicycle: the paper's adaptive sliding mode
-//! controller (eq. 27-43) and the two baselines of its section 5 (PD and Kanayama
-//! backstepping). Each is a plain struct with a `step` and no I/O (STYLE 3); the
-//! [`Controller`] enum picks one from the scenario.
+//! controller (eq. 27-43) and the baselines of its section 5 (PD, Kanayama
+//! backstepping, and [`mpc`]: linear MPC with the CBF condition as a constraint, eq.
+//! 86-88). Each is a plain struct with a `step` and no I/O (STYLE 3); the
+//! [`Controller`] enum picks one from the scenario. The ASMC, PD and backstepping
+//! laws are written over the float trait of [`scalar`] (`step_generic`), so the
+//! same code also runs on a counting number type (`lab complexity` counts FLOPs).
 //!
 //! Commands are **not** saturated here: the safety filter enforces the input box.
 //!
@@ -28,6 +31,7 @@ pub mod scalar;
 
 pub use asmc::Asmc;
 pub use backstepping::Backstepping;
+pub use mpc::Mpc;
 pub use pd::Pd;
 
 use runtime::config::ControllerKind;
@@ -51,6 +55,8 @@ pub enum Controller {
     Asmc(Asmc),
     Pd(Pd),
     Backstepping(Backstepping),
+    /// The MPC baseline (boxed: it owns a clarabel solver).
+    Mpc(Box<Mpc>),
 }
 
 impl Controller {
@@ -63,6 +69,7 @@ impl Controller {
             ControllerKind::Backstepping => {
                 Controller::Backstepping(Backstepping::new(&p.backstepping))
             }
+            ControllerKind::Mpc => Controller::Mpc(Box::new(Mpc::from_validated(s))),
         }
     }
 
@@ -72,6 +79,7 @@ impl Controller {
             Controller::Asmc(_) => ControllerKind::Asmc,
             Controller::Pd(_) => ControllerKind::Pd,
             Controller::Backstepping(_) => ControllerKind::Backstepping,
+            Controller::Mpc(_) => ControllerKind::Mpc,
         }
     }
 
@@ -83,6 +91,7 @@ impl Controller {
             Controller::Asmc(c) => c.step(r, measured, dt_s),
             Controller::Pd(c) => c.step(r, measured, dt_s),
             Controller::Backstepping(c) => c.step(r, measured, dt_s),
+            Controller::Mpc(c) => c.step(r, measured, dt_s),
         }
     }
 
@@ -109,6 +118,7 @@ impl Controller {
             Controller::Asmc(c) => c.reset(),
             Controller::Pd(c) => c.reset(),
             Controller::Backstepping(_) => {}
+            Controller::Mpc(c) => c.reset(),
         }
     }
 }

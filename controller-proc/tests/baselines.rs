@@ -101,6 +101,7 @@ fn from_scenario_picks_the_configured_controller_and_its_parameters() {
             ControllerKind::Pd => 4.869_703_787,
             // kx from the config: 1.146403787 + 3 * 1.
             ControllerKind::Backstepping => 4.146_403_787,
+            ControllerKind::Mpc => unreachable!("the MPC is tested in src/mpc.rs"),
         };
         assert!(close(out.u.v_mps, want), "{name}: {out:?}");
         if kind != ControllerKind::Asmc {

@@ -18,7 +18,6 @@
 //! The metrics are then computed from the rows and the plant's running minimum
 //! clearance ([`runtime::metrics::Metrics::from_rows`]).
 
-#[cfg(feature = "studies")]
 pub mod studies;
 
 use anyhow::Context;
@@ -156,6 +155,18 @@ pub enum Command {
     /// Simulate one scenario lock-step, print its metrics and write a run folder
     /// (config.toml, log.csv, report.json, PNG plots).
     Sim(SimArgs),
+    /// Every controller (ASMC, PD, backstepping, MPC) under the same CBF filter: one
+    /// table with the paper's values beside ours, and the paper's Figs. 3-11.
+    Compare(studies::CompareArgs),
+    /// Joint PSO of the ASMC and CBF parameters over the paper's cost (eq. 63) plus a
+    /// safety penalty; writes the tuned config and the convergence plot (Fig. 17).
+    Tune(studies::TuneArgs),
+    /// lambda1, lambda2, c at -20..+20 % and a grid of start poses (Figs. 18-19).
+    Sensitivity(studies::SensitivityArgs),
+    /// Step-time distributions (Figs. 12-13) and FLOPs per step, counted.
+    Complexity(studies::ComplexityArgs),
+    /// All of the studies into one Markdown report with its PNGs.
+    Report(studies::ReportArgs),
 }
 
 #[derive(Debug, Args)]
@@ -165,7 +176,7 @@ pub struct SimArgs {
     /// Run folder to write [default: runs/<name>-<controller>-seed<seed>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Nominal controller, overriding `run.controller`: asmc, pd or backstepping.
+    /// Nominal controller, overriding `run.controller`: asmc, pd, backstepping or mpc.
     #[arg(long, value_name = "NAME")]
     pub controller: Option<ControllerKind>,
     /// Seed of the sensor noise, overriding `run.seed`.
@@ -180,6 +191,11 @@ pub struct SimArgs {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(a) => sim(a),
+        Command::Compare(a) => studies::run_compare(a),
+        Command::Tune(a) => studies::run_tune(a),
+        Command::Sensitivity(a) => studies::run_sensitivity(a),
+        Command::Complexity(a) => studies::run_complexity(a),
+        Command::Report(a) => studies::run_report(a),
     }
 }
 
@@ -188,7 +204,7 @@ fn paper_table2(kind: ControllerKind) -> Option<[f64; 3]> {
     match kind {
         ControllerKind::Asmc => Some([0.11772, 0.078428, 0.048034]),
         ControllerKind::Pd => Some([0.12749, 0.13997, 0.060488]),
-        ControllerKind::Backstepping => None,
+        ControllerKind::Backstepping | ControllerKind::Mpc => None,
     }
 }
 

@@ -164,8 +164,8 @@ fn missing_config_file_is_reported() {
 
 #[test]
 fn unknown_controller_flag_is_refused_by_the_argument_parser() {
-    let (code, stderr, made) = sim("bad-controller", GOOD, &["--controller", "mpc"]);
+    let (code, stderr, made) = sim("bad-controller", GOOD, &["--controller", "lqr"]);
     assert_eq!(code, Some(2), "{stderr}");
-    assert!(stderr.contains("unknown controller `mpc`"), "{stderr}");
+    assert!(stderr.contains("unknown controller `lqr`"), "{stderr}");
     assert!(!made);
 }

@@ -1,7 +1,6 @@
 //! Issue 5, baselines: every controller tracks an obstacle-free reference, and under
 //! the CBF filter none collides with the paper's obstacle; the studies' executor
 //! reproduces `lab sim`'s rows exactly.
-#![cfg(feature = "studies")]
 
 use lab::studies::exec::{run, RunOptions, Which};
 use runtime::Scenario;

@@ -1,6 +1,5 @@
 //! Issue 5, compare and sensitivity: one row per controller, the paper's values only
 //! where the paper has that scenario, and every sensitivity case run and reported.
-#![cfg(feature = "studies")]
 
 use lab::studies::{compare, sensitivity};
 use runtime::Scenario;

@@ -1,4 +1,3 @@
-#![cfg(feature = "studies")]
 //! Issue 5, FLOP counting: the counting type counts a known expression and the eq. 7-8
 //! transform exactly, and running a controller on it gives the same command as the
 //! f64 step (so what is counted is the code that runs).

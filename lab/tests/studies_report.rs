@@ -1,7 +1,6 @@
 //! Issue 5, the report: `lab report --quick` writes one Markdown file with every
 //! table and figure, each figure a PNG that exists; and the compare table puts the
 //! paper's values beside ours.
-#![cfg(feature = "studies")]
 
 use lab::studies::report::{generate, ReportOptions, SECTIONS};
 use std::path::PathBuf;

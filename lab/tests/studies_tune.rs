@@ -1,7 +1,6 @@
 //! Issue 5, PSO tuning: the swarm finds known minima, seeded runs repeat exactly, the
 //! cost is eq. 63 plus the penalty, the tuned TOML runs, and bad settings are refused
 //! with clear messages.
-#![cfg(feature = "studies")]
 
 use lab::studies::pso::{minimize, PsoError, PsoSettings};
 use lab::studies::tune;

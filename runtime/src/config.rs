@@ -192,6 +192,8 @@ pub enum ControllerKind {
     Pd,
     /// Kanayama backstepping (section 5).
     Backstepping,
+    /// Linear MPC with the CBF condition as a constraint (eq. 86-88; `[controller.mpc]`).
+    Mpc,
 }
 
 impl std::str::FromStr for ControllerKind {
@@ -201,8 +203,9 @@ impl std::str::FromStr for ControllerKind {
             "asmc" => Ok(Self::Asmc),
             "pd" => Ok(Self::Pd),
             "backstepping" => Ok(Self::Backstepping),
+            "mpc" => Ok(Self::Mpc),
             _ => Err(format!(
-                "unknown controller `{s}` (expected asmc, pd or backstepping)"
+                "unknown controller `{s}` (expected asmc, pd, backstepping or mpc)"
             )),
         }
     }
@@ -214,6 +217,7 @@ impl fmt::Display for ControllerKind {
             Self::Asmc => "asmc",
             Self::Pd => "pd",
             Self::Backstepping => "backstepping",
+            Self::Mpc => "mpc",
         })
     }
 }
@@ -889,7 +893,12 @@ impl MpcConfig {
         for (i, v) in self.r.iter().enumerate() {
             c.range_open_lo(&format!("controller.mpc.r[{i}]"), *v, 0.0, 1e6);
         }
-        c.range("controller.mpc.terminal_factor", self.terminal_factor, 0.0, 1e6);
+        c.range(
+            "controller.mpc.terminal_factor",
+            self.terminal_factor,
+            0.0,
+            1e6,
+        );
     }
 }
 
@@ -1095,7 +1104,13 @@ impl TuneConfig {
             .zip(allowed)
         {
             let field = format!("tune.bounds.{name}");
-            let inside = |v: f64| if open { v > min && v <= max } else { v >= min && v <= max };
+            let inside = |v: f64| {
+                if open {
+                    v > min && v <= max
+                } else {
+                    v >= min && v <= max
+                }
+            };
             let shown = if open {
                 format!("({min}, {max}]")
             } else {

@@ -1,15 +1,13 @@
 //! The studies' executor: the lab's lock-step loop ([`crate::simulate`]) with any
-//! nominal controller (the three of `controller-proc`'s [`Controller`] enum and the
-//! [`Mpc`] baseline), with or without the safety filter, and optionally timing the
+//! nominal controller of `controller-proc`'s [`Controller`] enum (ASMC, PD,
+//! backstepping, MPC), with or without the safety filter, and optionally timing the
 //! controller and the filter of every step.
 //!
 //! The order of a tick is exactly the one of [`crate::simulate`] (measure, reference,
 //! controller, filter, record, advance); a test checks that the two give identical
 //! rows, so every study scores the same trajectories `lab sim` writes.
 
-use anyhow::Context;
 use cbf_proc::SafetyFilter;
-use controller_proc::mpc::Mpc;
 use controller_proc::{ControlOutput, Controller};
 use plant_proc::Plant;
 use runtime::config::ControllerKind;
@@ -37,13 +35,13 @@ impl Which {
     /// Every controller, in the order tables list them.
     pub const ALL: [Which; 4] = [Which::Asmc, Which::Pd, Which::Backstepping, Which::Mpc];
 
-    /// The `run.controller` value of the three the config enum names.
-    pub fn kind(self) -> Option<ControllerKind> {
+    /// The `run.controller` value.
+    pub fn kind(self) -> ControllerKind {
         match self {
-            Which::Asmc => Some(ControllerKind::Asmc),
-            Which::Pd => Some(ControllerKind::Pd),
-            Which::Backstepping => Some(ControllerKind::Backstepping),
-            Which::Mpc => None,
+            Which::Asmc => ControllerKind::Asmc,
+            Which::Pd => ControllerKind::Pd,
+            Which::Backstepping => ControllerKind::Backstepping,
+            Which::Mpc => ControllerKind::Mpc,
         }
     }
 
@@ -89,40 +87,28 @@ impl FromStr for Which {
     }
 }
 
-/// A nominal controller instance.
-pub enum Nominal {
-    Stage(Controller),
-    Mpc(Box<Mpc>),
-}
+/// A nominal controller instance: `controller-proc`'s [`Controller`], built by
+/// `Controller::from_scenario` exactly as `lab sim` and the live controller stage do.
+pub struct Nominal(pub Controller);
 
 impl Nominal {
     /// The controller `which` with its parameters from `s`.
     pub fn new(s: &Scenario, which: Which) -> anyhow::Result<Nominal> {
-        Ok(match which.kind() {
-            Some(kind) => {
-                let mut s2 = s.clone();
-                s2.controller = kind;
-                Nominal::Stage(Controller::from_scenario(&s2))
-            }
-            None => Nominal::Mpc(Box::new(
-                Mpc::from_scenario(s).context("building the MPC baseline")?,
-            )),
-        })
+        let mut s2 = s.clone();
+        s2.controller = which.kind();
+        Ok(Nominal(Controller::from_scenario(&s2)))
     }
 
     #[inline]
     pub fn step(&mut self, r: &RefSample, measured: &Pose, dt_s: f64) -> ControlOutput {
-        match self {
-            Nominal::Stage(c) => c.step(r, measured, dt_s),
-            Nominal::Mpc(m) => m.step(r, measured, dt_s),
-        }
+        self.0.step(r, measured, dt_s)
     }
 
     /// MPC periods that took the fallback law (0 for the others).
     pub fn fallback_steps(&self) -> u64 {
-        match self {
-            Nominal::Stage(_) => 0,
-            Nominal::Mpc(m) => m.fallback_steps(),
+        match &self.0 {
+            Controller::Mpc(m) => m.fallback_steps(),
+            _ => 0,
         }
     }
 }
