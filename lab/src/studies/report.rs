@@ -223,9 +223,9 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             md,
             "\nThe paper ranks ASMC+CBF ahead of PD+CBF on all three axes. Ours: ASMC+CBF \
              vs PD+CBF RMSE X {:.4} vs {:.4}, Y {:.4} vs {:.4}, th {:.4} vs {:.4} (ASMC \
-             ranks {} / {} / {} of 4 controllers). Both reach the paper's order of \
-             magnitude. The differences concentrate in the obstacle passage (t = 3.5-7 s, \
-             Fig. 7): the paper's eq. 80 is wrong (it uses the along-heading distance \
+             ranks {} / {} / {} of 4 controllers): {}. Both reach the paper's order of \
+             magnitude. The differences concentrate in the obstacle passage (Fig. 7; \
+             measured below): the paper's eq. 80 is wrong (it uses the along-heading distance \
              where the across-heading one belongs and drops the vdot term, PAPER-NOTES \
              section 5) and its bilinear condition was solved with a moment relaxation, so \
              we filter with a convex look-ahead barrier (margin {} m, weights {:?}) that \
@@ -243,6 +243,11 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             rank(&c_ell, Which::Asmc, |m| m.rmse.x),
             rank(&c_ell, Which::Asmc, |m| m.rmse.y),
             rank(&c_ell, Which::Asmc, |m| m.rmse.theta),
+            ranking_note([
+                a.rmse.x < p.rmse.x,
+                a.rmse.y < p.rmse.y,
+                a.rmse.theta < p.rmse.theta
+            ]),
             ellipse.cbf.margin_m,
             ellipse.cbf.weights,
             a.tv_w,
@@ -506,4 +511,30 @@ fn passage_note(c: &Comparison) -> Option<String> {
     }
     s.push('\n');
     Some(s)
+}
+
+/// Which axes reproduce the paper's "ASMC ahead of PD" ranking.
+fn ranking_note(asmc_better: [bool; 3]) -> String {
+    let axes = ["X", "Y", "theta"];
+    let yes: Vec<&str> = axes
+        .iter()
+        .zip(asmc_better)
+        .filter(|x| x.1)
+        .map(|x| *x.0)
+        .collect();
+    let no: Vec<&str> = axes
+        .iter()
+        .zip(asmc_better)
+        .filter(|x| !x.1)
+        .map(|x| *x.0)
+        .collect();
+    match (yes.is_empty(), no.is_empty()) {
+        (false, true) => "the paper's ranking holds on every axis".into(),
+        (true, false) => "the paper's ranking does not hold on any axis".into(),
+        _ => format!(
+            "the paper's ranking holds in {} but not in {}",
+            yes.join(", "),
+            no.join(", ")
+        ),
+    }
 }
