@@ -135,6 +135,7 @@ pub fn run_compare(a: CompareArgs) -> anyhow::Result<()> {
 pub fn run_tune(a: TuneArgs) -> anyhow::Result<()> {
     let s = Scenario::load(&a.config)?;
     let settings = tune::settings(&s, a.particles, a.iterations, a.seed);
+    pso::check_settings(settings)?;
     println!(
         "lab tune: {} | {} particles x {} iterations, seed {} | {} rayon threads",
         s.name,

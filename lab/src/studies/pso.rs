@@ -67,6 +67,17 @@ pub enum PsoError {
     Solver(String),
 }
 
+/// Check the swarm size and the iteration count (both at least 1).
+pub fn check_settings(settings: PsoSettings) -> Result<(), PsoError> {
+    if settings.particles == 0 {
+        return Err(PsoError::NoParticles);
+    }
+    if settings.iterations == 0 {
+        return Err(PsoError::NoIterations);
+    }
+    Ok(())
+}
+
 /// Check a box: same lengths, finite, `lo <= hi`. `names` labels the messages.
 pub fn check_bounds(lower: &[f64], upper: &[f64], names: &[&str]) -> Result<(), PsoError> {
     if lower.len() != upper.len() {
@@ -147,12 +158,7 @@ pub fn minimize<F>(
 where
     F: Fn(&[f64]) -> f64 + Sync + Send,
 {
-    if settings.particles == 0 {
-        return Err(PsoError::NoParticles);
-    }
-    if settings.iterations == 0 {
-        return Err(PsoError::NoIterations);
-    }
+    check_settings(settings)?;
     check_bounds(lower, upper, names)?;
     let solver = ParticleSwarm::new((lower.to_vec(), upper.to_vec()), settings.particles)
         .with_rng_generator(rand::rngs::StdRng::seed_from_u64(settings.seed));
