@@ -1331,6 +1331,15 @@ impl RawScenario {
         c.range_open_lo("live.connect_timeout_s", l.connect_timeout_s, 0.0, 600.0);
         if let Some(h) = &self.hil {
             h.check(&mut c, period);
+            if r.controller != ControllerKind::Asmc {
+                c.fail(
+                    "run.controller",
+                    format!(
+                        "must be \"asmc\" with [hil]: the board's firmware runs the ASMC, got \"{}\"",
+                        r.controller
+                    ),
+                );
+            }
         }
 
         let reference = self.reference_checked(&mut c);
@@ -1581,5 +1590,15 @@ kind = "paper_ellipse"
         );
         let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
         assert!(e.contains("unknown field") && e.contains("blend"), "{e}");
+    }
+
+    #[test]
+    fn hil_requires_the_controller_the_firmware_runs() {
+        let text = format!("{MIN}\n[hil]\nemulator = true\n").replace(
+            "[run]\nname = \"t\"",
+            "[run]\nname = \"t\"\ncontroller = \"pd\"",
+        );
+        let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
+        assert!(e.contains("run.controller") && e.contains("asmc"), "{e}");
     }
 }
