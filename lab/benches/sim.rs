@@ -20,7 +20,16 @@ fn full_sim(c: &mut Criterion) {
         b.iter(|| lab::simulate(black_box(&s)).unwrap())
     });
     g.bench_function("clarabel_only", |b| {
-        b.iter(|| lab::simulate_with(black_box(&s), lab::SimOptions { fast_path: false }).unwrap())
+        b.iter(|| {
+            lab::simulate_with(
+                black_box(&s),
+                lab::SimOptions {
+                    fast_path: false,
+                    ..Default::default()
+                },
+            )
+            .unwrap()
+        })
     });
     g.finish();
 }

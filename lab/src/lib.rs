@@ -30,6 +30,7 @@ use runtime::log::{FilterPath, LogRow};
 use runtime::metrics::Metrics;
 use runtime::{report, Scenario};
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// Everything one lab run produces.
 #[derive(Debug, Clone)]
@@ -42,6 +43,18 @@ pub struct SimResult {
     pub min_clearance_m: Vec<f64>,
     /// Adaptive gains after the last step.
     pub final_gains: [f64; 2],
+    /// MPC periods that took the fallback law (0 for the other controllers).
+    pub mpc_fallbacks: u64,
+    /// Per-step compute times, when [`SimOptions::timing`] asked for them.
+    pub times: Option<StepTimes>,
+}
+
+/// Per-step compute times of the controller, the filter and their sum, ns.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepTimes {
+    pub controller_ns: Vec<u64>,
+    pub filter_ns: Vec<u64>,
+    pub total_ns: Vec<u64>,
 }
 
 /// Options of a lab run beyond the scenario.
@@ -50,11 +63,16 @@ pub struct SimOptions {
     /// Use the filter's closed-form path when one constraint is active (default). False:
     /// every constrained filter step goes through clarabel (comparisons, benchmarks).
     pub fast_path: bool,
+    /// Time the controller and the filter of every step (the complexity study).
+    pub timing: bool,
 }
 
 impl Default for SimOptions {
     fn default() -> Self {
-        Self { fast_path: true }
+        Self {
+            fast_path: true,
+            timing: false,
+        }
     }
 }
 
@@ -97,12 +115,32 @@ pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult
     filter.set_fast_path(opts.fast_path);
     let dt = s.dt_s;
     let mut rows = Vec::with_capacity(s.steps);
+    let mut times = opts.timing.then(|| StepTimes {
+        controller_ns: Vec::with_capacity(s.steps),
+        filter_ns: Vec::with_capacity(s.steps),
+        total_ns: Vec::with_capacity(s.steps),
+    });
     for k in 0..s.steps {
         let t = s.t_of(k);
         let meas = plant.measure();
         let r = s.reference.sample(t);
-        let out = controller.step(&r, &meas, dt);
-        let f = filter.filter(&meas, out.u);
+        let (out, f) = match times.as_mut() {
+            None => {
+                let out = controller.step(&r, &meas, dt);
+                (out, filter.filter(&meas, out.u))
+            }
+            Some(tm) => {
+                let t0 = Instant::now();
+                let out = controller.step(&r, &meas, dt);
+                let t1 = Instant::now();
+                let f = filter.filter(&meas, out.u);
+                let t2 = Instant::now();
+                tm.controller_ns.push((t1 - t0).as_nanos() as u64);
+                tm.filter_ns.push((t2 - t1).as_nanos() as u64);
+                tm.total_ns.push((t2 - t0).as_nanos() as u64);
+                (out, f)
+            }
+        };
         let mut row = LogRow::new(k as u64, t, plant.true_pose(), meas, &r);
         fill_row(&mut row, &out, &f);
         row.u_applied = plant.advance(f.u);
@@ -117,6 +155,11 @@ pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult
         metrics,
         min_clearance_m,
         final_gains: controller.gains(),
+        mpc_fallbacks: match &controller {
+            Controller::Mpc(m) => m.fallback_steps(),
+            _ => 0,
+        },
+        times,
     })
 }
 

@@ -128,7 +128,14 @@ fn same_config_and_seed_give_identical_logs_even_with_noise() {
 fn closed_form_and_clarabel_paths_give_the_same_run() {
     let s = load("ellipse.toml");
     let fast = lab::simulate(&s).unwrap();
-    let qp = lab::simulate_with(&s, lab::SimOptions { fast_path: false }).unwrap();
+    let qp = lab::simulate_with(
+        &s,
+        lab::SimOptions {
+            fast_path: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert!(qp.rows.iter().any(|r| r.filter_path == FilterPath::Qp));
     // The QP is solved to the solver's tolerance, so trajectories agree closely, not
     // bitwise.

@@ -3,20 +3,16 @@
 //! backstepping, MPC), with or without the safety filter, and optionally timing the
 //! controller and the filter of every step.
 //!
-//! The order of a tick is exactly the one of [`crate::simulate`] (measure, reference,
-//! controller, filter, record, advance); a test checks that the two give identical
-//! rows, so every study scores the same trajectories `lab sim` writes.
+//! Every study run goes through [`crate::simulate_with`], the loop `lab sim` runs, so
+//! every study scores the same trajectories `lab sim` writes.
 
-use cbf_proc::SafetyFilter;
-use controller_proc::{ControlOutput, Controller};
-use plant_proc::Plant;
+pub use crate::StepTimes;
 use runtime::config::ControllerKind;
 use runtime::log::LogRow;
 use runtime::metrics::Metrics;
-use runtime::{Pose, RefSample, Scenario};
+use runtime::Scenario;
 use std::fmt;
 use std::str::FromStr;
-use std::time::Instant;
 
 /// A nominal controller the studies compare.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -87,32 +83,6 @@ impl FromStr for Which {
     }
 }
 
-/// A nominal controller instance: `controller-proc`'s [`Controller`], built by
-/// `Controller::from_scenario` exactly as `lab sim` and the live controller stage do.
-pub struct Nominal(pub Controller);
-
-impl Nominal {
-    /// The controller `which` with its parameters from `s`.
-    pub fn new(s: &Scenario, which: Which) -> anyhow::Result<Nominal> {
-        let mut s2 = s.clone();
-        s2.controller = which.kind();
-        Ok(Nominal(Controller::from_scenario(&s2)))
-    }
-
-    #[inline]
-    pub fn step(&mut self, r: &RefSample, measured: &Pose, dt_s: f64) -> ControlOutput {
-        self.0.step(r, measured, dt_s)
-    }
-
-    /// MPC periods that took the fallback law (0 for the others).
-    pub fn fallback_steps(&self) -> u64 {
-        match &self.0 {
-            Controller::Mpc(m) => m.fallback_steps(),
-            _ => 0,
-        }
-    }
-}
-
 /// Options of a study run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RunOptions {
@@ -129,14 +99,6 @@ impl Default for RunOptions {
             timing: false,
         }
     }
-}
-
-/// Per-step compute times, ns.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct StepTimes {
-    pub controller_ns: Vec<u64>,
-    pub filter_ns: Vec<u64>,
-    pub total_ns: Vec<u64>,
 }
 
 /// One study run.
@@ -168,54 +130,25 @@ pub fn with_filter(s: &Scenario, enabled: bool) -> anyhow::Result<Scenario> {
         .map_err(|e| anyhow::anyhow!("invalid config with cbf.enabled = {enabled}: {e}"))
 }
 
-/// Run `s` lock-step with the controller `which` (see the module docs).
+/// Run `s` lock-step with the controller `which`: [`crate::simulate_with`], the one
+/// loop `lab sim` runs, on the scenario with that controller and filter setting.
 pub fn run(s: &Scenario, which: Which, opts: RunOptions) -> anyhow::Result<StudyRun> {
-    let s = with_filter(s, opts.filter)?;
-    let mut plant = Plant::new(&s);
-    let mut ctl = Nominal::new(&s, which)?;
-    let mut filter = SafetyFilter::from_scenario(&s)
-        .map_err(|e| anyhow::anyhow!("building the safety filter: {e}"))?;
-    let dt = s.dt_s;
-    let mut rows = Vec::with_capacity(s.steps);
-    let mut times = opts.timing.then(|| StepTimes {
-        controller_ns: Vec::with_capacity(s.steps),
-        filter_ns: Vec::with_capacity(s.steps),
-        total_ns: Vec::with_capacity(s.steps),
-    });
-    for k in 0..s.steps {
-        let t = s.t_of(k);
-        let meas = plant.measure();
-        let r = s.reference.sample(t);
-        let (out, f) = if let Some(tm) = times.as_mut() {
-            let t0 = Instant::now();
-            let out = ctl.step(&r, &meas, dt);
-            let t1 = Instant::now();
-            let f = filter.filter(&meas, out.u);
-            let t2 = Instant::now();
-            tm.controller_ns.push((t1 - t0).as_nanos() as u64);
-            tm.filter_ns.push((t2 - t1).as_nanos() as u64);
-            tm.total_ns.push((t2 - t0).as_nanos() as u64);
-            (out, f)
-        } else {
-            let out = ctl.step(&r, &meas, dt);
-            (out, filter.filter(&meas, out.u))
-        };
-        let mut row = LogRow::new(k as u64, t, plant.true_pose(), meas, &r);
-        crate::fill_row(&mut row, &out, &f);
-        row.u_applied = plant.advance(f.u);
-        let clear = plant.step_clearance_m();
-        row.clearance_m[..clear.len()].copy_from_slice(clear);
-        rows.push(row);
-    }
-    let min_clearance_m = plant.min_clearance_m().to_vec();
-    let metrics = Metrics::from_rows(&rows, dt, &min_clearance_m);
+    let mut s = with_filter(s, opts.filter)?;
+    s.controller = which.kind();
+    let r = crate::simulate_with(
+        &s,
+        crate::SimOptions {
+            fast_path: true,
+            timing: opts.timing,
+        },
+    )?;
     Ok(StudyRun {
         which,
         filtered: opts.filter,
-        rows,
-        metrics,
-        min_clearance_m,
-        mpc_fallbacks: ctl.fallback_steps(),
-        times,
+        rows: r.rows,
+        metrics: r.metrics,
+        min_clearance_m: r.min_clearance_m,
+        mpc_fallbacks: r.mpc_fallbacks,
+        times: r.times,
     })
 }
