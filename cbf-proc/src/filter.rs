@@ -48,20 +48,9 @@ pub const MAX_ROWS: usize = MAX_OBSTACLES;
 /// Linearise-and-solve rounds for [`CbfFormulation::Paper`].
 pub const PAPER_ITERATIONS: usize = 8;
 
-/// Which step of the filter produced the command.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FilterPath {
-    /// The filter is switched off (`cbf.enabled = false`): `u = clip(u_nom)`.
-    Disabled,
-    /// `clip(u_nom)` met every row.
-    Unconstrained,
-    /// The single-row W-metric projection (exactly the QP optimum).
-    ClosedForm,
-    /// clarabel.
-    Qp,
-    /// Nothing usable (non-finite pose, rows, or a solver failure): `u = 0`.
-    Fallback,
-}
+/// Which step of the filter produced the command: the log's own enum, so the
+/// filter, the lab and the live logger share one definition.
+pub use runtime::log::FilterPath;
 
 /// One filter step's result.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -2,9 +2,8 @@
 //! scenario, build the filter, run the loop of `runtime::live::stage`
 //! (Nominal k -> Safe k).
 
-use cbf_proc::{FilterPath, SafetyFilter};
+use cbf_proc::SafetyFilter;
 use runtime::live::stage::{run_filter, SafeOut};
-use runtime::log::FilterPath as LogPath;
 
 fn main() -> std::process::ExitCode {
     runtime::live::stage_main("cbf-proc", |args| {
@@ -18,13 +17,7 @@ fn main() -> std::process::ExitCode {
                 n_obstacles: o.n_obstacles,
                 active: o.active,
                 infeasible: o.infeasible,
-                path: match o.path {
-                    FilterPath::Disabled => LogPath::Disabled,
-                    FilterPath::Unconstrained => LogPath::Unconstrained,
-                    FilterPath::ClosedForm => LogPath::ClosedForm,
-                    FilterPath::Qp => LogPath::Qp,
-                    FilterPath::Fallback => LogPath::Fallback,
-                },
+                path: o.path,
             }
         })
     })

@@ -26,7 +26,7 @@ use clap::{Args, Parser, Subcommand};
 use controller_proc::{ControlOutput, Controller};
 use plant_proc::Plant;
 use runtime::config::{ConfigError, ControllerKind, RawReference};
-use runtime::log::{FilterPath, LogRow};
+use runtime::log::LogRow;
 use runtime::metrics::Metrics;
 use runtime::{report, Scenario};
 use std::path::PathBuf;
@@ -76,17 +76,6 @@ impl Default for SimOptions {
     }
 }
 
-/// Map the filter's path onto the log's (the runtime cannot depend on `cbf-proc`).
-pub fn log_path(p: cbf_proc::FilterPath) -> FilterPath {
-    match p {
-        cbf_proc::FilterPath::Disabled => FilterPath::Disabled,
-        cbf_proc::FilterPath::Unconstrained => FilterPath::Unconstrained,
-        cbf_proc::FilterPath::ClosedForm => FilterPath::ClosedForm,
-        cbf_proc::FilterPath::Qp => FilterPath::Qp,
-        cbf_proc::FilterPath::Fallback => FilterPath::Fallback,
-    }
-}
-
 /// Fill the controller's and filter's parts of a row (shared with the live runtime's
 /// logger so both write the same values).
 pub fn fill_row(row: &mut LogRow, out: &ControlOutput, f: &FilterOutput) {
@@ -96,7 +85,7 @@ pub fn fill_row(row: &mut LogRow, out: &ControlOutput, f: &FilterOutput) {
     row.u_safe = f.u;
     row.n_obstacles = f.n_obstacles;
     row.h = f.h;
-    row.filter_path = log_path(f.path);
+    row.filter_path = f.path;
     row.filter_active = f.active;
     row.filter_infeasible = f.infeasible;
 }

@@ -27,20 +27,20 @@ use std::fmt::Write as _;
 use std::io::{BufRead, Write};
 use std::path::Path;
 
-/// Which code path of the safety filter produced the safe command. Mirrors
-/// `cbf_proc::FilterPath` (the runtime cannot depend on the stage crates).
+/// Which code path of the safety filter produced the safe command (`cbf-proc`
+/// re-exports this enum as `cbf_proc::FilterPath`; the CSV writes its name).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum FilterPath {
-    /// Filter switched off in config: `u_safe = u_nom`.
+    /// Filter switched off in config (`cbf.enabled = false`): `u_safe = clip(u_nom)`.
     #[default]
     Disabled,
-    /// No barrier row binding: `u_nom` passed through (box-clipped).
+    /// `clip(u_nom)` met every barrier row.
     Unconstrained,
-    /// One active barrier row, solved in closed form.
+    /// One active barrier row: its W-metric projection (exactly the QP optimum).
     ClosedForm,
     /// Solved by the QP solver (clarabel).
     Qp,
-    /// The QP failed or was infeasible; the documented fallback was used.
+    /// Nothing usable (non-finite pose or rows, or a solver failure): `u = 0`.
     Fallback,
 }
 
