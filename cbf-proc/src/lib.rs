@@ -51,7 +51,7 @@
 //!
 //! *The experiment.* Test-local unicycle, RK4 with 10 substeps, command held over each
 //! 20 ms, limits 3.5 m/s and 2 rad/s, defaults `alpha = 2.25`, `l = 0.3`,
-//! `margin = 0.05`. (1) The paper's ellipse (eq. 81-82), which passes 0.236 m from the
+//! `margin = 0.05`. (1) The paper's ellipse (eq. 81-82), which comes within 0.215 m of the
 //! centre of the obstacle (-4, 2), r = 0.4, at 2.45 m/s, tracked by the Kanayama law.
 //! (2) Goal pursuit at 1.5 m/s at a point straight behind an obstacle set 0.01-0.3 m
 //! off the line. Numbers (min commanded speed / reference speed within 1 m of the

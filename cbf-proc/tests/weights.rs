@@ -3,7 +3,7 @@
 //! steers around it and keeps moving.
 //!
 //! Scenario 1 is the paper's: the ellipse of eq. 81-82 (`Xd = 6 cos 0.5t`,
-//! `Yd = 3 sin 0.5t`), which passes 0.236 m from the centre of the obstacle (-4, 2),
+//! `Yd = 3 sin 0.5t`), which comes within 0.215 m of the centre of the obstacle (-4, 2),
 //! radius 0.4, around t = 4.6 s at a reference speed of 2.45 m/s, tracked by the
 //! Kanayama law (a simple stand-in for the ASMC). Scenario 2 drives at 1.5 m/s at a
 //! goal straight behind an obstacle set `offset` off the line.

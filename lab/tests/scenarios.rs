@@ -38,8 +38,8 @@ fn ellipse_is_collision_free_and_tracks_within_justified_bounds() {
     assert!(c > 0.0, "min clearance {c}");
     assert_eq!(m.min_clearance_per_obstacle_m, r.min_clearance_m);
 
-    // RMSE bound. The paper's reference passes 0.236 m from the obstacle centre
-    // (at X = -4, Yd = 3 sqrt(1 - 16/36) = 2.236), inside the 0.4 m circle, so every
+    // RMSE bound. The paper's reference comes within 0.215 m of the obstacle centre
+    // (0.236 m straight above it at X = -4), inside the 0.4 m circle, so every
     // safe run must leave the reference there. A detour of amplitude A lasting T_d of
     // a T = 15 s run, shaped like a half sine, contributes A sqrt(T_d / (2 T)) to the
     // RMSE; with the barrier's look-ahead and margin the detour is up to A ~ 0.9 m for
