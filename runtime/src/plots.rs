@@ -15,7 +15,8 @@ use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-const FONT: &str = "sans-serif";
+/// The font family every figure uses (DejaVu Sans, compiled in; see [`register_font`]).
+pub const FONT: &str = "sans-serif";
 static FONT_BYTES: &[u8] = include_bytes!(concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../assets/DejaVuSans.ttf"
@@ -44,7 +45,8 @@ pub struct PlotError {
     pub message: String,
 }
 
-fn register_font() {
+/// Register the compiled-in font with plotters (once per process); call before drawing.
+pub fn register_font() {
     REGISTER.call_once(|| {
         // The font is compiled in and known to be valid; a failure would only mean
         // text is missing, which the plot tests would catch, so it is not fatal.
@@ -97,9 +99,9 @@ impl Series {
 
 /// Finite range of the series' y values (x if `use_x`), padded by 5 %; a flat or
 /// empty range is widened so the axis is still drawn.
-fn range_of<'a>(vals: impl Iterator<Item = &'a f64>) -> (f64, f64) {
+pub fn range_of(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &v in vals.filter(|v| v.is_finite()) {
+    for v in vals.filter(|v| v.is_finite()) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
@@ -172,8 +174,8 @@ fn panel(
     series: &[Series],
     y_ticks: usize,
 ) -> Result<(), String> {
-    let (x0, x1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.0)));
-    let (y0, y1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| &p.1)));
+    let (x0, x1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let (y0, y1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
     // Legend height: about 28 px per entry out of the panel's plot height.
     let plot_h = (area.dim_in_pixel().1 as f64 - 110.0).max(50.0);
     let frac_h = ((series.len() as f64 * 28.0 + 16.0) / plot_h).min(0.9);
@@ -273,7 +275,8 @@ fn ts(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
     rows.iter().map(|r| (r.t_s, f(r))).collect()
 }
 
-fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
+/// 97 points on the circle of centre `(cx, cy)` and radius `r`, closed.
+pub fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..=96)
         .map(|i| {
             let a = i as f64 / 96.0 * std::f64::consts::TAU;
@@ -294,8 +297,8 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
         xs.extend([o.center_x_m - o.radius_m, o.center_x_m + o.radius_m]);
         ys.extend([o.center_y_m - o.radius_m, o.center_y_m + o.radius_m]);
     }
-    let (mut x0, mut x1) = range_of(xs.iter());
-    let (mut y0, mut y1) = range_of(ys.iter());
+    let (mut x0, mut x1) = range_of(xs.iter().copied());
+    let (mut y0, mut y1) = range_of(ys.iter().copied());
     // Equal scale: widen the narrower axis to the plot area's aspect ratio
     // (approximate plot area: the figure minus label areas and caption).
     let aspect = (SIZE_PX.0 as f64 - 130.0) / (SIZE_PX.1 as f64 - 130.0);
@@ -587,8 +590,8 @@ mod tests {
 
     #[test]
     fn ranges_survive_nan_and_flat_data() {
-        assert_eq!(range_of([f64::NAN].iter()), (-1.0, 1.0));
-        let (lo, hi) = range_of([2.0, 2.0].iter());
+        assert_eq!(range_of([f64::NAN].into_iter()), (-1.0, 1.0));
+        let (lo, hi) = range_of([2.0, 2.0].into_iter());
         assert!(lo < 2.0 && hi > 2.0);
     }
 }

@@ -5,26 +5,12 @@
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use runtime::plots::{circle_points, range_of, register_font, FONT};
 use runtime::Obstacle;
 use std::path::Path;
-use std::sync::Once;
-
-const FONT: &str = "sans-serif";
-static FONT_BYTES: &[u8] = include_bytes!(concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../assets/DejaVuSans.ttf"
-));
-static REGISTER: Once = Once::new();
 
 /// Width and height of every figure, px.
 pub const SIZE_PX: (u32, u32) = (1200, 800);
-
-fn register_font() {
-    REGISTER.call_once(|| {
-        // Compiled in and valid; a failure would only lose the text (caught by eye).
-        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
-    });
-}
 
 /// Colours for up to 10 lines (matplotlib's tab10).
 pub const PALETTE: [RGBColor; 10] = [
@@ -76,23 +62,6 @@ pub struct Panel {
     pub x_label: String,
     pub y_label: String,
     pub lines: Vec<Line>,
-}
-
-fn range_of(vals: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in vals.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if lo > hi {
-        return (-1.0, 1.0);
-    }
-    let span = hi - lo;
-    if span < 1e-9 {
-        let pad = lo.abs().max(1.0) * 0.1;
-        return (lo - pad, hi + pad);
-    }
-    (lo - 0.05 * span, hi + 0.05 * span)
 }
 
 fn tick(v: f64, span: f64) -> String {
@@ -202,18 +171,6 @@ pub fn panels(path: &Path, ps: &[Panel]) -> anyhow::Result<()> {
     root.present().map_err(e(path))
 }
 
-fn circle(o: &Obstacle) -> Vec<(f64, f64)> {
-    (0..=96)
-        .map(|i| {
-            let a = i as f64 / 96.0 * std::f64::consts::TAU;
-            (
-                o.center_x_m + o.radius_m * a.cos(),
-                o.center_y_m + o.radius_m * a.sin(),
-            )
-        })
-        .collect()
-}
-
 /// Paths in the plane with the obstacles, equal scale on both axes.
 pub fn xy(path: &Path, title: &str, obstacles: &[Obstacle], lines: &[Line]) -> anyhow::Result<()> {
     register_font();
@@ -279,7 +236,7 @@ fn xy_on(
         .map_err(|x| x.to_string())?;
     let red = RGBColor(214, 39, 40);
     for (i, o) in obstacles.iter().enumerate() {
-        let pts = circle(o);
+        let pts = circle_points(o.center_x_m, o.center_y_m, o.radius_m);
         chart
             .draw_series(std::iter::once(Polygon::new(
                 pts.clone(),
