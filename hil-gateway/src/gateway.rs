@@ -122,7 +122,20 @@ impl Gateway {
         } else {
             (cfg.port.clone().unwrap_or_default(), None)
         };
-        let mut g = Gateway {
+        let link = Link::open(&port, cfg.baud)?;
+        Gateway::fresh(s, cfg, port, em).handshake(link)
+    }
+
+    /// Use an already open link (tests: a fault proxy in between).
+    pub fn with_link(s: &Scenario, link: Link) -> Result<Gateway, GatewayError> {
+        let cfg = s.hil.clone().ok_or(GatewayError::NoHil)?;
+        let port = link.port_name().to_string();
+        Gateway::fresh(s, cfg, port, None).handshake(link)
+    }
+
+    /// A gateway with no link yet: zero gains, empty counters and histograms.
+    fn fresh(s: &Scenario, cfg: HilConfig, port: String, em: Option<Emulator>) -> Gateway {
+        Gateway {
             port,
             link: None,
             _emulator: em,
@@ -140,51 +153,20 @@ impl Gateway {
             retired: Default::default(),
             retired_decode: Default::default(),
             cfg,
-        };
-        let mut link = Link::open(&g.port, g.cfg.baud)?;
-        let params = g.params([0.0; 2]);
-        link.handshake(
-            &params,
-            g.next_params_seq(),
-            Duration::from_secs_f64(g.cfg.connect_timeout_s),
-            Duration::from_millis(250),
-        )?;
-        g.link = Some(link);
-        Ok(g)
+        }
     }
 
-    /// Use an already open link (tests: a fault proxy in between).
-    pub fn with_link(s: &Scenario, link: Link) -> Result<Gateway, GatewayError> {
-        let cfg = s.hil.clone().ok_or(GatewayError::NoHil)?;
-        let mut g = Gateway {
-            port: link.port_name().to_string(),
-            link: None,
-            _emulator: None,
-            asmc_cfg: s.controllers.asmc.clone(),
-            shadow: Asmc::new(&s.controllers.asmc),
-            board_gains: [0.0; 2],
-            consecutive_lost: 0,
-            taken_over: false,
-            last_try: Instant::now(),
-            last_seq: None,
-            params_seq: 1,
-            stats: HilStats::default(),
-            rtt_ns: Histogram::new_with_bounds(1_000, 60_000_000_000, 3).expect("valid bounds"),
-            step_cycles: Histogram::new_with_bounds(1, 100_000_000, 3).expect("valid bounds"),
-            retired: Default::default(),
-            retired_decode: Default::default(),
-            cfg,
-        };
-        let mut link = link;
-        let params = g.params([0.0; 2]);
+    /// Hand the board the controller parameters over `link` and keep the link.
+    fn handshake(mut self, mut link: Link) -> Result<Gateway, GatewayError> {
+        let params = self.params([0.0; 2]);
         link.handshake(
             &params,
-            g.next_params_seq(),
-            Duration::from_secs_f64(g.cfg.connect_timeout_s),
+            self.next_params_seq(),
+            Duration::from_secs_f64(self.cfg.connect_timeout_s),
             Duration::from_millis(250),
         )?;
-        g.link = Some(link);
-        Ok(g)
+        self.link = Some(link);
+        Ok(self)
     }
 
     fn params(&self, rho: [f64; 2]) -> AsmcParams {
