@@ -98,7 +98,21 @@ fn wait_connected(
 }
 
 /// Run the plant stage until the scenario's steps are done or it is told to stop.
+///
+/// Any error (IPC setup, a port failing mid-run) ends in the defined safe state: the
+/// robot is commanded to stop (`advance(Command::ZERO)`), which is logged, and the
+/// error is returned.
 pub fn run<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<PlantSummary> {
+    ring(s, run, plant).inspect_err(|e| {
+        let applied = plant.advance(Command::ZERO);
+        eprintln!(
+            "plant-proc: {e:#}; robot commanded to stop (v = {} m/s, w = {} rad/s)",
+            applied.v_mps, applied.w_radps
+        );
+    })
+}
+
+fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<PlantSummary> {
     let node = services::node(run, "plant")?;
     let state_ch = services::state(&node, run)?;
     let nominal_ch = services::nominal(&node, run)?;
