@@ -57,20 +57,19 @@ use runtime::{Command, InputLimits};
 /// module docs).
 pub const RHO_MAX: f64 = 1e3;
 
-/// A constraint counts as active for [`polish`] when its residual at clarabel's
-/// solution is below this (units of the normalised rows).
-pub const ACTIVE_TOL: f64 = 1e-3;
-
-/// Exact optimum from clarabel's approximate one, by active-set polishing (in the
-/// spirit of OSQP's `polish`): take the constraints (barrier rows and box faces) that
-/// are active at `u_c` within [`ACTIVE_TOL`], solve the equality-constrained problem
-/// for every single one and every pair of them in closed form (a projection onto a
-/// line, or the intersection of two lines), and return the cheapest candidate that
-/// meets every constraint exactly (`>= -1e-12`). When clarabel's active set is right
-/// the true optimum is among the candidates, and no feasible point is cheaper than the
-/// optimum, so the result is exact. `None` when no candidate is feasible (e.g. the
-/// rows conflict with the box and slack is needed) or none is as cheap as `u_c`
-/// (up to 1e-6 relative: `u_c` may be slightly infeasible and so slightly cheaper).
+/// Exact optimum from clarabel's approximate one (in the spirit of OSQP's `polish`).
+/// The problem has two unknowns, so its hard-constrained optimum is `u_nom` itself, the
+/// projection onto one constraint line, or the intersection of two. Polishing takes
+/// every constraint (barrier rows and box faces, at most `MAX_ROWS + 4`), computes all
+/// of these candidates in closed form, and returns the cheapest one that meets every
+/// constraint exactly (`>= -1e-12`): that is the exact optimum whenever the rows can be
+/// met inside the box. Using every constraint, not only those active at `u_c`, also
+/// rescues a solve that stalled far from the optimum (CI found one where clarabel
+/// stopped at the iteration limit 0.16 rad/s away). `None` when no candidate is
+/// feasible (the rows conflict with the box and slack is needed) or none is as cheap as
+/// `u_c` (up to 1e-6 relative: `u_c` may be slightly infeasible and so slightly
+/// cheaper; a point that beat the hard optimum by more used slack on purpose, see the
+/// module docs). At most 16 + 4 constraints make 210 candidates of 20 checks each.
 pub fn polish(
     u_nom: Command,
     u_c: Command,
@@ -97,14 +96,6 @@ pub fn polish(
         }, // w >= -w_max
     ];
     let all = || rows.iter().chain(box_rows.iter());
-    let mut active = [Row::default(); crate::filter::MAX_ROWS + 4];
-    let mut na = 0;
-    for r in all() {
-        if r.residual(u_c) <= ACTIVE_TOL && na < active.len() {
-            active[na] = *r;
-            na += 1;
-        }
-    }
     let cost = |u: Command| {
         let dv = u.v_mps - u_nom.v_mps;
         let dw = u.w_radps - u_nom.w_radps;
@@ -120,8 +111,16 @@ pub fn polish(
             }
         }
     };
-    let active = &active[..na];
-    for (i, r) in active.iter().enumerate() {
+    consider(u_nom);
+    // A fixed array, so that a step allocates nothing.
+    let mut store = [Row::default(); crate::filter::MAX_ROWS + 4];
+    let mut nl = 0;
+    for r in all().take(store.len()) {
+        store[nl] = *r;
+        nl += 1;
+    }
+    let lines = &store[..nl];
+    for (i, r) in lines.iter().enumerate() {
         // on the line a . u = b: u = u_nom + lambda W^-1 a
         let wa = [r.a[0] / weights[0], r.a[1] / weights[1]];
         let awa = r.a[0] * wa[0] + r.a[1] * wa[1];
@@ -132,7 +131,7 @@ pub fn polish(
                 u_nom.w_radps + lambda * wa[1],
             ));
         }
-        for s in &active[i + 1..] {
+        for s in &lines[i + 1..] {
             // the intersection of the two lines
             let det = r.a[0] * s.a[1] - r.a[1] * s.a[0];
             if det.abs() > 1e-9 {

@@ -292,3 +292,53 @@ proptest! {
         prop_assert!(b.path != FilterPath::ClosedForm);
     }
 }
+
+/// CI found this case (proptest): three rows, two of them nearly parallel, where
+/// clarabel stopped at its iteration limit 0.16 rad/s from the optimum. Polishing over
+/// every constraint recovers the exact optimum, so the filter does not brake.
+#[test]
+fn a_stalled_clarabel_solve_is_polished_to_the_closed_form() {
+    let pose = Pose::new(2.034519794098675, -0.833682710206235, 1.889505364773218);
+    let u = Command::new(4.23705946430157, -1.3060981761120973);
+    let cfg = CbfConfig {
+        weights: [5.9069597087910655, 1.0],
+        ..CbfConfig::default()
+    };
+    let centres = [
+        (-1.6642393413390566, -0.4595120508016693, 0.1),
+        (0.5628510316412373, 1.874868764546676, 0.6434846289532129),
+        (0.21854867586676743, 0.7775003929422736, 0.44487655139097615),
+    ];
+    let rows: Vec<Row> = centres
+        .iter()
+        .map(|&(x, y, r)| {
+            barrier::lookahead(
+                &pose,
+                &obs(x, y, r),
+                cfg.alpha,
+                cfg.lookahead_m,
+                cfg.margin_m,
+            )
+            .1
+            .normalized()
+        })
+        .collect();
+    let x = closed_form(u, &rows, cfg.weights, &LIM).expect("one row's projection applies");
+    let q = CbfQp::solve_fresh(cfg.weights, cfg.slack_weight, LIM, u, &rows).unwrap();
+    assert!(q.polished);
+    assert!(
+        !close(q.raw, x, 1e-3),
+        "clarabel itself stalled: {:?}",
+        q.raw
+    );
+    assert!(close(x, q.u, 1e-12), "closed {x:?} polished {:?}", q.u);
+    assert_eq!(q.max_violation, 0.0);
+    // The same through the filter with the fast path off: the QP path, no braking.
+    let o: Vec<Obstacle> = centres.iter().map(|&(x, y, r)| obs(x, y, r)).collect();
+    let mut f = SafetyFilter::new(&cfg, &o, LIM).unwrap();
+    f.set_fast_path(false);
+    let out = f.filter(&pose, u);
+    assert_eq!(out.path, FilterPath::Qp);
+    assert!(!out.infeasible);
+    assert!(close(x, out.u, 1e-9), "{out:?}");
+}
