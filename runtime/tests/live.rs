@@ -678,6 +678,8 @@ fn bench_measures_floor_bare_ring_and_live_loop_into_bench_json() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(text.contains("ratio (c)/(b)"), "{text}");
+    // Its own table only: the live run's summary stays in its folder.
+    assert!(!text.contains("run completed"), "{text}");
     let b = runtime::report::read_report_json(&d.join("bench.json")).unwrap();
     for part in ["floor.overshoot", "bare.e2e", "live.e2e"] {
         for q in ["p50", "p90", "p99", "p99_9", "max"] {

@@ -271,6 +271,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         bin_dir: a.bin_dir.clone(),
         quiet: true,
         no_plots: true,
+        print_summary: false,
     };
     supervisor::load_scenario(&run_args)?;
 
@@ -346,6 +347,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         }
     }
     println!("machine: {}", machine());
+    println!("live run folder: {}", a.out.join("live-run").display());
     println!("wrote {}", path.display());
     Ok(())
 }

@@ -69,6 +69,10 @@ pub struct RunArgs {
     /// Skip the PNG plots (faster; tests).
     #[arg(long)]
     pub no_plots: bool,
+    /// Print the metric, latency and CPU tables at the end (not a flag: `runtime
+    /// bench` turns it off so that its own table is the only one it prints).
+    #[arg(skip = true)]
+    pub print_summary: bool,
 }
 
 fn parse_clock(s: &str) -> Result<ClockMode, String> {
@@ -760,6 +764,9 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         }
     }
 
+    if !args.print_summary {
+        return Ok(outcome);
+    }
     println!("{}", metrics.table());
     println!("{}", latency.table());
     for st in &stages {
