@@ -107,6 +107,31 @@ fn every_controller_keeps_the_ellipse_safe() {
     }
 }
 
+/// The paper's `sign(s)` chatters at 50 Hz once rho2 has grown during the obstacle
+/// detour; a thin boundary layer (phi = 0.02, the README's figure) removes nearly all
+/// of it at the same tracking error.
+#[test]
+fn a_thin_boundary_layer_removes_the_chattering_at_equal_tracking() {
+    let paper = lab::simulate(&load("ellipse.toml")).unwrap().metrics;
+    let mut raw = load("ellipse.toml").raw;
+    raw.controller.asmc.boundary_layer = 0.02;
+    let smooth = lab::simulate(&raw.validate().unwrap()).unwrap().metrics;
+    assert!(!smooth.collision);
+    assert!(
+        smooth.tv_w < 0.05 * paper.tv_w,
+        "TV(w) {} with the layer against {} with sign()",
+        smooth.tv_w,
+        paper.tv_w
+    );
+    for (a, b) in [
+        (smooth.rmse.x, paper.rmse.x),
+        (smooth.rmse.y, paper.rmse.y),
+        (smooth.rmse.theta, paper.rmse.theta),
+    ] {
+        assert!((a - b).abs() < 0.02 * b, "RMSE {a} against {b}");
+    }
+}
+
 #[test]
 fn same_config_and_seed_give_identical_logs_even_with_noise() {
     let mut raw = load("ellipse.toml").raw;
