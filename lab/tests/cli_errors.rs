@@ -140,6 +140,29 @@ fn several_bad_fields_are_listed_one_per_line() {
 }
 
 #[test]
+fn a_start_inside_an_obstacle_is_listed_with_the_field_errors() {
+    // One run of the user's edit-and-retry loop shows every problem at once.
+    let text = GOOD.replace("center_m = [-4.0, 2.0]", "center_m = [6.0, 0.1]");
+    let text = format!("{text}\n[plant]\nv_max_mps = -1.0\n");
+    let (code, stderr, _) = sim("inside-and-field", &text, &[]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("\n  - plant.v_max_mps: "), "{stderr}");
+    assert!(
+        stderr.contains("\n  - initial: start pose (6.000, 0.000) is inside obstacles[0]"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_bad_obstacle_is_not_also_reported_as_containing_the_start() {
+    let text = GOOD.replace("center_m = [-4.0, 2.0]", "center_m = [6.0, nan]");
+    let (code, stderr, _) = sim("bad-obstacle", &text, &[]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("obstacles[0].center_m[1]"), "{stderr}");
+    assert!(!stderr.contains("inside obstacles"), "{stderr}");
+}
+
+#[test]
 fn malformed_toml_is_refused_with_its_location() {
     refused(
         "malformed",

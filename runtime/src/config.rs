@@ -72,6 +72,16 @@ pub struct Checker {
 }
 
 impl Checker {
+    /// Some error so far is on `field` or on a field under it (`field.` / `field[`).
+    pub fn failed(&self, field: &str) -> bool {
+        self.errors.iter().any(|e| {
+            e.field == field
+                || e.field
+                    .strip_prefix(field)
+                    .is_some_and(|rest| rest.starts_with('.') || rest.starts_with('['))
+        })
+    }
+
     pub fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
         self.errors.push(FieldError {
             field: field.into(),
@@ -1351,29 +1361,32 @@ impl RawScenario {
                 c.finite(&format!("initial.pose[{i}]"), *v);
             }
         }
-        // Stop here if anything is wrong: the checks below need sane numbers.
-        c.finish()?;
-        let reference = reference.expect("checked above");
-        let mut c = Checker::default();
-
-        let (vmin, tmin) = reference.min_speed(r.duration_s, 20_000);
-        if !(vmin > 1e-3) {
-            c.fail(
-                "reference",
-                format!(
-                    "desired speed vd must stay above 0.001 m/s over the run (eq. 9 divides \
-                     by vd^2), but it is {vmin:.3e} m/s at t = {tmin:.3} s"
-                ),
-            );
+        // The checks below combine fields; each runs when the fields it reads are sane,
+        // so its error is listed together with the field errors.
+        if let (Some(reference), false) = (&reference, c.failed("run.duration_s")) {
+            let (vmin, tmin) = reference.min_speed(r.duration_s, 20_000);
+            if !(vmin > 1e-3) {
+                c.fail(
+                    "reference",
+                    format!(
+                        "desired speed vd must stay above 0.001 m/s over the run (eq. 9 divides \
+                         by vd^2), but it is {vmin:.3e} m/s at t = {tmin:.3} s"
+                    ),
+                );
+            }
         }
-        let start = reference.sample(0.0);
-        let initial = match self.initial.pose {
-            Some([x, y, th]) => Pose::new(x, y, th),
-            None => Pose::new(
-                start.x_m + self.initial.offset[0],
-                start.y_m + self.initial.offset[1],
-                start.theta_rad + self.initial.offset[2],
-            ),
+        let initial = match (self.initial.pose, &reference) {
+            _ if c.failed("initial") => None,
+            (Some([x, y, th]), _) => Some(Pose::new(x, y, th)),
+            (None, Some(reference)) => {
+                let start = reference.sample(0.0);
+                Some(Pose::new(
+                    start.x_m + self.initial.offset[0],
+                    start.y_m + self.initial.offset[1],
+                    start.theta_rad + self.initial.offset[2],
+                ))
+            }
+            (None, None) => None,
         };
         let obstacles: Vec<Obstacle> = self
             .obstacles
@@ -1384,20 +1397,28 @@ impl RawScenario {
                 radius_m: o.radius_m,
             })
             .collect();
-        for (i, o) in obstacles.iter().enumerate() {
-            let cl = o.clearance_m(initial.x_m, initial.y_m);
-            if !(cl > 0.0) {
-                c.fail(
-                    "initial",
-                    format!(
-                        "start pose ({:.3}, {:.3}) is inside obstacles[{i}] (centre ({}, {}), \
-                         radius {}): clearance {cl:.3} m",
-                        initial.x_m, initial.y_m, o.center_x_m, o.center_y_m, o.radius_m
-                    ),
-                );
+        if let Some(initial) = initial {
+            for (i, o) in obstacles.iter().enumerate() {
+                if c.failed(&format!("obstacles[{i}]")) {
+                    continue;
+                }
+                let cl = o.clearance_m(initial.x_m, initial.y_m);
+                if !(cl > 0.0) {
+                    c.fail(
+                        "initial",
+                        format!(
+                            "start pose ({:.3}, {:.3}) is inside obstacles[{i}] (centre ({}, {}), \
+                             radius {}): clearance {cl:.3} m",
+                            initial.x_m, initial.y_m, o.center_x_m, o.center_y_m, o.radius_m
+                        ),
+                    );
+                }
             }
         }
         c.finish()?;
+        let (Some(reference), Some(initial)) = (reference, initial) else {
+            unreachable!("a missing reference or start pose was reported as an error above");
+        };
 
         Ok(Scenario {
             raw: self.clone(),
