@@ -6,7 +6,7 @@ use cbf_proc::SafetyFilter;
 use runtime::live::stage::{run_filter, SafeOut};
 
 fn main() -> std::process::ExitCode {
-    runtime::live::stage_main("cbf-proc", |args| {
+    runtime::live::stage_main("cbf-proc", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;
         let mut f = SafetyFilter::from_scenario(&s)?;
         run_filter(&s, &run, |pose, u_nom| {

@@ -33,7 +33,7 @@ fn main() -> std::process::ExitCode {
     if argv.get(1).map(String::as_str) == Some("bench") {
         return hil_gateway::bench::main(&argv[2..]);
     }
-    runtime::live::stage_main("hil-gateway", |args| {
+    runtime::live::stage_main("hil-gateway", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;
         let report = args.config.parent().map(|d| d.join("hil.json"));
         let mut g = Gateway::connect(&s).context("connecting to the board")?;

@@ -25,7 +25,7 @@ impl PlantModel for Live {
 }
 
 fn main() -> std::process::ExitCode {
-    runtime::live::stage_main("plant-proc", |args| {
+    runtime::live::stage_main("plant-proc", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;
         let mut plant = Live(Plant::new(&s));
         runtime::live::plant::run(&s, &run, &mut plant)?;

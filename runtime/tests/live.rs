@@ -448,6 +448,24 @@ fn restart_policy_respawns_a_killed_controller_and_the_run_completes() {
         );
     }
     assert_eq!(rows.len(), 300);
+    // The respawned controller resumes with the gains learnt so far (from 0 it would
+    // fall to 0). It starts from the last period the supervisor had logged when it
+    // saw the death, so the periods in between (a period adds about 2 % here) are
+    // relearnt: the paper's law only grows, so rho1 falls by at most that.
+    let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|&h| h == "rho1").unwrap();
+    let rho1: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert!(rho1[rho1.len() - 1] > 0.0);
+    for w in rho1.windows(2) {
+        assert!(w[1] >= 0.9 * w[0], "rho1 fell from {} to {}", w[0], w[1]);
+    }
+    let second = std::fs::read_to_string(dir.join("controller-proc.1.log")).unwrap();
+    assert!(second.contains("starting with gains"), "{second}");
     assert_one_row_per_period(&dir);
     assert_no_leftovers(&dir);
     let _ = std::fs::remove_dir_all(&d);

@@ -65,13 +65,12 @@ pub const STOP_POLL_NS: u64 = 50_000_000;
 /// The stage's standard `main`: parse args, run `body`, print the error chain and
 /// exit 1 on failure. Also makes the process die with its supervisor (PDEATHSIG is set
 /// by the supervisor when it spawns the stage; this sets the iceoryx2 log level).
-pub fn stage_main(
+pub fn stage_main<A: clap::Parser>(
     name: &str,
-    body: impl FnOnce(StageArgs) -> Result<()>,
+    body: impl FnOnce(A) -> Result<()>,
 ) -> std::process::ExitCode {
-    use clap::Parser;
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let args = StageArgs::parse();
+    let args = A::parse();
     match body(args).with_context(|| format!("{name} failed")) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

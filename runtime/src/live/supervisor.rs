@@ -341,6 +341,7 @@ fn spawn(
     run: &RunId,
     dir: &Path,
     n: u32,
+    extra: &[String],
 ) -> Result<Stage> {
     let log = dir.join(if n == 0 {
         format!("{name}.log")
@@ -354,6 +355,7 @@ fn spawn(
         .arg(cfg)
         .arg("--run-id")
         .arg(run.as_str())
+        .args(extra)
         .stdin(Stdio::null())
         .stdout(out)
         .stderr(err)
@@ -519,7 +521,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     };
     let mut stages: Vec<Stage> = Vec::new();
     for (name, bin) in names.iter().zip(&bins) {
-        stages.push(spawn(name, bin, &cfg_path, &run, &dir, 0)?);
+        stages.push(spawn(name, bin, &cfg_path, &run, &dir, 0, &[])?);
     }
     let wall_start = now_ns();
     eprintln!(
@@ -626,6 +628,16 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
                 bar.suspend(|| eprintln!("{detail}; restarting it"));
                 let (n, _) = services::cleanup_dead_nodes(&node);
                 let old = &stages[i];
+                // A controller resumes with the gains it had learnt (the last logged
+                // period's), not from 0.
+                let extra = match (old.name, col.rows.values().next_back()) {
+                    ("controller-proc", Some(last)) => vec![
+                        "--initial-gains".to_string(),
+                        last.rho[0].to_string(),
+                        last.rho[1].to_string(),
+                    ],
+                    _ => vec![],
+                };
                 let fresh = spawn(
                     old.name,
                     &old.bin.clone(),
@@ -633,6 +645,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
                     &run,
                     &dir,
                     old.restarts + 1,
+                    &extra,
                 )?;
                 stages[i] = fresh;
                 let _ = n;
