@@ -32,7 +32,7 @@ pub mod scalar;
 pub use asmc::Asmc;
 pub use backstepping::Backstepping;
 pub use mpc::Mpc;
-pub use pd::Pd;
+pub use pd::{Pd, PdMemory};
 
 use runtime::config::ControllerKind;
 use runtime::{Command, Pose, RefSample, Scenario};

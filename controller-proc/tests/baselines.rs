@@ -47,6 +47,32 @@ fn pd_first_step_has_no_derivative_and_the_second_a_backward_difference() {
 }
 
 #[test]
+fn pd_filtered_derivative_follows_backward_euler_and_converges_to_the_slope() {
+    let cfg = PdConfig {
+        derivative_filter_s: 0.06,
+        ..PdConfig::default()
+    };
+    let mut pd = Pd::new(&cfg);
+    pd.step(&reference(), &Pose::new(0.0, 0.0, 0.0), DT);
+    // Step 2 as above (ex 1 -> 0.9, ey 0.5 -> 0.55), filtered from d = 0:
+    //   d(ex) = (0.06 * 0 - 0.1) / 0.08 = -1.25, d(ey) = 0.05 / 0.08 = 0.625
+    //   v = 1.146403787 + 3.7233 * 0.9 + 0.8001 * (-1.25) = 3.497248787
+    //   w = 0.4 + 0.888305 + 0.0483125 + 1.2 = 2.5366175
+    let out = pd.step(&reference(), &Pose::new(0.1, -0.05, 0.0), DT);
+    assert!(close(out.u.v_mps, 3.497_248_787), "{out:?}");
+    assert!(close(out.u.w_radps, 2.536_617_5), "{out:?}");
+    // ex falling at 5 m/s for many steps: the estimate approaches d(ex)/dt = -5.
+    let mut x = 0.1;
+    let mut v = 0.0;
+    for _ in 0..60 {
+        x += 5.0 * DT;
+        v = pd.step(&reference(), &Pose::new(x, -0.05, 0.0), DT).u.v_mps;
+    }
+    let plain = 1.146_403_787 + 3.7233 * (1.0 - x) + 0.8001 * (-5.0);
+    assert!((v - plain).abs() < 1e-6, "{v} against {plain}");
+}
+
+#[test]
 fn pd_with_zero_dt_skips_the_derivative() {
     let mut pd = Pd::new(&PdConfig::default());
     pd.step(&reference(), &Pose::new(0.0, 0.0, 0.0), DT);

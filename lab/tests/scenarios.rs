@@ -132,6 +132,33 @@ fn a_thin_boundary_layer_removes_the_chattering_at_equal_tracking() {
     }
 }
 
+/// Under the paper's HIL sensor noise the PD's backward difference amplifies the
+/// noise by 1/dt; the README's `derivative_filter_s = 0.05` cuts error and effort.
+#[test]
+fn a_filtered_pd_derivative_tracks_better_under_sensor_noise() {
+    let mut raw = load("ellipse.toml").raw;
+    raw.run.controller = ControllerKind::Pd;
+    raw.plant.noise.enabled = true;
+    let plain = lab::simulate(&raw.clone().validate().unwrap())
+        .unwrap()
+        .metrics;
+    raw.controller.pd.derivative_filter_s = 0.05;
+    let filtered = lab::simulate(&raw.validate().unwrap()).unwrap().metrics;
+    assert!(!filtered.collision);
+    assert!(
+        filtered.rmse.x < 0.5 * plain.rmse.x,
+        "RMSE X {} filtered against {}",
+        filtered.rmse.x,
+        plain.rmse.x
+    );
+    assert!(
+        filtered.tv_v < 0.5 * plain.tv_v,
+        "TV(v) {} filtered against {}",
+        filtered.tv_v,
+        plain.tv_v
+    );
+}
+
 #[test]
 fn same_config_and_seed_give_identical_logs_even_with_noise() {
     let mut raw = load("ellipse.toml").raw;

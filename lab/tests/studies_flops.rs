@@ -3,7 +3,7 @@
 //! f64 step (so what is counted is the code that runs).
 
 use controller_proc::scalar::{body_error, Real};
-use controller_proc::{Asmc, Backstepping, Pd};
+use controller_proc::{Asmc, Backstepping, Pd, PdMemory};
 use lab::studies::exec::Which;
 use lab::studies::flops::{count, counting, Counted, Counts};
 use runtime::config::{AsmcConfig, BacksteppingConfig, PdConfig};
@@ -75,7 +75,10 @@ fn pd_and_backstepping_counts_match_their_f64_steps() {
     let r = Reference::paper_ellipse().sample(4.2);
     let pose = Pose::new(r.x_m - 0.05, r.y_m + 0.03, r.theta_rad + 0.02);
     let pd = count(Which::Pd).unwrap();
-    let mut prev = Some([-0.04f64, 0.02]);
+    let mut prev = Some(PdMemory {
+        e: [-0.04f64, 0.02],
+        d: [0.0, 0.0],
+    });
     let f = Pd::new(&PdConfig::default())
         .step_generic::<f64>(&mut prev, &r, &pose, 0.02)
         .unwrap();

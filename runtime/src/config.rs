@@ -473,7 +473,8 @@ impl Default for AsmcConfig {
 
 /// `[controller.pd]`: PD on body-frame errors (section 5 gains). Structure (the paper
 /// gives none): `v = vd cos eth + kpx ex + kdx d(ex)/dt`,
-/// `w = wd + kpy ey + kdy d(ey)/dt + kpth eth`, derivatives by backward difference.
+/// `w = wd + kpy ey + kdy d(ey)/dt + kpth eth`, derivatives by backward difference
+/// (low-pass filtered with time constant `derivative_filter_s` when it is > 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PdConfig {
@@ -487,6 +488,10 @@ pub struct PdConfig {
     pub kdy: f64,
     #[serde(default = "d_kpth")]
     pub kpth: f64,
+    /// Time constant of the derivative's low-pass filter, s; 0 = the plain backward
+    /// difference (default).
+    #[serde(default)]
+    pub derivative_filter_s: f64,
 }
 
 fn d_kpx() -> f64 {
@@ -513,6 +518,7 @@ impl Default for PdConfig {
             kpy: d_kpy(),
             kdy: d_kdy(),
             kpth: d_kpth(),
+            derivative_filter_s: 0.0,
         }
     }
 }
@@ -1289,6 +1295,12 @@ impl RawScenario {
         ] {
             c.range(&format!("controller.pd.{n}"), v, 0.0, 1000.0);
         }
+        c.range(
+            "controller.pd.derivative_filter_s",
+            pd.derivative_filter_s,
+            0.0,
+            10.0,
+        );
         let bs = &self.controller.backstepping;
         for (n, v) in [("kx", bs.kx), ("ky", bs.ky), ("kth", bs.kth)] {
             c.range(&format!("controller.backstepping.{n}"), v, 0.0, 1000.0);

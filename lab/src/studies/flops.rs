@@ -17,7 +17,7 @@
 
 use super::exec::Which;
 use controller_proc::scalar::{body_error, Real};
-use controller_proc::{Asmc, Backstepping, Pd};
+use controller_proc::{Asmc, Backstepping, Pd, PdMemory};
 use runtime::config::{AsmcConfig, BacksteppingConfig, PdConfig};
 use runtime::{Pose, Reference};
 use std::cell::Cell;
@@ -217,7 +217,10 @@ pub fn count(w: Which) -> Option<StepCount> {
         }
         Which::Pd => {
             let c = Pd::new(&PdConfig::default());
-            let mut prev = Some([k(-0.04), k(0.02)]);
+            let mut prev = Some(PdMemory {
+                e: [k(-0.04), k(0.02)],
+                d: [k(0.0), k(0.0)],
+            });
             let (out, n) = counting(|| c.step_generic(&mut prev, &r, &pose, dt));
             let o = out?;
             ([o[0].0, o[1].0], n)
