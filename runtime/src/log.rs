@@ -67,6 +67,15 @@ impl FilterPath {
     pub fn parse(s: &str) -> Option<FilterPath> {
         Self::ALL.into_iter().find(|p| p.as_str() == s)
     }
+
+    /// A barrier row decided the command (closed form, QP or the braking fallback),
+    /// not only the box clipping of an already safe nominal.
+    pub fn barrier_decided(self) -> bool {
+        matches!(
+            self,
+            FilterPath::ClosedForm | FilterPath::Qp | FilterPath::Fallback
+        )
+    }
 }
 
 /// One control period of a run (see the module docs for what each instant means).

@@ -15,7 +15,9 @@
 //!   over the plant's integrator substeps (not only the 50 Hz samples);
 //!   `min_clearance_m` the smallest of those (`null` without obstacles);
 //!   `collision` is true when it is negative (the centre entered a circle).
-//! - `filter_active_fraction`: rows where the filter changed the command / N.
+//! - `filter_active_fraction`: rows where the filter changed the command / N (box
+//!   clipping included); `barrier_active_fraction`: rows where a barrier row did it
+//!   (the closed form, the QP or the braking fallback decided) / N.
 //! - `infeasible_steps`: rows where the barrier could not be met within the box.
 //! - `max_abs_v_mps`, `max_abs_w_radps`: of the applied command.
 
@@ -23,7 +25,7 @@ use crate::log::LogRow;
 use serde_json::{Map, Value};
 
 /// Every key [`Metrics::to_json`] writes, in order. The README documents each.
-pub const REPORT_KEYS: [&str; 26] = [
+pub const REPORT_KEYS: [&str; 27] = [
     "scenario",
     "controller",
     "seed",
@@ -47,6 +49,7 @@ pub const REPORT_KEYS: [&str; 26] = [
     "min_clearance_per_obstacle_m",
     "collision",
     "filter_active_fraction",
+    "barrier_active_fraction",
     "infeasible_steps",
     "max_abs_v_mps",
     "max_abs_w_radps",
@@ -89,6 +92,8 @@ pub struct Metrics {
     pub collision: bool,
     /// Fraction of periods where the filter changed the command, in [0, 1].
     pub filter_active_fraction: f64,
+    /// Fraction of periods where a barrier row (not only the box) shaped the command.
+    pub barrier_active_fraction: f64,
     /// Periods where the barrier could not be met within the input box.
     pub infeasible_steps: usize,
     /// Largest `|v|` applied, m/s.
@@ -115,7 +120,7 @@ impl Metrics {
             .first()
             .map_or(plant_min_clearance_m.len(), |r| r.n_obstacles);
         let mut clear = vec![f64::INFINITY; n_obs];
-        let (mut active, mut infeasible) = (0usize, 0usize);
+        let (mut active, mut barrier, mut infeasible) = (0usize, 0usize, 0usize);
         for (k, r) in rows.iter().enumerate() {
             let e = [r.err_x_m, r.err_y_m, r.err_theta_rad];
             sq.x += e[0] * e[0];
@@ -135,6 +140,7 @@ impl Metrics {
             m.max_abs_v_mps = m.max_abs_v_mps.max(u.v_mps.abs());
             m.max_abs_w_radps = m.max_abs_w_radps.max(u.w_radps.abs());
             active += usize::from(r.filter_active);
+            barrier += usize::from(r.filter_active && r.filter_path.barrier_decided());
             infeasible += usize::from(r.filter_infeasible);
             for (c, v) in clear.iter_mut().zip(r.clearance()) {
                 *c = c.min(*v);
@@ -151,6 +157,7 @@ impl Metrics {
                 theta: (sq.theta / nf).sqrt(),
             };
             m.filter_active_fraction = active as f64 / nf;
+            m.barrier_active_fraction = barrier as f64 / nf;
         }
         m.ise = Axes {
             x: sq.x * dt_s,
@@ -210,6 +217,10 @@ impl Metrics {
         j.insert(
             "filter_active_fraction".into(),
             num(self.filter_active_fraction),
+        );
+        j.insert(
+            "barrier_active_fraction".into(),
+            num(self.barrier_active_fraction),
         );
         j.insert("infeasible_steps".into(), self.infeasible_steps.into());
         j.insert("max_abs_v_mps".into(), num(self.max_abs_v_mps));
@@ -273,7 +284,11 @@ impl Metrics {
             ),
             (
                 "filter active",
-                format!("{:.1} % of steps", 100.0 * self.filter_active_fraction),
+                format!(
+                    "{:.1} % of steps ({:.1} % the barrier, the rest box clipping)",
+                    100.0 * self.filter_active_fraction,
+                    100.0 * self.barrier_active_fraction
+                ),
             ),
             ("infeasible steps", format!("{}", self.infeasible_steps)),
         ];
@@ -292,6 +307,7 @@ fn axes(a: Axes) -> String {
 mod tests {
     use super::*;
     use crate::geometry::Command;
+    use crate::log::FilterPath;
 
     /// Four rows at dt = 0.5 s with hand-picked errors and commands.
     fn tiny() -> Vec<LogRow> {
@@ -314,6 +330,12 @@ mod tests {
                     u_applied: Command::new(u[k].0, u[k].1),
                     filter_active: k == 1 || k == 3,
                     filter_infeasible: k == 3,
+                    // row 1 is box clipping only, row 3 the QP
+                    filter_path: if k == 3 {
+                        FilterPath::Qp
+                    } else {
+                        FilterPath::Unconstrained
+                    },
                     n_obstacles: 2,
                     ..LogRow::default()
                 };
@@ -350,6 +372,7 @@ mod tests {
         close(m.max_abs_v_mps, 2.0);
         close(m.max_abs_w_radps, 1.0);
         close(m.filter_active_fraction, 0.5);
+        close(m.barrier_active_fraction, 0.25);
         assert_eq!(m.infeasible_steps, 1);
         assert_eq!(m.min_clearance_per_obstacle_m, vec![-0.1, 2.0]);
         assert_eq!(m.min_clearance_m, Some(-0.1));
