@@ -203,6 +203,32 @@ fn assert_one_row_per_period(dir: &Path) {
     assert_eq!(report(dir)["live.lost_rows"], serde_json::json!(0));
 }
 
+/// Start the ellipse in realtime for `duration` s (plus `extra` arguments) into
+/// `d/live` and wait until every port is connected.
+fn realtime_ellipse(d: &Path, duration: &str, extra: &[&str]) -> Run {
+    let e = ellipse();
+    let mut args = vec![
+        e.to_str().unwrap(),
+        "--clock",
+        "realtime",
+        "--duration",
+        duration,
+    ];
+    args.extend_from_slice(extra);
+    let run = start(&d.join("live"), &args, &[]);
+    run.wait_for("all ports connected");
+    run
+}
+
+/// The checks every live run ends with (one row per period, nothing left in shared
+/// memory), then remove the scratch folder `d`.
+fn assert_clean_end(d: &Path) {
+    let dir = d.join("live");
+    assert_one_row_per_period(&dir);
+    assert_no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(d);
+}
+
 fn lab_sim(config: &Path, out: &Path) {
     let st = Command::new(bin_dir().join("lab"))
         .arg("sim")
@@ -313,18 +339,7 @@ fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
 
 fn sigkill_fails_the_run(stage: &str) {
     let d = scratch(&format!("kill-{stage}"));
-    let run = start(
-        &d.join("live"),
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "realtime",
-            "--duration",
-            "10",
-        ],
-        &[],
-    );
-    run.wait_for("all ports connected");
+    let run = realtime_ellipse(&d, "10", &[]);
     std::thread::sleep(Duration::from_millis(1500));
     let killed_ns = now_ns();
     signal(run.stage_pid(stage), libc::SIGKILL);
@@ -360,9 +375,7 @@ fn sigkill_fails_the_run(stage: &str) {
         runtime::Command::ZERO,
         "ends commanded to a stop"
     );
-    assert_one_row_per_period(&dir);
-    assert_no_leftovers(&dir);
-    let _ = std::fs::remove_dir_all(&d);
+    assert_clean_end(&d);
 }
 
 #[test]
@@ -378,18 +391,7 @@ fn sigkill_of_the_cbf_filter_engages_the_failsafe_and_fails_the_run() {
 #[test]
 fn sigstop_of_a_stage_counts_misses_and_the_run_recovers_after_sigcont() {
     let d = scratch("sigstop");
-    let run = start(
-        &d.join("live"),
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "realtime",
-            "--duration",
-            "6",
-        ],
-        &[],
-    );
-    run.wait_for("all ports connected");
+    let run = realtime_ellipse(&d, "6", &[]);
     std::thread::sleep(Duration::from_millis(1500));
     let pid = run.stage_pid("cbf-proc");
     signal(pid, libc::SIGSTOP);
@@ -407,28 +409,13 @@ fn sigstop_of_a_stage_counts_misses_and_the_run_recovers_after_sigcont() {
         rows[first_bad..].iter().any(|(_, _, c)| c == "fresh"),
         "fresh commands again after SIGCONT"
     );
-    assert_one_row_per_period(&dir);
-    assert_no_leftovers(&dir);
-    let _ = std::fs::remove_dir_all(&d);
+    assert_clean_end(&d);
 }
 
 #[test]
 fn restart_policy_respawns_a_killed_controller_and_the_run_completes() {
     let d = scratch("restart");
-    let run = start(
-        &d.join("live"),
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "realtime",
-            "--duration",
-            "6",
-            "--on-stage-failure",
-            "restart",
-        ],
-        &[],
-    );
-    run.wait_for("all ports connected");
+    let run = realtime_ellipse(&d, "6", &["--on-stage-failure", "restart"]);
     std::thread::sleep(Duration::from_millis(1500));
     signal(run.stage_pid("controller-proc"), libc::SIGKILL);
     let (st, out) = run.finish();
@@ -466,9 +453,7 @@ fn restart_policy_respawns_a_killed_controller_and_the_run_completes() {
     }
     let second = std::fs::read_to_string(dir.join("controller-proc.1.log")).unwrap();
     assert!(second.contains("starting with gains"), "{second}");
-    assert_one_row_per_period(&dir);
-    assert_no_leftovers(&dir);
-    let _ = std::fs::remove_dir_all(&d);
+    assert_clean_end(&d);
 }
 
 #[test]
@@ -508,9 +493,7 @@ fn nan_from_the_controller_is_rejected_counted_and_safe() {
     for row in &log {
         assert!(row.u_applied.is_finite() && row.u_safe.is_finite() && row.u_nom.is_finite());
     }
-    assert_one_row_per_period(&dir);
-    assert_no_leftovers(&dir);
-    let _ = std::fs::remove_dir_all(&d);
+    assert_clean_end(&d);
 }
 
 #[test]
@@ -529,9 +512,7 @@ fn ctrl_c_stops_every_stage_and_keeps_every_row() {
     let dir = d.join("live");
     assert_eq!(report(&dir)["live.outcome"], "interrupted");
     assert!(!live_rows(&dir).is_empty());
-    assert_one_row_per_period(&dir);
-    assert_no_leftovers(&dir);
-    let _ = std::fs::remove_dir_all(&d);
+    assert_clean_end(&d);
 }
 
 fn run_to_end(args: &[&str], out: &Path) -> (ExitStatus, String) {
