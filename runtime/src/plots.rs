@@ -10,6 +10,7 @@
 
 use crate::config::Scenario;
 use crate::log::LogRow;
+use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -95,6 +96,41 @@ impl Series {
         self.dashed = true;
         self
     }
+}
+
+/// The grid, tick-label and axis-title style every figure of the project uses
+/// (`runtime` and `lab`): call it on `chart.configure_mesh()` before `.draw()`.
+pub fn house_mesh<'m, 'a, 'b, X, Y, DB>(
+    m: &'m mut MeshStyle<'a, 'b, X, Y, DB>,
+) -> &'m mut MeshStyle<'a, 'b, X, Y, DB>
+where
+    X: Ranged,
+    Y: Ranged,
+    DB: DrawingBackend,
+{
+    m.label_style((FONT, 18))
+        .axis_desc_style((FONT, 20))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+}
+
+/// Draw the legend of the labelled series at `pos`, in the project's style.
+pub fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(GREY_)
+        .position(pos)
+        .draw()
+        .map_err(|e| e.to_string())
 }
 
 /// Finite range of the series' y values (x if `use_x`), padded by 5 %; a flat or
@@ -195,19 +231,17 @@ fn panel(
         .y_label_area_size(86)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .y_labels(y_ticks)
-        .x_label_formatter(&fx)
-        .y_label_formatter(&fy)
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .y_labels(y_ticks)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy),
+    )
+    .draw()
+    .map_err(|e| e.to_string())?;
     for s in series {
         let style = s.color.stroke_width(2);
         let pts = s
@@ -228,14 +262,7 @@ fn panel(
         anno.label(s.label.as_str())
             .legend(move |(x, y)| legend_line!(x, y, c, dashed));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(GREY_)
-        .position(legend_at)
-        .draw()
-        .map_err(|e| e.to_string())?;
+    draw_legend(&mut chart, legend_at)?;
     Ok(())
 }
 
@@ -322,14 +349,7 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|x| e(x.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc("X [m]")
-        .y_desc("Y [m]")
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
+    house_mesh(chart.configure_mesh().x_desc("X [m]").y_desc("Y [m]"))
         .draw()
         .map_err(|x| e(x.to_string()))?;
     let pts_xy = rows
@@ -389,14 +409,7 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
             .label("start")
             .legend(|(x, y)| Circle::new((x + 14, y), 6, GREEN_.filled()));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(GREY_)
-        .position(legend_at)
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
+    draw_legend(&mut chart, legend_at).map_err(&e)?;
     root.present().map_err(|x| e(x.to_string()))
 }
 

@@ -5,7 +5,7 @@
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use runtime::plots::{circle_points, range_of, register_font, FONT};
+use runtime::plots::{circle_points, draw_legend, house_mesh, range_of, register_font, FONT};
 use runtime::Obstacle;
 use std::path::Path;
 
@@ -129,28 +129,19 @@ fn panel(
         .y_label_area_size(86)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|x| x.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc(&p.x_label)
-        .y_desc(&p.y_label)
-        .y_labels(y_ticks)
-        .x_label_formatter(&fx)
-        .y_label_formatter(&fy)
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(|x| x.to_string())?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc(&p.x_label)
+            .y_desc(&p.y_label)
+            .y_labels(y_ticks)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy),
+    )
+    .draw()
+    .map_err(|x| x.to_string())?;
     draw_lines(&mut chart, &p.lines)?;
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 17))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(110, 110, 110))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|x| x.to_string())?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     Ok(())
 }
 
@@ -222,18 +213,16 @@ fn xy_on(
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|x| x.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("X [m]")
-        .y_desc("Y [m]")
-        .x_label_formatter(&fx)
-        .y_label_formatter(&fy)
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(|x| x.to_string())?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc("X [m]")
+            .y_desc("Y [m]")
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy),
+    )
+    .draw()
+    .map_err(|x| x.to_string())?;
     let red = RGBColor(214, 39, 40);
     for (i, o) in obstacles.iter().enumerate() {
         let pts = circle_points(o.center_x_m, o.center_y_m, o.radius_m);
@@ -253,14 +242,7 @@ fn xy_on(
         }
     }
     draw_lines(&mut chart, lines)?;
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 17))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(110, 110, 110))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|x| x.to_string())?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     Ok(())
 }
 
@@ -345,19 +327,17 @@ pub fn bars(
         .y_label_area_size(90)
         .build_cartesian_2d(0.0..n, (ymin..ymax).log_scale())
         .map_err(e(path))?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(2 * groups.len() + 1)
-        .x_label_formatter(&fx)
-        .y_label_formatter(&fy)
-        .y_desc(y_label)
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(e(path))?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(2 * groups.len() + 1)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy)
+            .y_desc(y_label),
+    )
+    .draw()
+    .map_err(e(path))?;
     let w = 0.8 / k;
     for (j, name) in series.iter().enumerate() {
         let c = PALETTE[j % PALETTE.len()];
@@ -376,14 +356,7 @@ pub fn bars(
             .label(*name)
             .legend(move |(x, y)| Rectangle::new([(x, y - 7), (x + 28, y + 7)], c.filled()));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 17))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(110, 110, 110))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(e(path))?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(e(path))?;
     root.present().map_err(e(path))
 }
 
@@ -413,23 +386,21 @@ pub fn cdf_log(
         .y_label_area_size(80)
         .build_cartesian_2d((lo..hi).log_scale(), 0.0..1.02)
         .map_err(e(path))?;
-    chart
-        .configure_mesh()
-        .x_desc("step time [us] (log scale)")
-        .y_desc("fraction of steps <= t")
-        .x_label_formatter(&|v: &f64| {
-            if *v >= 1.0 {
-                format!("{v:.0}")
-            } else {
-                format!("{v:.2}")
-            }
-        })
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(e(path))?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc("step time [us] (log scale)")
+            .y_desc("fraction of steps <= t")
+            .x_label_formatter(&|v: &f64| {
+                if *v >= 1.0 {
+                    format!("{v:.0}")
+                } else {
+                    format!("{v:.2}")
+                }
+            }),
+    )
+    .draw()
+    .map_err(e(path))?;
     for (i, (name, v)) in curves.iter().enumerate() {
         let mut s: Vec<f64> = v.iter().copied().filter(|x| *x > 0.0).collect();
         s.sort_by(f64::total_cmp);
@@ -456,13 +427,6 @@ pub fn cdf_log(
         .map_err(e(path))?
         .label(format!("deadline {:.0} ms (50 Hz)", deadline_us / 1000.0))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], BLACK.stroke_width(3)));
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 17))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(110, 110, 110))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(e(path))?;
+    draw_legend(&mut chart, SeriesLabelPosition::LowerRight).map_err(e(path))?;
     root.present().map_err(e(path))
 }

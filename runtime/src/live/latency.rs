@@ -296,21 +296,13 @@ pub fn read_hdr(path: &Path) -> Result<Histogram<u64>> {
         .map_err(|e| anyhow::anyhow!("{}: not an HdrHistogram V2 file: {e:?}", path.display()))
 }
 
-static FONT_BYTES: &[u8] = include_bytes!(concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../assets/DejaVuSans.ttf"
-));
-const FONT: &str = "sans-serif";
-
 /// Percentile plot (HdrHistogram style) of the end-to-end latency and each hop against
 /// the deadline (one period): x is the percentile on a "nines" axis (1 = p90,
 /// 2 = p99, 3 = p99.9), y the latency in ms on a log axis.
 pub fn plot(l: &Latency, path: &Path) -> Result<()> {
+    use crate::plots::{draw_legend, house_mesh, register_font, FONT};
     use plotters::prelude::*;
-    static REGISTER: std::sync::Once = std::sync::Once::new();
-    REGISTER.call_once(|| {
-        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
-    });
+    register_font();
     let period_ms = ms(l.period_ns);
     let shown = [E2E, HOP_PC, HOP_CF, HOP_FP];
     let colors = [
@@ -351,23 +343,23 @@ pub fn plot(l: &Latency, path: &Path) -> Result<()> {
         .y_label_area_size(86)
         .build_cartesian_2d(0.0..max_nines, (ymin..ymax).log_scale())
         .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .x_desc("percentile")
-        .x_labels(max_nines as usize + 1)
-        .y_desc("latency, ms (log scale)")
-        .x_label_formatter(&|x| {
-            let p = 100.0 * (1.0 - 10f64.powf(-*x));
-            format!("p{p:.3}")
-                .trim_end_matches('0')
-                .trim_end_matches('.')
-                .to_string()
-        })
-        .y_label_formatter(&|y| format!("{y}"))
-        .label_style((FONT, 18))
-        .axis_desc_style((FONT, 20))
-        .draw()
-        .map_err(|e| err(&e))?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc("percentile")
+            .x_labels(max_nines as usize + 1)
+            .y_desc("latency, ms (log scale)")
+            .x_label_formatter(&|x| {
+                let p = 100.0 * (1.0 - 10f64.powf(-*x));
+                format!("p{p:.3}")
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+                    .to_string()
+            })
+            .y_label_formatter(&|y| format!("{y}")),
+    )
+    .draw()
+    .map_err(|e| err(&e))?;
     for (n, &i) in shown.iter().enumerate() {
         let h = &l.series[i].hist;
         if h.is_empty() {
@@ -403,14 +395,7 @@ pub fn plot(l: &Latency, path: &Path) -> Result<()> {
         .legend(move |(x, y)| {
             PathElement::new(vec![(x, y), (x + 28, y)], deadline.stroke_width(2))
         });
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(|e| err(&e))?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
