@@ -674,6 +674,16 @@ pub struct LiveConfig {
     /// the ring answers (false; `runtime run --rate-hz 0`). Realtime always paces.
     #[serde(default = "yes")]
     pub paced: bool,
+    /// Lockstep only: longest wait for one period's command, s. A stage that is alive
+    /// but hung (stopped, deadlocked) would otherwise stall the run for ever; after
+    /// this the plant commands the robot to stop and ends the run with an error.
+    /// Default 10, range (0, 3600].
+    #[serde(default = "d_lockstep_timeout")]
+    pub lockstep_timeout_s: f64,
+}
+
+fn d_lockstep_timeout() -> f64 {
+    10.0
 }
 
 fn d_hold() -> u32 {
@@ -691,6 +701,7 @@ impl Default for LiveConfig {
             on_stage_failure: StageFailure::Stop,
             connect_timeout_s: d_connect(),
             paced: true,
+            lockstep_timeout_s: d_lockstep_timeout(),
         }
     }
 }
@@ -1351,6 +1362,7 @@ impl RawScenario {
             );
         }
         c.range_open_lo("live.connect_timeout_s", l.connect_timeout_s, 0.0, 600.0);
+        c.range_open_lo("live.lockstep_timeout_s", l.lockstep_timeout_s, 0.0, 3600.0);
         if let Some(h) = &self.hil {
             h.check(&mut c, period);
             if r.controller != ControllerKind::Asmc {

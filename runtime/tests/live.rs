@@ -497,6 +497,41 @@ fn nan_from_the_controller_is_rejected_counted_and_safe() {
 }
 
 #[test]
+fn a_hung_stage_in_lockstep_ends_the_run_with_the_robot_stopped() {
+    // SIGSTOP keeps the controller alive but silent: without the timeout the lockstep
+    // plant would wait for command k for ever.
+    let d = scratch("lockstep-hung");
+    std::fs::create_dir_all(&d).unwrap();
+    let cfg = d.join("ellipse-timeout.toml");
+    let text = std::fs::read_to_string(ellipse()).unwrap();
+    std::fs::write(&cfg, format!("{text}\n[live]\nlockstep_timeout_s = 1.0\n")).unwrap();
+    let run = start(
+        &d.join("live"),
+        &[cfg.to_str().unwrap(), "--clock", "lockstep"],
+        &[],
+    );
+    run.wait_for("all ports connected");
+    std::thread::sleep(Duration::from_millis(1000));
+    let pid = run.stage_pid("controller-proc");
+    signal(pid, libc::SIGSTOP);
+    let seen = run.wait_for("robot commanded to stop");
+    signal(pid, libc::SIGCONT);
+    assert!(seen.contains("lockstep: no command for period"), "{seen}");
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(2), "{seen}\n{out}");
+    let dir = d.join("live");
+    let r = report(&dir);
+    assert_eq!(r["live.outcome"], "stage_failed");
+    assert_eq!(r["live.failed_stage"], "plant-proc");
+    let plant_log = std::fs::read_to_string(dir.join("plant-proc.log")).unwrap();
+    assert!(
+        plant_log.contains("robot commanded to stop (v = 0 m/s, w = 0 rad/s)"),
+        "{plant_log}"
+    );
+    assert_clean_end(&d);
+}
+
+#[test]
 fn ctrl_c_stops_every_stage_and_keeps_every_row() {
     let d = scratch("ctrlc");
     let run = start(

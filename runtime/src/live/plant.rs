@@ -17,7 +17,9 @@
 //!   changes the result. Paced at the rate (`live.paced = true`) or as fast as
 //!   possible. If no answer comes for [`RESEND_NS`], `State k` is published again (a
 //!   restarted stage then picks the ring up; stages answer a repeated seq from cache).
-//!   A non-finite or out-of-limits command is still a fault (failsafe applies).
+//!   A non-finite or out-of-limits command is still a fault (failsafe applies). No
+//!   command for `live.lockstep_timeout_s` (a stage alive but hung) is an error: the
+//!   robot is commanded to stop and the run ends.
 
 use super::clock::{sleep_until, wait_readable_until};
 use super::failsafe::{check, Failsafe};
@@ -174,6 +176,8 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
         let mut got: Option<(Safe, u64)> = None;
         let mut stale = false;
         let mut last_send = state_stamp;
+        let wait_start = now_ns();
+        let lockstep_timeout_ns = (s.live.lockstep_timeout_s * 1e9) as u64;
         loop {
             inbox.clear();
             safe_rx.drain(&mut inbox)?;
@@ -194,6 +198,13 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
                 }
                 wait_readable_until(safe_rx.fd(), deadline.min(now + STOP_POLL_NS));
             } else {
+                if now - wait_start >= lockstep_timeout_ns {
+                    bail!(
+                        "lockstep: no command for period {k} within live.lockstep_timeout_s = \
+                         {} s (a stage is hung or stopped)",
+                        s.live.lockstep_timeout_s
+                    );
+                }
                 if now - last_send >= RESEND_NS {
                     last_send = now;
                     publish_state(k, &meas)?;
