@@ -101,5 +101,11 @@ fn hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_co
         host.get("hil.board_steps").is_none(),
         "the host run had no board"
     );
+    // The emulator the gateway started is in the supervisor's CPU accounting.
+    assert!(
+        hil["cpu.hil-gateway_children_pct"].as_f64().unwrap() > 0.0,
+        "{hil}"
+    );
+    assert!(host.get("cpu.controller_children_pct").is_none(), "{host}");
     let _ = std::fs::remove_dir_all(&tmp);
 }

@@ -309,6 +309,9 @@ struct Stage {
     spawned_ns: u64,
     /// Last CPU sample: (cpu ns, wall ns since spawn).
     cpu: (u64, u64),
+    /// Last CPU sample of the stage's own children (e.g. the gateway's board
+    /// emulator): (name, cpu ns), same wall time as `cpu`.
+    children_cpu: Vec<(String, u64)>,
     restarts: u32,
     exited: Option<ExitStatus>,
 }
@@ -379,6 +382,7 @@ fn spawn(
         log,
         spawned_ns: now_ns(),
         cpu: (0, 0),
+        children_cpu: Vec::new(),
         restarts: n,
         exited: None,
     })
@@ -400,10 +404,41 @@ impl Stage {
 
     fn sample_cpu(&mut self) {
         if self.exited.is_none() {
-            if let Some(c) = proc_cpu_ns(self.child.id()) {
+            let pid = self.child.id();
+            if let Some(c) = proc_cpu_ns(pid) {
                 self.cpu = (c, now_ns() - self.spawned_ns);
             }
+            let kids = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+                .unwrap_or_default();
+            let sampled: Vec<(String, u64)> = kids
+                .split_whitespace()
+                .filter_map(|k| {
+                    let k: u32 = k.parse().ok()?;
+                    let comm = std::fs::read_to_string(format!("/proc/{k}/comm")).ok()?;
+                    Some((comm.trim().to_string(), proc_cpu_ns(k)?))
+                })
+                .collect();
+            // Keep the last sample of a child that has gone (it ran until then).
+            if !sampled.is_empty() {
+                self.children_cpu = sampled;
+            }
         }
+    }
+
+    /// `(label, % of one core)` for the stage and each child it started.
+    fn cpu_rows(&self) -> Vec<(String, f64)> {
+        let (cpu, wall) = self.cpu;
+        if wall == 0 {
+            return vec![];
+        }
+        let pct = |c: u64| c as f64 / wall as f64 * 100.0;
+        std::iter::once((self.name.to_string(), pct(cpu)))
+            .chain(
+                self.children_cpu
+                    .iter()
+                    .map(|(n, c)| (format!("{} > {n}", self.name), pct(*c))),
+            )
+            .collect()
     }
 
     fn signal(&self, sig: i32) {
@@ -782,15 +817,8 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     }
     println!("{}", metrics.table());
     println!("{}", latency.table());
-    for st in &stages {
-        let (cpu, wall) = st.cpu;
-        if wall > 0 {
-            println!(
-                "cpu {:<16} {:>6.2} % of one core",
-                st.name,
-                cpu as f64 / wall as f64 * 100.0
-            );
-        }
+    for (name, pct) in stages.iter().flat_map(Stage::cpu_rows) {
+        println!("cpu {name:<16} {pct:>6.2} % of one core");
     }
     match &outcome {
         Outcome::Completed => println!("run completed: {} periods", rows.len()),
@@ -857,6 +885,13 @@ fn live_keys(
                 Value::Null
             },
         );
+        if !st.children_cpu.is_empty() && wall > 0 {
+            let c: u64 = st.children_cpu.iter().map(|(_, c)| c).sum();
+            m.insert(
+                format!("cpu.{key}_children_pct"),
+                json!(c as f64 / wall as f64 * 100.0),
+            );
+        }
         m.insert(format!("live.restarts.{key}"), json!(st.restarts));
     }
     m
