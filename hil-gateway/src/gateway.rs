@@ -67,6 +67,8 @@ pub struct HilStats {
     pub takeovers: u64,
     pub reconnects: u64,
     pub port_errors: u64,
+    /// Trips the board reported in any intact reply (Ack or command, on time or late;
+    /// the link's count, including replaced links).
     pub board_watchdog_trips: u64,
     pub board_no_params: u64,
     pub board_rx_errors: u64,
@@ -214,6 +216,12 @@ impl Gateway {
 
     /// One period: state `seq` at the reference sample `r`, measured `pose`.
     pub fn step(&mut self, seq: u64, r: &RefSample, pose: &Pose, dt_s: f64) -> Step {
+        let step = self.period(seq, r, pose, dt_s);
+        self.stats.board_watchdog_trips = self.link_stats().0.watchdog_trips;
+        step
+    }
+
+    fn period(&mut self, seq: u64, r: &RefSample, pose: &Pose, dt_s: f64) -> Step {
         if let Some(p) = self.last_seq {
             if seq > p + 1 {
                 self.stats.seq_gaps += seq - p - 1;
@@ -276,9 +284,6 @@ impl Gateway {
             Ok(Reply::Command(c)) if c.flags & (flags::NO_PARAMS | flags::NON_FINITE) == 0 => {
                 let _ = self.rtt_ns.record(t0.elapsed().as_nanos().max(1) as u64);
                 let _ = self.step_cycles.record(u64::from(c.step_cycles).max(1));
-                if c.flags & flags::WATCHDOG_TRIPPED != 0 {
-                    self.stats.board_watchdog_trips += 1;
-                }
                 self.stats.board_rx_errors = u64::from(c.rx_errors);
                 self.consecutive_lost = 0;
                 self.stats.board_steps += 1;
@@ -391,10 +396,7 @@ impl Gateway {
         put("port_errors", self.stats.port_errors.into());
         put("board_steps", self.stats.board_steps.into());
         put("host_steps", self.stats.host_steps.into());
-        put(
-            "board_watchdog_trips",
-            self.stats.board_watchdog_trips.into(),
-        );
+        put("board_watchdog_trips", l.watchdog_trips.into());
         put("board_rx_errors", self.stats.board_rx_errors.into());
         for (name, h) in [("rtt", &self.rtt_ns)] {
             for (q, key) in [(0.5, "p50"), (0.9, "p90"), (0.99, "p99"), (0.999, "p999")] {
@@ -423,6 +425,7 @@ fn add_link(a: &mut crate::link::LinkStats, b: &crate::link::LinkStats) {
     a.timeouts += b.timeouts;
     a.stale_replies += b.stale_replies;
     a.unexpected += b.unexpected;
+    a.watchdog_trips += b.watchdog_trips;
 }
 
 fn add_decode(a: &mut crate::wire::DecodeStats, b: &crate::wire::DecodeStats) {

@@ -63,6 +63,10 @@ pub struct LinkStats {
     pub stale_replies: u64,
     /// Good frames of a type the host does not expect here.
     pub unexpected: u64,
+    /// Intact Acks and commands reporting [`wire::flags::WATCHDOG_TRIPPED`], awaited
+    /// or not: the board reports each trip once, in its next reply of either kind, and
+    /// that reply may be the Ack of a hand-back or arrive after its deadline.
+    pub watchdog_trips: u64,
 }
 
 pub struct Link {
@@ -166,9 +170,17 @@ impl Link {
             match self.port.read(&mut buf) {
                 Ok(0) => {}
                 Ok(n) => {
-                    let inbox = &mut self.inbox;
+                    let (inbox, stats) = (&mut self.inbox, &mut self.stats);
                     self.decoder.feed(&buf[..n], |r| {
                         if let Ok(m) = r {
+                            let flags = match &m {
+                                Message::Ack(a) => a.flags,
+                                Message::Command(c) => c.flags,
+                                _ => 0,
+                            };
+                            if flags & wire::flags::WATCHDOG_TRIPPED != 0 {
+                                stats.watchdog_trips += 1;
+                            }
                             inbox.push_back(m);
                         }
                     });
