@@ -85,6 +85,23 @@ fn until_board(lp: &mut Loop, g: &mut Gateway) -> hil_gateway::gateway::Output {
     );
 }
 
+/// Wait until the proxy has handled the board's answer to every frame the gateway
+/// sent (frames to the board pass here), so that a fault set next applies to the next
+/// reply and not to one a VM stall delayed past its deadline.
+fn settle_replies(proxy: &FaultProxy, g: &Gateway) {
+    let sent = g.link_stats().0.sent;
+    for _ in 0..5000 {
+        if proxy.counts.snapshot().sent() >= sent {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    panic!(
+        "the board answered fewer than the {sent} frames sent: {:?}",
+        proxy.counts.snapshot()
+    );
+}
+
 fn setup(test: &str, mode: LinkLoss, n: u32) -> Option<(Emulator, FaultProxy, Gateway, Loop)> {
     setup_with(test, mode, n, |_| {})
 }
@@ -125,10 +142,12 @@ fn every_corrupted_reply_is_counted_and_the_run_continues() {
             lp.step(&mut g);
         }
         let _ = until_board(&mut lp, &mut g);
+        settle_replies(&proxy, &g);
         proxy.set(fault);
         for _ in 0..6 {
             lp.step(&mut g);
         }
+        settle_replies(&proxy, &g);
         proxy.set(Fault::Pass);
         let before = g.stats.board_steps;
         for _ in 0..5 {
@@ -176,12 +195,18 @@ fn silent_board_is_taken_over_from_its_last_gains_without_a_jump_and_handed_back
     ) else {
         return;
     };
+    // Let the board's gains grow. Paced like the live loop: a VM stall of three
+    // periods can cause a takeover of its own here, and hand-back is tried every
+    // RECONNECT_EVERY of wall time; the counts below are taken relative to it.
     for _ in 0..60 {
-        if let Step::Publish(o) = lp.step(&mut g) {
-            assert_eq!(o.source, Source::Board);
-        }
+        std::thread::sleep(Duration::from_millis(20));
+        lp.step(&mut g);
     }
-    let _ = until_board(&mut lp, &mut g);
+    paced_until(&mut lp, &mut g, "the board answers", |out, _| {
+        from_board(out)
+    });
+    settle_replies(&proxy, &g);
+    let (takeovers, reconnects) = (g.stats.takeovers, g.stats.reconnects);
     let board_gains = g.gains();
     assert!(
         board_gains[0] > 0.01 && board_gains[1] > 0.01,
@@ -211,7 +236,7 @@ fn silent_board_is_taken_over_from_its_last_gains_without_a_jump_and_handed_back
     // this design avoids); ours equals the board's law with the board's gains.
     let cold_jump = (cold.v_mps - o.u.v_mps).abs() + (cold.w_radps - o.u.w_radps).abs();
     assert!(cold_jump > 0.01, "the gains matter here: {cold_jump}");
-    assert_eq!(g.stats.takeovers, 1);
+    assert_eq!(g.stats.takeovers, takeovers + 1);
     // The board comes back: handed back within RECONNECT_EVERY (+ a few periods).
     proxy.set(Fault::Pass);
     let mut back = false;
@@ -226,7 +251,7 @@ fn silent_board_is_taken_over_from_its_last_gains_without_a_jump_and_handed_back
         }
     }
     assert!(back, "the board resumed");
-    assert_eq!(g.stats.reconnects, 1);
+    assert_eq!(g.stats.reconnects, reconnects + 1);
 }
 
 #[test]
