@@ -69,28 +69,9 @@ fn line(name: &str, h: &Histogram<u64>, scale: f64, unit: &str) {
 /// master side, the host side opened exactly as the gateway opens a board.
 fn pty_floor(up: usize, down: usize, n: usize) -> Result<Histogram<u64>> {
     use std::io::{Read, Write};
-    let (mut m, mut s) = (0, 0);
-    let mut name = [0 as libc::c_char; 128];
-    // SAFETY: openpty fills two fds and a NUL-terminated name.
-    let r = unsafe {
-        libc::openpty(
-            &mut m,
-            &mut s,
-            name.as_mut_ptr(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    anyhow::ensure!(r == 0, "openpty: {}", std::io::Error::last_os_error());
-    // SAFETY: NUL-terminated by openpty; `m` is an fd we own from here on.
-    let (path, mut master) = unsafe {
-        (
-            std::ffi::CStr::from_ptr(name.as_ptr())
-                .to_string_lossy()
-                .into_owned(),
-            <std::fs::File as std::os::fd::FromRawFd>::from_raw_fd(m),
-        )
-    };
+    let (m, s, path) = crate::proxy::openpty().context("openpty")?;
+    // SAFETY: `m` is an fd we own from here on.
+    let mut master = unsafe { <std::fs::File as std::os::fd::FromRawFd>::from_raw_fd(m) };
     let mut port = serialport::new(&path, 115_200)
         .timeout(Duration::from_secs(5))
         .open_native()

@@ -228,18 +228,7 @@ impl Gateway {
             }
         }
         self.last_seq = Some(seq);
-        let frame = StateFrame {
-            seq: seq as u32,
-            xd_m: r.x_m as f32,
-            yd_m: r.y_m as f32,
-            thd_rad: r.theta_rad as f32,
-            vd_mps: r.v_mps as f32,
-            wd_radps: r.w_radps as f32,
-            x_m: pose.x_m as f32,
-            y_m: pose.y_m as f32,
-            theta_rad: runtime::geometry::wrap_angle(pose.theta_rad) as f32,
-            dt_s: dt_s as f32,
-        };
+        let frame = StateFrame::new(seq as u32, r, pose, dt_s);
         if self.taken_over {
             self.try_hand_back();
             if self.taken_over {

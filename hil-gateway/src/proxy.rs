@@ -92,7 +92,9 @@ pub struct FaultProxy {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-fn raw_pty() -> std::io::Result<(i32, i32, String)> {
+/// A new pseudo-terminal: `(master fd, slave fd, slave path)`, both fds owned by the
+/// caller. Shared by the proxy and `hil-gateway bench`'s bare-pty floor.
+pub(crate) fn openpty() -> std::io::Result<(i32, i32, String)> {
     let (mut m, mut s) = (0, 0);
     let mut name = [0 as libc::c_char; 128];
     // SAFETY: openpty writes two fds and a NUL-terminated name into our buffers.
@@ -108,6 +110,16 @@ fn raw_pty() -> std::io::Result<(i32, i32, String)> {
     if r != 0 {
         return Err(std::io::Error::last_os_error());
     }
+    // SAFETY: openpty NUL-terminated it.
+    let name = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+        .to_string_lossy()
+        .into_owned();
+    Ok((m, s, name))
+}
+
+/// [`openpty`] with the slave in raw mode and the master non-blocking.
+fn raw_pty() -> std::io::Result<(i32, i32, String)> {
+    let (m, s, name) = openpty()?;
     // SAFETY: `s` is an open tty; termios is plain data.
     unsafe {
         let mut t: libc::termios = std::mem::zeroed();
@@ -120,10 +132,6 @@ fn raw_pty() -> std::io::Result<(i32, i32, String)> {
             libc::fcntl(m, libc::F_GETFL) | libc::O_NONBLOCK,
         );
     }
-    // SAFETY: openpty NUL-terminated it.
-    let name = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
-        .to_string_lossy()
-        .into_owned();
     Ok((m, s, name))
 }
 

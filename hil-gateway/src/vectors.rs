@@ -339,21 +339,6 @@ fn widen(p: &AsmcParams) -> AsmcConfig {
     }
 }
 
-fn frame_of(seq: u32, r: &RefSample, pose: &Pose, dt: f64) -> StateFrame {
-    StateFrame {
-        seq,
-        xd_m: r.x_m as f32,
-        yd_m: r.y_m as f32,
-        thd_rad: r.theta_rad as f32,
-        vd_mps: r.v_mps as f32,
-        wd_radps: r.w_radps as f32,
-        x_m: pose.x_m as f32,
-        y_m: pose.y_m as f32,
-        theta_rad: runtime::geometry::wrap_angle(pose.theta_rad) as f32,
-        dt_s: dt as f32,
-    }
-}
-
 /// Widen a frame back to what the Rust controller sees.
 pub fn frame_inputs(s: &StateFrame) -> (RefSample, Pose, f64) {
     let r = RefSample {
@@ -409,7 +394,7 @@ fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
                 r.theta_rad + 0.1,
             );
         }
-        let frame = frame_of(k as u32, &r, &m, dt);
+        let frame = StateFrame::new(k as u32, &r, &m, dt);
         let (rr, mm, _) = frame_inputs(&frame);
         let e = runtime::BodyError::between(rr.x_m, rr.y_m, rr.theta_rad, &mm);
         let s1 = e.ex_m;

@@ -119,6 +119,26 @@ pub struct StateFrame {
     pub dt_s: f32,
 }
 
+impl StateFrame {
+    /// The frame for tick `seq` (low 32 bits) at reference sample `r` and measured
+    /// `pose`: narrowed to f32, theta wrapped first. The gateway and the firmware's
+    /// test vectors both build frames here.
+    pub fn new(seq: u32, r: &runtime::RefSample, pose: &runtime::Pose, dt_s: f64) -> Self {
+        StateFrame {
+            seq,
+            xd_m: r.x_m as f32,
+            yd_m: r.y_m as f32,
+            thd_rad: r.theta_rad as f32,
+            vd_mps: r.v_mps as f32,
+            wd_radps: r.w_radps as f32,
+            x_m: pose.x_m as f32,
+            y_m: pose.y_m as f32,
+            theta_rad: runtime::geometry::wrap_angle(pose.theta_rad) as f32,
+            dt_s: dt_s as f32,
+        }
+    }
+}
+
 /// Board -> host each period: the nominal command and the board's own telemetry.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CommandFrame {
