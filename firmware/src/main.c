@@ -95,7 +95,7 @@ static void uart_write(const uint8_t *p, uint8_t n)
 
 static asmc_t ctl;
 static uint8_t have_params;
-static uint16_t rx_errors;         /* bad frames dropped since reset */
+static uint16_t rx_errors;         /* bad frames dropped since reset, saturating */
 static uint8_t pending_flags;      /* RX_ERROR / WATCHDOG_TRIPPED, cleared by a reply */
 static uint32_t last_valid_ms;
 static uint8_t watchdog_tripped;
@@ -115,7 +115,10 @@ static void send(const message_t *m)
 
 static void bad_frame(void)
 {
-    rx_errors++;
+    /* Saturate rather than wrap: a count that went back to 0 would read as fewer
+     * errors; 65535 reads as "at least that many". */
+    if (rx_errors != UINT16_MAX)
+        rx_errors++;
     pending_flags |= FLAG_RX_ERROR;
 }
 
