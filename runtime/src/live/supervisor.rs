@@ -45,20 +45,22 @@ use std::sync::atomic::Ordering;
 pub struct RunArgs {
     /// Scenario file (TOML), e.g. configs/ellipse.toml.
     pub config: PathBuf,
-    /// Override `[live] clock`.
-    #[arg(long, value_parser = parse_clock)]
+    /// Override `[live] clock`: realtime (absolute deadlines, misses counted) or
+    /// lockstep (the plant waits for each command; equals `lab sim`).
+    #[arg(long, value_parser = parse_clock, value_name = "realtime|lockstep")]
     pub clock: Option<ClockMode>,
     /// Override `run.duration_s`, s.
-    #[arg(long)]
+    #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
     /// Override `run.rate_hz`; 0 (lockstep only) runs as fast as the ring answers.
-    #[arg(long)]
+    #[arg(long, value_name = "HZ")]
     pub rate_hz: Option<f64>,
     /// Run folder (default `runs/<name>-<controller>-seed<seed>-live`).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Override `[live] on_stage_failure`.
-    #[arg(long, value_parser = parse_failure)]
+    /// Override `[live] on_stage_failure`: stop the run when a stage dies, or restart
+    /// the controller or filter (the plant's failsafe covers the gap).
+    #[arg(long, value_parser = parse_failure, value_name = "stop|restart")]
     pub on_stage_failure: Option<StageFailure>,
     /// Folder of the stage binaries (default: the folder of this executable).
     #[arg(long)]
