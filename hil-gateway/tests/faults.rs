@@ -149,13 +149,13 @@ fn every_corrupted_reply_is_counted_and_the_run_continues() {
         }
         settle_replies(&proxy, &g);
         proxy.set(Fault::Pass);
+        // The run continues on the board (paced: a VM stall may still lose a reply).
         let before = g.stats.board_steps;
-        for _ in 0..5 {
-            lp.step(&mut g);
-        }
-        assert!(
-            g.stats.board_steps >= before + 4,
-            "{fault:?}: the run continues on the board"
+        paced_until(
+            &mut lp,
+            &mut g,
+            &format!("{fault:?}: 4 board steps after the fault"),
+            |_, g| g.stats.board_steps >= before + 4,
         );
     }
     let (l, d) = g.link_stats();
