@@ -108,14 +108,14 @@ pub fn table(c: &Comparison) -> String {
     t.push_str(
         "| controller | RMSE X [m] | RMSE Y [m] | RMSE th [rad] | ISE X [m^2 s] | ISE Y [m^2 s] | ISE th [rad^2 s] \
          | IAE X | IAE Y | IAE th | effort v^2 [m^2/s] | effort w^2 [rad^2/s] | TV v [m/s] | TV w [rad/s] \
-         | min clearance [m] | collision | filter active | MPC fallbacks |\n",
+         | min clearance [m] | collision | filter active (barrier) | MPC fallbacks |\n",
     );
     t.push_str(&format!("|{}\n", "---|".repeat(18)));
     for r in &c.runs {
         let m = &r.metrics;
         let clear = m.min_clearance_m.map_or("n/a".into(), f4);
         t.push_str(&format!(
-            "| {} (ours) | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} % | {} |\n",
+            "| {} (ours) | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} % ({:.1} %) | {} |\n",
             r.which.label(r.filtered),
             f4(m.rmse.x),
             f4(m.rmse.y),
@@ -133,6 +133,7 @@ pub fn table(c: &Comparison) -> String {
             clear,
             if m.collision { "**yes**" } else { "no" },
             100.0 * m.filter_active_fraction,
+            100.0 * m.barrier_active_fraction,
             if r.which == Which::Mpc {
                 r.mpc_fallbacks.to_string()
             } else {
