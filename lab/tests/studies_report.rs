@@ -39,9 +39,9 @@ fn quick_report_contains_every_table_and_its_figures() {
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{file}");
         linked += 1;
     }
-    // Figs. 3-11 for three scenarios (27), 17, 18, 19, 12, 13.
-    assert_eq!(linked, 32, "{linked} figures linked");
-    assert_eq!(r.figures.len(), 32);
+    // Figs. 3-11 for three scenarios (27), 17, 18, 19, 12, 13, and the chattering one.
+    assert_eq!(linked, 33, "{linked} figures linked");
+    assert_eq!(r.figures.len(), 33);
     assert!(out.join("tuned.toml").exists());
     let _ = std::fs::remove_dir_all(&out);
 }

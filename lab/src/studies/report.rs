@@ -23,10 +23,11 @@ use std::path::{Path, PathBuf};
 pub const CONFIGS: [&str; 3] = ["ellipse.toml", "line.toml", "line-obstacle.toml"];
 
 /// Section headings the report always contains (tests check them).
-pub const SECTIONS: [&str; 8] = [
+pub const SECTIONS: [&str; 9] = [
     "## Table 1",
     "## Table 2",
     "## Table 3",
+    "## Chattering and its remedy",
     "## Obstacle on the line path",
     "## PSO tuning (Fig. 17)",
     "## Sensitivity (Figs. 18-19)",
@@ -281,6 +282,11 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         }
     );
 
+    // Chattering (not in the paper).
+    let (chatter_md, chatter_fig) = chattering(&ellipse, dir)?;
+    md.push_str(&chatter_md);
+    figures.push(chatter_fig);
+
     // Table 3.
     let _ = writeln!(md, "## Table 3: line, ISE (Figs. 10-11)\n");
     md.push_str(&compare::paper_table(&c_line).unwrap_or_default());
@@ -409,6 +415,77 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         markdown: path,
         figures,
     })
+}
+
+/// Boundary layer of the chattering section, the README's value.
+pub const CHATTER_PHI: f64 = 0.02;
+
+/// The ASMC+CBF on `s` with the paper's `sign()` and with `sat(s / CHATTER_PHI)`:
+/// a paragraph with both runs' tracking and total variation, and a figure of the
+/// applied w over time.
+fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
+    use super::plot::{self, Line, Panel, PALETTE};
+    let mut raw = s.raw.clone();
+    raw.run.controller = runtime::config::ControllerKind::Asmc;
+    let paper = crate::simulate(&raw.validate()?)?;
+    raw.controller.asmc.boundary_layer = CHATTER_PHI;
+    let smooth = crate::simulate(&raw.validate()?)?;
+    let (a, b) = (&paper.metrics, &smooth.metrics);
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "## Chattering and its remedy (not in the paper)\n\n\
+         The ASMC+CBF run above uses the paper's `sign(s)`. Once the adaptive gain rho2 \
+         has grown during the obstacle passage, `sign()` sampled at 50 Hz switches w \
+         between its limits: total variation of w {:.1} rad/s. The same run with a \
+         boundary layer `sat(s / phi)`, `phi = {CHATTER_PHI}` (`[controller.asmc] \
+         boundary_layer`): {:.1} rad/s, RMSE X / Y / th {:.4} / {:.4} / {:.4} against \
+         {:.4} / {:.4} / {:.4}, min clearance {:.3} m against {:.3} m. The tracking is \
+         the same and the command is smooth; the layer is off by default only to match \
+         the paper.\n",
+        a.tv_w,
+        b.tv_w,
+        b.rmse.x,
+        b.rmse.y,
+        b.rmse.theta,
+        a.rmse.x,
+        a.rmse.y,
+        a.rmse.theta,
+        b.min_clearance_m.unwrap_or(f64::NAN),
+        a.min_clearance_m.unwrap_or(f64::NAN),
+    );
+    let w = |rows: &[runtime::log::LogRow]| -> Vec<(f64, f64)> {
+        rows.iter().map(|r| (r.t_s, r.u_applied.w_radps)).collect()
+    };
+    let path = dir.join(format!("{}-chattering.png", s.name));
+    plot::panels(
+        &path,
+        &[
+            Panel {
+                title: "ASMC+CBF, sign(s) (the paper)".into(),
+                x_label: "t [s]".into(),
+                y_label: "w applied [rad/s]".into(),
+                lines: vec![Line::new("sign(s)", w(&paper.rows), PALETTE[3])],
+            },
+            Panel {
+                title: format!("ASMC+CBF, sat(s / {CHATTER_PHI})"),
+                x_label: "t [s]".into(),
+                y_label: "w applied [rad/s]".into(),
+                lines: vec![Line::new(
+                    format!("sat(s / {CHATTER_PHI})"),
+                    w(&smooth.rows),
+                    PALETTE[0],
+                )],
+            },
+        ],
+    )?;
+    img(
+        &mut md,
+        dir,
+        "Applied w with sign(s) and with a boundary layer",
+        &path,
+    );
+    Ok((md, path))
 }
 
 /// Closest distance of the reference to the obstacle centre over the ellipse run, m.
