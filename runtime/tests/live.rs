@@ -294,6 +294,16 @@ fn lockstep_live_run_equals_lab_sim() {
     let r = report(&d.join("live"));
     assert_eq!(r["live.outcome"], "completed");
     assert_eq!(r["faults.total"], 0);
+    // What the terminal showed is kept in the folder.
+    let summary = std::fs::read_to_string(d.join("live/summary.txt")).unwrap();
+    for needle in [
+        "RMSE",
+        "end to end (State -> Safe)",
+        "deadline misses",
+        "run completed: 750 periods",
+    ] {
+        assert!(summary.contains(needle), "{needle}: {summary}");
+    }
     for k in [
         "latency.e2e.p50",
         "latency.e2e.p99_9",
@@ -350,6 +360,11 @@ fn sigkill_fails_the_run(stage: &str) {
     let r = report(&dir);
     assert_eq!(r["live.outcome"], "stage_failed");
     assert_eq!(r["live.failed_stage"], stage);
+    let summary = std::fs::read_to_string(dir.join("summary.txt")).unwrap();
+    assert!(
+        summary.contains(&format!("run FAILED: stage {stage} died")),
+        "{summary}"
+    );
     let detected = r["live.failure_detected_ns"].as_u64().unwrap();
     eprintln!(
         "supervisor noticed the SIGKILL after {:.1} ms",

@@ -814,22 +814,26 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         }
     }
 
-    if !args.print_summary {
-        return Ok(outcome);
-    }
-    println!("{}", metrics.table());
-    println!("{}", latency.table());
+    // The summary: printed, and kept in the folder (`summary.txt`) so nothing the
+    // terminal showed is lost.
+    let mut summary = format!("{}\n{}\n", metrics.table(), latency.table());
     for (name, pct) in stages.iter().flat_map(Stage::cpu_rows) {
-        println!("cpu {name:<16} {pct:>6.2} % of one core");
+        summary.push_str(&format!("cpu {name:<16} {pct:>6.2} % of one core\n"));
     }
-    match &outcome {
-        Outcome::Completed => println!("run completed: {} periods", rows.len()),
+    summary.push_str(&match &outcome {
+        Outcome::Completed => format!("run completed: {} periods\n", rows.len()),
         Outcome::StageFailed { stage, detail } => {
-            println!("run FAILED: stage {stage} died ({detail})")
+            format!("run FAILED: stage {stage} died ({detail})\n")
         }
-        Outcome::Interrupted => println!("run interrupted after {} periods", rows.len()),
+        Outcome::Interrupted => format!("run interrupted after {} periods\n", rows.len()),
+    });
+    let summary_path = dir.join("summary.txt");
+    std::fs::write(&summary_path, &summary)
+        .with_context(|| format!("writing {}", summary_path.display()))?;
+    if args.print_summary {
+        print!("{summary}");
+        println!("run folder: {}", folder.dir.display());
     }
-    println!("run folder: {}", folder.dir.display());
     Ok(outcome)
 }
 
