@@ -1,9 +1,13 @@
 //! One filter step on each path: the closed-form projection (fast path) and the same
 //! step forced through clarabel (`set_fast_path(false)`), plus the unconstrained
-//! pass-through and a two-obstacle step that only clarabel can answer.
+//! pass-through and a two-obstacle step that only clarabel can answer; and `polish`
+//! (the exact active-set enumeration that runs after every clarabel solve) alone on
+//! that two-row problem, to show what the QP path would cost without clarabel.
 //!
 //! `cargo bench -p cbf-proc`
 
+use cbf_proc::barrier::{self, Row};
+use cbf_proc::qp::polish;
 use cbf_proc::{FilterPath, SafetyFilter};
 use criterion::{criterion_group, criterion_main, Criterion};
 use runtime::config::CbfConfig;
@@ -61,6 +65,29 @@ fn bench(c: &mut Criterion) {
     assert_eq!(two.filter(&origin, u3).path, FilterPath::Qp);
     c.bench_function("filter_step_clarabel_two_rows", |b| {
         b.iter(|| two.filter(black_box(&origin), black_box(u3)))
+    });
+
+    let rows: Vec<Row> = pair
+        .iter()
+        .map(|o| {
+            barrier::lookahead(&origin, o, cfg.alpha, cfg.lookahead_m, cfg.margin_m)
+                .1
+                .normalized()
+        })
+        .collect();
+    let exact = two.filter(&origin, u3).u;
+    let p = polish(u3, exact, &rows, cfg.weights, &lim).expect("feasible inside the box");
+    assert!((p.v_mps - exact.v_mps).abs() < 1e-9 && (p.w_radps - exact.w_radps).abs() < 1e-9);
+    c.bench_function("polish_two_rows", |b| {
+        b.iter(|| {
+            polish(
+                black_box(u3),
+                black_box(exact),
+                black_box(&rows),
+                cfg.weights,
+                &lim,
+            )
+        })
     });
 }
 
