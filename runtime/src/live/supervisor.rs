@@ -427,18 +427,23 @@ impl Stage {
         }
     }
 
+    /// `cpu_ns` as a percentage of one core over the stage's sampled wall time
+    /// (`None` before the first sample).
+    fn pct(&self, cpu_ns: u64) -> Option<f64> {
+        let wall = self.cpu.1;
+        (wall > 0).then(|| cpu_ns as f64 / wall as f64 * 100.0)
+    }
+
     /// `(label, % of one core)` for the stage and each child it started.
     fn cpu_rows(&self) -> Vec<(String, f64)> {
-        let (cpu, wall) = self.cpu;
-        if wall == 0 {
+        let Some(own) = self.pct(self.cpu.0) else {
             return vec![];
-        }
-        let pct = |c: u64| c as f64 / wall as f64 * 100.0;
-        std::iter::once((self.name.to_string(), pct(cpu)))
+        };
+        std::iter::once((self.name.to_string(), own))
             .chain(
                 self.children_cpu
                     .iter()
-                    .map(|(n, c)| (format!("{} > {n}", self.name), pct(*c))),
+                    .filter_map(|(n, c)| Some((format!("{} > {n}", self.name), self.pct(*c)?))),
             )
             .collect()
     }
@@ -663,7 +668,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
             let restartable = st.name != "plant-proc" && st.restarts < 5;
             if s.live.on_stage_failure == StageFailure::Restart && restartable {
                 bar.suspend(|| eprintln!("{detail}; restarting it"));
-                let (n, _) = services::cleanup_dead_nodes(&node);
+                services::cleanup_dead_nodes(&node);
                 let old = &stages[i];
                 // A controller resumes with the gains it had learnt (the last logged
                 // period's), not from 0.
@@ -685,7 +690,6 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
                     &extra,
                 )?;
                 stages[i] = fresh;
-                let _ = n;
                 continue;
             }
             failure_detect_ns = Some(detected);
@@ -882,21 +886,13 @@ fn live_keys(
     m.insert("live.leftover_resources".into(), json!(leftovers));
     for st in stages {
         let key = st.name.trim_end_matches("-proc");
-        let (cpu, wall) = st.cpu;
         m.insert(
             format!("cpu.{key}_pct"),
-            if wall > 0 {
-                json!(cpu as f64 / wall as f64 * 100.0)
-            } else {
-                Value::Null
-            },
+            st.pct(st.cpu.0).map_or(Value::Null, |p| json!(p)),
         );
-        if !st.children_cpu.is_empty() && wall > 0 {
-            let c: u64 = st.children_cpu.iter().map(|(_, c)| c).sum();
-            m.insert(
-                format!("cpu.{key}_children_pct"),
-                json!(c as f64 / wall as f64 * 100.0),
-            );
+        let children: u64 = st.children_cpu.iter().map(|(_, c)| c).sum();
+        if let (false, Some(p)) = (st.children_cpu.is_empty(), st.pct(children)) {
+            m.insert(format!("cpu.{key}_children_pct"), json!(p));
         }
         m.insert(format!("live.restarts.{key}"), json!(st.restarts));
     }
