@@ -156,14 +156,9 @@ impl SafetyFilter {
             (1.0..=1e12).contains(&rho),
             "[1, 1e12]",
         )?;
-        let (vm, wm) = (limits.v_max_mps, limits.w_max_radps);
-        check("limits.v_max_mps", vm, vm > 0.0 && vm <= 100.0, "(0, 100]")?;
-        check(
-            "limits.w_max_radps",
-            wm,
-            wm > 0.0 && wm <= 100.0,
-            "(0, 100]",
-        )?;
+        if let Some((field, value)) = limits.out_of_range() {
+            check(field, value, false, InputLimits::RANGE)?;
+        }
         for (index, o) in obstacles.iter().enumerate() {
             let what = if !(o.center_x_m.is_finite() && o.center_y_m.is_finite()) {
                 Some("centre must be finite")

@@ -224,14 +224,9 @@ impl Mpc {
             "[0, 1e6]",
         )?;
         check("dt_s", dt_s, dt_s > 0.0 && dt_s <= 1.0, "(0, 1]")?;
-        let (vm, wm) = (limits.v_max_mps, limits.w_max_radps);
-        check("limits.v_max_mps", vm, vm > 0.0 && vm <= 100.0, "(0, 100]")?;
-        check(
-            "limits.w_max_radps",
-            wm,
-            wm > 0.0 && wm <= 100.0,
-            "(0, 100]",
-        )?;
+        if let Some((field, value)) = limits.out_of_range() {
+            check(field, value, false, InputLimits::RANGE)?;
+        }
         if cfg.cbf_constraint {
             let a = cbf.alpha;
             check("cbf.alpha", a, a > 0.0 && a <= 1000.0, "(0, 1000]")?;

@@ -75,6 +75,22 @@ pub struct InputLimits {
     pub w_max_radps: f64,
 }
 
+impl InputLimits {
+    /// The range each limit must lie in, as the error messages print it.
+    pub const RANGE: &'static str = "(0, 100]";
+
+    /// The first limit outside [`Self::RANGE`] (NaN included), as `(field, value)`;
+    /// for the constructors that take raw limits (the filter, the MPC).
+    pub fn out_of_range(&self) -> Option<(&'static str, f64)> {
+        [
+            ("limits.v_max_mps", self.v_max_mps),
+            ("limits.w_max_radps", self.w_max_radps),
+        ]
+        .into_iter()
+        .find(|&(_, v)| !(v > 0.0 && v <= 100.0))
+    }
+}
+
 impl Default for InputLimits {
     fn default() -> Self {
         Self {
