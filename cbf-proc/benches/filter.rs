@@ -6,12 +6,12 @@
 //!
 //! `cargo bench -p cbf-proc`
 
+use asmc_cbf::config::CbfConfig;
+use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::barrier::{self, Row};
 use cbf_proc::qp::polish;
 use cbf_proc::{FilterPath, SafetyFilter};
 use criterion::{criterion_group, criterion_main, Criterion};
-use runtime::config::CbfConfig;
-use runtime::{Command, InputLimits, Obstacle, Pose};
 use std::hint::black_box;
 
 const PAPER_OBSTACLE: Obstacle = Obstacle {

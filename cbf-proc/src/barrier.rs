@@ -33,7 +33,7 @@
 //!   filter can linearise it and iterate (see `filter.rs`). No look-ahead and no margin:
 //!   it is kept literal, for comparison.
 
-use runtime::{Command, Obstacle, Pose};
+use asmc_cbf::{Command, Obstacle, Pose};
 
 /// A linear condition `a . u >= b` on `u = [v, w]`.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]

@@ -31,8 +31,8 @@
 
 use crate::barrier::{self, PaperBarrier, Row};
 use crate::qp::CbfQp;
-use runtime::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
-use runtime::{Command, InputLimits, Obstacle, Pose, Scenario};
+use asmc_cbf::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
+use asmc_cbf::{Command, InputLimits, Obstacle, Pose, Scenario};
 
 /// Largest row violation (in units of the normalised row, i.e. of command, m/s or
 /// rad/s) still counted as meeting it.
@@ -50,7 +50,7 @@ pub const PAPER_ITERATIONS: usize = 8;
 
 /// Which step of the filter produced the command: the log's own enum, so the
 /// filter, the lab and the live logger share one definition.
-pub use runtime::log::FilterPath;
+pub use asmc_cbf::log::FilterPath;
 
 /// One filter step's result.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -127,7 +127,7 @@ impl SafetyFilter {
         Self::new(&s.cbf, &s.obstacles, s.limits)
     }
 
-    /// Check the parameters (ranges as in `runtime::config`) and build the clarabel
+    /// Check the parameters (ranges as in `asmc_cbf::config`) and build the clarabel
     /// solver once for `obstacles.len()` rows.
     pub fn new(
         cfg: &CbfConfig,

@@ -17,8 +17,8 @@
 //!
 //! ```
 //! use cbf_proc::{FilterPath, SafetyFilter};
-//! use runtime::config::CbfConfig;
-//! use runtime::{Command, InputLimits, Obstacle, Pose};
+//! use asmc_cbf::config::CbfConfig;
+//! use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 //!
 //! let obstacle = Obstacle { center_x_m: 2.0, center_y_m: 0.0, radius_m: 0.4 };
 //! let mut f = SafetyFilter::new(&CbfConfig::default(), &[obstacle], InputLimits::default())?;
@@ -38,7 +38,7 @@
 //! The filter minimises `(u - u_nom)' W (u - u_nom)`, `W = diag(W_v, W_w)`; the
 //! barrier only says which commands are safe, `W` says which safe command is "closest".
 //! The paper's cost (eq. 73) is `||u - u_nom||^2`, i.e. `W = [1, 1]`. The default
-//! (`runtime::config::CbfConfig`) is **`W = [10, 1]`**, kept after this experiment
+//! (`asmc_cbf::config::CbfConfig`) is **`W = [10, 1]`**, kept after this experiment
 //! (`tests/weights.rs`, run with `--nocapture` for the numbers).
 //!
 //! *Why equal weights brake.* The row constrains the look-ahead point's velocity

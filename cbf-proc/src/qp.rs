@@ -46,12 +46,12 @@
 #![allow(non_snake_case)]
 
 use crate::barrier::Row;
+use asmc_cbf::{Command, InputLimits};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus,
 };
-use runtime::{Command, InputLimits};
 
 /// Largest slack weight handed to clarabel, relative to the normalised cost (see the
 /// module docs).

@@ -1,11 +1,11 @@
 //! Filter behaviour: fast path against clarabel, the updated solver against a fresh
 //! one, several obstacles, non-finite input, the paper's formulation.
 
+use asmc_cbf::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
+use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::barrier::{self, Row};
 use cbf_proc::{closed_form, CbfQp, FilterPath, SafetyFilter};
 use proptest::prelude::*;
-use runtime::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
-use runtime::{Command, InputLimits, Obstacle, Pose};
 
 const LIM: InputLimits = InputLimits {
     v_max_mps: 3.5,

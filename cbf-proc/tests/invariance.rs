@@ -5,10 +5,10 @@
 
 mod common;
 
+use asmc_cbf::config::CbfConfig;
+use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::{barrier, SafetyFilter};
 use proptest::prelude::*;
-use runtime::config::CbfConfig;
-use runtime::{Command, InputLimits, Obstacle, Pose};
 
 const DT_S: f64 = 0.02;
 const SUBSTEPS: usize = 10;

@@ -12,9 +12,9 @@
 
 mod common;
 
+use asmc_cbf::config::CbfConfig;
+use asmc_cbf::{InputLimits, Obstacle, Pose, Reference};
 use cbf_proc::SafetyFilter;
-use runtime::config::CbfConfig;
-use runtime::{InputLimits, Obstacle, Pose, Reference};
 
 const DT_S: f64 = 0.02;
 

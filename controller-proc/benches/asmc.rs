@@ -2,10 +2,10 @@
 //!
 //! Run: `cargo bench -p controller-proc`.
 
+use asmc_cbf::config::AsmcConfig;
+use asmc_cbf::{Pose, Reference};
 use controller_proc::Asmc;
 use criterion::{criterion_group, criterion_main, Criterion};
-use runtime::config::AsmcConfig;
-use runtime::{Pose, Reference};
 use std::hint::black_box;
 
 fn asmc_step(c: &mut Criterion) {

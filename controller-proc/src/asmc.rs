@@ -27,8 +27,8 @@
 
 use crate::scalar::{body_error, Real};
 use crate::{inputs_finite, ControlOutput};
-use runtime::config::AsmcConfig;
-use runtime::{Command, Pose, RefSample};
+use asmc_cbf::config::AsmcConfig;
+use asmc_cbf::{Command, Pose, RefSample};
 
 /// The adaptive sliding mode controller and its two adaptive gains.
 #[derive(Clone, Debug, PartialEq)]

@@ -10,8 +10,8 @@
 
 use crate::scalar::{body_error, Real};
 use crate::{inputs_finite, ControlOutput};
-use runtime::config::BacksteppingConfig;
-use runtime::{Command, Pose, RefSample};
+use asmc_cbf::config::BacksteppingConfig;
+use asmc_cbf::{Command, Pose, RefSample};
 
 /// Kanayama tracking controller.
 #[derive(Clone, Debug, PartialEq)]

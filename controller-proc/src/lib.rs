@@ -15,7 +15,7 @@
 //!
 //! ```
 //! use controller_proc::{Asmc, ControlOutput};
-//! use runtime::{config::AsmcConfig, Pose, Reference};
+//! use asmc_cbf::{config::AsmcConfig, Pose, Reference};
 //! let mut c = Asmc::new(&AsmcConfig::default());
 //! let r = Reference::paper_ellipse().sample(0.0);
 //! let out: ControlOutput = c.step(&r, &Pose::new(6.0, 0.0, 1.5707963267948966), 0.02);
@@ -34,8 +34,8 @@ pub use backstepping::Backstepping;
 pub use mpc::Mpc;
 pub use pd::{Pd, PdMemory};
 
-use runtime::config::ControllerKind;
-use runtime::{Command, Pose, RefSample, Scenario};
+use asmc_cbf::config::ControllerKind;
+use asmc_cbf::{Command, Pose, RefSample, Scenario};
 
 /// What a controller step produces.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

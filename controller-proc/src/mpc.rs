@@ -47,13 +47,13 @@
 #![allow(non_snake_case)]
 
 use crate::{inputs_finite, ControlOutput};
+use asmc_cbf::config::{CbfConfig, MpcConfig};
+use asmc_cbf::{BodyError, Command, InputLimits, Obstacle, Pose, RefSample, Reference, Scenario};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus, SupportedConeT, ZeroConeT,
 };
-use runtime::config::{CbfConfig, MpcConfig};
-use runtime::{BodyError, Command, InputLimits, Obstacle, Pose, RefSample, Reference, Scenario};
 
 /// Why an MPC could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -191,7 +191,7 @@ impl Mpc {
         )
     }
 
-    /// Check the parameters (ranges as in `runtime::config`) and set up the problem
+    /// Check the parameters (ranges as in `asmc_cbf::config`) and set up the problem
     /// structure; the solver itself is built at the first step.
     pub fn new(
         cfg: &MpcConfig,

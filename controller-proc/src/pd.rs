@@ -1,5 +1,5 @@
 //! PD baseline on body-frame errors (paper section 5; gains from Table 1). The paper
-//! gives no structure; we use (documented in `runtime::config::PdConfig`):
+//! gives no structure; we use (documented in `asmc_cbf::config::PdConfig`):
 //!
 //! ```text
 //! v = vd cos eth + kpx ex + kdx d(ex)/dt
@@ -17,8 +17,8 @@
 
 use crate::scalar::{body_error, Real};
 use crate::{inputs_finite, ControlOutput};
-use runtime::config::PdConfig;
-use runtime::{Command, Pose, RefSample};
+use asmc_cbf::config::PdConfig;
+use asmc_cbf::{Command, Pose, RefSample};
 
 /// What the derivative remembers between steps.
 #[derive(Clone, Copy, Debug, PartialEq)]

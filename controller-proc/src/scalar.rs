@@ -10,7 +10,7 @@
 //! same speed.
 //!
 //! [`body_error`] and [`wrap_angle`] are the generic forms of
-//! `runtime::BodyError::between` and `runtime::geometry::wrap_angle` (eq. 7-8), with the
+//! `asmc_cbf::BodyError::between` and `asmc_cbf::geometry::wrap_angle` (eq. 7-8), with the
 //! same operation order, so on `f64` they give identical results (tested).
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
@@ -85,7 +85,7 @@ impl Real for f64 {
     }
 }
 
-/// Wrap an angle to `[-pi, pi)` (as `runtime::geometry::wrap_angle`).
+/// Wrap an angle to `[-pi, pi)` (as `asmc_cbf::geometry::wrap_angle`).
 #[inline]
 pub fn wrap_angle<T: Real>(a: T) -> T {
     let pi = T::c(std::f64::consts::PI);
@@ -98,7 +98,7 @@ pub fn wrap_angle<T: Real>(a: T) -> T {
 }
 
 /// Body-frame errors `[ex, ey, eth]` of the pose `(x, y, th)` against the desired pose
-/// `(xd, yd, thd)`, eq. 7-8 (as `runtime::BodyError::between`).
+/// `(xd, yd, thd)`, eq. 7-8 (as `asmc_cbf::BodyError::between`).
 #[inline]
 pub fn body_error<T: Real>(xd: T, yd: T, thd: T, x: T, y: T, th: T) -> [T; 3] {
     let (s, c) = th.sin_cos();
@@ -114,7 +114,7 @@ pub fn body_error<T: Real>(xd: T, yd: T, thd: T, x: T, y: T, th: T) -> [T; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use runtime::{BodyError, Pose};
+    use asmc_cbf::{BodyError, Pose};
 
     #[test]
     fn generic_body_error_equals_the_runtime_one_bit_for_bit() {

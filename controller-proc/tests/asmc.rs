@@ -1,10 +1,10 @@
 //! The adaptive sliding mode controller (eq. 27-43) against hand-computed values,
 //! and the behaviour of its guard, boundary layer, leakage and cap.
 
+use asmc_cbf::config::AsmcConfig;
+use asmc_cbf::{Command, Pose, RefSample};
 use controller_proc::{Asmc, ControlOutput, Controller};
 use proptest::prelude::*;
-use runtime::config::AsmcConfig;
-use runtime::{Command, Pose, RefSample};
 
 const DT: f64 = 0.02;
 

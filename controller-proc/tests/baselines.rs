@@ -1,9 +1,9 @@
 //! PD and Kanayama backstepping baselines against hand-computed values, and the
 //! `Controller` dispatch from a scenario.
 
+use asmc_cbf::config::{BacksteppingConfig, ControllerKind, PdConfig};
+use asmc_cbf::{Command, Pose, RefSample, Scenario};
 use controller_proc::{Backstepping, Controller, Pd};
-use runtime::config::{BacksteppingConfig, ControllerKind, PdConfig};
-use runtime::{Command, Pose, RefSample, Scenario};
 
 const DT: f64 = 0.02;
 

@@ -3,10 +3,10 @@
 //! The loop is written inline (measure -> step -> advance); the lab executor adds the
 //! safety filter, logging and metrics.
 
+use asmc_cbf::geometry::wrap_angle;
+use asmc_cbf::{Command, Scenario};
 use controller_proc::Controller;
 use plant_proc::Plant;
-use runtime::geometry::wrap_angle;
-use runtime::{Command, Scenario};
 
 struct Run {
     rmse: [f64; 3],

@@ -17,9 +17,9 @@ use crate::emulator::{self, Emulator};
 use crate::gateway::{Gateway, Step};
 use crate::link::Link;
 use anyhow::{Context, Result};
+use asmc_cbf::config::HilConfig;
+use asmc_cbf::{Command, Pose, Scenario};
 use hdrhistogram::Histogram;
-use runtime::config::HilConfig;
-use runtime::{Command, Pose, Scenario};
 use std::time::{Duration, Instant};
 
 #[derive(clap::Parser, Debug)]

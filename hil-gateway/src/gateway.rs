@@ -18,10 +18,10 @@ use crate::budget::LinkBudget;
 use crate::emulator::{self, Emulator};
 use crate::link::{Link, LinkError, Reply};
 use crate::wire::{flags, AsmcParams, StateFrame};
+use asmc_cbf::config::{HilConfig, LinkLoss};
+use asmc_cbf::{Command, Pose, RefSample, Scenario};
 use controller_proc::Asmc;
 use hdrhistogram::Histogram;
-use runtime::config::{HilConfig, LinkLoss};
-use runtime::{Command, Pose, RefSample, Scenario};
 use std::time::{Duration, Instant};
 
 /// How often a taken-over gateway tries to bring the board back.
@@ -93,7 +93,7 @@ pub struct Gateway {
     link: Option<Link>,
     // Kept alive for the gateway's lifetime; dropping it stops the harness.
     _emulator: Option<Emulator>,
-    asmc_cfg: runtime::config::AsmcConfig,
+    asmc_cfg: asmc_cbf::config::AsmcConfig,
     shadow: Asmc,
     board_gains: [f64; 2],
     consecutive_lost: u32,
@@ -243,7 +243,7 @@ impl Gateway {
                 port: self.port.clone(),
             }),
         };
-        let e = runtime::BodyError::between(r.x_m, r.y_m, r.theta_rad, pose);
+        let e = asmc_cbf::BodyError::between(r.x_m, r.y_m, r.theta_rad, pose);
         let sliding = [e.ex_m, e.ey_m + self.asmc_cfg.c * e.eth_rad];
         let mut step = self.on_reply(reply, t0);
         if let Step::Publish(o) = &mut step {

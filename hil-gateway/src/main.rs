@@ -13,9 +13,9 @@
 //! exits with status 3 after writing the report; the supervisor ends the run.
 
 use anyhow::Context;
+use asmc_cbf::Command;
 use hil_gateway::gateway::{Gateway, Step};
 use runtime::live::stage::{run_controller, NominalOut};
-use runtime::Command;
 use std::path::Path;
 
 fn write_report(path: Option<&Path>, g: &Gateway) {

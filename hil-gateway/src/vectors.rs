@@ -17,9 +17,9 @@
 use crate::wire::{
     encode_vec, flags, Ack, AsmcParams, CommandFrame, Message, Params, StateFrame, FIRMWARE_VERSION,
 };
+use asmc_cbf::config::AsmcConfig;
+use asmc_cbf::{Pose, RefSample, Reference};
 use controller_proc::Asmc;
-use runtime::config::AsmcConfig;
-use runtime::{Pose, RefSample, Reference};
 use std::fmt::Write as _;
 
 /// Named sample messages covering every message type and varint width.
@@ -396,7 +396,7 @@ fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
         }
         let frame = StateFrame::new(k as u32, &r, &m, dt);
         let (rr, mm, _) = frame_inputs(&frame);
-        let e = runtime::BodyError::between(rr.x_m, rr.y_m, rr.theta_rad, &mm);
+        let e = asmc_cbf::BodyError::between(rr.x_m, rr.y_m, rr.theta_rad, &mm);
         let s1 = e.ex_m;
         let s2 = e.ey_m + cfg.c * e.eth_rad;
         let near_guard = ((cfg.c + e.ex_m).abs() - cfg.c_ex_min).abs() < 1e-3;
@@ -407,7 +407,7 @@ fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
         let u = ctl
             .step(&r, &m, dt)
             .u
-            .saturate(&runtime::InputLimits::default());
+            .saturate(&asmc_cbf::InputLimits::default());
         for _ in 0..10 {
             let h = dt / 10.0;
             pose.x_m += h * u.v_mps * pose.theta_rad.cos();
@@ -427,7 +427,7 @@ pub fn asmc_vectors() -> Vec<AsmcVector> {
         let mut ctl = Asmc::new(&cfg);
         for state in inputs(set, 400) {
             let (r, pose, dt) = frame_inputs(&state);
-            let e = runtime::BodyError::between(r.x_m, r.y_m, r.theta_rad, &pose);
+            let e = asmc_cbf::BodyError::between(r.x_m, r.y_m, r.theta_rad, &pose);
             let out = ctl.step(&r, &pose, dt);
             v.push(AsmcVector {
                 set,

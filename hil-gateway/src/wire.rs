@@ -52,7 +52,7 @@ pub mod flags {
     pub const NON_FINITE: u8 = 1 << 4;
 }
 
-/// ASMC parameters as the board holds them (eq. 27-43; [`runtime::config::AsmcConfig`]
+/// ASMC parameters as the board holds them (eq. 27-43; [`asmc_cbf::config::AsmcConfig`]
 /// in f32), plus the gains to start from and the board's watchdog.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AsmcParams {
@@ -123,7 +123,7 @@ impl StateFrame {
     /// The frame for tick `seq` (low 32 bits) at reference sample `r` and measured
     /// `pose`: narrowed to f32, theta wrapped first. The gateway and the firmware's
     /// test vectors both build frames here.
-    pub fn new(seq: u32, r: &runtime::RefSample, pose: &runtime::Pose, dt_s: f64) -> Self {
+    pub fn new(seq: u32, r: &asmc_cbf::RefSample, pose: &asmc_cbf::Pose, dt_s: f64) -> Self {
         StateFrame {
             seq,
             xd_m: r.x_m as f32,
@@ -133,7 +133,7 @@ impl StateFrame {
             wd_radps: r.w_radps as f32,
             x_m: pose.x_m as f32,
             y_m: pose.y_m as f32,
-            theta_rad: runtime::geometry::wrap_angle(pose.theta_rad) as f32,
+            theta_rad: asmc_cbf::geometry::wrap_angle(pose.theta_rad) as f32,
             dt_s: dt_s as f32,
         }
     }
@@ -193,7 +193,7 @@ impl AsmcParams {
 impl AsmcParams {
     /// The config's ASMC parameters in f32 for the board.
     pub fn from_config(
-        a: &runtime::config::AsmcConfig,
+        a: &asmc_cbf::config::AsmcConfig,
         rho_init: [f64; 2],
         watchdog_ms: u16,
     ) -> Self {

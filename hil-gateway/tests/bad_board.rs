@@ -1,10 +1,10 @@
 //! Boards that answer wrongly, and a port that goes away and comes back.
 
+use asmc_cbf::config::{HilConfig, LinkLoss};
 use hil_gateway::emulator::{self, Emulator};
 use hil_gateway::gateway::{Gateway, Source, Step};
 use hil_gateway::link::{Link, LinkError};
 use hil_gateway::wire::{encode_vec, Ack, AsmcParams, Decoder, Message, FIRMWARE_VERSION};
-use runtime::config::{HilConfig, LinkLoss};
 use std::io::{Read, Write};
 use std::time::Duration;
 
@@ -171,7 +171,7 @@ fn the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_ba
     std::fs::create_dir_all(&dir).unwrap();
     let port = dir.join("board");
     let mut em = Emulator::start_linked(&b.hilsim, &b.firmware_elf, Some(&port)).unwrap();
-    let mut s = runtime::Scenario::load(concat!(
+    let mut s = asmc_cbf::Scenario::load(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../configs/hil-sim.toml"
     ))

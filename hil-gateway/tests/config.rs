@@ -1,8 +1,8 @@
 //! The `[hil]` config section and the checks the gateway makes before the run starts:
 //! each bad input a clear error naming what is wrong.
 
+use asmc_cbf::Scenario;
 use hil_gateway::gateway::{Gateway, GatewayError};
-use runtime::Scenario;
 
 fn load(name: &str) -> Scenario {
     let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));

@@ -5,14 +5,14 @@
 //! panics, and the run continues, takes over or stops as configured within
 //! `link_loss_periods` (3) periods. Skips loudly without avr-gcc/simavr.
 
+use asmc_cbf::config::{HilConfig, LinkLoss};
+use asmc_cbf::{Command, Pose, Scenario};
 use controller_proc::Asmc;
 use hil_gateway::emulator::{self, Emulator};
 use hil_gateway::gateway::{Gateway, Source, Step};
 use hil_gateway::link::{Link, Reply};
 use hil_gateway::proxy::{Fault, FaultProxy};
 use hil_gateway::wire::{flags, AsmcParams, StateFrame};
-use runtime::config::{HilConfig, LinkLoss};
-use runtime::{Command, Pose, Scenario};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 

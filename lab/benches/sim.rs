@@ -3,8 +3,8 @@
 //! filter's closed-form fast path. The clarabel-only variant (closed form off, so every
 //! constrained filter step is a QP solve) shows what the fast path saves. Run: `cargo bench -p lab --bench sim`.
 
+use asmc_cbf::Scenario;
 use criterion::{criterion_group, criterion_main, Criterion};
-use runtime::Scenario;
 use std::hint::black_box;
 use std::path::Path;
 

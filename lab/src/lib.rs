@@ -16,19 +16,20 @@
 //!    plant's clearance over the substeps of `[t, t + dt]`.
 //!
 //! The metrics are then computed from the rows and the plant's running minimum
-//! clearance ([`runtime::metrics::Metrics::from_rows`]).
+//! clearance ([`asmc_cbf::metrics::Metrics::from_rows`]).
 
 pub mod studies;
 
 use anyhow::Context;
+use asmc_cbf::config::{ConfigError, ControllerKind, RawReference};
+use asmc_cbf::log::LogRow;
+use asmc_cbf::metrics::Metrics;
+use asmc_cbf::Scenario;
 use cbf_proc::{FilterOutput, SafetyFilter};
 use clap::{Args, Parser, Subcommand};
 use controller_proc::{ControlOutput, Controller};
 use plant_proc::Plant;
-use runtime::config::{ConfigError, ControllerKind, RawReference};
-use runtime::log::LogRow;
-use runtime::metrics::Metrics;
-use runtime::{report, Scenario};
+use runtime::report;
 use std::path::PathBuf;
 use std::time::Instant;
 

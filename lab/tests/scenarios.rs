@@ -1,10 +1,11 @@
 //! The shipped scenarios, simulated end to end through `lab::simulate` and the real
 //! `lab` binary: safety, tracking quality, determinism, and the run folder.
 
-use runtime::config::ControllerKind;
-use runtime::log::{self, FilterPath};
-use runtime::metrics::REPORT_KEYS;
-use runtime::{report, Scenario};
+use asmc_cbf::config::ControllerKind;
+use asmc_cbf::log::{self, FilterPath};
+use asmc_cbf::metrics::REPORT_KEYS;
+use asmc_cbf::Scenario;
+use runtime::report;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -2,8 +2,8 @@
 //! the CBF filter none collides with the paper's obstacle; the studies' executor
 //! reproduces `lab sim`'s rows exactly.
 
+use asmc_cbf::Scenario;
 use lab::studies::exec::{run, RunOptions, Which};
-use runtime::Scenario;
 
 fn scenario(extra: &str, duration_s: f64) -> Scenario {
     let text = format!(

@@ -1,8 +1,8 @@
 //! Issue 5, compare and sensitivity: one row per controller, the paper's values only
 //! where the paper has that scenario, and every sensitivity case run and reported.
 
+use asmc_cbf::Scenario;
 use lab::studies::{compare, sensitivity};
-use runtime::Scenario;
 
 fn config(name: &str, duration_s: f64) -> Scenario {
     let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));

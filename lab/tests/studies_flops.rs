@@ -2,12 +2,12 @@
 //! transform exactly, and running a controller on it gives the same command as the
 //! f64 step (so what is counted is the code that runs).
 
+use asmc_cbf::config::{AsmcConfig, BacksteppingConfig, PdConfig};
+use asmc_cbf::{Pose, Reference};
 use controller_proc::scalar::{body_error, Real};
 use controller_proc::{Asmc, Backstepping, Pd, PdMemory};
 use lab::studies::exec::Which;
 use lab::studies::flops::{count, counting, Counted, Counts};
-use runtime::config::{AsmcConfig, BacksteppingConfig, PdConfig};
-use runtime::{Pose, Reference};
 
 #[test]
 fn a_known_expression_is_counted_exactly() {

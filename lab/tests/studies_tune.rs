@@ -2,10 +2,10 @@
 //! cost is eq. 63 plus the penalty, the tuned TOML runs, and bad settings are refused
 //! with clear messages.
 
+use asmc_cbf::log::LogRow;
+use asmc_cbf::{BodyError, Command, Scenario};
 use lab::studies::pso::{minimize, PsoError, PsoSettings};
 use lab::studies::tune;
-use runtime::log::LogRow;
-use runtime::{BodyError, Command, Scenario};
 
 fn settings(particles: usize, iterations: u64, seed: u64) -> PsoSettings {
     PsoSettings {
@@ -119,7 +119,7 @@ fn the_tuned_toml_loads_and_carries_the_best_parameters() {
 #[test]
 fn cost_is_eq_63_plus_the_margin_penalty() {
     // q = 5, 5, 5; b = 2, 10 (the paper's)
-    let cfg = runtime::config::TuneConfig {
+    let cfg = asmc_cbf::config::TuneConfig {
         safety_margin_m: 0.05,
         penalty_weight: 1e4,
         ..Default::default()

@@ -3,9 +3,9 @@
 //!
 //! Run: `cargo bench -p plant-proc`.
 
+use asmc_cbf::{Command, Scenario};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use plant_proc::Plant;
-use runtime::{Command, Scenario};
 use std::hint::black_box;
 
 fn scenario(extra: &str) -> Scenario {

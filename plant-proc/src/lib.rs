@@ -6,14 +6,14 @@
 //! One [`Plant`] is one run. The executor calls, once per control period `k`:
 //!
 //! ```
-//! # let s = runtime::Scenario::from_toml_str(
+//! # let s = asmc_cbf::Scenario::from_toml_str(
 //! #     "[run]\nname = \"doc\"\nduration_s = 1.0\n[reference]\nkind = \"paper_ellipse\"\n",
 //! #     "doc",
 //! # ).unwrap();
 //! let mut plant = plant_proc::Plant::new(&s);
 //! for _ in 0..s.steps {
 //!     let y = plant.measure();                      // pose the controller sees at t_k
-//!     let u = runtime::Command::new(1.5, 1.0);      // (the controller + filter go here)
+//!     let u = asmc_cbf::Command::new(1.5, 1.0);      // (the controller + filter go here)
 //!     let applied = plant.advance(u);               // t_k -> t_k+1, returns u saturated
 //!     assert!(applied.within(&s.limits) && y.is_finite());
 //! }
@@ -30,10 +30,10 @@ pub mod noise;
 pub use disturbance::{disturbance, SWITCH_TIMES_S};
 pub use noise::SensorNoise;
 
-use runtime::config::DisturbanceConfig;
-use runtime::geometry::{BodyError, Command, InputLimits, Obstacle, Pose};
-use runtime::reference::Reference;
-use runtime::Scenario;
+use asmc_cbf::config::DisturbanceConfig;
+use asmc_cbf::geometry::{BodyError, Command, InputLimits, Obstacle, Pose};
+use asmc_cbf::reference::Reference;
+use asmc_cbf::Scenario;
 
 /// Stream of the ChaCha generator used for sensor noise, so that other consumers of
 /// `run.seed` (e.g. a PSO) draw from independent streams.

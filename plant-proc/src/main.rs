@@ -2,9 +2,9 @@
 //! scenario, build the plant, run the clock-owning loop of `runtime::live::plant`
 //! (started by `runtime run`, which passes `--config` and `--run-id`).
 
+use asmc_cbf::{Command, Pose};
 use plant_proc::Plant;
 use runtime::live::plant::PlantModel;
-use runtime::{Command, Pose};
 
 /// The library plant seen through the live loop's interface.
 struct Live(Plant);

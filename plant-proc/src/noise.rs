@@ -5,11 +5,11 @@
 //! `x, y, theta` in that order, one triple per measurement: the sequence depends on
 //! nothing but the seed and the number of draws, so every executor repeats it.
 
+use asmc_cbf::config::NoiseConfig;
+use asmc_cbf::geometry::Pose;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use runtime::config::NoiseConfig;
-use runtime::geometry::Pose;
 
 /// A seeded source of measurement noise.
 #[derive(Debug, Clone)]

@@ -16,9 +16,9 @@
 
 mod common;
 
+use asmc_cbf::geometry::wrap_angle;
+use asmc_cbf::{BodyError, Command};
 use plant_proc::Plant;
-use runtime::geometry::wrap_angle;
-use runtime::{BodyError, Command};
 
 /// Open-loop command, smooth in time; held constant across each finite-difference
 /// window so the derivative at the window centre is well defined.
@@ -26,7 +26,7 @@ fn command(t: f64) -> Command {
     Command::new(1.2 + 0.3 * t.sin(), 0.4 * (0.7 * t).cos())
 }
 
-fn errors(plant: &Plant, s: &runtime::Scenario) -> BodyError {
+fn errors(plant: &Plant, s: &asmc_cbf::Scenario) -> BodyError {
     let r = s.reference.sample(plant.time_s());
     BodyError::between(r.x_m, r.y_m, r.theta_rad, &plant.true_pose())
 }

@@ -6,9 +6,9 @@
 
 mod common;
 
+use asmc_cbf::config::NoiseConfig;
+use asmc_cbf::Command;
 use plant_proc::{Plant, SensorNoise, SENSOR_NOISE_STREAM};
-use runtime::config::NoiseConfig;
-use runtime::Command;
 
 const ON: &str = "[plant.noise]\nenabled = true\n";
 
@@ -114,7 +114,7 @@ fn measurements(seed: u64, ticks: usize) -> Vec<[f64; 3]> {
          [reference]\n{}\n{ON}",
         common::ELLIPSE
     );
-    let s = runtime::Scenario::from_toml_str(&text, "seeded").unwrap();
+    let s = asmc_cbf::Scenario::from_toml_str(&text, "seeded").unwrap();
     assert_eq!(s.seed, seed);
     let mut plant = Plant::new(&s);
     (0..ticks)

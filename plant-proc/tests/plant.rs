@@ -7,8 +7,8 @@
 
 mod common;
 
+use asmc_cbf::{Command, Pose};
 use plant_proc::{disturbance, Plant};
-use runtime::{Command, Pose};
 
 const OFF: &str = "[plant.disturbance]\nenabled = false\n";
 

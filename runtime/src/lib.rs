@@ -1,22 +1,9 @@
-//! Shared core of the project: the plain value types every stage exchanges, the
-//! scenario schema and its validation, reference trajectories, and (added by the
-//! executors) metrics, the run log and the run folder.
-//!
-//! Nothing here does I/O on a hot path; the stage crates (`plant-proc`,
-//! `controller-proc`, `cbf-proc`) build on these types and the two executors (`lab`,
-//! the live supervisor) wire the stages together.
+//! The live executor and the supervisor: each stage of the loop in its own OS process at
+//! 50 Hz over iceoryx2 (`live`, `services`), and what both executors write into a run
+//! folder (`report`, `plots`). The vocabulary (messages, config, references, log,
+//! metrics) is the `asmc-cbf` crate.
 
-pub mod config;
-pub mod geometry;
 pub mod live;
-pub mod log;
-pub mod metrics;
-pub mod msg;
 pub mod plots;
-pub mod reference;
 pub mod report;
 pub mod services;
-
-pub use config::{ConfigError, Scenario};
-pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};
-pub use reference::{RefSample, Reference};

@@ -8,8 +8,8 @@
 //! binary (`assets/DejaVuSans.ttf`, registered with `ab_glyph` on first use), so no
 //! system font library is needed.
 
-use crate::config::Scenario;
-use crate::log::LogRow;
+use asmc_cbf::config::Scenario;
+use asmc_cbf::log::LogRow;
 use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -290,7 +290,7 @@ pub fn unwrap_angles(a: impl IntoIterator<Item = f64>) -> Vec<f64> {
     for v in a {
         match out.last() {
             Some(&p) if p.is_finite() && v.is_finite() => {
-                out.push(p + crate::geometry::wrap_angle(v - p));
+                out.push(p + asmc_cbf::geometry::wrap_angle(v - p));
             }
             _ => out.push(v),
         }

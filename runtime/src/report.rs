@@ -2,15 +2,15 @@
 //! executor ran it (the lab or the live runtime):
 //!
 //! - `config.toml`: the scenario exactly as run (after command-line overrides);
-//! - `log.csv`: one [`LogRow`] per control period (see [`crate::log`]);
-//! - `report.json`: one flat JSON object with dotted keys ([`crate::metrics`]), into
+//! - `log.csv`: one [`LogRow`] per control period (see [`asmc_cbf::log`]);
+//! - `report.json`: one flat JSON object with dotted keys ([`asmc_cbf::metrics`]), into
 //!   which other writers merge their own keys (e.g. `latency.e2e.p50`) with
 //!   [`merge_report_json`];
 //! - PNG plots ([`crate::plots::PLOT_FILES`]).
 
-use crate::config::Scenario;
-use crate::log::{self, LogError, LogRow};
 use crate::plots::{self, PlotError};
+use asmc_cbf::config::Scenario;
+use asmc_cbf::log::{self, LogError, LogRow};
 use serde_json::{Map, Value};
 use std::path::{Path, PathBuf};
 
@@ -126,7 +126,7 @@ pub fn merge_report_json(path: &Path, extra: Map<String, Value>) -> Result<(), R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::{Metrics, REPORT_KEYS};
+    use asmc_cbf::metrics::{Metrics, REPORT_KEYS};
 
     fn scenario() -> Scenario {
         let text = r#"
@@ -147,7 +147,7 @@ radius_m = 0.4
             .map(|k| {
                 let t = s.t_of(k);
                 let r = s.reference.sample(t);
-                let pose = crate::geometry::Pose::new(r.x_m + 0.1, r.y_m, r.theta_rad);
+                let pose = asmc_cbf::geometry::Pose::new(r.x_m + 0.1, r.y_m, r.theta_rad);
                 let mut row = LogRow::new(k as u64, t, pose, pose, &r);
                 row.n_obstacles = 1;
                 row.h[0] = s.obstacles[0].h_paper(pose.x_m, pose.y_m);

@@ -20,8 +20,9 @@
 //! Nodes are named `<id>/<stage>` (`plant`, `controller`, `cbf`, `supervisor`,
 //! `bench-a`, ...), so leftovers of a run can be found by name ([`leftovers`]).
 
-use crate::msg::{Nominal, Ping, Record, Safe, State};
 use anyhow::{anyhow, Context, Result};
+use asmc_cbf::msg::{Nominal, Ping, Record, Safe, State};
+pub use asmc_cbf::names::{names, RunId};
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -30,7 +31,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use std::fmt;
 
 /// The iceoryx2 service flavour of the runtime: inter-process, shared memory.
 pub type Ipc = ipc::Service;
@@ -47,65 +47,6 @@ pub const RECORD_BUFFER: usize = 4096;
 /// Up to this many publishers/subscribers per ring service: room for a restarted
 /// stage while the dead one's ports are being cleaned, and for a HIL gateway.
 const MAX_PORTS: usize = 4;
-
-/// A run id: `[A-Za-z0-9_-]{1,64}`, the prefix of every name of one run.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RunId(String);
-
-impl RunId {
-    /// A fresh id from this process's pid and the monotonic clock: unique on the host.
-    pub fn generate() -> Self {
-        let t = crate::msg::now_ns();
-        RunId(format!("rt{}x{:x}", std::process::id(), t % (1 << 40)))
-    }
-
-    /// Check a user-given id.
-    pub fn parse(s: &str) -> Result<Self> {
-        let ok = !s.is_empty()
-            && s.len() <= 64
-            && s.bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-        if ok {
-            Ok(RunId(s.to_string()))
-        } else {
-            Err(anyhow!(
-                "run id `{s}` must be 1 to 64 characters of [A-Za-z0-9_-]"
-            ))
-        }
-    }
-
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-
-    /// Name of the service `suffix` of this run.
-    pub fn service(&self, suffix: &str) -> String {
-        format!("{}/{suffix}", self.0)
-    }
-
-    /// Name of the node of `stage` in this run.
-    pub fn node(&self, stage: &str) -> String {
-        format!("{}/{stage}", self.0)
-    }
-}
-
-impl fmt::Display for RunId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-/// Service name suffixes (see the module table).
-pub mod names {
-    pub const STATE: &str = "state";
-    pub const NOMINAL: &str = "nominal";
-    pub const SAFE: &str = "safe";
-    pub const RECORD: &str = "record";
-    /// Suffix of the event service that goes with a data service.
-    pub const EVENT: &str = "ev";
-    /// Bare-ring benchmark hops: `bench/0`, `bench/1`, `bench/2`.
-    pub const BENCH: &str = "bench";
-}
 
 /// Create a node named `<run>/<stage>`. Signal handling is left to the process (the
 /// stages use `ctrlc`), so iceoryx2 installs no handlers of its own.

@@ -13,8 +13,8 @@
 //! pauses the VM); the realtime equality test compares the rows before the first miss.
 //! Each run has a watchdog that kills it (and fails the test) after 120 s.
 
-use runtime::log::read_csv;
-use runtime::msg::now_ns;
+use asmc_cbf::log::read_csv;
+use asmc_cbf::msg::now_ns;
 use runtime::services::{leftovers, RunId};
 use serde_json::Value;
 use std::io::BufRead;
@@ -387,7 +387,7 @@ fn sigkill_fails_the_run(stage: &str) {
     let last = log.last().unwrap();
     assert_eq!(
         last.u_applied,
-        runtime::Command::ZERO,
+        asmc_cbf::Command::ZERO,
         "ends commanded to a stop"
     );
     assert_clean_end(&d);

@@ -4,7 +4,7 @@
 
 #![allow(dead_code)]
 
-use runtime::{BodyError, Command, Pose, RefSample};
+use asmc_cbf::{BodyError, Command, Pose, RefSample};
 
 /// Unicycle right-hand side, eq. 1.
 fn f(p: &Pose, u: Command) -> [f64; 3] {
@@ -64,6 +64,6 @@ pub fn kanayama(r: &RefSample, p: &Pose) -> Command {
 /// Pure pursuit of a fixed goal at constant nominal speed: `w = k * heading error`.
 pub fn goal_pursuit(goal: [f64; 2], p: &Pose, v_mps: f64) -> Command {
     let bearing = (goal[1] - p.y_m).atan2(goal[0] - p.x_m);
-    let err = runtime::geometry::wrap_angle(bearing - p.theta_rad);
+    let err = asmc_cbf::geometry::wrap_angle(bearing - p.theta_rad);
     Command::new(v_mps, 3.0 * err)
 }

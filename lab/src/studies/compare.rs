@@ -7,10 +7,10 @@
 use super::exec::{self, RunOptions, StudyRun, Which};
 use super::plot::{self, Line, Panel, PALETTE};
 use anyhow::Context;
+use asmc_cbf::config::RawReference;
+use asmc_cbf::Scenario;
 use rayon::prelude::*;
-use runtime::config::RawReference;
 use runtime::plots::unwrap_angles;
-use runtime::Scenario;
 use std::path::{Path, PathBuf};
 
 /// Paper Table 2 (ellipse, RMSE X, Y, theta).
@@ -206,7 +206,7 @@ pub fn paper_table(c: &Comparison) -> Option<String> {
     Some(t)
 }
 
-fn series(r: &StudyRun, f: impl Fn(&runtime::log::LogRow) -> f64) -> Vec<(f64, f64)> {
+fn series(r: &StudyRun, f: impl Fn(&asmc_cbf::log::LogRow) -> f64) -> Vec<(f64, f64)> {
     r.rows.iter().map(|row| (row.t_s, f(row))).collect()
 }
 

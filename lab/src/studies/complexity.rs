@@ -11,7 +11,7 @@
 use super::exec::{self, RunOptions, StepTimes, Which};
 use super::plot;
 use anyhow::Context;
-use runtime::Scenario;
+use asmc_cbf::Scenario;
 use std::path::{Path, PathBuf};
 
 /// Percentiles of one set of step times, us.

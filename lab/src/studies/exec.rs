@@ -7,10 +7,10 @@
 //! every study scores the same trajectories `lab sim` writes.
 
 pub use crate::StepTimes;
-use runtime::config::ControllerKind;
-use runtime::log::LogRow;
-use runtime::metrics::Metrics;
-use runtime::Scenario;
+use asmc_cbf::config::ControllerKind;
+use asmc_cbf::log::LogRow;
+use asmc_cbf::metrics::Metrics;
+use asmc_cbf::Scenario;
 use std::fmt;
 use std::str::FromStr;
 

@@ -16,10 +16,10 @@
 //! timing table).
 
 use super::exec::Which;
+use asmc_cbf::config::{AsmcConfig, BacksteppingConfig, PdConfig};
+use asmc_cbf::{Pose, Reference};
 use controller_proc::scalar::{body_error, Real};
 use controller_proc::{Asmc, Backstepping, Pd, PdMemory};
-use runtime::config::{AsmcConfig, BacksteppingConfig, PdConfig};
-use runtime::{Pose, Reference};
 use std::cell::Cell;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -186,7 +186,7 @@ impl StepCount {
 
 /// The state counted: the ellipse reference at t = 4.2 s, the robot a few cm off it,
 /// adaptive gains and stored errors non-zero, so every term of every law is live.
-fn state() -> (runtime::RefSample, Pose) {
+fn state() -> (asmc_cbf::RefSample, Pose) {
     let r = Reference::paper_ellipse().sample(4.2);
     let pose = Pose::new(r.x_m - 0.05, r.y_m + 0.03, r.theta_rad + 0.02);
     (r, pose)

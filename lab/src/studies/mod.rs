@@ -25,8 +25,8 @@ pub mod sensitivity;
 pub mod tune;
 
 use anyhow::Context;
+use asmc_cbf::Scenario;
 use clap::Args;
-use runtime::Scenario;
 use std::path::{Path, PathBuf};
 
 /// `lab compare CONFIG`.

@@ -3,10 +3,10 @@
 //! figures (Figs. 12-13). Same look as `runtime::plots` (plotters' bitmap backend, the
 //! DejaVu Sans font compiled in, 1200 x 800 px, axis labels with units, legends).
 
+use asmc_cbf::Obstacle;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use runtime::plots::{circle_points, draw_legend, house_mesh, range_of, register_font, FONT};
-use runtime::Obstacle;
 use std::path::Path;
 
 /// Width and height of every figure, px.

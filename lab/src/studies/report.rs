@@ -15,7 +15,7 @@ use super::pso::PsoSettings;
 use super::sensitivity;
 use super::tune;
 use anyhow::Context;
-use runtime::Scenario;
+use asmc_cbf::Scenario;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -74,7 +74,7 @@ fn img(out: &mut String, dir: &Path, label: &str, p: &Path) {
     let _ = writeln!(out, "**{label}**\n\n![{label}]({rel})\n");
 }
 
-fn metric(c: &Comparison, w: Which) -> Option<&runtime::metrics::Metrics> {
+fn metric(c: &Comparison, w: Which) -> Option<&asmc_cbf::metrics::Metrics> {
     c.runs
         .iter()
         .find(|r| r.which == w && r.filtered)
@@ -82,7 +82,7 @@ fn metric(c: &Comparison, w: Which) -> Option<&runtime::metrics::Metrics> {
 }
 
 /// Rank (1 = best) of `w` among the filtered runs by `key`.
-fn rank(c: &Comparison, w: Which, key: impl Fn(&runtime::metrics::Metrics) -> f64) -> usize {
+fn rank(c: &Comparison, w: Which, key: impl Fn(&asmc_cbf::metrics::Metrics) -> f64) -> usize {
     let mine = metric(c, w).map(&key).unwrap_or(f64::NAN);
     1 + c
         .runs
@@ -314,7 +314,7 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
          not given; ours are in `[controller.mpc]`.\n",
         100.0 * active,
         match line.raw.reference {
-            runtime::config::RawReference::PaperLine { corner_blend_s } => corner_blend_s,
+            asmc_cbf::config::RawReference::PaperLine { corner_blend_s } => corner_blend_s,
             _ => f64::NAN,
         }
     );
@@ -426,7 +426,7 @@ pub const CHATTER_PHI: f64 = 0.02;
 fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
     use super::plot::{self, Line, Panel, PALETTE};
     let mut raw = s.raw.clone();
-    raw.run.controller = runtime::config::ControllerKind::Asmc;
+    raw.run.controller = asmc_cbf::config::ControllerKind::Asmc;
     let paper = crate::simulate(&raw.validate()?)?;
     raw.controller.asmc.boundary_layer = CHATTER_PHI;
     let smooth = crate::simulate(&raw.validate()?)?;
@@ -454,7 +454,7 @@ fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
         b.min_clearance_m.unwrap_or(f64::NAN),
         a.min_clearance_m.unwrap_or(f64::NAN),
     );
-    let w = |rows: &[runtime::log::LogRow]| -> Vec<(f64, f64)> {
+    let w = |rows: &[asmc_cbf::log::LogRow]| -> Vec<(f64, f64)> {
         rows.iter().map(|r| (r.t_s, r.u_applied.w_radps)).collect()
     };
     let path = dir.join(format!("{}-chattering.png", s.name));
@@ -489,7 +489,7 @@ fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
 }
 
 /// Closest distance of the reference to the obstacle centre over the ellipse run, m.
-fn closest_approach(c: &Comparison, o: &runtime::Obstacle) -> f64 {
+fn closest_approach(c: &Comparison, o: &asmc_cbf::Obstacle) -> f64 {
     c.runs
         .first()
         .map(|r| {
@@ -502,7 +502,7 @@ fn closest_approach(c: &Comparison, o: &runtime::Obstacle) -> f64 {
 }
 
 /// RMSE of `rows` over the samples with `keep(t)`, per axis.
-fn rmse_where(rows: &[runtime::log::LogRow], keep: impl Fn(f64) -> bool) -> [f64; 3] {
+fn rmse_where(rows: &[asmc_cbf::log::LogRow], keep: impl Fn(f64) -> bool) -> [f64; 3] {
     let (mut n, mut sq) = (0usize, [0.0; 3]);
     for r in rows.iter().filter(|r| keep(r.t_s)) {
         n += 1;
@@ -528,9 +528,9 @@ fn passage_note(c: &Comparison) -> Option<String> {
         .runs
         .iter()
         .find(|r| r.which == Which::Asmc && r.filtered)?;
-    use runtime::log::FilterPath;
+    use asmc_cbf::log::FilterPath;
     // A barrier row shaped the command (not mere clipping to the box).
-    let barrier = |r: &&runtime::log::LogRow| {
+    let barrier = |r: &&asmc_cbf::log::LogRow| {
         matches!(
             r.filter_path,
             FilterPath::ClosedForm | FilterPath::Qp | FilterPath::Fallback

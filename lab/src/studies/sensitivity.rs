@@ -9,9 +9,9 @@
 use super::exec::{self, RunOptions, StudyRun, Which};
 use super::plot::{self, Line, Panel, PALETTE};
 use anyhow::Context;
+use asmc_cbf::config::RawScenario;
+use asmc_cbf::Scenario;
 use rayon::prelude::*;
-use runtime::config::RawScenario;
-use runtime::Scenario;
 use std::path::{Path, PathBuf};
 
 /// Relative perturbations of lambda1, lambda2, c.

@@ -1,6 +1,6 @@
 //! `lab tune`: joint PSO of the ASMC parameters `(lambda1, lambda2, c, gamma1, gamma2)`
 //! and the CBF parameters `(alpha, W_v / W_w)` (paper section 3.3 and its contribution
-//! list), over the paper's cost eq. 63 plus a safety penalty (`runtime::config::TuneConfig`
+//! list), over the paper's cost eq. 63 plus a safety penalty (`asmc_cbf::config::TuneConfig`
 //! documents the cost and every setting).
 //!
 //! One evaluation = one lock-step run of the whole scenario ([`crate::simulate`], the
@@ -11,10 +11,10 @@
 
 use super::pso::{self, PsoResult, PsoSettings};
 use anyhow::Context;
+use asmc_cbf::config::{RawScenario, TuneBounds, TuneConfig};
+use asmc_cbf::log::LogRow;
+use asmc_cbf::Scenario;
 use indicatif::{ProgressBar, ProgressStyle};
-use runtime::config::{RawScenario, TuneBounds, TuneConfig};
-use runtime::log::LogRow;
-use runtime::Scenario;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 

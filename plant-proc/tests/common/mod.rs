@@ -2,7 +2,7 @@
 
 #![allow(dead_code)]
 
-use runtime::Scenario;
+use asmc_cbf::Scenario;
 
 /// A scenario from a `[run]` rate, a `[reference]` body and extra TOML sections.
 pub fn scenario(rate_hz: f64, reference: &str, extra: &str) -> Scenario {

@@ -19,9 +19,9 @@ use super::clock::{sleep_until, wait_readable_until, Wake};
 use super::latency::{histogram, Summary};
 use super::supervisor::{self, Outcome, RunArgs};
 use super::{stop_flag, STOP_POLL_NS};
-use crate::msg::{now_ns, Ping};
 use crate::services::{self, RunId};
 use anyhow::{anyhow, bail, Context, Result};
+use asmc_cbf::msg::{now_ns, Ping};
 use serde_json::{json, Map, Value};
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -263,7 +263,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     // Check the live part can start before spending time on the others.
     let run_args = RunArgs {
         config,
-        clock: Some(crate::config::ClockMode::Realtime),
+        clock: Some(asmc_cbf::config::ClockMode::Realtime),
         duration: Some(a.duration),
         rate_hz: Some(a.rate_hz),
         out: Some(a.out.join("live-run")),

@@ -5,7 +5,7 @@
 //! Deadlines are absolute (`start + k * period`, STYLE 15): a late wake-up never
 //! shifts the following ticks.
 
-use crate::msg::now_ns;
+use asmc_cbf::msg::now_ns;
 
 fn timespec_of(ns: u64) -> libc::timespec {
     libc::timespec {

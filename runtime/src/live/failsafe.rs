@@ -9,8 +9,8 @@
 //! `hold_periods` periods and afterwards commands zero (stop) until a good command
 //! arrives again.
 
-use crate::geometry::{Command, InputLimits};
-use crate::msg::{CommandSource, Fault, Safe, SafeStatus};
+use asmc_cbf::geometry::{Command, InputLimits};
+use asmc_cbf::msg::{CommandSource, Fault, Safe, SafeStatus};
 
 /// Check command `m` for tick `k` with deadline `deadline_ns` (None: lockstep, no
 /// deadline). Ok is the command to apply.

@@ -16,8 +16,8 @@
 //! percentile) and `max` in ns. `latency.margin_ns.p99` and `.max` are the period minus
 //! the e2e p99 / max (negative: the ring needed more than a period).
 
-use crate::msg::{Fault, Record};
 use anyhow::{Context, Result};
+use asmc_cbf::msg::{Fault, Record};
 use hdrhistogram::serialization::{Serializer, V2Serializer};
 use hdrhistogram::Histogram;
 use serde_json::{json, Map, Value};
@@ -142,9 +142,9 @@ impl Latency {
         let f = r.fault();
         self.faults[f as usize] += 1;
         match r.source() {
-            crate::msg::CommandSource::Hold => self.holds += 1,
-            crate::msg::CommandSource::Brake => self.brakes += 1,
-            crate::msg::CommandSource::Fresh => {}
+            asmc_cbf::msg::CommandSource::Hold => self.holds += 1,
+            asmc_cbf::msg::CommandSource::Brake => self.brakes += 1,
+            asmc_cbf::msg::CommandSource::Fresh => {}
         }
         let s = &r.stamps;
         if r.plant_recv_ns != 0 && s.state_pub_ns != 0 {
@@ -403,7 +403,7 @@ pub fn plot(l: &Latency, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::Stamps;
+    use asmc_cbf::msg::Stamps;
 
     #[test]
     fn hops_and_e2e_come_from_the_stamps() {
@@ -432,7 +432,7 @@ mod tests {
         assert_eq!(m["latency.margin_ns.max"], json!(20_000_000 - 400));
         let missing = Record {
             fault: Fault::Missing as u8,
-            source: crate::msg::CommandSource::Hold as u8,
+            source: asmc_cbf::msg::CommandSource::Hold as u8,
             ..Record::default()
         };
         l.add(&missing);

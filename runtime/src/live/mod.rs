@@ -1,5 +1,5 @@
 //! The live executor: each stage of the loop in its own OS process, wired by iceoryx2
-//! (see [`crate::msg`] for the messages and [`crate::services`] for the names).
+//! (see [`asmc_cbf::msg`] for the messages and [`crate::services`] for the names).
 //!
 //! The stage binaries (`plant-proc`, `controller-proc`, `cbf-proc`) are thin: they
 //! parse [`StageArgs`], load the scenario, build their stage from its library and hand
@@ -21,8 +21,8 @@ pub mod stage;
 pub mod supervisor;
 
 use crate::services::RunId;
-use crate::Scenario;
 use anyhow::{Context, Result};
+use asmc_cbf::Scenario;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 

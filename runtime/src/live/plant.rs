@@ -24,12 +24,12 @@
 use super::clock::{sleep_until, wait_readable_until};
 use super::failsafe::{check, Failsafe};
 use super::{stop_flag, STOP_POLL_NS};
-use crate::config::{ClockMode, MAX_OBSTACLES};
-use crate::geometry::{Command, Pose};
-use crate::msg::{now_ns, Fault, Nominal, Record, RecordKind, RefWire, Safe, State};
 use crate::services::{self, Channel, RunId};
-use crate::Scenario;
 use anyhow::{bail, Result};
+use asmc_cbf::config::{ClockMode, MAX_OBSTACLES};
+use asmc_cbf::geometry::{Command, Pose};
+use asmc_cbf::msg::{now_ns, Fault, Nominal, Record, RecordKind, RefWire, Safe, State};
+use asmc_cbf::Scenario;
 use std::sync::atomic::Ordering;
 
 /// Lockstep: re-publish `State k` when no `Safe k` came for this long, ns.

@@ -16,14 +16,14 @@
 
 use super::clock::{wait_readable_until, Wake};
 use super::{stop_flag, STOP_POLL_NS};
-use crate::config::MAX_OBSTACLES;
-use crate::geometry::{Command, Pose};
-use crate::log::FilterPath;
-use crate::msg::{now_ns, path_to_u8, Nominal, RefWire, Safe, SafeStatus, State};
-use crate::reference::RefSample;
 use crate::services::{self, RunId};
-use crate::Scenario;
 use anyhow::{anyhow, Result};
+use asmc_cbf::config::MAX_OBSTACLES;
+use asmc_cbf::geometry::{Command, Pose};
+use asmc_cbf::log::FilterPath;
+use asmc_cbf::msg::{now_ns, path_to_u8, Nominal, RefWire, Safe, SafeStatus, State};
+use asmc_cbf::reference::RefSample;
+use asmc_cbf::Scenario;
 use std::sync::atomic::Ordering;
 
 /// Environment switch that makes the controller stage emit NaN (fault injection).

@@ -25,13 +25,13 @@
 
 use super::latency::Latency;
 use super::{clock, stop_flag};
-use crate::config::{ClockMode, RawScenario, StageFailure};
-use crate::log::LogRow;
-use crate::metrics::Metrics;
-use crate::msg::{now_ns, Record, RecordKind};
 use crate::services::{self, RunId};
-use crate::Scenario;
 use anyhow::{anyhow, bail, Context, Result};
+use asmc_cbf::config::{ClockMode, RawScenario, StageFailure};
+use asmc_cbf::log::LogRow;
+use asmc_cbf::metrics::Metrics;
+use asmc_cbf::msg::{now_ns, Record, RecordKind};
+use asmc_cbf::Scenario;
 use serde_json::{json, Map, Value};
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -732,7 +732,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
             let braked = col
                 .rows
                 .range(seen + 1..)
-                .any(|(_, r)| r.source() == crate::msg::CommandSource::Brake);
+                .any(|(_, r)| r.source() == asmc_cbf::msg::CommandSource::Brake);
             let plant_gone = !stages
                 .iter_mut()
                 .any(|st| st.name == "plant-proc" && st.running());

@@ -24,7 +24,8 @@ use crate::config::MAX_OBSTACLES;
 use crate::geometry::{Command, Pose};
 use crate::log::{FilterPath, LogRow};
 use crate::reference::RefSample;
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// CLOCK_MONOTONIC now, ns. System-wide: stamps of different processes compare.
 pub fn now_ns() -> u64 {

@@ -1,0 +1,19 @@
+//! The project's vocabulary: the plain value types every stage exchanges, the messages
+//! of the live ring and their service names, the scenario schema and its validation,
+//! reference trajectories, the run log and the metrics.
+//!
+//! No IPC and no plotting live here: the stage libraries (`plant-proc`,
+//! `controller-proc`, `cbf-proc`) depend on this crate alone, and the two executors
+//! (`lab`, and the live executor and supervisor in `runtime`) wire them together.
+
+pub mod config;
+pub mod geometry;
+pub mod log;
+pub mod metrics;
+pub mod msg;
+pub mod names;
+pub mod reference;
+
+pub use config::{ConfigError, Scenario};
+pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};
+pub use reference::{RefSample, Reference};
