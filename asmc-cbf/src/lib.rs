@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod msg;
 pub mod names;
 pub mod reference;
+pub mod stage;
 
 pub use config::{ConfigError, Scenario};
 pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};

@@ -128,6 +128,24 @@ pub struct Nominal {
 }
 
 impl Nominal {
+    /// The controller's answer to `state`: its command `u`, gains `rho` and sliding
+    /// variables `s`, computed from the reference sample `r`. The measured pose is
+    /// carried forward for the filter; the stamps are the stage loop's to fill.
+    pub fn reply(state: &State, r: &RefSample, u: Command, rho: [f64; 2], s: [f64; 2]) -> Self {
+        Self {
+            seq: state.seq,
+            x_m: state.x_m,
+            y_m: state.y_m,
+            theta_rad: state.theta_rad,
+            reference: RefWire::from(r),
+            v_mps: u.v_mps,
+            w_radps: u.w_radps,
+            rho,
+            s,
+            ..Self::default()
+        }
+    }
+
     pub fn pose(&self) -> Pose {
         Pose::new(self.x_m, self.y_m, self.theta_rad)
     }
@@ -232,6 +250,39 @@ impl Default for Safe {
 }
 
 impl Safe {
+    /// The filter's answer to `n` before the filter has run: everything the log needs
+    /// carried forward from the nominal message, and the nominal command as the safe
+    /// one. The filter stage then sets the command and the barrier fields.
+    pub fn reply(n: &Nominal) -> Self {
+        Self {
+            seq: n.seq,
+            stamps: n.stamps,
+            v_mps: n.v_mps,
+            w_radps: n.w_radps,
+            nominal_v_mps: n.v_mps,
+            nominal_w_radps: n.w_radps,
+            rho: n.rho,
+            s: n.s,
+            reference: n.reference,
+            x_m: n.x_m,
+            y_m: n.y_m,
+            theta_rad: n.theta_rad,
+            ..Self::default()
+        }
+    }
+
+    /// The answer to a nominal command (or pose) that is not finite: the filter did not
+    /// run, the status says so, and the plant applies its failsafe.
+    pub fn rejected(n: &Nominal) -> Self {
+        Self {
+            v_mps: 0.0,
+            w_radps: 0.0,
+            status: SafeStatus::NominalRejected as u8,
+            path: path_to_u8(FilterPath::Fallback),
+            ..Self::reply(n)
+        }
+    }
+
     pub fn command(&self) -> Command {
         Command::new(self.v_mps, self.w_radps)
     }

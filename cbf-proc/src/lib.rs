@@ -88,6 +88,7 @@
 pub mod barrier;
 pub mod filter;
 pub mod qp;
+pub mod stage;
 
 pub use barrier::Row;
 pub use filter::{closed_form, FilterError, FilterOutput, FilterPath, SafetyFilter};

@@ -3,22 +3,12 @@
 //! (Nominal k -> Safe k).
 
 use cbf_proc::SafetyFilter;
-use runtime::live::stage::{run_filter, SafeOut};
+use runtime::live::stage::run_filter;
 
 fn main() -> std::process::ExitCode {
     runtime::live::stage_main("cbf-proc", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;
         let mut f = SafetyFilter::from_scenario(&s)?;
-        run_filter(&s, &run, |pose, u_nom| {
-            let o = f.filter(pose, u_nom);
-            SafeOut {
-                u: o.u,
-                h: o.h,
-                n_obstacles: o.n_obstacles,
-                active: o.active,
-                infeasible: o.infeasible,
-                path: o.path,
-            }
-        })
+        run_filter(&run, |n| Ok(Some(f.answer(n))))
     })
 }

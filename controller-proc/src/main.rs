@@ -3,8 +3,9 @@
 //! `runtime::live::stage` (State k -> Nominal k).
 
 use anyhow::bail;
+use asmc_cbf::msg::Nominal;
 use controller_proc::Controller;
-use runtime::live::stage::{run_controller, NominalOut};
+use runtime::live::stage::run_controller;
 use runtime::live::StageArgs;
 
 /// The nominal controller stage of the live runtime (`runtime run` starts it).
@@ -30,13 +31,10 @@ fn main() -> std::process::ExitCode {
             c.set_gains([g[0], g[1]]);
             eprintln!("controller-proc: starting with gains {g:?}");
         }
-        run_controller(&s, &run, |r, pose, dt_s| {
-            let o = c.step(r, pose, dt_s);
-            NominalOut {
-                u: o.u,
-                rho: o.gains,
-                s: o.s,
-            }
+        run_controller(&run, |state| {
+            let r = s.reference.sample(state.t_s);
+            let o = c.step(&r, &state.pose(), s.dt_s);
+            Ok(Some(Nominal::reply(state, &r, o.u, o.gains, o.s)))
         })
     })
 }

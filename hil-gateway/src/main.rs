@@ -13,9 +13,11 @@
 //! exits with status 3 after writing the report; the supervisor ends the run.
 
 use anyhow::Context;
+use asmc_cbf::msg::Nominal;
 use asmc_cbf::Command;
 use hil_gateway::gateway::{Gateway, Step};
-use runtime::live::stage::{run_controller, NominalOut};
+use runtime::live::stage::run_controller;
+use runtime::live::StageExit;
 use std::path::Path;
 
 fn write_report(path: Option<&Path>, g: &Gateway) {
@@ -43,35 +45,35 @@ fn main() -> std::process::ExitCode {
             s.hil.as_ref().map_or(0, |h| h.baud)
         );
         let mut periods = 0u64;
-        let r = run_controller(&s, &run, |r, pose, dt_s| {
-            let seq = (r.t_s / dt_s).round().max(0.0) as u64;
-            let out = match g.step(seq, r, pose, dt_s) {
-                Step::Publish(o) => NominalOut {
-                    u: o.u,
-                    rho: o.rho,
-                    s: o.s,
-                },
-                Step::Lost => NominalOut {
-                    u: Command::new(f64::NAN, f64::NAN),
-                    rho: g.gains(),
-                    s: [0.0; 2],
-                },
+        let r = run_controller(&run, |state| {
+            let r = s.reference.sample(state.t_s);
+            let out = match g.step(state.seq, &r, &state.pose(), s.dt_s) {
+                Step::Publish(o) => Nominal::reply(state, &r, o.u, o.rho, o.s),
+                Step::Lost => Nominal::reply(
+                    state,
+                    &r,
+                    Command::new(f64::NAN, f64::NAN),
+                    g.gains(),
+                    [0.0; 2],
+                ),
                 Step::LinkLost => {
-                    write_report(report.as_deref(), &g);
-                    eprintln!(
-                        "error: hil-gateway: link to the board on {} lost ({} consecutive replies \
-                         missing) and hil.on_link_loss = \"stop\"",
-                        g.port(),
-                        s.hil.as_ref().map_or(0, |h| h.link_loss_periods)
-                    );
-                    std::process::exit(3);
+                    return Err(StageExit {
+                        code: 3,
+                        message: format!(
+                            "link to the board on {} lost ({} consecutive replies missing) \
+                             and hil.on_link_loss = \"stop\"",
+                            g.port(),
+                            s.hil.as_ref().map_or(0, |h| h.link_loss_periods)
+                        ),
+                    }
+                    .into())
                 }
             };
             periods += 1;
             if periods % 50 == 0 {
                 write_report(report.as_deref(), &g);
             }
-            out
+            Ok(Some(out))
         });
         write_report(report.as_deref(), &g);
         r

@@ -353,3 +353,19 @@ pub fn disturbed_rates(u: Command, d: [f64; 3], e: &BodyError) -> [f64; 3] {
 fn axpy(x: &[f64; 3], a: f64, k: &[f64; 3]) -> [f64; 3] {
     [x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2]]
 }
+
+/// The executors' view of the plant (the live plant loop drives it through this).
+impl asmc_cbf::stage::PlantModel for Plant {
+    fn measure(&mut self) -> Pose {
+        Plant::measure(self)
+    }
+    fn true_pose(&self) -> Pose {
+        Plant::true_pose(self)
+    }
+    fn advance(&mut self, u: Command) -> Command {
+        Plant::advance(self, u)
+    }
+    fn step_clearance_m(&self) -> &[f64] {
+        Plant::step_clearance_m(self)
+    }
+}

@@ -62,8 +62,18 @@ pub fn stop_flag() -> &'static AtomicBool {
 /// How often a waiting loop looks at the stop flag, ns.
 pub const STOP_POLL_NS: u64 = 50_000_000;
 
+/// An error that ends a stage with a chosen exit status (others exit 1). The stage
+/// loops return it from a step, so the process leaves through `main` (destructors run,
+/// the iceoryx2 node is released) instead of calling `process::exit` inside the loop.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct StageExit {
+    pub code: u8,
+    pub message: String,
+}
+
 /// The stage's standard `main`: parse args, run `body`, print the error chain and
-/// exit 1 on failure. Also makes the process die with its supervisor (PDEATHSIG is set
+/// exit 1 on failure ([`StageExit`]'s code when the error is one). Also makes the process die with its supervisor (PDEATHSIG is set
 /// by the supervisor when it spawns the stage; this sets the iceoryx2 log level).
 pub fn stage_main<A: clap::Parser>(
     name: &str,
@@ -75,7 +85,10 @@ pub fn stage_main<A: clap::Parser>(
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            match e.downcast_ref::<StageExit>() {
+                Some(x) => std::process::ExitCode::from(x.code),
+                None => std::process::ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -35,17 +35,7 @@ use std::sync::atomic::Ordering;
 /// Lockstep: re-publish `State k` when no `Safe k` came for this long, ns.
 pub const RESEND_NS: u64 = 500_000_000;
 
-/// What the live loop needs from a plant (implemented by `plant_proc::Plant`).
-pub trait PlantModel {
-    /// Measured pose for the current tick (draws noise: once per tick).
-    fn measure(&mut self) -> Pose;
-    /// True pose at the current tick.
-    fn true_pose(&self) -> Pose;
-    /// Integrate one period with `u` (saturated); returns the applied command.
-    fn advance(&mut self, u: Command) -> Command;
-    /// Per obstacle, min clearance over the substeps of the last advance, m.
-    fn step_clearance_m(&self) -> &[f64];
-}
+pub use asmc_cbf::stage::PlantModel;
 
 /// How the run ended, for the process's exit status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

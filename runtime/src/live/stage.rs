@@ -18,12 +18,8 @@ use super::clock::{wait_readable_until, Wake};
 use super::{stop_flag, STOP_POLL_NS};
 use crate::services::{self, RunId};
 use anyhow::{anyhow, Result};
-use asmc_cbf::config::MAX_OBSTACLES;
-use asmc_cbf::geometry::{Command, Pose};
-use asmc_cbf::log::FilterPath;
-use asmc_cbf::msg::{now_ns, path_to_u8, Nominal, RefWire, Safe, SafeStatus, State};
-use asmc_cbf::reference::RefSample;
-use asmc_cbf::Scenario;
+use asmc_cbf::msg::{now_ns, Nominal, Safe, State};
+use iceoryx2::prelude::ZeroCopySend;
 use std::sync::atomic::Ordering;
 
 /// Environment switch that makes the controller stage emit NaN (fault injection).
@@ -52,34 +48,22 @@ fn inject_nan_range() -> Result<Option<std::ops::Range<u64>>> {
     }
 }
 
-/// What a controller step returns to the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct NominalOut {
-    pub u: Command,
-    pub rho: [f64; 2],
-    pub s: [f64; 2],
-}
+/// A stage step's answer to one input message: `Ok(Some(out))` is published,
+/// `Ok(None)` publishes nothing for this input (the plant sees a missing command and
+/// applies its failsafe), and `Err` ends the stage's loop (the process exits with the
+/// error; see [`super::StageExit`] for a chosen exit status).
+pub type Step<O> = Result<Option<O>>;
 
-/// What a filter step returns to the loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SafeOut {
-    pub u: Command,
-    pub h: [f64; MAX_OBSTACLES],
-    pub n_obstacles: usize,
-    pub active: bool,
-    pub infeasible: bool,
-    pub path: FilterPath,
-}
-
-/// Wait for messages on `rx`, hand each to `on_msg` in arrival order, until stopped.
+/// Wait for messages on `rx`, hand each to `on_msg` in arrival order, until stopped or
+/// `on_msg` fails.
 fn serve<I, O>(
     rx: &services::Receiver<I>,
     tx: &services::Sender<O>,
-    mut on_msg: impl FnMut(&I, u64) -> Option<O>,
+    mut on_msg: impl FnMut(&I, u64) -> Step<O>,
 ) -> Result<()>
 where
-    I: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
-    O: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
+    I: std::fmt::Debug + ZeroCopySend + Copy + 'static,
+    O: std::fmt::Debug + ZeroCopySend + Copy + 'static,
 {
     let stop = stop_flag();
     let mut inbox = Vec::with_capacity(services::RING_BUFFER);
@@ -91,7 +75,7 @@ where
         rx.drain(&mut inbox)?;
         for m in &inbox {
             let recv_ns = now_ns();
-            if let Some(out) = on_msg(m, recv_ns) {
+            if let Some(out) = on_msg(m, recv_ns)? {
                 tx.send(out)?;
             }
         }
@@ -99,112 +83,84 @@ where
     Ok(())
 }
 
-/// The controller stage: `State k` -> reference sample at `t_k` + control law ->
-/// `Nominal k`. `step` is the controller's `step(&r, &measured, dt)`.
-pub fn run_controller(
-    s: &Scenario,
-    run: &RunId,
-    mut step: impl FnMut(&RefSample, &Pose, f64) -> NominalOut,
-) -> Result<()> {
+/// The answer already given to a message of this `seq`, or `None` when the message is
+/// new. A re-sent message (the lockstep plant re-sends `State k` when no answer came)
+/// gets the cached answer again, an older one none, so the stage steps once per tick.
+enum Seen<O> {
+    New,
+    Again(Option<O>),
+}
+
+fn seen<O: Copy>(last: &Option<(u64, O)>, seq: u64) -> Seen<O> {
+    match last {
+        Some((l, out)) if seq == *l => Seen::Again(Some(*out)),
+        Some((l, _)) if seq < *l => Seen::Again(None),
+        _ => Seen::New,
+    }
+}
+
+/// The controller stage: `State k` -> `step` -> `Nominal k`. `step` computes the
+/// command (its `Nominal` comes from [`Nominal::reply`]); the loop answers each tick
+/// once, stamps the message and injects faults when asked to.
+pub fn run_controller(run: &RunId, mut step: impl FnMut(&State) -> Step<Nominal>) -> Result<()> {
     let inject = inject_nan_range()?;
     let node = services::node(run, "controller")?;
     let rx = services::state(&node, run)?.receiver()?;
     let tx = services::nominal(&node, run)?.sender()?;
-    let mut last: Option<Nominal> = None;
+    let mut last: Option<(u64, Nominal)> = None;
     serve(&rx, &tx, |m: &State, recv_ns| {
-        if let Some(l) = &last {
-            if m.seq == l.seq {
-                return Some(*l); // re-sent State: answer again, do not step twice
-            }
-            if m.seq < l.seq {
-                return None; // older than what we already answered
-            }
+        if let Seen::Again(out) = seen(&last, m.seq) {
+            return Ok(out);
         }
         let t0 = now_ns();
-        let r = s.reference.sample(m.t_s);
-        let mut out = step(&r, &m.pose(), s.dt_s);
+        let Some(mut n) = step(m)? else {
+            return Ok(None);
+        };
         if inject.as_ref().is_some_and(|range| range.contains(&m.seq)) {
-            out.u.v_mps = f64::NAN;
+            n.v_mps = f64::NAN;
         }
         let t1 = now_ns();
-        let mut n = Nominal {
-            seq: m.seq,
-            stamp_ns: 0,
-            x_m: m.x_m,
-            y_m: m.y_m,
-            theta_rad: m.theta_rad,
-            reference: RefWire::from(&r),
-            v_mps: out.u.v_mps,
-            w_radps: out.u.w_radps,
-            rho: out.rho,
-            s: out.s,
-            ..Nominal::default()
-        };
+        n.seq = m.seq;
         n.stamps.state_pub_ns = m.stamp_ns;
         n.stamps.ctrl_recv_ns = recv_ns;
         n.stamps.ctrl_compute_ns = t1 - t0;
         n.stamp_ns = now_ns();
         n.stamps.ctrl_pub_ns = n.stamp_ns;
-        last = Some(n);
-        Some(n)
+        last = Some((m.seq, n));
+        Ok(Some(n))
     })
 }
 
-/// The filter stage: `Nominal k` -> safety filter -> `Safe k`. `filter` is the safety
-/// filter's `filter(&measured, u_nom)`.
-pub fn run_filter(
-    _s: &Scenario,
-    run: &RunId,
-    mut filter: impl FnMut(&Pose, Command) -> SafeOut,
-) -> Result<()> {
+/// The filter stage: `Nominal k` -> `step` -> `Safe k`. A nominal command or pose that
+/// is not finite never reaches `step`: it is answered with [`Safe::rejected`] (the plant
+/// counts the fault and applies its failsafe).
+pub fn run_filter(run: &RunId, mut step: impl FnMut(&Nominal) -> Step<Safe>) -> Result<()> {
     let node = services::node(run, "cbf")?;
     let rx = services::nominal(&node, run)?.receiver()?;
     let tx = services::safe(&node, run)?.sender()?;
-    let mut last: Option<Safe> = None;
+    let mut last: Option<(u64, Safe)> = None;
     serve(&rx, &tx, |m: &Nominal, recv_ns| {
-        if let Some(l) = &last {
-            if m.seq == l.seq {
-                return Some(*l);
-            }
-            if m.seq < l.seq {
-                return None;
-            }
+        if let Seen::Again(out) = seen(&last, m.seq) {
+            return Ok(out);
         }
         let t0 = now_ns();
-        let u_nom = m.command();
-        let mut out = Safe {
-            seq: m.seq,
-            stamps: m.stamps,
-            nominal_v_mps: m.v_mps,
-            nominal_w_radps: m.w_radps,
-            rho: m.rho,
-            s: m.s,
-            reference: m.reference,
-            x_m: m.x_m,
-            y_m: m.y_m,
-            theta_rad: m.theta_rad,
-            ..Safe::default()
-        };
-        if u_nom.is_finite() && m.pose().is_finite() {
-            let f = filter(&m.pose(), u_nom);
-            out.v_mps = f.u.v_mps;
-            out.w_radps = f.u.w_radps;
-            out.h = f.h;
-            out.n_obstacles = f.n_obstacles as u32;
-            out.active = f.active as u8;
-            out.infeasible = f.infeasible as u8;
-            out.path = path_to_u8(f.path);
+        let out = if m.command().is_finite() && m.pose().is_finite() {
+            step(m)?
         } else {
-            out.status = SafeStatus::NominalRejected as u8;
-            out.path = path_to_u8(FilterPath::Fallback);
-        }
+            Some(Safe::rejected(m))
+        };
+        let Some(mut out) = out else {
+            return Ok(None);
+        };
         let t1 = now_ns();
+        out.seq = m.seq;
+        out.stamps = m.stamps;
         out.stamps.cbf_recv_ns = recv_ns;
         out.stamps.cbf_compute_ns = t1 - t0;
         out.stamp_ns = now_ns();
         out.stamps.cbf_pub_ns = out.stamp_ns;
-        last = Some(out);
-        Some(out)
+        last = Some((m.seq, out));
+        Ok(Some(out))
     })
 }
 
