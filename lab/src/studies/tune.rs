@@ -213,7 +213,7 @@ pub fn tuned_toml(o: &TuneOutcome, source: &str) -> String {
         ));
     }
     s.push_str(&format!(
-        "# Run it: cargo run --release -p lab -- sim {}\n\n",
+        "# Run it: cargo run --release --bin lab -- sim {}\n\n",
         "<this file>"
     ));
     s.push_str(&o.tuned.to_toml());

@@ -199,7 +199,7 @@ pub fn find_stage_binaries(dir: &Path, names: &[&str]) -> Result<Vec<PathBuf>> {
 
 /// Under `cargo run` (cargo sets `CARGO` and `CARGO_MANIFEST_DIR` for the program it
 /// runs), build every workspace binary first, in one invocation and with the profile
-/// this executable was built with, so `cargo run --release -p runtime -- run CONFIG`
+/// this executable was built with, so `cargo run --release --bin runtime -- run CONFIG`
 /// works on a fresh clone and never runs stale stage binaries. One invocation matters:
 /// binaries built by separate `cargo build -p` calls may resolve the shared
 /// dependencies' features differently and then differ in the last bits of the QP

@@ -4,10 +4,10 @@
 //! input. Every test has its own run folder and its own iceoryx2 run id (the supervisor
 //! makes a fresh one), so the tests run in parallel.
 //!
-//! The binaries are the ones beside `runtime` in the target folder: `cargo test
-//! --workspace --release` builds every workspace binary in the same invocation, so the
-//! stage binaries and `lab` share one feature resolution (two separately built sets can
-//! differ by ~1e-10 in the QP solver's numerics, which the equality test would see).
+//! The binaries come from [`system_tests::bin_dir`]: fresh, and built in one cargo
+//! invocation, so the stage binaries and `lab` share one feature resolution (two
+//! separately built sets can differ by ~1e-10 in the QP solver's numerics, which the
+//! equality test would see).
 //!
 //! No test asserts wall-clock timing: deadline misses happen on this machine (its host
 //! pauses the VM); the realtime equality test compares the rows before the first miss.
@@ -26,27 +26,15 @@ use std::time::{Duration, Instant};
 const WATCHDOG: Duration = Duration::from_secs(120);
 
 fn runtime_exe() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_runtime"))
+    system_tests::bin("runtime")
 }
 
 fn bin_dir() -> PathBuf {
-    let dir = runtime_exe().parent().unwrap().to_path_buf();
-    for b in ["plant-proc", "controller-proc", "cbf-proc", "lab"] {
-        assert!(
-            dir.join(b).is_file(),
-            "{} is missing: build every workspace binary in one invocation, e.g. `cargo test \
-             --workspace --release` or `cargo build --release --workspace`",
-            dir.join(b).display()
-        );
-    }
-    dir
+    system_tests::bin_dir().to_path_buf()
 }
 
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
+    system_tests::repo()
 }
 
 fn ellipse() -> PathBuf {

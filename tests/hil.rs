@@ -5,47 +5,16 @@
 //! `hil.*` counters in the run's report. Skips loudly without avr-gcc/simavr.
 
 use hil_gateway::emulator;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-fn bin_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_hil-gateway"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn ensure_stage_binaries(dir: &Path) {
-    let missing = ["runtime", "plant-proc", "cbf-proc", "controller-proc"]
-        .iter()
-        .any(|b| !dir.join(b).exists());
-    if missing {
-        let st = Command::new(env!("CARGO"))
-            .args([
-                "build",
-                "--release",
-                "-p",
-                "runtime",
-                "-p",
-                "plant-proc",
-                "-p",
-                "cbf-proc",
-                "-p",
-                "controller-proc",
-            ])
-            .status()
-            .unwrap();
-        assert!(st.success(), "building the stage binaries");
-    }
-}
-
 fn run(config: &Path, out: &Path) -> serde_json::Value {
-    let bins = bin_dir();
+    let bins = system_tests::bin_dir();
     let o = Command::new(bins.join("runtime"))
         .arg("run")
         .arg(config)
         .args(["--clock", "lockstep", "--rate-hz", "0", "--bin-dir"])
-        .arg(&bins)
+        .arg(bins)
         .arg("--out")
         .arg(out)
         .output()
@@ -67,13 +36,9 @@ fn hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_co
     ) else {
         return;
     };
-    ensure_stage_binaries(&bin_dir());
     let tmp = std::env::temp_dir().join(format!("hil-live-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
-    let hil_config = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../configs/hil-sim.toml"
-    ));
+    let hil_config = system_tests::config("hil-sim.toml");
     let text = std::fs::read_to_string(&hil_config).unwrap();
     let host_config = tmp.join("host.toml");
     let cut = text

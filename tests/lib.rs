@@ -1,0 +1,121 @@
+//! Shared parts of the system tests (`tests/*.rs`): where the repository and the
+//! binaries are, and scratch folders.
+//!
+//! **The binaries.** Every system test runs the workspace's real binaries (`runtime`,
+//! `plant-proc`, `controller-proc`, `cbf-proc`, `hil-gateway`, `lab`) from the target
+//! folder this test executable was built into. [`bin_dir`] is the one way they are found:
+//! it checks that each exists and is not older than any source file it was built from
+//! (cargo's dep-info file beside it lists them). A missing or stale binary is rebuilt with
+//! one `cargo build --workspace --bins` (one invocation, so the stage binaries and `lab`
+//! share one feature resolution: the lockstep equality test compares their numerics bit
+//! for bit). Under `cargo test --workspace --release` they are already fresh and nothing
+//! is built.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::SystemTime;
+
+/// The binaries the system tests start.
+pub const BINARIES: [&str; 6] = [
+    "runtime",
+    "plant-proc",
+    "controller-proc",
+    "cbf-proc",
+    "hil-gateway",
+    "lab",
+];
+
+/// The repository's root folder.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// A shipped config, `configs/NAME`.
+pub fn config(name: &str) -> PathBuf {
+    repo().join("configs").join(name)
+}
+
+/// A fresh, empty scratch folder for one test (`<tmp>/<prefix>-<pid>-<name>`).
+pub fn scratch(prefix: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("creating a scratch folder");
+    d
+}
+
+/// The target folder of this test executable's profile (`target/release` under
+/// `cargo test --release`).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test executable's path");
+    // target/<profile>/deps/<test>-<hash>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("a test executable lives in target/<profile>/deps")
+        .to_path_buf()
+}
+
+/// Why `bin` in `dir` cannot be used as it is, if it cannot.
+fn stale(dir: &Path, bin: &str) -> Option<String> {
+    let exe = dir.join(bin);
+    let built = match std::fs::metadata(&exe).and_then(|m| m.modified()) {
+        Ok(t) => t,
+        Err(_) => return Some(format!("{} is missing", exe.display())),
+    };
+    let Ok(depinfo) = std::fs::read_to_string(dir.join(format!("{bin}.d"))) else {
+        return Some(format!("{}.d (cargo's dep-info) is missing", exe.display()));
+    };
+    // `target: src1 src2 ...`, spaces in paths escaped as `\ `.
+    let (_, sources) = depinfo.split_once(": ")?;
+    let sources = sources.replace("\\ ", "\u{0}");
+    for src in sources.split_whitespace() {
+        let src = src.replace('\u{0}', " ");
+        let newer = std::fs::metadata(&src)
+            .and_then(|m| m.modified())
+            .map_or(true, |t: SystemTime| t > built);
+        if newer {
+            return Some(format!("{} is older than {src}", exe.display()));
+        }
+    }
+    None
+}
+
+/// The folder of the workspace's binaries, fresh (see the module docs).
+pub fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = profile_dir();
+        let reasons: Vec<String> = BINARIES.iter().filter_map(|b| stale(&dir, b)).collect();
+        if reasons.is_empty() {
+            return dir;
+        }
+        let release = dir.file_name().is_some_and(|n| n == "release");
+        eprintln!(
+            "system tests: building the workspace binaries ({})",
+            reasons.join("; ")
+        );
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args(["build", "--workspace", "--bins"])
+            .current_dir(repo());
+        if release {
+            cmd.arg("--release");
+        }
+        let st = cmd.status().expect("running cargo build");
+        assert!(
+            st.success(),
+            "`cargo build --workspace --bins{}` failed",
+            if release { " --release" } else { "" }
+        );
+        let left: Vec<String> = BINARIES.iter().filter_map(|b| stale(&dir, b)).collect();
+        assert!(left.is_empty(), "still not fresh after the build: {left:?}");
+        dir
+    })
+}
+
+/// Path of one binary, fresh.
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
