@@ -470,7 +470,7 @@ impl Mpc {
             }
         }
         if self.A_nz.iter().chain(&self.b).any(|v| !v.is_finite()) {
-            return self.fallback(r, pose, e0);
+            return self.fallback(r, e0);
         }
 
         let solved = self.solve();
@@ -489,7 +489,7 @@ impl Mpc {
                     s: [0.0; 2],
                 }
             }
-            None => self.fallback(r, pose, e0),
+            None => self.fallback(r, e0),
         }
     }
 
@@ -531,7 +531,7 @@ impl Mpc {
     }
 
     /// The defined fallback (module docs): Kanayama backstepping, clipped to the box.
-    fn fallback(&mut self, r: &RefSample, _pose: &Pose, e: [f64; 3]) -> ControlOutput {
+    fn fallback(&mut self, r: &RefSample, e: [f64; 3]) -> ControlOutput {
         self.fallbacks += 1;
         self.plan.clear();
         let [kx, ky, kth] = FALLBACK_GAINS;

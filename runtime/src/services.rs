@@ -197,19 +197,6 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         }
         Ok(())
     }
-
-    /// Take one queued message, if any (wake-ups are not consumed).
-    pub fn take(&self) -> Result<Option<T>> {
-        Ok(self.subscriber.receive().context("receiving")?.map(|s| *s))
-    }
-
-    /// Consume pending wake-ups without blocking.
-    pub fn clear_events(&self) -> Result<()> {
-        self.listener
-            .try_wait(|_| {})
-            .map(|_| ())
-            .map_err(|e| anyhow!("listener: {e:?}"))
-    }
 }
 
 /// `<run>/state`: plant -> controller.

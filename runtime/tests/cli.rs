@@ -27,12 +27,7 @@ fn help_names_the_subcommands() {
 #[test]
 fn a_missing_config_file_is_named_and_nothing_starts() {
     let dir = std::env::temp_dir().join(format!("runtime-cli-{}", std::process::id()));
-    let (code, _, err) = runtime(&[
-        "run",
-        "no/such/config.toml",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let (code, _, err) = runtime(&["run", "no/such/config.toml", "--out", dir.to_str().unwrap()]);
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("no/such/config.toml"), "{err}");
     assert!(!dir.join("plant-proc.log").exists(), "no stage was started");
@@ -43,5 +38,8 @@ fn a_missing_config_file_is_named_and_nothing_starts() {
 fn an_unknown_clock_is_refused_by_name() {
     let (code, _, err) = runtime(&["run", "configs/ellipse.toml", "--clock", "fast"]);
     assert_eq!(code, Some(2), "clap's usage error: {err}");
-    assert!(err.contains("realtime") && err.contains("lockstep"), "{err}");
+    assert!(
+        err.contains("realtime") && err.contains("lockstep"),
+        "{err}"
+    );
 }

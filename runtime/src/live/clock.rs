@@ -110,17 +110,6 @@ pub fn wait_any_until(fds: &[i32], deadline_ns: u64) -> Vec<usize> {
         .collect()
 }
 
-/// CPU time used by this process so far (user + system), ns.
-pub fn process_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid timespec; the clock exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
