@@ -30,20 +30,15 @@
 //! `infeasible = true`); otherwise it keeps the last iterate with `infeasible = true`.
 
 use crate::barrier::{self, PaperBarrier, Row};
-use crate::qp::CbfQp;
+use crate::exact::{Exact, ExactQp};
+use crate::qp::{BuildError, CbfQp, QpError};
+pub use crate::qp::{MAX_ROWS, NOMINAL_CLAMP};
 use runtime::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
 use runtime::{Command, InputLimits, Obstacle, Pose, Scenario};
 
 /// Largest row violation (in units of the normalised row, i.e. of command, m/s or
 /// rad/s) still counted as meeting it.
 pub const VIOLATION_TOL: f64 = 1e-6;
-
-/// A nominal command component is clamped to this many times its limit before it
-/// enters the cost, so absurd inputs cannot overflow the QP data.
-pub const NOMINAL_CLAMP: f64 = 10.0;
-
-/// Most barrier rows a filter holds (one per obstacle).
-pub const MAX_ROWS: usize = MAX_OBSTACLES;
 
 /// Linearise-and-solve rounds for [`CbfFormulation::Paper`].
 pub const PAPER_ITERATIONS: usize = 8;
@@ -68,6 +63,8 @@ pub struct FilterOutput {
     /// by more than [`VIOLATION_TOL`]) or the Fallback was taken.
     pub infeasible: bool,
     pub path: FilterPath,
+    /// Why clarabel gave nothing usable, when it did not (then `path` is `Fallback`).
+    pub solver_error: Option<QpError>,
 }
 
 /// Why a filter could not be built.
@@ -90,7 +87,7 @@ pub enum FilterError {
         r: f64,
     },
     #[error("cbf filter: {0}")]
-    Solver(String),
+    Solver(#[from] BuildError),
 }
 
 /// The safety filter of eq. 73/77. Plain struct, no I/O; see the module docs.
@@ -99,7 +96,9 @@ pub struct SafetyFilter {
     obstacles: Vec<Obstacle>,
     limits: InputLimits,
     qp: Option<CbfQp>,
+    exact: ExactQp,
     fast_path: bool,
+    solver_error: Option<QpError>,
     rows: Vec<Row>,
     paper: Vec<PaperBarrier>,
 }
@@ -179,7 +178,7 @@ impl SafetyFilter {
         }
         let n = obstacles.len();
         let qp = if n > 0 {
-            Some(CbfQp::new(n, cfg.weights, rho, limits).map_err(FilterError::Solver)?)
+            Some(CbfQp::new(n, cfg.weights, rho, limits)?)
         } else {
             None
         };
@@ -188,14 +187,16 @@ impl SafetyFilter {
             obstacles: obstacles.to_vec(),
             limits,
             qp,
+            exact: ExactQp::new(n, cfg.weights, rho, limits),
             fast_path: true,
+            solver_error: None,
             rows: vec![Row::default(); n],
             paper: Vec::with_capacity(n),
         })
     }
 
-    /// `false`: skip the closed-form step and send every constrained step to clarabel
-    /// (tests, benchmarks). Default `true`.
+    /// `false`: skip the closed form and the exact solver and send every constrained
+    /// step to clarabel (the cross-check of tests and benchmarks). Default `true`.
     pub fn set_fast_path(&mut self, enabled: bool) {
         self.fast_path = enabled;
     }
@@ -222,7 +223,9 @@ impl SafetyFilter {
             active: false,
             infeasible: true,
             path: FilterPath::Fallback,
+            solver_error: None,
         };
+        self.solver_error = None;
         let target = self.nominal_target(u_nom);
         if !pose.is_finite() {
             out.active = differs(out.u, u_nom);
@@ -278,6 +281,7 @@ impl SafetyFilter {
         out.u = u;
         out.path = path;
         out.infeasible = infeasible;
+        out.solver_error = self.solver_error;
         out.active = differs(u, u_nom);
         out
     }
@@ -308,6 +312,10 @@ impl SafetyFilter {
             if let Some(u) = closed_form(target, &self.rows, self.cfg.weights, &lim) {
                 return (u, FilterPath::ClosedForm, false);
             }
+            // Exact where the slack problem equals the hard one; else clarabel.
+            if let Exact::Optimal(u) = self.exact.solve(target, &self.rows) {
+                return (u, FilterPath::Qp, false);
+            }
         }
         let Some(qp) = self.qp.as_mut() else {
             // Unreachable with rows present (the solver exists iff n > 0); brake anyway.
@@ -315,7 +323,10 @@ impl SafetyFilter {
         };
         match qp.solve(target, &self.rows) {
             Ok(sol) => (sol.u, FilterPath::Qp, sol.max_violation > VIOLATION_TOL),
-            Err(_) => (Command::ZERO, FilterPath::Fallback, true),
+            Err(e) => {
+                self.solver_error = Some(e);
+                (Command::ZERO, FilterPath::Fallback, true)
+            }
         }
     }
 

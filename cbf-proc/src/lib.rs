@@ -86,9 +86,11 @@
 //! waits (the symmetric deadlock of any CBF-QP; 1 cm of offset is enough to break it).
 
 pub mod barrier;
+pub mod exact;
 pub mod filter;
 pub mod qp;
 
 pub use barrier::Row;
+pub use exact::{Exact, ExactQp};
 pub use filter::{closed_form, FilterError, FilterOutput, FilterPath, SafetyFilter};
-pub use qp::{CbfQp, QpError, QpSolution};
+pub use qp::{BuildError, CbfQp, FreshError, QpError, QpSolution};

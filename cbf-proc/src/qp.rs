@@ -24,7 +24,7 @@
 //! interior-point method (measured: `rho = 1e6` against `W ~ 10` hit the iteration
 //! limit or reported a spurious dual infeasibility). With unit rows a multiplier is at
 //! most about `2 |u - u_nom|` in the scaled cost, i.e. below 1e3 for any nominal
-//! command within [`crate::filter::NOMINAL_CLAMP`] times the limits (a row nearly
+//! command within [`NOMINAL_CLAMP`] times the limits (a row nearly
 //! parallel to an active box face can exceed it; then a little slack is used and
 //! reported as `infeasible`). With the default weights `[10, 1]`, the default `slack_weight = 1e4` is exactly `1e3`.
 //!
@@ -46,104 +46,49 @@
 #![allow(non_snake_case)]
 
 use crate::barrier::Row;
+use crate::exact::ExactQp;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus,
 };
+use runtime::config::MAX_OBSTACLES;
 use runtime::{Command, InputLimits};
 
 /// Largest slack weight handed to clarabel, relative to the normalised cost (see the
 /// module docs).
 pub const RHO_MAX: f64 = 1e3;
 
-/// Exact optimum from clarabel's approximate one (in the spirit of OSQP's `polish`).
-/// The problem has two unknowns, so its hard-constrained optimum is `u_nom` itself, the
-/// projection onto one constraint line, or the intersection of two. Polishing takes
-/// every constraint (barrier rows and box faces, at most `MAX_ROWS + 4`), computes all
-/// of these candidates in closed form, and returns the cheapest one that meets every
-/// constraint exactly (`>= -1e-12`): that is the exact optimum whenever the rows can be
-/// met inside the box. Using every constraint, not only those active at `u_c`, also
-/// rescues a solve that stalled far from the optimum (CI found one where clarabel
-/// stopped at the iteration limit 0.16 rad/s away). `None` when no candidate is
-/// feasible (the rows conflict with the box and slack is needed) or none is as cheap as
-/// `u_c` (up to 1e-6 relative: `u_c` may be slightly infeasible and so slightly
-/// cheaper; a point that beat the hard optimum by more used slack on purpose, see the
-/// module docs). At most 16 + 4 constraints make 210 candidates of 20 checks each.
+/// Most barrier rows a filter holds (one per obstacle).
+pub const MAX_ROWS: usize = MAX_OBSTACLES;
+
+/// A nominal command component is clamped to this many times its limit before it
+/// enters the cost, so absurd inputs cannot overflow the QP data.
+pub const NOMINAL_CLAMP: f64 = 10.0;
+
+/// Exact optimum from clarabel's approximate one (in the spirit of OSQP's `polish`):
+/// the hard problem's optimum from the exact solver ([`ExactQp::hard_optimum`],
+/// Seidel's algorithm, expected `O(n)`), returned when it is at least as cheap as
+/// clarabel's `u_c` in the cost `W` (up to 1e-6 relative: `u_c` may be slightly
+/// infeasible and so slightly cheaper; a point that beat the hard optimum by more used
+/// slack on purpose, see the module docs). Using the exact optimum rather than the
+/// constraints active at `u_c` also rescues a solve that stalled far from the optimum
+/// (CI found one where clarabel stopped at the iteration limit 0.16 rad/s away).
+/// `None` when the rows conflict with the box (slack is needed) or `u_c` is cheaper.
 pub fn polish(
+    exact: &ExactQp,
     u_nom: Command,
     u_c: Command,
     rows: &[Row],
     weights: [f64; 2],
-    limits: &InputLimits,
 ) -> Option<Command> {
-    let box_rows = [
-        Row {
-            a: [-1.0, 0.0],
-            b: -limits.v_max_mps,
-        }, // v <= v_max
-        Row {
-            a: [1.0, 0.0],
-            b: -limits.v_max_mps,
-        }, // v >= -v_max
-        Row {
-            a: [0.0, -1.0],
-            b: -limits.w_max_radps,
-        }, // w <= w_max
-        Row {
-            a: [0.0, 1.0],
-            b: -limits.w_max_radps,
-        }, // w >= -w_max
-    ];
-    let all = || rows.iter().chain(box_rows.iter());
     let cost = |u: Command| {
         let dv = u.v_mps - u_nom.v_mps;
         let dw = u.w_radps - u_nom.w_radps;
         weights[0] * dv * dv + weights[1] * dw * dw
     };
-    let feasible = |u: Command| u.is_finite() && all().all(|r| r.residual(u) >= -1e-12);
-    let mut best: Option<(f64, Command)> = None;
-    let mut consider = |u: Command| {
-        if feasible(u) {
-            let c = cost(u);
-            if best.is_none_or(|(b, _)| c < b) {
-                best = Some((c, u));
-            }
-        }
-    };
-    consider(u_nom);
-    // A fixed array, so that a step allocates nothing.
-    let mut store = [Row::default(); crate::filter::MAX_ROWS + 4];
-    let mut nl = 0;
-    for r in all().take(store.len()) {
-        store[nl] = *r;
-        nl += 1;
-    }
-    let lines = &store[..nl];
-    for (i, r) in lines.iter().enumerate() {
-        // on the line a . u = b: u = u_nom + lambda W^-1 a
-        let wa = [r.a[0] / weights[0], r.a[1] / weights[1]];
-        let awa = r.a[0] * wa[0] + r.a[1] * wa[1];
-        if awa > 0.0 {
-            let lambda = -r.residual(u_nom) / awa;
-            consider(Command::new(
-                u_nom.v_mps + lambda * wa[0],
-                u_nom.w_radps + lambda * wa[1],
-            ));
-        }
-        for s in &lines[i + 1..] {
-            // the intersection of the two lines
-            let det = r.a[0] * s.a[1] - r.a[1] * s.a[0];
-            if det.abs() > 1e-9 {
-                consider(Command::new(
-                    (r.b * s.a[1] - r.a[1] * s.b) / det,
-                    (r.a[0] * s.b - r.b * s.a[0]) / det,
-                ));
-            }
-        }
-    }
-    let (c, u) = best?;
-    let c_ref = cost(u_c);
+    let u = exact.hard_optimum(u_nom, rows)?;
+    let (c, c_ref) = (cost(u), cost(u_c));
     (c <= c_ref + 1e-6 * (1.0 + c_ref)).then_some(u)
 }
 
@@ -157,17 +102,20 @@ pub struct QpSolution {
     pub max_violation: f64,
     /// clarabel's own `(v, w)`, before polishing and clamping.
     pub raw: Command,
-    /// `u` is the polished (exact active-set) optimum, see [`polish`].
+    /// `u` is the polished (exact) optimum, see [`polish`].
     pub polished: bool,
 }
 
-/// Why a QP solve gave no usable answer.
+/// Why clarabel could not be built ([`CbfQp::new`]).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("building the clarabel solver: {0}")]
+pub struct BuildError(pub String);
+
+/// Why a QP solve ([`CbfQp::solve`]) gave no usable answer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum QpError {
     #[error("clarabel rejected the data update")]
     Update,
-    #[error("clarabel could not build the solver")]
-    Build,
     #[error("clarabel stopped with status {0:?}")]
     Status(SolverStatus),
     #[error("clarabel returned a non-finite solution")]
@@ -176,9 +124,19 @@ pub enum QpError {
     RowCount { expected: usize, got: usize },
 }
 
+/// Why [`CbfQp::solve_fresh`] gave no answer: building or solving.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FreshError {
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    #[error(transparent)]
+    Solve(#[from] QpError),
+}
+
 /// The clarabel QP for `n` barrier rows, built once, updated each step.
 pub struct CbfQp {
     n: usize,
+    exact: ExactQp,
     weights: [f64; 2],
     weights_int: [f64; 2],
     slack_weight: f64,
@@ -213,7 +171,7 @@ impl CbfQp {
         weights: [f64; 2],
         slack_weight: f64,
         limits: InputLimits,
-    ) -> Result<CbfQp, String> {
+    ) -> Result<CbfQp, BuildError> {
         // Representative placeholder data (unit rows, a nominal inside the box): the
         // equilibration computed from it is kept for every later update.
         let s = std::f64::consts::FRAC_1_SQRT_2;
@@ -223,9 +181,10 @@ impl CbfQp {
             Self::problem(n, weights_int, rho, limits, Command::new(1.0, 0.5), &rows);
         let cones = [NonnegativeConeT(2 * n + 4)];
         let solver = DefaultSolver::new(&P, &q, &A, &b, &cones, Self::settings())
-            .map_err(|e| format!("building the clarabel solver: {e}"))?;
+            .map_err(|e| BuildError(e.to_string()))?;
         Ok(CbfQp {
             n,
+            exact: ExactQp::new(n, weights, slack_weight, limits),
             weights,
             weights_int,
             slack_weight: rho,
@@ -354,7 +313,14 @@ impl CbfQp {
             .and_then(|_| self.solver.update_b(&self.b))
             .map_err(|_| QpError::Update)?;
         self.solver.solve();
-        Self::extract(&self.solver, u_nom, rows, self.weights, &self.limits)
+        Self::extract(
+            &self.solver,
+            &self.exact,
+            u_nom,
+            rows,
+            self.weights,
+            &self.limits,
+        )
     }
 
     /// The cost clarabel sees: `W / max(W)` and `rho = min(slack_weight / max(W),
@@ -369,6 +335,7 @@ impl CbfQp {
 
     fn extract(
         solver: &DefaultSolver<f64>,
+        exact: &ExactQp,
         u_nom: Command,
         rows: &[Row],
         weights: [f64; 2],
@@ -390,7 +357,7 @@ impl CbfQp {
         if !solved && !stalled {
             return Err(QpError::Status(status));
         }
-        let polished = polish(u_nom, raw.saturate(limits), rows, weights, limits);
+        let polished = polish(exact, u_nom, raw.saturate(limits), rows, weights);
         if !solved && polished.is_none() {
             return Err(QpError::Status(status));
         }
@@ -415,15 +382,18 @@ impl CbfQp {
         limits: InputLimits,
         u_nom: Command,
         rows: &[Row],
-    ) -> Result<QpSolution, QpError> {
+    ) -> Result<QpSolution, FreshError> {
         let n = rows.len();
         let (weights_int, rho) = Self::internal_cost(weights, slack_weight);
         let (P, q, A, b) = Self::problem(n, weights_int, rho, limits, u_nom, rows);
         let cones = [NonnegativeConeT(2 * n + 4)];
         let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, Self::settings())
-            .map_err(|_| QpError::Build)?;
+            .map_err(|e| BuildError(e.to_string()))?;
         solver.solve();
-        Self::extract(&solver, u_nom, rows, weights, &limits)
+        let exact = ExactQp::new(n, weights, slack_weight, limits);
+        Ok(Self::extract(
+            &solver, &exact, u_nom, rows, weights, &limits,
+        )?)
     }
 
     /// The slack weight `rho` this solver uses.

@@ -212,7 +212,11 @@ fn bad_parameters_are_refused_with_field_and_value() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("17 obstacles") && e.contains("16"), "{e}");
+    assert!(
+        e.contains(&format!("{} obstacles", MAX_OBSTACLES + 1))
+            && e.contains(&format!("at most {MAX_OBSTACLES}")),
+        "{e}"
+    );
 }
 
 #[test]

@@ -17,7 +17,7 @@ use std::path::Path;
 
 /// Most obstacles a scenario may hold. The live messages carry one barrier value per
 /// obstacle in a fixed-size array, so this bounds them.
-pub const MAX_OBSTACLES: usize = 16;
+pub const MAX_OBSTACLES: usize = 64;
 
 /// What went wrong while loading a config.
 #[derive(Debug, thiserror::Error)]

@@ -482,8 +482,9 @@ mod tests {
     fn messages_are_fixed_size_and_plain() {
         // Sizes are part of the wire contract between processes built together.
         assert_eq!(std::mem::size_of::<State>(), 48);
-        assert!(std::mem::size_of::<Safe>() < 1024);
-        assert!(std::mem::size_of::<Record>() < 1024);
+        assert!(std::mem::size_of::<Safe>() < 1024); // 720 with MAX_OBSTACLES = 64
+                                                     // 1320 bytes with MAX_OBSTACLES = 64 (two arrays of 64 f64: h, clearance).
+        assert!(std::mem::size_of::<Record>() < 2048);
         assert_eq!(std::mem::align_of::<Record>(), 8);
     }
 

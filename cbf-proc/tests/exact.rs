@@ -1,0 +1,305 @@
+//! The exact solver (Seidel's algorithm, `exact.rs`) against two independent answers:
+//! the brute-force enumeration of every candidate optimum (test-local, `O(n^2)`: the
+//! unconstrained point, each line's projection, each pair's intersection) for the hard
+//! problem, and clarabel for the filter's slack problem.
+
+use cbf_proc::barrier::{self, Row};
+use cbf_proc::exact::permutation;
+use cbf_proc::{CbfQp, Exact, ExactQp, FilterPath, SafetyFilter};
+use proptest::prelude::*;
+use runtime::config::{CbfConfig, MAX_OBSTACLES};
+use runtime::{Command, InputLimits, Obstacle, Pose};
+
+const LIM: InputLimits = InputLimits {
+    v_max_mps: 3.5,
+    w_max_radps: 2.0,
+};
+
+fn close(a: Command, b: Command, tol: f64) -> bool {
+    (a.v_mps - b.v_mps).abs() <= tol && (a.w_radps - b.w_radps).abs() <= tol
+}
+
+fn cost(u: Command, u_nom: Command, w: [f64; 2]) -> f64 {
+    let (dv, dw) = (u.v_mps - u_nom.v_mps, u.w_radps - u_nom.w_radps);
+    w[0] * dv * dv + w[1] * dw * dw
+}
+
+fn box_rows(l: &InputLimits) -> [Row; 4] {
+    [
+        Row {
+            a: [-1.0, 0.0],
+            b: -l.v_max_mps,
+        },
+        Row {
+            a: [1.0, 0.0],
+            b: -l.v_max_mps,
+        },
+        Row {
+            a: [0.0, -1.0],
+            b: -l.w_max_radps,
+        },
+        Row {
+            a: [0.0, 1.0],
+            b: -l.w_max_radps,
+        },
+    ]
+}
+
+fn max_violation(u: Command, rows: &[Row]) -> f64 {
+    rows.iter()
+        .chain(box_rows(&LIM).iter())
+        .map(|r| -r.residual(u))
+        .fold(0.0, f64::max)
+}
+
+/// The hard optimum by enumeration: every candidate that meets all constraints within
+/// `tol`, the cheapest.
+fn brute_force(u_nom: Command, rows: &[Row], w: [f64; 2], tol: f64) -> Option<Command> {
+    let lines: Vec<Row> = rows.iter().chain(box_rows(&LIM).iter()).copied().collect();
+    let mut cands = vec![u_nom];
+    for (i, r) in lines.iter().enumerate() {
+        let wa = [r.a[0] / w[0], r.a[1] / w[1]];
+        let awa = r.a[0] * wa[0] + r.a[1] * wa[1];
+        if awa > 0.0 {
+            let l = -r.residual(u_nom) / awa;
+            cands.push(Command::new(
+                u_nom.v_mps + l * wa[0],
+                u_nom.w_radps + l * wa[1],
+            ));
+        }
+        for s in &lines[i + 1..] {
+            let det = r.a[0] * s.a[1] - r.a[1] * s.a[0];
+            if det.abs() > 1e-9 {
+                cands.push(Command::new(
+                    (r.b * s.a[1] - r.a[1] * s.b) / det,
+                    (r.a[0] * s.b - r.b * s.a[0]) / det,
+                ));
+            }
+        }
+    }
+    cands
+        .into_iter()
+        .filter(|&u| u.is_finite() && max_violation(u, rows) <= tol)
+        .min_by(|&a, &b| cost(a, u_nom, w).total_cmp(&cost(b, u_nom, w)))
+}
+
+fn arb_rows(max: usize) -> impl Strategy<Value = Vec<Row>> {
+    proptest::collection::vec((0.0..std::f64::consts::TAU, -4.0..1.5f64), 1..=max).prop_map(|v| {
+        v.into_iter()
+            .map(|(t, b)| Row {
+                a: [t.cos(), t.sin()],
+                b,
+            })
+            .collect()
+    })
+}
+
+fn arb_weights() -> impl Strategy<Value = [f64; 2]> {
+    (-2.0..3.0f64).prop_map(|e| [10f64.powf(e), 1.0])
+}
+
+fn arb_nominal() -> impl Strategy<Value = Command> {
+    (-10.0..10.0f64, -6.0..6.0f64).prop_map(|(v, w)| Command::new(v, w))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// Seidel's optimum is the enumeration's: same feasibility, same point.
+    #[test]
+    fn seidel_equals_brute_force(
+        rows in arb_rows(12),
+        w in arb_weights(),
+        u_nom in arb_nominal(),
+    ) {
+        let ex = ExactQp::new(rows.len(), w, 1e4, LIM);
+        match ex.hard_optimum(u_nom, &rows) {
+            Some(u) => {
+                prop_assert!(u.within(&LIM));
+                prop_assert!(max_violation(u, &rows) <= 1e-11, "{:?} {}", u, max_violation(u, &rows));
+                let b = brute_force(u_nom, &rows, w, 1e-9).expect("enumeration finds it too");
+                let (cu, cb) = (cost(u, u_nom, w), cost(b, u_nom, w));
+                prop_assert!(cu <= cb + 1e-9 * (1.0 + cb), "seidel {:?} {} brute {:?} {}", u, cu, b, cb);
+                prop_assert!(close(u, b, 1e-6), "seidel {:?} brute {:?}", u, b);
+            }
+            None => {
+                let b = brute_force(u_nom, &rows, w, 1e-13);
+                prop_assert!(b.is_none(), "seidel: infeasible, brute: {:?}", b);
+            }
+        }
+    }
+
+    /// The filter's slack problem: where the exact solver answers, clarabel agrees
+    /// within 1e-6; where it defers, clarabel's answer really is not the hard optimum.
+    #[test]
+    fn exact_equals_clarabel(
+        rows in arb_rows(10),
+        w in arb_weights(),
+        slack in (0.0..6.0f64).prop_map(|e| 10f64.powf(e)),
+        u_nom in arb_nominal(),
+    ) {
+        let ex = ExactQp::new(rows.len(), w, slack, LIM);
+        let q = CbfQp::solve_fresh(w, slack, LIM, u_nom, &rows).unwrap();
+        match ex.solve(u_nom, &rows) {
+            Exact::Optimal(u) => {
+                prop_assert!(close(u, q.u, 1e-6), "exact {:?} clarabel {:?}", u, q);
+                prop_assert!(q.max_violation < 1e-6, "{:?}", q);
+            }
+            Exact::Infeasible => {
+                prop_assert!(!q.polished);
+                prop_assert!(q.max_violation > 0.0, "{:?}", q);
+            }
+            Exact::UsesSlack(u) => {
+                // clarabel's optimum is cheaper in W than the hard one, using slack
+                prop_assert!(!q.polished, "{:?} hard {:?}", q, u);
+                prop_assert!(cost(q.u, u_nom, w) < cost(u, u_nom, w));
+                prop_assert!(q.max_violation > 0.0);
+            }
+            Exact::Degenerate(u) => {
+                prop_assert!(u.within(&LIM) && max_violation(u, &rows) <= 1e-11);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_row_order_is_a_fixed_permutation() {
+    for n in [0, 1, 2, 5, 16, 64, 200] {
+        let p = permutation(n);
+        let mut s = p.clone();
+        s.sort_unstable();
+        assert_eq!(s, (0..n).collect::<Vec<_>>());
+        assert_eq!(p, permutation(n), "n = {n}");
+    }
+    // shuffled, not the identity
+    assert_ne!(permutation(64), (0..64).collect::<Vec<_>>());
+}
+
+#[test]
+fn infeasible_rows_are_reported_and_a_unit_gradient_conflict_found() {
+    // v >= 4 cannot be met inside |v| <= 3.5
+    let rows = [Row {
+        a: [1.0, 0.0],
+        b: 4.0,
+    }];
+    let ex = ExactQp::new(1, [10.0, 1.0], 1e4, LIM);
+    assert_eq!(ex.solve(Command::new(0.0, 0.0), &rows), Exact::Infeasible);
+    // two rows that exclude each other: v >= 1 and v <= 0.5
+    let rows = [
+        Row {
+            a: [1.0, 0.0],
+            b: 1.0,
+        },
+        Row {
+            a: [-1.0, 0.0],
+            b: -0.5,
+        },
+    ];
+    let ex = ExactQp::new(2, [10.0, 1.0], 1e4, LIM);
+    assert_eq!(ex.solve(Command::new(0.0, 0.0), &rows), Exact::Infeasible);
+    // and a point where both are met: v = 1 exactly
+    let rows = [
+        Row {
+            a: [1.0, 0.0],
+            b: 1.0,
+        },
+        Row {
+            a: [-1.0, 0.0],
+            b: -1.0,
+        },
+    ];
+    match ex.solve(Command::new(0.0, 0.3), &rows) {
+        Exact::Optimal(u) | Exact::Degenerate(u) => {
+            assert!(close(u, Command::new(1.0, 0.3), 1e-12), "{u:?}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_multiplier_above_rho_defers_to_clarabel() {
+    // One row v >= 3 from u_nom = 0 with W = [1e6, 1]: the scaled cost is
+    // [1, 1e-6], the multiplier 2 * 3 = 6 against rho = 1e4 / 1e6 = 0.01.
+    let rows = [Row {
+        a: [1.0, 0.0],
+        b: 3.0,
+    }];
+    let w = [1e6, 1.0];
+    let ex = ExactQp::new(1, w, 1e4, LIM);
+    let u0 = Command::new(0.0, 0.0);
+    assert!(matches!(ex.solve(u0, &rows), Exact::UsesSlack(_)));
+    let q = CbfQp::solve_fresh(w, 1e4, LIM, u0, &rows).unwrap();
+    assert!(q.max_violation > 2.9, "{q:?}"); // slack is far cheaper here
+                                             // with enough slack weight the hard optimum is the answer
+    let ex = ExactQp::new(1, w, 1e12, LIM);
+    assert!(
+        matches!(ex.solve(u0, &rows), Exact::Optimal(u) if close(u, Command::new(3.0, 0.0), 1e-12))
+    );
+}
+
+/// A ring of obstacles round the robot: many rows, several active.
+fn ring(n: usize) -> Vec<Obstacle> {
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * 2.399_963_229_728_653; // golden angle
+            let d = 1.3 + 0.04 * k as f64;
+            Obstacle {
+                center_x_m: d * t.cos(),
+                center_y_m: d * t.sin(),
+                radius_m: 0.3,
+            }
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// A filter with MAX_OBSTACLES rows: the fast path (closed form, exact solver,
+    /// clarabel for slack) and clarabel alone agree.
+    #[test]
+    fn max_obstacles_fast_and_clarabel_filters_agree(
+        x in -0.4..0.4f64, y in -0.4..0.4f64, th in -3.2..3.2f64,
+        v in -5.0..5.0f64, w in -3.0..3.0f64,
+    ) {
+        let o = ring(MAX_OBSTACLES);
+        let cfg = CbfConfig::default();
+        let mut fast = SafetyFilter::new(&cfg, &o, LIM).unwrap();
+        let mut slow = SafetyFilter::new(&cfg, &o, LIM).unwrap();
+        slow.set_fast_path(false);
+        let pose = Pose::new(x, y, th);
+        let u = Command::new(v, w);
+        let a = fast.filter(&pose, u);
+        let b = slow.filter(&pose, u);
+        prop_assert!(close(a.u, b.u, 1e-6), "fast {:?} clarabel {:?}", a, b);
+        prop_assert_eq!(a.infeasible, b.infeasible);
+        prop_assert!(a.solver_error.is_none() && b.solver_error.is_none());
+        prop_assert_eq!(a.n_obstacles, MAX_OBSTACLES);
+        if a.path == FilterPath::Qp && !a.infeasible {
+            for ob in &o {
+                let (_, row) = barrier::lookahead(&pose, ob, cfg.alpha, cfg.lookahead_m, cfg.margin_m);
+                prop_assert!(row.normalized().residual(a.u) >= -1e-9);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_exact_solver_is_repeatable_bit_for_bit() {
+    // Two filters, the same inputs: identical bits (the row order is fixed).
+    let o = ring(MAX_OBSTACLES);
+    let cfg = CbfConfig::default();
+    let mut f1 = SafetyFilter::new(&cfg, &o, LIM).unwrap();
+    let mut f2 = SafetyFilter::new(&cfg, &o, LIM).unwrap();
+    let mut qp = 0;
+    for i in 0..200 {
+        let t = i as f64 * 0.173;
+        let pose = Pose::new(0.3 * t.sin(), 0.3 * (1.7 * t).cos(), t);
+        let u = Command::new(3.0 * (0.9 * t).cos(), 2.0 * (1.3 * t).sin());
+        let (a, b) = (f1.filter(&pose, u), f2.filter(&pose, u));
+        assert_eq!(a.u.v_mps.to_bits(), b.u.v_mps.to_bits());
+        assert_eq!(a.u.w_radps.to_bits(), b.u.w_radps.to_bits());
+        qp += usize::from(a.path == FilterPath::Qp);
+    }
+    assert!(qp > 10, "the sequence must reach the QP path ({qp})");
+}
