@@ -6,11 +6,11 @@
 //!
 //! `cargo bench -p cbf-proc --bench filter`
 
+use asmc_cbf::config::CbfConfig;
+use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::barrier;
 use cbf_proc::{Exact, ExactQp, FilterPath, Row, SafetyFilter};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use runtime::config::CbfConfig;
-use runtime::{Command, InputLimits, Obstacle, Pose};
 use std::hint::black_box;
 
 const PAPER_OBSTACLE: Obstacle = Obstacle {

@@ -39,7 +39,7 @@
 
 use crate::barrier::Row;
 use crate::qp::CbfQp;
-use runtime::{Command, InputLimits};
+use asmc_cbf::{Command, InputLimits};
 
 /// Residual tolerance of a constraint, relative to `1 + |d|` (in the rows' units):
 /// the optimum meets every constraint to this, and an active one within

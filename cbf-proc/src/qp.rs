@@ -47,13 +47,13 @@
 
 use crate::barrier::Row;
 use crate::exact::ExactQp;
+use asmc_cbf::config::MAX_OBSTACLES;
+use asmc_cbf::{Command, InputLimits};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus,
 };
-use runtime::config::MAX_OBSTACLES;
-use runtime::{Command, InputLimits};
 
 /// Largest slack weight handed to clarabel, relative to the normalised cost (see the
 /// module docs).

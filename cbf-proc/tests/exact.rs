@@ -3,12 +3,12 @@
 //! unconstrained point, each line's projection, each pair's intersection) for the hard
 //! problem, and clarabel for the filter's slack problem.
 
+use asmc_cbf::config::{CbfConfig, MAX_OBSTACLES};
+use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::barrier::{self, Row};
 use cbf_proc::exact::permutation;
 use cbf_proc::{CbfQp, Exact, ExactQp, FilterPath, SafetyFilter};
 use proptest::prelude::*;
-use runtime::config::{CbfConfig, MAX_OBSTACLES};
-use runtime::{Command, InputLimits, Obstacle, Pose};
 
 const LIM: InputLimits = InputLimits {
     v_max_mps: 3.5,

@@ -1,5 +1,5 @@
 //! The live executor: each stage of the loop in its own OS process, wired by iceoryx2
-//! (see [`crate::msg`] for the messages and [`crate::services`] for the names).
+//! (see [`asmc_cbf::msg`] for the messages and [`crate::services`] for the names).
 //!
 //! The stage binaries (`plant-proc`, `controller-proc`, `cbf-proc`) are thin: they
 //! parse [`StageArgs`], load the scenario, build their stage from its library and hand
@@ -21,8 +21,8 @@ pub mod stage;
 pub mod supervisor;
 
 use crate::services::RunId;
-use crate::Scenario;
 use anyhow::{Context, Result};
+use asmc_cbf::Scenario;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -62,8 +62,18 @@ pub fn stop_flag() -> &'static AtomicBool {
 /// How often a waiting loop looks at the stop flag, ns.
 pub const STOP_POLL_NS: u64 = 50_000_000;
 
+/// An error that ends a stage with a chosen exit status (others exit 1). The stage
+/// loops return it from a step, so the process leaves through `main` (destructors run,
+/// the iceoryx2 node is released) instead of calling `process::exit` inside the loop.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct StageExit {
+    pub code: u8,
+    pub message: String,
+}
+
 /// The stage's standard `main`: parse args, run `body`, print the error chain and
-/// exit 1 on failure. Also makes the process die with its supervisor (PDEATHSIG is set
+/// exit 1 on failure ([`StageExit`]'s code when the error is one). Also makes the process die with its supervisor (PDEATHSIG is set
 /// by the supervisor when it spawns the stage; this sets the iceoryx2 log level).
 pub fn stage_main<A: clap::Parser>(
     name: &str,
@@ -75,7 +85,10 @@ pub fn stage_main<A: clap::Parser>(
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            match e.downcast_ref::<StageExit>() {
+                Some(x) => std::process::ExitCode::from(x.code),
+                None => std::process::ExitCode::FAILURE,
+            }
         }
     }
 }
