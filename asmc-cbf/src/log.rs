@@ -38,7 +38,7 @@ pub enum FilterPath {
     Unconstrained,
     /// One active barrier row: its W-metric projection (exactly the QP optimum).
     ClosedForm,
-    /// Solved by the QP solver (clarabel).
+    /// Solved by the QP solver: exactly (Seidel) when no slack is used, else clarabel.
     Qp,
     /// Nothing usable (non-finite pose or rows, or a solver failure): `u = 0`.
     Fallback,

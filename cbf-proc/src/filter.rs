@@ -9,11 +9,16 @@
 //!    other row. It is the optimum of a relaxation (row `i` only) and feasible for the
 //!    full problem, hence the full problem's unique optimum. Every violated row is
 //!    tried (at most [`MAX_OBSTACLES`]).
-//! 3. **Qp**: clarabel, with one slack per row (see `qp.rs`), so it is always feasible.
-//!    `infeasible` is set when the returned command still violates a row by more than
-//!    [`VIOLATION_TOL`] (the barrier cannot be met inside the box).
+//! 3. **Qp**: the QP with one slack per row (see `qp.rs`), so it is always feasible.
+//!    The exact solver ([`crate::exact`], Seidel's algorithm, expected `O(n)`) answers
+//!    it wherever the slack is unused (the rows can be met in the box and every row's
+//!    multiplier is at most `rho`); clarabel answers the rest (slack used, or a
+//!    degenerate multiplier check). `infeasible` is set when the returned command
+//!    still violates a row by more than [`VIOLATION_TOL`] (the barrier cannot be met
+//!    inside the box).
 //! 4. **Fallback**: the pose, the rows or clarabel gave nothing usable: brake,
-//!    `u = 0`, `infeasible = true`. Braking is always safe for the look-ahead barrier:
+//!    `u = 0`, `infeasible = true` (clarabel's error kind in
+//!    [`FilterOutput::solver_error`]). Braking is always safe for the look-ahead barrier:
 //!    its row at `u = 0` reads `0 >= -alpha h_l`, met whenever `h_l >= 0` (and a robot
 //!    that stands still does not approach anything).
 //!
@@ -23,7 +28,7 @@
 //!
 //! The paper's formulation ([`CbfFormulation::Paper`]) is nonconvex (`barrier.rs`).
 //! It is solved locally from `u_nom`: linearise every `g_i` at the current command,
-//! solve the convex problem above (fast path or clarabel), repeat up to
+//! solve the convex problem above (closed form, exact solver or clarabel), repeat up to
 //! [`PAPER_ITERATIONS`] times or until the command moves less than 1e-9, then verify
 //! `g_i(u) >= 0` for every obstacle at the result. If the check fails and braking
 //! meets every condition (`g_i(0) = alpha^2 h_i > 0`), the filter brakes (Fallback,

@@ -9,9 +9,11 @@
 //! * [`barrier`]: the convex look-ahead barrier (default) and the paper's literal
 //!   eq. 77/80 condition, with the proof that `h_l >= 0` keeps the robot centre at
 //!   least `R + margin` from the obstacle centre.
-//! * [`filter`]: the filter, its fast path (unconstrained, closed-form projection),
-//!   the clarabel QP with slack, and the fallbacks.
-//! * [`qp`]: the clarabel problem, built once and updated each step.
+//! * [`filter`]: the filter, its fast path (unconstrained, closed-form projection,
+//!   the exact QP solver), the clarabel QP with slack, and the fallbacks.
+//! * [`exact`]: the QP solved exactly by Seidel's algorithm (expected `O(n)`, fixed row
+//!   order, bit-for-bit repeatable), and when its answer is the slack problem's.
+//! * [`qp`]: the clarabel problem with slack, built once and updated each step.
 //!
 //! # Example
 //!

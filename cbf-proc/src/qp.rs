@@ -1,4 +1,4 @@
-//! The filter's quadratic program, solved by clarabel. The solver is built once for a
+//! The filter's quadratic program with slack, solved by clarabel. The solver is built once for a
 //! fixed number of rows and its data (`q`, `A`, `b`) are overwritten every step with
 //! clarabel's data-updating API (`update_q`, `update_A`, `update_b`), so a step
 //! allocates no new problem structure and never re-factors the sparsity pattern.
@@ -28,10 +28,17 @@
 //! parallel to an active box face can exceed it; then a little slack is used and
 //! reported as `infeasible`). With the default weights `[10, 1]`, the default `slack_weight = 1e4` is exactly `1e3`.
 //!
+//! Role: the filter answers from the closed form or the exact solver
+//! ([`crate::exact`], Seidel's algorithm) wherever the slack is unused, and asks
+//! clarabel only when it is (the rows conflict with the box, or a multiplier exceeds
+//! `rho`) or the exact solver's multiplier check is degenerate; with the fast path off
+//! ([`crate::SafetyFilter::set_fast_path`]) clarabel answers every constrained step,
+//! the cross-check of the tests and benchmarks.
+//!
 //! Accuracy: an interior-point solution is only near the optimum (measured up to
-//! 5e-6 off at tolerance 1e-10), so [`polish`] recovers the exact optimum from its
-//! active set, which makes clarabel agree with the closed form to ~1e-12 and also
-//! rescues a solve that stopped at the iteration limit.
+//! 5e-6 off at tolerance 1e-10), so [`polish`] replaces it by the exact hard optimum
+//! when that is no dearer, which makes clarabel agree with the closed form to ~1e-12
+//! and also rescues a solve that stopped at the iteration limit.
 //!
 //! Clarabel form: `min 1/2 x' P x + q' x` s.t. `A x + s = b`, `s` in the non-negative
 //! cone, i.e. every row reads `A_r x <= b_r`. Presolve is off and structural zeros are

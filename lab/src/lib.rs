@@ -61,8 +61,9 @@ pub struct StepTimes {
 /// Options of a lab run beyond the scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SimOptions {
-    /// Use the filter's closed-form path when one constraint is active (default). False:
-    /// every constrained filter step goes through clarabel (comparisons, benchmarks).
+    /// Use the filter's fast path, the closed form and the exact QP solver (default).
+    /// False: every constrained filter step goes through clarabel (comparisons,
+    /// benchmarks).
     pub fast_path: bool,
     /// Time the controller and the filter of every step (the complexity study).
     pub timing: bool,
