@@ -108,6 +108,24 @@ fn bench(c: &mut Criterion) {
         });
         clarabel.push((n, pose, u, slow));
     }
+    // Worst case for the closed form (tried on every violated row before the exact
+    // solver): 64 obstacles in a cluster ahead, every row violated.
+    let cluster: Vec<Obstacle> = (0..64)
+        .map(|k| Obstacle {
+            center_x_m: 1.5 + 0.01 * k as f64,
+            center_y_m: 0.3 * (k as f64).sin(),
+            radius_m: 0.2,
+        })
+        .collect();
+    let (pose, u, violated) = hardest_step(&cfg, &cluster, lim);
+    let mut f = SafetyFilter::new(&cfg, &cluster, lim).unwrap();
+    println!(
+        "cluster of 64: path {:?}, {violated} rows violated by clip(u_nom), pose {pose:?}, u_nom {u:?}",
+        f.filter(&pose, u).path
+    );
+    steps.bench_function("fast_cluster/64", |bch| {
+        bch.iter(|| f.filter(black_box(&pose), black_box(u)))
+    });
     for (n, pose, u, slow) in clarabel.iter_mut() {
         steps.bench_with_input(BenchmarkId::new("clarabel", *n), n, |bch, _| {
             bch.iter(|| slow.filter(black_box(pose), black_box(*u)))
