@@ -19,6 +19,7 @@
 //! clearance ([`runtime::metrics::Metrics::from_rows`]).
 
 pub mod studies;
+pub mod suite;
 
 use anyhow::Context;
 use cbf_proc::{FilterOutput, SafetyFilter};
@@ -199,6 +200,11 @@ pub enum Command {
     Complexity(studies::ComplexityArgs),
     /// All of the studies into one Markdown report with its PNGs.
     Report(studies::ReportArgs),
+    /// The avoidance benchmark: the shipped configs, fixed blocked cases (walls, dead
+    /// ends, narrow gaps) and seeded generated scenarios, every controller, in
+    /// parallel; collisions, stalls, RMSE, excess clearance, step-time p99 into
+    /// suite.json, suite.csv and suite.png.
+    Suite(suite::SuiteArgs),
 }
 
 #[derive(Debug, Args)]
@@ -228,6 +234,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sensitivity(a) => studies::run_sensitivity(a),
         Command::Complexity(a) => studies::run_complexity(a),
         Command::Report(a) => studies::run_report(a),
+        Command::Suite(a) => suite::run(a),
     }
 }
 

@@ -177,6 +177,16 @@ fn xy_on(
     obstacles: &[Obstacle],
     lines: &[Line],
 ) -> Result<(), String> {
+    xy_on_sized(area, title, 24, obstacles, lines)
+}
+
+fn xy_on_sized(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    title: &str,
+    title_px: u32,
+    obstacles: &[Obstacle],
+    lines: &[Line],
+) -> Result<(), String> {
     let mut xs: Vec<f64> = lines
         .iter()
         .flat_map(|l| l.points.iter().map(|p| p.0))
@@ -207,7 +217,7 @@ fn xy_on(
     let fx = move |v: &f64| tick(*v, xs_);
     let fy = move |v: &f64| tick(*v, ys_);
     let mut chart = ChartBuilder::on(area)
-        .caption(title, (FONT, 24))
+        .caption(title, (FONT, title_px))
         .margin(12)
         .x_label_area_size(52)
         .y_label_area_size(70)
@@ -260,6 +270,39 @@ pub fn xy_and_panel(
     let (l, r) = root.split_horizontally(800);
     xy_on(&l, xy_title, obstacles, xy_lines).map_err(e(path))?;
     panel(&r, right, 10).map_err(e(path))?;
+    root.present().map_err(e(path))
+}
+
+/// A small XY plot of one run (`lab suite`'s worst runs).
+#[derive(Clone, Debug)]
+pub struct Thumbnail {
+    pub title: String,
+    pub obstacles: Vec<Obstacle>,
+    pub lines: Vec<Line>,
+}
+
+/// A time-series panel across the top and a grid of XY thumbnails, `cols` per row,
+/// below (`lab suite`'s figure).
+pub fn panel_and_thumbnails(
+    path: &Path,
+    top: &Panel,
+    thumbs: &[Thumbnail],
+    cols: usize,
+) -> anyhow::Result<()> {
+    register_font();
+    let cols = cols.max(1);
+    let rows = thumbs.len().div_ceil(cols);
+    let (w, top_h, cell_h) = (1800u32, 600u32, 450u32);
+    let root = BitMapBackend::new(path, (w, top_h + cell_h * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(e(path))?;
+    let (upper, lower) = root.split_vertically(top_h);
+    panel(&upper, top, 10).map_err(e(path))?;
+    if rows > 0 {
+        let cells = lower.split_evenly((rows, cols));
+        for (a, t) in cells.iter().zip(thumbs) {
+            xy_on_sized(a, &t.title, 15, &t.obstacles, &t.lines).map_err(e(path))?;
+        }
+    }
     root.present().map_err(e(path))
 }
 

@@ -1,0 +1,231 @@
+//! `lab suite`: the avoidance benchmark (issue 8 item 1, issue 14 item 5). Every
+//! scenario of [`gen::suite`] (the shipped configs, the fixed blocked and open cases,
+//! `--count` generated ones) runs with every chosen controller under the current
+//! safety filter, in parallel (rayon), and is scored by [`score`]: collisions, stalls,
+//! RMSE, excess clearance, filter activity, and step-time p99s (timing is kept apart:
+//! a `timing` key in `suite.json`, the last columns of `suite.csv`, both left out with
+//! `--no-timing`, so the rest of both files is the same bytes for the same seed).
+//!
+//! [`corridor`] decides which scenarios are blocked; for those a safe stop is right,
+//! so a stop is not a stall there.
+
+pub mod corridor;
+pub mod gen;
+pub mod output;
+pub mod score;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use runtime::config::ControllerKind;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Default `--count`: the generated scenarios that, with the fixed and shipped ones
+/// and four controllers, take about a minute on two cores (README `lab suite`).
+pub const DEFAULT_COUNT: u64 = 66;
+
+/// `lab suite`.
+#[derive(Debug, Args)]
+#[command(after_help = "\
+Each scenario runs once per controller under the CBF filter. A run collides when the
+robot centre enters any circle (clearance < 0 at any RK4 substep). A run stalls when it
+ends more than 1.5 m behind the reference along the track, or stops (|v| < 0.05 m/s)
+for more than 2 s while the reference moves; blocked scenarios (no collision-free path
+within 1 m of the reference, obstacles inflated by cbf.margin_m) never count stalls.
+Excess clearance: min clearance - margin, per obstacle the reference itself enters.
+Writes DIR/suite.json, DIR/suite.csv and DIR/suite.png; the README (`lab suite`)
+defines every field.")]
+pub struct SuiteArgs {
+    /// Generated scenarios, on top of the fixed cases and the shipped configs.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_COUNT,
+          value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    pub count: u64,
+    /// Seed of the generator: the same seed gives the same scenarios and results.
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    pub seed: u64,
+    /// Controllers to run, comma-separated or repeated [default: all four].
+    #[arg(long, value_name = "NAME", value_delimiter = ',',
+          value_parser = parse_controller)]
+    pub controller: Vec<ControllerKind>,
+    /// Output folder [default: runs/suite-seed<S>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Folder of shipped configs whose `*.toml` join the suite.
+    #[arg(long, value_name = "DIR", default_value = "configs")]
+    pub configs: PathBuf,
+    /// Leave the shipped configs out.
+    #[arg(long)]
+    pub no_configs: bool,
+    /// Do not time the steps; suite.json and suite.csv then hold no timing at all.
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Skip suite.png.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_controller(s: &str) -> Result<ControllerKind, String> {
+    s.parse()
+}
+
+/// The four controllers, in table order.
+pub const ALL_CONTROLLERS: [ControllerKind; 4] = [
+    ControllerKind::Asmc,
+    ControllerKind::Pd,
+    ControllerKind::Backstepping,
+    ControllerKind::Mpc,
+];
+
+/// Options of [`run_suite`] (the command line, parsed).
+#[derive(Clone, Debug)]
+pub struct SuiteOptions {
+    pub count: usize,
+    pub seed: u64,
+    pub controllers: Vec<ControllerKind>,
+    pub configs: Option<PathBuf>,
+    pub timing: bool,
+    pub progress: bool,
+}
+
+/// One run of the suite: a case with a controller.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// Index into [`Suite::cases`].
+    pub case: usize,
+    pub controller: ControllerKind,
+    pub score: score::Score,
+    pub timing: Option<score::Timing>,
+    /// Every step's controller and filter time, ns (pooled for the aggregate p99).
+    pub step_ns: Option<(Vec<u64>, Vec<u64>)>,
+}
+
+/// The suite's cases and runs (case-major, controllers in the given order).
+#[derive(Clone, Debug)]
+pub struct Suite {
+    pub options: SuiteOptions,
+    pub cases: Vec<gen::Case>,
+    pub runs: Vec<RunResult>,
+    /// Wall time of the runs (generation excluded), s.
+    pub wall_s: f64,
+    pub threads: usize,
+}
+
+/// Run `case` with `controller` (timed when asked).
+pub fn run_case(
+    case: &gen::Case,
+    controller: ControllerKind,
+    timing: bool,
+) -> anyhow::Result<crate::SimResult> {
+    let s = crate::with_overrides(&case.scenario, Some(controller), None)?;
+    crate::simulate_with(
+        &s,
+        crate::SimOptions {
+            fast_path: true,
+            timing,
+        },
+    )
+    .with_context(|| format!("running {} with {controller}", case.name))
+}
+
+/// Generate the suite and run it.
+pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
+    let cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
+    let jobs: Vec<(usize, ControllerKind)> = (0..cases.len())
+        .flat_map(|i| o.controllers.iter().map(move |&c| (i, c)))
+        .collect();
+    let bar = if o.progress {
+        let b = ProgressBar::new(jobs.len() as u64);
+        b.set_style(
+            ProgressStyle::with_template(
+                "suite [{elapsed_precise}] {bar:40} {pos}/{len} runs  eta {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let start = Instant::now();
+    let runs: anyhow::Result<Vec<RunResult>> = jobs
+        .par_iter()
+        .map(|&(i, c)| {
+            let case = &cases[i];
+            let r = run_case(case, c, o.timing)?;
+            let out = RunResult {
+                case: i,
+                controller: c,
+                score: score::score(&case.scenario, case.blocked, &r),
+                timing: score::timing(&r),
+                step_ns: r.times.map(|t| (t.controller_ns, t.filter_ns)),
+            };
+            bar.inc(1);
+            Ok(out)
+        })
+        .collect();
+    let wall_s = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    Ok(Suite {
+        options: o.clone(),
+        cases,
+        runs: runs?,
+        wall_s,
+        threads: rayon::current_num_threads(),
+    })
+}
+
+/// `lab suite`.
+pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
+    let controllers = if a.controller.is_empty() {
+        ALL_CONTROLLERS.to_vec()
+    } else {
+        let mut c = Vec::new();
+        for k in a.controller {
+            if c.contains(&k) {
+                anyhow::bail!("--controller lists {k} twice");
+            }
+            c.push(k);
+        }
+        c
+    };
+    let configs = (!a.no_configs).then_some(a.configs);
+    if let Some(dir) = &configs {
+        if !dir.is_dir() {
+            anyhow::bail!(
+                "--configs {}: no such folder (run from the repository root, pass \
+                 --configs DIR, or --no-configs)",
+                dir.display()
+            );
+        }
+    }
+    let o = SuiteOptions {
+        count: a.count as usize,
+        seed: a.seed,
+        controllers,
+        configs,
+        timing: !a.no_timing,
+        progress: !a.quiet,
+    };
+    let dir = a
+        .out
+        .unwrap_or_else(|| PathBuf::from(format!("runs/suite-seed{}", o.seed)));
+    let suite = run_suite(&o)?;
+    let files = output::write(&suite, &dir, !a.no_plots)?;
+    print!("{}", output::summary(&suite));
+    println!(
+        "{} runs ({} scenarios x {} controllers) in {:.1} s wall time on {} rayon threads",
+        suite.runs.len(),
+        suite.cases.len(),
+        o.controllers.len(),
+        suite.wall_s,
+        suite.threads
+    );
+    for f in files {
+        println!("  {}", f.display());
+    }
+    Ok(())
+}
