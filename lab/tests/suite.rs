@@ -1,0 +1,297 @@
+//! `lab suite`: the generator covers every category and reference kind with valid
+//! scenarios, blockedness separates walls from open paths, the same seed writes the
+//! same bytes, and bad arguments are refused by the real binary.
+
+use lab::suite::gen::{self, Category, Origin, KINDS};
+use lab::suite::{output, run_suite, score, SuiteOptions};
+use runtime::config::ControllerKind;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
+}
+
+fn scratch(case: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("lab-suite-{}-{case}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn the_generator_covers_every_category_and_reference_kind_with_valid_scenarios() {
+    let cases = gen::suite(66, 5, Some(&configs())).unwrap();
+    let generated: Vec<_> = cases
+        .iter()
+        .filter(|c| matches!(c.origin, Origin::Generated { .. }))
+        .collect();
+    assert_eq!(generated.len(), 66);
+    let pairs: BTreeSet<(Category, &str)> =
+        generated.iter().map(|c| (c.category, c.kind)).collect();
+    for cat in Category::GENERATED {
+        for kind in KINDS {
+            assert!(
+                pairs.contains(&(cat, kind)),
+                "no {cat} case on a {kind} reference"
+            );
+        }
+    }
+    // The shipped configs are part of the suite.
+    let shipped: BTreeSet<&str> = cases
+        .iter()
+        .filter(|c| c.category == Category::Shipped)
+        .map(|c| c.name.as_str())
+        .collect();
+    for n in ["ellipse", "line", "line-obstacle", "hil-sim", "hil"] {
+        assert!(
+            shipped.contains(n),
+            "shipped config {n} missing: {shipped:?}"
+        );
+    }
+    let mut names = BTreeSet::new();
+    for c in &cases {
+        assert!(
+            names.insert(c.name.clone()),
+            "duplicate case name {}",
+            c.name
+        );
+        let s = &c.scenario;
+        // Valid: the raw config validates again to the same scenario.
+        assert_eq!(&c.scenario.raw.validate().unwrap(), s, "{}", c.name);
+        assert!(
+            !s.obstacles.is_empty() && s.obstacles.len() <= 16,
+            "{}",
+            c.name
+        );
+        if c.category == Category::Shipped {
+            continue;
+        }
+        // The start is outside every inflated obstacle, with room for the look-ahead.
+        for o in &s.obstacles {
+            let cl = o.clearance_m(s.initial.x_m, s.initial.y_m);
+            assert!(
+                cl >= s.cbf.margin_m + 2.0 * s.cbf.lookahead_m,
+                "{}: start clearance {cl}",
+                c.name
+            );
+        }
+        // The disturbances are on everywhere, blocked cases included.
+        assert!(s.plant.disturbance.enabled, "{}", c.name);
+    }
+    let counts: Vec<usize> = generated
+        .iter()
+        .map(|c| c.scenario.obstacles.len())
+        .collect();
+    assert_eq!(counts.iter().min(), Some(&1));
+    assert!(*counts.iter().max().unwrap() >= 12, "{counts:?}");
+    // Deliberately blocked categories are blocked; narrow gaps come both ways.
+    for c in &generated {
+        if matches!(c.category, Category::Wall | Category::DeadEnd) {
+            assert!(c.blocked, "{} is not blocked", c.name);
+        }
+    }
+    let gaps: BTreeSet<bool> = generated
+        .iter()
+        .filter(|c| c.category == Category::NarrowGap)
+        .map(|c| c.blocked)
+        .collect();
+    assert_eq!(gaps.len(), 2, "narrow gaps are all blocked or all open");
+    // Start offsets are off the reference; aimed starts point at an obstacle.
+    for c in &generated {
+        let s = &c.scenario;
+        let r0 = s.reference.sample(0.0);
+        match c.category {
+            Category::StartOffset => {
+                let off = (s.initial.x_m - r0.x_m).hypot(s.initial.y_m - r0.y_m)
+                    + (s.initial.theta_rad - r0.theta_rad).abs();
+                assert!(off > 1e-3, "{}", c.name);
+            }
+            Category::AimedStart => {
+                let (sn, cs) = s.initial.theta_rad.sin_cos();
+                let hit = s.obstacles.iter().any(|o| {
+                    let (dx, dy) = (o.center_x_m - s.initial.x_m, o.center_y_m - s.initial.y_m);
+                    let along = dx * cs + dy * sn;
+                    along > 0.0 && (dx * sn - dy * cs).abs() < o.radius_m
+                });
+                assert!(hit, "{}: the start is not aimed at an obstacle", c.name);
+            }
+            _ => {}
+        }
+    }
+}
+
+#[test]
+fn a_wall_across_the_path_is_blocked_and_a_clear_path_is_not() {
+    let fixed = gen::fixed();
+    let get = |n: &str| fixed.iter().find(|c| c.name == n).unwrap();
+    assert!(get("wall-7").blocked);
+    assert!(get("dead-end").blocked);
+    assert!(get("narrow-gap").blocked);
+    assert!(!get("open-gap").blocked);
+    assert!(!get("head-on").blocked);
+    let shipped = gen::shipped(&configs()).unwrap();
+    for c in &shipped {
+        assert!(!c.blocked, "shipped {} is marked blocked", c.name);
+    }
+    // Issue 14's wall: seven r 0.4 circles 0.8 m apart across a straight 1 m/s path.
+    let w = &get("wall-7").scenario;
+    assert_eq!(w.obstacles.len(), 7);
+    assert!(w
+        .obstacles
+        .iter()
+        .all(|o| o.radius_m == 0.4 && o.center_x_m == 4.0));
+    assert_eq!(w.reference.sample(3.0).v_mps, 1.0);
+}
+
+#[test]
+fn a_stop_at_a_wall_is_no_stall_but_the_same_stop_on_an_open_path_would_be() {
+    let fixed = gen::fixed();
+    let wall = fixed.iter().find(|c| c.name == "wall-7").unwrap();
+    let r = lab::suite::run_case(wall, ControllerKind::Asmc, false).unwrap();
+    let blocked = score::score(&wall.scenario, true, &r);
+    assert!(blocked.stall_raw.is_stall(), "{blocked:?}");
+    assert_eq!(blocked.stall, score::Stall::None);
+    let open = score::score(&wall.scenario, false, &r);
+    assert_eq!(open.stall, open.stall_raw);
+    // The reference enters every circle of the wall's middle (it crosses at Y = 0).
+    assert!(blocked.excess_clearance_m.iter().any(|e| e.0 == 3));
+}
+
+fn small(timing: bool) -> SuiteOptions {
+    SuiteOptions {
+        count: 11,
+        seed: 9,
+        controllers: vec![ControllerKind::Asmc, ControllerKind::Pd],
+        configs: None,
+        timing,
+        progress: false,
+    }
+}
+
+#[test]
+fn timing_goes_into_its_own_keys_and_columns_only() {
+    let timed = run_suite(&small(true)).unwrap();
+    let untimed = run_suite(&small(false)).unwrap();
+    let mut a = output::to_json(&timed);
+    assert!(a["timing"]["aggregate"][0]["filter_step_p99_us"]
+        .as_f64()
+        .is_some());
+    a.as_object_mut().unwrap().remove("timing");
+    assert_eq!(a, output::to_json(&untimed));
+    let (ct, cu) = (output::to_csv(&timed), output::to_csv(&untimed));
+    for (lt, lu) in ct.lines().zip(cu.lines()) {
+        let cut: Vec<&str> = lt.split(',').collect();
+        assert_eq!(cut[..cut.len() - 2].join(","), lu);
+    }
+    assert_eq!(ct.lines().count(), 1 + 16 * 2);
+}
+
+fn lab(args: &[&str]) -> (Option<i32>, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_lab"))
+        .args(args)
+        .output()
+        .expect("running lab");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn the_same_seed_writes_the_same_bytes() {
+    let dir = scratch("determinism");
+    let mut files = Vec::new();
+    for k in 0..2 {
+        let out = dir.join(format!("run{k}"));
+        let o = out.to_str().unwrap();
+        let (code, err) = lab(&[
+            "suite",
+            "--count",
+            "11",
+            "--seed",
+            "4",
+            "--controller",
+            "asmc,backstepping",
+            "--no-timing",
+            "--no-plots",
+            "--quiet",
+            "--configs",
+            configs().to_str().unwrap(),
+            "--out",
+            o,
+        ]);
+        assert_eq!(code, Some(0), "{err}");
+        files.push((
+            std::fs::read(out.join("suite.json")).unwrap(),
+            std::fs::read(out.join("suite.csv")).unwrap(),
+        ));
+    }
+    assert!(files[0] == files[1], "two runs of seed 4 differ");
+    let json: serde_json::Value = serde_json::from_slice(&files[0].0).unwrap();
+    assert!(json.get("timing").is_none());
+    assert_eq!(json["suite"]["seed"], 4);
+    // 5 shipped + 5 fixed + 11 generated scenarios, two controllers each.
+    assert_eq!(json["runs"].as_array().unwrap().len(), 42);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_arguments_are_refused_with_a_clear_message() {
+    let dir = scratch("bad-args");
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    for (args, needle, code) in [
+        (
+            vec!["--count=-1"],
+            "invalid value '-1' for '--count <N>'",
+            2,
+        ),
+        (vec!["--count", "many"], "invalid value 'many'", 2),
+        (vec!["--count", "100001"], "100001", 2),
+        (vec!["--seed", "x"], "--seed", 2),
+        (
+            vec!["--controller", "lqr"],
+            "unknown controller `lqr` (expected asmc, pd, backstepping or mpc)",
+            2,
+        ),
+        (
+            vec!["--controller", "asmc,asmc"],
+            "--controller lists asmc twice",
+            1,
+        ),
+        (
+            vec!["--configs", "/nonexistent-configs"],
+            "--configs /nonexistent-configs: no such folder",
+            1,
+        ),
+        (vec!["--fast"], "unexpected argument '--fast'", 2),
+    ] {
+        let mut a = vec!["suite", "--quiet", "--out", o];
+        a.extend(&args);
+        let (c, err) = lab(&a);
+        assert_eq!(c, Some(code), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: `{needle}` not in:\n{err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote output");
+    }
+    let help = Command::new(env!("CARGO_BIN_EXE_lab"))
+        .args(["suite", "--help"])
+        .output()
+        .unwrap();
+    assert!(help.status.success());
+    let text = String::from_utf8_lossy(&help.stdout);
+    for n in [
+        "--count",
+        "--seed",
+        "--controller",
+        "--out",
+        "--no-timing",
+        "stalls",
+        "blocked",
+    ] {
+        assert!(text.contains(n), "`{n}` not in lab suite --help:\n{text}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
