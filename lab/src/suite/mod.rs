@@ -22,9 +22,10 @@ use runtime::config::ControllerKind;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Default `--count`: the generated scenarios that, with the fixed and shipped ones
-/// and four controllers, take about a minute on two cores (README `lab suite`).
-pub const DEFAULT_COUNT: u64 = 66;
+/// Default `--count`: ten full rounds of the generator's (kind, category) pairs; with
+/// the fixed and shipped scenarios and four controllers about 100 s of CPU, i.e. about
+/// a minute on two idle cores (README `lab suite`).
+pub const DEFAULT_COUNT: u64 = 660;
 
 /// `lab suite`.
 #[derive(Debug, Args)]

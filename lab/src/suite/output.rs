@@ -15,6 +15,17 @@ use std::path::{Path, PathBuf};
 
 /// Runs shown as thumbnails in `suite.png`.
 pub const THUMBNAILS: usize = 8;
+/// A thumbnail shows what lies within this distance of the robot's path, m.
+pub const THUMBNAIL_PAD_M: f64 = 1.5;
+/// The excess-clearance axis of `suite.png` ends here; larger values are drawn at it, m.
+pub const EXCESS_AXIS_MAX_M: f64 = 3.0;
+
+fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    v.filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+            (lo.min(x), hi.max(x))
+        })
+}
 
 /// Excess clearance over the open runs of one controller, m.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -439,13 +450,16 @@ pub fn figure(suite: &Suite, path: &Path) -> anyhow::Result<()> {
             let pts = v
                 .iter()
                 .enumerate()
-                .map(|(i, &x)| (x, (i + 1) as f64 / n))
+                .map(|(i, &x)| (x.min(EXCESS_AXIS_MAX_M), (i + 1) as f64 / n))
                 .collect();
             Line::new(c.to_string(), pts, PALETTE[k % PALETTE.len()])
         })
         .collect();
     let top = Panel {
-        title: "excess clearance (min clearance - margin) per obstacle the reference enters, open scenarios".into(),
+        title: format!(
+            "excess clearance (min clearance - margin) per obstacle the reference enters, \
+             open scenarios (values over {EXCESS_AXIS_MAX_M} m drawn at {EXCESS_AXIS_MAX_M} m)"
+        ),
         x_label: "excess clearance [m]".into(),
         y_label: "fraction of (run, obstacle) <= x".into(),
         lines,
@@ -471,17 +485,43 @@ pub fn figure(suite: &Suite, path: &Path) -> anyhow::Result<()> {
             )
         };
         let blocked = if case.blocked { " [blocked]" } else { "" };
+        // Zoom on the robot's path: the reference and the obstacles within
+        // THUMBNAIL_PAD_M of its bounding box.
+        let path: Vec<(f64, f64)> = res.rows.iter().map(|w| (w.pose.x_m, w.pose.y_m)).collect();
+        let (x0, x1) = bounds(path.iter().map(|p| p.0));
+        let (y0, y1) = bounds(path.iter().map(|p| p.1));
+        let near = |x: f64, y: f64, r: f64| {
+            x + r > x0 - THUMBNAIL_PAD_M
+                && x - r < x1 + THUMBNAIL_PAD_M
+                && y + r > y0 - THUMBNAIL_PAD_M
+                && y - r < y1 + THUMBNAIL_PAD_M
+        };
+        // The reference in pieces, so that leaving the window and coming back does not
+        // draw a chord.
+        let mut lines: Vec<Line> = Vec::new();
+        let mut piece: Vec<(f64, f64)> = Vec::new();
+        for w in &res.rows {
+            if near(w.xd_m, w.yd_m, 0.0) {
+                piece.push((w.xd_m, w.yd_m));
+            } else if !piece.is_empty() {
+                lines.push(Line::reference("", std::mem::take(&mut piece)));
+            }
+        }
+        if !piece.is_empty() {
+            lines.push(Line::reference("", piece));
+        }
+        lines.push(Line::new("", path, PALETTE[0]));
+        let obstacles = case
+            .scenario
+            .obstacles
+            .iter()
+            .copied()
+            .filter(|o| near(o.center_x_m, o.center_y_m, o.radius_m))
+            .collect();
         thumbs.push(plot::Thumbnail {
             title: format!("{} {}{blocked}: {verdict}", case.name, r.controller),
-            obstacles: case.scenario.obstacles.clone(),
-            lines: vec![
-                Line::reference("", res.rows.iter().map(|w| (w.xd_m, w.yd_m)).collect()),
-                Line::new(
-                    "",
-                    res.rows.iter().map(|w| (w.pose.x_m, w.pose.y_m)).collect(),
-                    PALETTE[0],
-                ),
-            ],
+            obstacles,
+            lines,
         });
     }
     register_font();
