@@ -27,7 +27,7 @@ fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
         })
 }
 
-/// Excess clearance over the open runs of one controller, m.
+/// Excess clearance of one controller's passages (see [`excess_pool`]), m.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ExcessStats {
     /// (run, entered obstacle) pairs.
@@ -92,15 +92,25 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// The excess clearances the aggregate pools for `c`: every (run, entered obstacle)
+/// pair of the passages, the runs of open scenarios that did not stall. A stalled run
+/// never reached the obstacles after its stop, so its "clearance" from them says
+/// nothing about the filter; collisions stay in (their excess is negative).
+pub fn excess_pool(suite: &Suite, c: ControllerKind) -> Vec<f64> {
+    suite
+        .runs
+        .iter()
+        .filter(|r| r.controller == c && !suite.cases[r.case].blocked && !r.score.stall.is_stall())
+        .flat_map(|r| r.score.excess_clearance_m.iter().map(|e| e.1))
+        .collect()
+}
+
 /// The aggregate of `c`'s runs.
 pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
     let runs: Vec<&super::RunResult> = suite.runs.iter().filter(|r| r.controller == c).collect();
     let blocked = |r: &super::RunResult| suite.cases[r.case].blocked;
     let open: Vec<&super::RunResult> = runs.iter().copied().filter(|r| !blocked(r)).collect();
-    let excess: Vec<f64> = open
-        .iter()
-        .flat_map(|r| r.score.excess_clearance_m.iter().map(|e| e.1))
-        .collect();
+    let excess = excess_pool(suite, c);
     let med = |f: fn(&score::Score) -> f64| {
         quantile(&open.iter().map(|r| f(&r.score)).collect::<Vec<_>>(), 0.5)
     };
@@ -438,11 +448,8 @@ pub fn figure(suite: &Suite, path: &Path) -> anyhow::Result<()> {
         .iter()
         .enumerate()
         .map(|(k, &c)| {
-            let mut v: Vec<f64> = suite
-                .runs
-                .iter()
-                .filter(|r| r.controller == c && !suite.cases[r.case].blocked)
-                .flat_map(|r| r.score.excess_clearance_m.iter().map(|e| e.1))
+            let mut v: Vec<f64> = excess_pool(suite, c)
+                .into_iter()
                 .filter(|x| x.is_finite())
                 .collect();
             v.sort_by(f64::total_cmp);
@@ -458,7 +465,7 @@ pub fn figure(suite: &Suite, path: &Path) -> anyhow::Result<()> {
     let top = Panel {
         title: format!(
             "excess clearance (min clearance - margin) per obstacle the reference enters, \
-             open scenarios (values over {EXCESS_AXIS_MAX_M} m drawn at {EXCESS_AXIS_MAX_M} m)"
+             open runs without a stall (values over {EXCESS_AXIS_MAX_M} m drawn at {EXCESS_AXIS_MAX_M} m)"
         ),
         x_label: "excess clearance [m]".into(),
         y_label: "fraction of (run, obstacle) <= x".into(),
