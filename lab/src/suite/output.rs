@@ -95,7 +95,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 /// The excess clearances the aggregate pools for `c`: every (run, entered obstacle)
 /// pair of the passages, the runs of open scenarios that did not stall. A stalled run
 /// never reached the obstacles after its stop, so its "clearance" from them says
-/// nothing about the filter; collisions stay in (their excess is negative).
+/// nothing about the filter. Collisions are counted apart ([`Aggregate::collisions`]).
 pub fn excess_pool(suite: &Suite, c: ControllerKind) -> Vec<f64> {
     suite
         .runs
