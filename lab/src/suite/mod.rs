@@ -36,8 +36,15 @@ ends more than 1.5 m behind the reference along the track, or stops (|v| < 0.05 
 for more than 2 s while the reference moves; blocked scenarios (no collision-free path
 within 1 m of the reference, obstacles inflated by cbf.margin_m) never count stalls.
 Excess clearance: min clearance - margin, per obstacle the reference itself enters.
+Excess clearance is aggregated over the open runs that did not stall.
 Writes DIR/suite.json, DIR/suite.csv and DIR/suite.png; the README (`lab suite`)
-defines every field.")]
+defines every field. The default (670 scenarios x 4 controllers) takes about 100 s of
+CPU; the wall time is printed.
+
+Examples:
+  lab suite                                   the benchmark, all four controllers
+  lab suite --count 66 --controller asmc,mpc  every (kind, category) pair once
+  lab suite --no-timing --seed 3              byte-identical files for seed 3")]
 pub struct SuiteArgs {
     /// Generated scenarios, on top of the fixed cases and the shipped configs.
     #[arg(long, value_name = "N", default_value_t = DEFAULT_COUNT,
