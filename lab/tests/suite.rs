@@ -165,6 +165,7 @@ fn small(timing: bool) -> SuiteOptions {
         seed: 9,
         controllers: vec![ControllerKind::Asmc, ControllerKind::Pd],
         configs: None,
+        only: Vec::new(),
         timing,
         progress: false,
     }
@@ -186,6 +187,26 @@ fn timing_goes_into_its_own_keys_and_columns_only() {
         assert_eq!(cut[..cut.len() - 2].join(","), lu);
     }
     assert_eq!(ct.lines().count(), 1 + 16 * 2);
+}
+
+#[test]
+fn only_keeps_the_named_categories_with_the_cases_of_the_whole_suite() {
+    let mut o = small(false);
+    o.only = vec![Category::Wall, Category::HeadOn];
+    let s = run_suite(&o).unwrap();
+    let names: Vec<&str> = s.cases.iter().map(|c| c.name.as_str()).collect();
+    // Fixed wall-7 and head-on, generated #0 (head_on) and #8 (wall).
+    assert_eq!(
+        names,
+        [
+            "wall-7",
+            "head-on",
+            "000-head_on-line",
+            "008-wall-waypoints"
+        ]
+    );
+    let whole = gen::generate(o.seed, 8).unwrap();
+    assert_eq!(s.cases[3].scenario.raw, whole.scenario.raw);
 }
 
 fn lab(args: &[&str]) -> (Option<i32>, String) {
@@ -267,6 +288,16 @@ fn bad_arguments_are_refused_with_a_clear_message() {
             1,
         ),
         (vec!["--fast"], "unexpected argument '--fast'", 2),
+        (
+            vec!["--only", "walls"],
+            "unknown category `walls` (expected one of shipped, head_on",
+            2,
+        ),
+        (
+            vec!["--only", "mixed", "--count", "3", "--no-configs"],
+            "no scenario of the categories given to --only",
+            1,
+        ),
     ] {
         let mut a = vec!["suite", "--quiet", "--out", o];
         a.extend(&args);

@@ -110,6 +110,25 @@ impl Category {
     }
 }
 
+impl std::str::FromStr for Category {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        std::iter::once(Category::Shipped)
+            .chain(Category::GENERATED)
+            .find(|c| c.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = std::iter::once(Category::Shipped)
+                    .chain(Category::GENERATED)
+                    .map(Category::name)
+                    .collect();
+                format!(
+                    "unknown category `{s}` (expected one of {})",
+                    names.join(", ")
+                )
+            })
+    }
+}
+
 impl fmt::Display for Category {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())

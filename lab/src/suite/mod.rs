@@ -57,6 +57,12 @@ pub struct SuiteArgs {
     #[arg(long, value_name = "NAME", value_delimiter = ',',
           value_parser = parse_controller)]
     pub controller: Vec<ControllerKind>,
+    /// Run only these categories, comma-separated (shipped, head_on, grazing, fastest,
+    /// cluster, near, start_offset, aimed_start, mixed, wall, dead_end, narrow_gap)
+    /// [default: all]. A generated case keeps its number, so it is the same case as in
+    /// the whole suite.
+    #[arg(long, value_name = "CATEGORY", value_delimiter = ',')]
+    pub only: Vec<gen::Category>,
     /// Output folder [default: runs/suite-seed<S>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -96,6 +102,8 @@ pub struct SuiteOptions {
     pub seed: u64,
     pub controllers: Vec<ControllerKind>,
     pub configs: Option<PathBuf>,
+    /// Categories to keep (empty: all).
+    pub only: Vec<gen::Category>,
     pub timing: bool,
     pub progress: bool,
 }
@@ -142,7 +150,11 @@ pub fn run_case(
 
 /// Generate the suite and run it.
 pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
-    let cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
+    let mut cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
+    cases.retain(|c| o.only.is_empty() || o.only.contains(&c.category));
+    if cases.is_empty() {
+        anyhow::bail!("no scenario of the categories given to --only (raise --count?)");
+    }
     let jobs: Vec<(usize, ControllerKind)> = (0..cases.len())
         .flat_map(|i| o.controllers.iter().map(move |&c| (i, c)))
         .collect();
@@ -215,6 +227,7 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
         seed: a.seed,
         controllers,
         configs,
+        only: a.only,
         timing: !a.no_timing,
         progress: !a.quiet,
     };

@@ -234,6 +234,7 @@ pub fn to_json(suite: &Suite) -> Value {
             "count": o.count,
             "configs": o.configs.as_ref().map(|p| p.display().to_string()),
             "controllers": o.controllers.iter().map(|c| c.to_string()).collect::<Vec<_>>(),
+            "only": o.only.iter().map(|c| c.name()).collect::<Vec<_>>(),
             "scenarios": suite.cases.len(),
             "blocked_scenarios": suite.cases.iter().filter(|c| c.blocked).count(),
             "runs": suite.runs.len(),
