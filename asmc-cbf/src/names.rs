@@ -71,7 +71,7 @@ impl fmt::Display for RunId {
 }
 
 /// Service name suffixes (see the module table).
-pub mod names {
+pub mod suffix {
     pub const STATE: &str = "state";
     pub const NOMINAL: &str = "nominal";
     pub const SAFE: &str = "safe";

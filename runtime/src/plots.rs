@@ -10,6 +10,7 @@
 
 use asmc_cbf::config::Scenario;
 use asmc_cbf::log::LogRow;
+use asmc_cbf::Obstacle;
 use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -62,7 +63,20 @@ const RED_: RGBColor = RGBColor(214, 39, 40);
 const PURPLE_: RGBColor = RGBColor(148, 103, 189);
 const BROWN_: RGBColor = RGBColor(140, 86, 75);
 const GREY_: RGBColor = RGBColor(110, 110, 110);
-const PALETTE: [RGBColor; 6] = [BLUE_, ORANGE_, GREEN_, RED_, PURPLE_, BROWN_];
+/// The house palette, for up to 10 lines (matplotlib's tab10; the named colours above
+/// are its first entries).
+pub const PALETTE: [RGBColor; 10] = [
+    BLUE_,
+    ORANGE_,
+    GREEN_,
+    RED_,
+    PURPLE_,
+    BROWN_,
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
 
 /// A legend sample at `(x, y)`: a line, or two dashes for a dashed series.
 macro_rules! legend_line {
@@ -75,27 +89,44 @@ macro_rules! legend_line {
     }};
 }
 
-/// One line of a panel.
-struct Series {
-    label: String,
-    points: Vec<(f64, f64)>,
-    color: RGBColor,
-    dashed: bool,
+/// One line of a figure.
+#[derive(Clone, Debug)]
+pub struct Line {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: RGBColor,
+    pub dashed: bool,
+    /// Stroke width, px.
+    pub width: u32,
 }
 
-impl Series {
-    fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+impl Line {
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
         Self {
             label: label.into(),
             points,
             color,
             dashed: false,
+            width: 2,
         }
     }
-    fn dashed(mut self) -> Self {
+    /// A dashed black reference line.
+    pub fn reference(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self::new(label, points, BLACK).dashed()
+    }
+    pub fn dashed(mut self) -> Self {
         self.dashed = true;
         self
     }
+}
+
+/// One panel of a figure: lines against a shared x axis.
+#[derive(Clone, Debug)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub lines: Vec<Line>,
 }
 
 /// The grid, tick-label and axis-title style every figure of the project uses
@@ -160,7 +191,7 @@ fn err(file: &str) -> impl Fn(String) -> PlotError + '_ {
 }
 
 /// Tick label with a precision suited to a tick step of about `step`, never "-0".
-fn tick_label(v: f64, step: f64) -> String {
+pub fn tick_label(v: f64, step: f64) -> String {
     let prec = (-step.abs().max(1e-12).log10().floor()).clamp(0.0, 6.0) as usize;
     let s = format!("{v:.prec$}");
     match s.strip_prefix('-') {
@@ -200,56 +231,23 @@ fn emptiest_corner(
         .clone()
 }
 
-/// Draw a time-series panel into `area`, the legend in its emptiest corner; `y_ticks`
-/// bounds the number of y labels (fewer for short stacked panels).
-fn panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[Series],
-    y_ticks: usize,
+/// Draw `lines` into `chart`, each labelled line with its legend sample.
+pub fn draw_lines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    lines: &[Line],
 ) -> Result<(), String> {
-    let (x0, x1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
-    let (y0, y1) = range_of(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
-    // Legend height: about 28 px per entry out of the panel's plot height.
-    let plot_h = (area.dim_in_pixel().1 as f64 - 110.0).max(50.0);
-    let frac_h = ((series.len() as f64 * 28.0 + 16.0) / plot_h).min(0.9);
-    let legend_at = emptiest_corner(
-        series.iter().flat_map(|s| s.points.iter().copied()),
-        (x0, x1),
-        (y0, y1),
-        frac_h,
-    );
-    let (xs, ys) = (x1 - x0, y1 - y0);
-    let fx = move |v: &f64| tick_label(*v, xs / 10.0);
-    let fy = move |v: &f64| tick_label(*v, ys / y_ticks as f64);
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, (FONT, 26))
-        .margin(12)
-        .x_label_area_size(52)
-        .y_label_area_size(86)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| e.to_string())?;
-    house_mesh(
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
-            .y_labels(y_ticks)
-            .x_label_formatter(&fx)
-            .y_label_formatter(&fy),
-    )
-    .draw()
-    .map_err(|e| e.to_string())?;
-    for s in series {
-        let style = s.color.stroke_width(2);
-        let pts = s
+    for l in lines {
+        let style = l.color.stroke_width(l.width);
+        let pts = l
             .points
             .iter()
             .copied()
             .filter(|p| p.0.is_finite() && p.1.is_finite());
-        let anno = if s.dashed {
+        let anno = if l.dashed {
             chart
                 .draw_series(DashedLineSeries::new(pts, 10, 6, style))
                 .map_err(|e| e.to_string())?
@@ -258,30 +256,94 @@ fn panel(
                 .draw_series(LineSeries::new(pts, style))
                 .map_err(|e| e.to_string())?
         };
-        let (c, dashed) = (s.color, s.dashed);
-        anno.label(s.label.as_str())
-            .legend(move |(x, y)| legend_line!(x, y, c, dashed));
+        if !l.label.is_empty() {
+            let (c, dashed) = (l.color, l.dashed);
+            anno.label(l.label.as_str())
+                .legend(move |(x, y)| legend_line!(x, y, c, dashed));
+        }
     }
-    draw_legend(&mut chart, legend_at)?;
     Ok(())
 }
 
-/// A figure of stacked panels written to `path`.
-fn figure(path: &Path, panels: &[(&str, &str, Vec<Series>)]) -> Result<(), PlotError> {
+/// Draw a panel into `area`, the legend in its emptiest corner; `y_ticks` bounds the
+/// number of y labels (fewer for short stacked panels).
+pub fn panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    p: &Panel,
+    y_ticks: usize,
+) -> Result<(), String> {
+    let lines = &p.lines;
+    let (x0, x1) = range_of(lines.iter().flat_map(|s| s.points.iter().map(|q| q.0)));
+    let (y0, y1) = range_of(lines.iter().flat_map(|s| s.points.iter().map(|q| q.1)));
+    // Legend height: about 28 px per entry out of the panel's plot height.
+    let plot_h = (area.dim_in_pixel().1 as f64 - 110.0).max(50.0);
+    let labelled = lines.iter().filter(|l| !l.label.is_empty()).count();
+    let frac_h = ((labelled as f64 * 28.0 + 16.0) / plot_h).min(0.9);
+    let legend_at = emptiest_corner(
+        lines.iter().flat_map(|s| s.points.iter().copied()),
+        (x0, x1),
+        (y0, y1),
+        frac_h,
+    );
+    let (xs, ys) = (x1 - x0, y1 - y0);
+    let fx = move |v: &f64| tick_label(*v, xs / 10.0);
+    let fy = move |v: &f64| tick_label(*v, ys / y_ticks as f64);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 26))
+        .margin(12)
+        .x_label_area_size(52)
+        .y_label_area_size(86)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc(&p.x_label)
+            .y_desc(&p.y_label)
+            .y_labels(y_ticks)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy),
+    )
+    .draw()
+    .map_err(|e| e.to_string())?;
+    draw_lines(&mut chart, lines)?;
+    if labelled > 0 {
+        draw_legend(&mut chart, legend_at)?;
+    }
+    Ok(())
+}
+
+/// A figure of stacked panels written to `path` (1200 x 800 px, the house style).
+pub fn panels(path: &Path, ps: &[Panel]) -> Result<(), PlotError> {
+    register_font();
     let file = path.display().to_string();
     let e = err(&file);
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let areas = root.split_evenly((panels.len(), 1));
-    let y_ticks = match panels.len() {
+    let areas = root.split_evenly((ps.len().max(1), 1));
+    let y_ticks = match ps.len() {
         1 => 12,
         2 => 8,
         _ => 6,
     };
-    for (area, (title, y_label, series)) in areas.iter().zip(panels) {
-        panel(area, title, "time t [s]", y_label, series, y_ticks).map_err(&e)?;
+    for (area, p) in areas.iter().zip(ps) {
+        panel(area, p, y_ticks).map_err(&e)?;
     }
     root.present().map_err(|x| e(x.to_string()))
+}
+
+/// Stacked time-series panels, `(title, y label, lines)` each, against time.
+fn figure(path: &Path, ps: &[(&str, &str, Vec<Line>)]) -> Result<(), PlotError> {
+    let ps: Vec<Panel> = ps
+        .iter()
+        .map(|(title, y_label, lines)| Panel {
+            title: title.to_string(),
+            x_label: "time t [s]".into(),
+            y_label: y_label.to_string(),
+            lines: lines.clone(),
+        })
+        .collect();
+    panels(path, &ps)
 }
 
 /// Unwrap an angle sequence so consecutive values differ by less than pi.
@@ -313,22 +375,34 @@ pub fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
 }
 
 /// Fig. 5: the path in the plane, equal scale on both axes.
-fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
-    let file = path.display().to_string();
-    let e = err(&file);
-    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let mut xs: Vec<f64> = rows.iter().flat_map(|r| [r.pose.x_m, r.xd_m]).collect();
-    let mut ys: Vec<f64> = rows.iter().flat_map(|r| [r.pose.y_m, r.yd_m]).collect();
-    for o in &s.obstacles {
+/// Paths in the plane with the obstacles (filled circles), equal scale on both axes,
+/// the legend in the emptiest corner; `start` marks a start point.
+pub fn xy_on(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    title: &str,
+    title_px: u32,
+    obstacles: &[Obstacle],
+    lines: &[Line],
+    start: Option<(f64, f64)>,
+) -> Result<(), String> {
+    let mut xs: Vec<f64> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.0))
+        .collect();
+    let mut ys: Vec<f64> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.1))
+        .collect();
+    for o in obstacles {
         xs.extend([o.center_x_m - o.radius_m, o.center_x_m + o.radius_m]);
         ys.extend([o.center_y_m - o.radius_m, o.center_y_m + o.radius_m]);
     }
     let (mut x0, mut x1) = range_of(xs.iter().copied());
     let (mut y0, mut y1) = range_of(ys.iter().copied());
     // Equal scale: widen the narrower axis to the plot area's aspect ratio
-    // (approximate plot area: the figure minus label areas and caption).
-    let aspect = (SIZE_PX.0 as f64 - 130.0) / (SIZE_PX.1 as f64 - 130.0);
+    // (approximate plot area: the area minus label areas and caption).
+    let (w_px, h_px) = area.dim_in_pixel();
+    let aspect = (w_px as f64 - 130.0) / (h_px as f64 - 130.0).max(1.0);
     let (w, h) = (x1 - x0, y1 - y0);
     if w / h < aspect {
         let grow = (h * aspect - w) / 2.0;
@@ -339,77 +413,86 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
         y0 -= grow;
         y1 += grow;
     }
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("{}: path in the plane ({})", s.name, s.controller),
-            (FONT, 28),
-        )
+    let (xs_, ys_) = (x1 - x0, y1 - y0);
+    let fx = move |v: &f64| tick_label(*v, xs_ / 10.0);
+    let fy = move |v: &f64| tick_label(*v, ys_ / 10.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, title_px))
         .margin(14)
         .x_label_area_size(56)
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|x| e(x.to_string()))?;
-    house_mesh(chart.configure_mesh().x_desc("X [m]").y_desc("Y [m]"))
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
-    let pts_xy = rows
-        .iter()
-        .flat_map(|r| [(r.pose.x_m, r.pose.y_m), (r.xd_m, r.yd_m)])
-        .chain(
-            s.obstacles
-                .iter()
-                .flat_map(|o| circle_points(o.center_x_m, o.center_y_m, o.radius_m)),
-        );
+        .map_err(|x| x.to_string())?;
+    house_mesh(
+        chart
+            .configure_mesh()
+            .x_desc("X [m]")
+            .y_desc("Y [m]")
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy),
+    )
+    .draw()
+    .map_err(|x| x.to_string())?;
+    let pts_xy = lines.iter().flat_map(|l| l.points.iter().copied()).chain(
+        obstacles
+            .iter()
+            .flat_map(|o| circle_points(o.center_x_m, o.center_y_m, o.radius_m)),
+    );
     let legend_at = emptiest_corner(pts_xy, (x0, x1), (y0, y1), 0.22);
-    for (i, o) in s.obstacles.iter().enumerate() {
+    for (i, o) in obstacles.iter().enumerate() {
         let pts = circle_points(o.center_x_m, o.center_y_m, o.radius_m);
         chart
             .draw_series(std::iter::once(Polygon::new(
                 pts.clone(),
                 RED_.mix(0.3).filled(),
             )))
-            .map_err(|x| e(x.to_string()))?;
+            .map_err(|x| x.to_string())?;
         let anno = chart
             .draw_series(std::iter::once(PathElement::new(pts, RED_.stroke_width(2))))
-            .map_err(|x| e(x.to_string()))?;
+            .map_err(|x| x.to_string())?;
         if i == 0 {
             anno.label("obstacle").legend(|(x, y)| {
                 Rectangle::new([(x, y - 7), (x + 28, y + 7)], RED_.mix(0.3).filled())
             });
         }
     }
-    chart
-        .draw_series(DashedLineSeries::new(
-            rows.iter().map(|r| (r.xd_m, r.yd_m)),
-            10,
-            6,
-            BLACK.stroke_width(2),
-        ))
-        .map_err(|x| e(x.to_string()))?
-        .label("reference (Xd, Yd)")
-        .legend(|(x, y)| legend_line!(x, y, BLACK, true));
-    chart
-        .draw_series(LineSeries::new(
-            rows.iter()
-                .map(|r| (r.pose.x_m, r.pose.y_m))
-                .filter(|p| p.0.is_finite() && p.1.is_finite()),
-            BLUE_.stroke_width(3),
-        ))
-        .map_err(|x| e(x.to_string()))?
-        .label("robot (X, Y)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 28, y)], BLUE_.stroke_width(3)));
-    if let Some(r0) = rows.first() {
+    draw_lines(&mut chart, lines)?;
+    if let Some(p0) = start.filter(|p| p.0.is_finite() && p.1.is_finite()) {
         chart
-            .draw_series(std::iter::once(Circle::new(
-                (r0.pose.x_m, r0.pose.y_m),
-                7,
-                GREEN_.filled(),
-            )))
-            .map_err(|x| e(x.to_string()))?
+            .draw_series(std::iter::once(Circle::new(p0, 7, GREEN_.filled())))
+            .map_err(|x| x.to_string())?
             .label("start")
             .legend(|(x, y)| Circle::new((x + 14, y), 6, GREEN_.filled()));
     }
-    draw_legend(&mut chart, legend_at).map_err(&e)?;
+    draw_legend(&mut chart, legend_at)
+}
+
+fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
+    let file = path.display().to_string();
+    let e = err(&file);
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let reference = Line::reference(
+        "reference (Xd, Yd)",
+        rows.iter().map(|r| (r.xd_m, r.yd_m)).collect(),
+    );
+    let robot = Line {
+        width: 3,
+        ..Line::new(
+            "robot (X, Y)",
+            rows.iter().map(|r| (r.pose.x_m, r.pose.y_m)).collect(),
+            BLUE_,
+        )
+    };
+    xy_on(
+        &root,
+        &format!("{}: path in the plane ({})", s.name, s.controller),
+        28,
+        &s.obstacles,
+        &[reference, robot],
+        rows.first().map(|r| (r.pose.x_m, r.pose.y_m)),
+    )
+    .map_err(&e)?;
     root.present().map_err(|x| e(x.to_string()))
 }
 
@@ -428,16 +511,16 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 "X position against reference (Fig. 3)",
                 "X [m]",
                 vec![
-                    Series::new("reference Xd", ts(rows, |r| r.xd_m), BLACK).dashed(),
-                    Series::new(format!("{ctl} X"), ts(rows, |r| r.pose.x_m), BLUE_),
+                    Line::new("reference Xd", ts(rows, |r| r.xd_m), BLACK).dashed(),
+                    Line::new(format!("{ctl} X"), ts(rows, |r| r.pose.x_m), BLUE_),
                 ],
             ),
             (
                 "Y position against reference (Fig. 3)",
                 "Y [m]",
                 vec![
-                    Series::new("reference Yd", ts(rows, |r| r.yd_m), BLACK).dashed(),
-                    Series::new(format!("{ctl} Y"), ts(rows, |r| r.pose.y_m), BLUE_),
+                    Line::new("reference Yd", ts(rows, |r| r.yd_m), BLACK).dashed(),
+                    Line::new(format!("{ctl} Y"), ts(rows, |r| r.pose.y_m), BLUE_),
                 ],
             ),
         ],
@@ -460,8 +543,8 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
             "Heading against reference, unwrapped (Fig. 4)",
             "heading [rad]",
             vec![
-                Series::new("reference thd", zip(&thd, shift), BLACK).dashed(),
-                Series::new(format!("{ctl} theta"), zip(&th, 0.0), BLUE_),
+                Line::new("reference thd", zip(&thd, shift), BLACK).dashed(),
+                Line::new(format!("{ctl} theta"), zip(&th, 0.0), BLUE_),
             ],
         )],
     )?;
@@ -483,18 +566,18 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 &v_title,
                 "v [m/s]",
                 vec![
-                    Series::new("nominal v", ts(rows, |r| r.u_nom.v_mps), ORANGE_),
-                    Series::new("safe v (applied)", ts(rows, |r| r.u_applied.v_mps), BLUE_),
-                    Series::new("reference vd", ts(rows, |r| r.vd_mps), BLACK).dashed(),
+                    Line::new("nominal v", ts(rows, |r| r.u_nom.v_mps), ORANGE_),
+                    Line::new("safe v (applied)", ts(rows, |r| r.u_applied.v_mps), BLUE_),
+                    Line::new("reference vd", ts(rows, |r| r.vd_mps), BLACK).dashed(),
                 ],
             ),
             (
                 &w_title,
                 "w [rad/s]",
                 vec![
-                    Series::new("nominal w", ts(rows, |r| r.u_nom.w_radps), ORANGE_),
-                    Series::new("safe w (applied)", ts(rows, |r| r.u_applied.w_radps), BLUE_),
-                    Series::new("reference wd", ts(rows, |r| r.wd_radps), BLACK).dashed(),
+                    Line::new("nominal w", ts(rows, |r| r.u_nom.w_radps), ORANGE_),
+                    Line::new("safe w (applied)", ts(rows, |r| r.u_applied.w_radps), BLUE_),
+                    Line::new("reference wd", ts(rows, |r| r.wd_radps), BLACK).dashed(),
                 ],
             ),
         ],
@@ -506,17 +589,17 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
             (
                 "Error in X: Xd - X (Fig. 7)",
                 "e_x [m]",
-                vec![Series::new("Xd - X", ts(rows, |r| r.err_x_m), BLUE_)],
+                vec![Line::new("Xd - X", ts(rows, |r| r.err_x_m), BLUE_)],
             ),
             (
                 "Error in Y: Yd - Y (Fig. 7)",
                 "e_y [m]",
-                vec![Series::new("Yd - Y", ts(rows, |r| r.err_y_m), ORANGE_)],
+                vec![Line::new("Yd - Y", ts(rows, |r| r.err_y_m), ORANGE_)],
             ),
             (
                 "Heading error: wrap(thd - theta) (Fig. 7)",
                 "e_theta [rad]",
-                vec![Series::new(
+                vec![Line::new(
                     "wrap(thd - theta)",
                     ts(rows, |r| r.err_theta_rad),
                     GREEN_,
@@ -526,18 +609,18 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
     )?;
 
     let n = rows.first().map_or(0, |r| r.n_obstacles);
-    let mut h_series: Vec<Series> = (0..n)
+    let mut h_series: Vec<Line> = (0..n)
         .map(|i| {
-            Series::new(
+            Line::new(
                 format!("h_{i}"),
                 ts(rows, |r| r.h[i]),
                 PALETTE[i % PALETTE.len()],
             )
         })
         .collect();
-    let mut clear: Vec<Series> = (0..n)
+    let mut clear: Vec<Line> = (0..n)
         .map(|i| {
-            Series::new(
+            Line::new(
                 format!("obstacle {i}"),
                 ts(rows, |r| r.clearance_m[i]),
                 PALETTE[i % PALETTE.len()],
@@ -545,8 +628,8 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
         })
         .collect();
     if n > 0 {
-        h_series.push(Series::new("boundary h = 0", flat(0.0), RED_).dashed());
-        clear.push(Series::new("collision (0)", flat(0.0), RED_).dashed());
+        h_series.push(Line::new("boundary h = 0", flat(0.0), RED_).dashed());
+        clear.push(Line::new("collision (0)", flat(0.0), RED_).dashed());
     }
     figure(
         &p(PLOT_FILES[5]),
@@ -570,8 +653,8 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
             "Adaptive gains (eq. 40-41)",
             "rho1_hat [m/s], rho2_hat [m rad/s]",
             vec![
-                Series::new("rho1_hat", ts(rows, |r| r.rho[0]), BLUE_),
-                Series::new("rho2_hat", ts(rows, |r| r.rho[1]), ORANGE_),
+                Line::new("rho1_hat", ts(rows, |r| r.rho[0]), BLUE_),
+                Line::new("rho2_hat", ts(rows, |r| r.rho[1]), ORANGE_),
             ],
         )],
     )?;

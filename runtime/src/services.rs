@@ -22,7 +22,7 @@
 
 use anyhow::{anyhow, Context, Result};
 use asmc_cbf::msg::{Nominal, Ping, Record, Safe, State};
-pub use asmc_cbf::names::{names, RunId};
+pub use asmc_cbf::names::{suffix, RunId};
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -87,7 +87,7 @@ fn channel<T: std::fmt::Debug + ZeroCopySend + 'static>(
         .max_nodes(2 * MAX_PORTS + 2)
         .open_or_create()
         .with_context(|| format!("opening iceoryx2 service {name}"))?;
-    let ev_name = format!("{name}/{}", names::EVENT);
+    let ev_name = format!("{name}/{}", suffix::EVENT);
     let event = node
         .service_builder(&service_name(&ev_name)?)
         .event()
@@ -201,29 +201,29 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
 
 /// `<run>/state`: plant -> controller.
 pub fn state(node: &Node<Ipc>, run: &RunId) -> Result<Channel<State>> {
-    channel(node, run.service(names::STATE), RING_BUFFER)
+    channel(node, run.service(suffix::STATE), RING_BUFFER)
 }
 
 /// `<run>/nominal`: controller -> filter.
 pub fn nominal(node: &Node<Ipc>, run: &RunId) -> Result<Channel<Nominal>> {
-    channel(node, run.service(names::NOMINAL), RING_BUFFER)
+    channel(node, run.service(suffix::NOMINAL), RING_BUFFER)
 }
 
 /// `<run>/safe`: filter -> plant.
 pub fn safe(node: &Node<Ipc>, run: &RunId) -> Result<Channel<Safe>> {
-    channel(node, run.service(names::SAFE), RING_BUFFER)
+    channel(node, run.service(suffix::SAFE), RING_BUFFER)
 }
 
 /// `<run>/record`: plant -> supervisor.
 pub fn record(node: &Node<Ipc>, run: &RunId) -> Result<Channel<Record>> {
-    channel(node, run.service(names::RECORD), RECORD_BUFFER)
+    channel(node, run.service(suffix::RECORD), RECORD_BUFFER)
 }
 
 /// `<run>/bench/<hop>`: the bare benchmark ring.
 pub fn bench(node: &Node<Ipc>, run: &RunId, hop: usize) -> Result<Channel<Ping>> {
     channel(
         node,
-        run.service(&format!("{}/{hop}", names::BENCH)),
+        run.service(&format!("{}/{hop}", suffix::BENCH)),
         RING_BUFFER,
     )
 }

@@ -1,165 +1,22 @@
 //! The studies' PNG figures: several controllers on one axis (paper Figs. 3-11), the
 //! PSO convergence curve (Fig. 17), sensitivity paths (Figs. 18-19) and the step-time
-//! figures (Figs. 12-13). Same look as `runtime::plots` (plotters' bitmap backend, the
-//! DejaVu Sans font compiled in, 1200 x 800 px, axis labels with units, legends).
+//! figures (Figs. 12-13). Built on `runtime::plots` (one stack for every figure of the
+//! project: its lines, panels, XY plot, palette, tick labels and mesh style).
 
 use asmc_cbf::Obstacle;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use runtime::plots::{circle_points, draw_legend, house_mesh, range_of, register_font, FONT};
+use runtime::plots::{self, draw_legend, house_mesh, panel, register_font, FONT};
+pub use runtime::plots::{Line, Panel, PALETTE, SIZE_PX};
 use std::path::Path;
-
-/// Width and height of every figure, px.
-pub const SIZE_PX: (u32, u32) = (1200, 800);
-
-/// Colours for up to 10 lines (matplotlib's tab10).
-pub const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
-
-/// One line of a figure.
-#[derive(Clone, Debug)]
-pub struct Line {
-    pub label: String,
-    pub points: Vec<(f64, f64)>,
-    pub color: RGBColor,
-    pub dashed: bool,
-    pub width: u32,
-}
-
-impl Line {
-    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
-        Self {
-            label: label.into(),
-            points,
-            color,
-            dashed: false,
-            width: 2,
-        }
-    }
-    /// A dashed black reference line.
-    pub fn reference(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self {
-            dashed: true,
-            ..Self::new(label, points, BLACK)
-        }
-    }
-}
-
-/// One panel of stacked time series.
-#[derive(Clone, Debug)]
-pub struct Panel {
-    pub title: String,
-    pub x_label: String,
-    pub y_label: String,
-    pub lines: Vec<Line>,
-}
-
-fn tick(v: f64, span: f64) -> String {
-    let prec = (2.0 - span.abs().max(1e-12).log10().floor()).clamp(0.0, 6.0) as usize;
-    let s = format!("{v:.prec$}");
-    match s.strip_prefix('-') {
-        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
-        _ => s,
-    }
-}
 
 fn e<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
     move |x| anyhow::anyhow!("plot {}: {x}", path.display())
 }
 
-fn draw_lines<DB: DrawingBackend>(
-    chart: &mut ChartContext<
-        '_,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
-    lines: &[Line],
-) -> Result<(), String> {
-    for l in lines {
-        let style = l.color.stroke_width(l.width);
-        let pts: Vec<(f64, f64)> = l
-            .points
-            .iter()
-            .copied()
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .collect();
-        let anno = if l.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(pts, 10, 6, style))
-                .map_err(|x| x.to_string())?
-        } else {
-            chart
-                .draw_series(LineSeries::new(pts, style))
-                .map_err(|x| x.to_string())?
-        };
-        if !l.label.is_empty() {
-            let c = l.color;
-            anno.label(l.label.as_str()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 28, y)], c.stroke_width(3))
-            });
-        }
-    }
-    Ok(())
-}
-
-fn panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    p: &Panel,
-    y_ticks: usize,
-) -> Result<(), String> {
-    let (x0, x1) = range_of(p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.0)));
-    let (y0, y1) = range_of(p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.1)));
-    let (xs, ys) = (x1 - x0, y1 - y0);
-    let fx = move |v: &f64| tick(*v, xs);
-    let fy = move |v: &f64| tick(*v, ys);
-    let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, (FONT, 24))
-        .margin(12)
-        .x_label_area_size(50)
-        .y_label_area_size(86)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|x| x.to_string())?;
-    house_mesh(
-        chart
-            .configure_mesh()
-            .x_desc(&p.x_label)
-            .y_desc(&p.y_label)
-            .y_labels(y_ticks)
-            .x_label_formatter(&fx)
-            .y_label_formatter(&fy),
-    )
-    .draw()
-    .map_err(|x| x.to_string())?;
-    draw_lines(&mut chart, &p.lines)?;
-    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
-    Ok(())
-}
-
 /// Stacked panels sharing a figure.
 pub fn panels(path: &Path, ps: &[Panel]) -> anyhow::Result<()> {
-    register_font();
-    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
-    root.fill(&WHITE).map_err(e(path))?;
-    let areas = root.split_evenly((ps.len().max(1), 1));
-    let y_ticks = match ps.len() {
-        1 => 12,
-        2 => 8,
-        _ => 5,
-    };
-    for (a, p) in areas.iter().zip(ps) {
-        panel(a, p, y_ticks).map_err(e(path))?;
-    }
-    root.present().map_err(e(path))
+    plots::panels(path, ps).map_err(anyhow::Error::from)
 }
 
 /// Paths in the plane with the obstacles, equal scale on both axes.
@@ -177,7 +34,7 @@ fn xy_on(
     obstacles: &[Obstacle],
     lines: &[Line],
 ) -> Result<(), String> {
-    xy_on_sized(area, title, 24, obstacles, lines)
+    plots::xy_on(area, title, 24, obstacles, lines, None)
 }
 
 fn xy_on_sized(
@@ -187,73 +44,7 @@ fn xy_on_sized(
     obstacles: &[Obstacle],
     lines: &[Line],
 ) -> Result<(), String> {
-    let mut xs: Vec<f64> = lines
-        .iter()
-        .flat_map(|l| l.points.iter().map(|p| p.0))
-        .collect();
-    let mut ys: Vec<f64> = lines
-        .iter()
-        .flat_map(|l| l.points.iter().map(|p| p.1))
-        .collect();
-    for o in obstacles {
-        xs.extend([o.center_x_m - o.radius_m, o.center_x_m + o.radius_m]);
-        ys.extend([o.center_y_m - o.radius_m, o.center_y_m + o.radius_m]);
-    }
-    let (mut x0, mut x1) = range_of(xs.into_iter());
-    let (mut y0, mut y1) = range_of(ys.into_iter());
-    let (w_px, h_px) = area.dim_in_pixel();
-    let aspect = (w_px as f64 - 130.0) / (h_px as f64 - 120.0);
-    let (w, h) = (x1 - x0, y1 - y0);
-    if w / h < aspect {
-        let g = (h * aspect - w) / 2.0;
-        x0 -= g;
-        x1 += g;
-    } else {
-        let g = (w / aspect - h) / 2.0;
-        y0 -= g;
-        y1 += g;
-    }
-    let (xs_, ys_) = (x1 - x0, y1 - y0);
-    let fx = move |v: &f64| tick(*v, xs_);
-    let fy = move |v: &f64| tick(*v, ys_);
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, (FONT, title_px))
-        .margin(12)
-        .x_label_area_size(52)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|x| x.to_string())?;
-    house_mesh(
-        chart
-            .configure_mesh()
-            .x_desc("X [m]")
-            .y_desc("Y [m]")
-            .x_label_formatter(&fx)
-            .y_label_formatter(&fy),
-    )
-    .draw()
-    .map_err(|x| x.to_string())?;
-    let red = RGBColor(214, 39, 40);
-    for (i, o) in obstacles.iter().enumerate() {
-        let pts = circle_points(o.center_x_m, o.center_y_m, o.radius_m);
-        chart
-            .draw_series(std::iter::once(Polygon::new(
-                pts.clone(),
-                red.mix(0.3).filled(),
-            )))
-            .map_err(|x| x.to_string())?;
-        let a = chart
-            .draw_series(std::iter::once(PathElement::new(pts, red.stroke_width(2))))
-            .map_err(|x| x.to_string())?;
-        if i == 0 {
-            a.label("obstacle").legend(move |(x, y)| {
-                Rectangle::new([(x, y - 7), (x + 28, y + 7)], red.mix(0.3).filled())
-            });
-        }
-    }
-    draw_lines(&mut chart, lines)?;
-    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
-    Ok(())
+    plots::xy_on(area, title, title_px, obstacles, lines, None)
 }
 
 /// An XY panel beside a time-series panel (Figs. 18-19: paths and error norm).
