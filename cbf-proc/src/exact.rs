@@ -42,8 +42,7 @@ use crate::qp::CbfQp;
 use asmc_cbf::{Command, InputLimits};
 
 /// Residual tolerance of a constraint, relative to `1 + |d|` (in the rows' units):
-/// the optimum meets every constraint to this, and an active one within
-/// [`ACTIVE_TOL`].
+/// the optimum meets every constraint to this.
 const FEAS_TOL: f64 = 1e-12;
 /// A constraint counts as active at the optimum (for the multiplier check) when its
 /// residual is below this, relative to `1 + |d|`.
@@ -55,7 +54,8 @@ const SEED: u64 = 0x5EED_CBF0_0001;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Exact {
     /// The optimum of the hard problem, and (multipliers `<= rho`) of the slack problem:
-    /// the filter's answer, exact. Within the box, every row met to `1e-12`.
+    /// the filter's answer, exact. Within the box, every row met to `1e-12 (1 + |d|)`
+    /// (`d = b - a . u_nom`).
     Optimal(Command),
     /// The rows and the box have no common point: slack is needed (clarabel).
     Infeasible,
@@ -317,18 +317,27 @@ impl ExactQp {
     }
 
     /// The optimum of the hard problem (rows and box), exact; `None` when the rows and
-    /// the box have no common point. `rows` must hold exactly [`rows`](Self::rows)
-    /// finite, normalised rows (more are ignored, fewer panic).
+    /// the box have no common point. `rows` should be finite and normalised, and
+    /// [`rows`](Self::rows) of them (another count is solved too, with a row order
+    /// built for it on the spot).
     pub fn hard_optimum(&self, u_nom: Command, rows: &[Row]) -> Option<Command> {
         let p = Scaled::new(u_nom, rows, self.weights, &self.limits);
-        seidel(&p, &self.order).map(|z| p.u_of(z).saturate(&self.limits))
+        self.seidel(&p).map(|z| p.u_of(z).saturate(&self.limits))
+    }
+
+    fn seidel(&self, p: &Scaled) -> Option<[f64; 2]> {
+        if p.rows.len() == self.order.len() {
+            seidel(p, &self.order)
+        } else {
+            seidel(p, &permutation(p.rows.len()))
+        }
     }
 
     /// The filter's (slack) problem where it equals the hard one, see [`Exact`].
     /// `rows` as for [`hard_optimum`](Self::hard_optimum).
     pub fn solve(&self, u_nom: Command, rows: &[Row]) -> Exact {
         let p = Scaled::new(u_nom, rows, self.weights, &self.limits);
-        let Some(z) = seidel(&p, &self.order) else {
+        let Some(z) = self.seidel(&p) else {
             return Exact::Infeasible;
         };
         let u = p.u_of(z).saturate(&self.limits);

@@ -163,6 +163,25 @@ proptest! {
 }
 
 #[test]
+fn a_row_count_other_than_the_built_one_is_solved_too() {
+    let rows = [
+        Row {
+            a: [1.0, 0.0],
+            b: 1.0,
+        },
+        Row {
+            a: [0.0, 1.0],
+            b: 0.5,
+        },
+    ];
+    let ex = ExactQp::new(5, [10.0, 1.0], 1e4, LIM);
+    assert_eq!(
+        ex.solve(Command::new(0.0, 0.0), &rows),
+        Exact::Optimal(Command::new(1.0, 0.5))
+    );
+}
+
+#[test]
 fn the_row_order_is_a_fixed_permutation() {
     for n in [0, 1, 2, 5, 16, 64, 200] {
         let p = permutation(n);
