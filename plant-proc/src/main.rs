@@ -28,7 +28,7 @@ fn main() -> std::process::ExitCode {
     runtime::live::stage_main("plant-proc", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;
         let mut plant = Live(Plant::new(&s));
-        runtime::live::plant::run(&s, &run, &mut plant)?;
+        runtime::live::plant::run(&s, &run, &mut plant, args.rows.as_deref())?;
         Ok(())
     })
 }

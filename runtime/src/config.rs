@@ -680,6 +680,15 @@ pub struct LiveConfig {
     /// Default 10, range (0, 3600].
     #[serde(default = "d_lockstep_timeout")]
     pub lockstep_timeout_s: f64,
+    /// A run that completes with more than this fraction of its periods held or braked
+    /// by the failsafe ends as `live.outcome = "degraded"` (exit status 3), not
+    /// "completed". Default 0.01 (1 %), range [0, 1].
+    #[serde(default = "d_degraded")]
+    pub degraded_fraction: f64,
+}
+
+fn d_degraded() -> f64 {
+    0.01
 }
 
 fn d_lockstep_timeout() -> f64 {
@@ -702,6 +711,7 @@ impl Default for LiveConfig {
             connect_timeout_s: d_connect(),
             paced: true,
             lockstep_timeout_s: d_lockstep_timeout(),
+            degraded_fraction: d_degraded(),
         }
     }
 }
@@ -1363,6 +1373,7 @@ impl RawScenario {
         }
         c.range_open_lo("live.connect_timeout_s", l.connect_timeout_s, 0.0, 600.0);
         c.range_open_lo("live.lockstep_timeout_s", l.lockstep_timeout_s, 0.0, 3600.0);
+        c.range("live.degraded_fraction", l.degraded_fraction, 0.0, 1.0);
         if let Some(h) = &self.hil {
             h.check(&mut c, period);
             if r.controller != ControllerKind::Asmc {

@@ -3,13 +3,15 @@
 //! - `runtime run CONFIG [--clock realtime|lockstep] [--duration S] [--rate-hz R] [--out DIR]`
 //!   starts plant-proc, controller-proc and cbf-proc (found beside this executable)
 //!   and writes a run folder like `lab sim`, plus the latency report.
+//! - `runtime recover DIR`: rebuild `report.json` of a run whose supervisor was killed,
+//!   from the rows the plant streamed to disk.
 //! - `runtime bench [--duration S] [--rate-hz R] [--out DIR]`: floor, bare ring and
 //!   live loop latency, one after another; writes bench.json.
 //!
 //! Everything is in `runtime::live`; this file only parses arguments.
 
 use clap::{Parser, Subcommand};
-use runtime::live::{bench, supervisor};
+use runtime::live::{bench, recover, supervisor};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -26,6 +28,8 @@ struct Cli {
 enum Cmd {
     /// Run a scenario live: three stage processes over iceoryx2, under supervision.
     Run(supervisor::RunArgs),
+    /// Rebuild report.json of a run whose supervisor was killed, from the rows on disk.
+    Recover(recover::RecoverArgs),
     /// Measure the machine's floor, a bare iceoryx2 ring and the live loop.
     Bench(bench::BenchArgs),
     /// Internal: one hop of the bench's bare ring.
@@ -38,6 +42,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.cmd {
         Cmd::Run(a) => supervisor::run(a).map(|o| o.exit_code()),
+        Cmd::Recover(a) => recover::run(a).map(|_| 0),
         Cmd::Bench(a) => bench::run(a).map(|()| 0),
         Cmd::BenchNode(a) => bench::run_node(a).map(|()| 0),
     };

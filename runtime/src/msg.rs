@@ -293,6 +293,10 @@ pub enum CommandSource {
     Hold = 1,
     /// Failsafe: zero (the hold ran out).
     Brake = 2,
+    /// The stop every way out of a started run ends with: the plant commands zero for
+    /// one last logged period (end, interrupt, stage failure, hang, error, supervisor
+    /// gone). Not a failsafe period.
+    Stop = 3,
 }
 
 impl CommandSource {
@@ -300,6 +304,7 @@ impl CommandSource {
         match v {
             0 => Self::Fresh,
             1 => Self::Hold,
+            3 => Self::Stop,
             _ => Self::Brake,
         }
     }
@@ -308,6 +313,7 @@ impl CommandSource {
             Self::Fresh => "fresh",
             Self::Hold => "hold",
             Self::Brake => "brake",
+            Self::Stop => "stop",
         }
     }
 }
@@ -322,6 +328,28 @@ pub enum RecordKind {
     Period = 1,
     /// The plant finished (`seq` = number of periods run) and is about to exit.
     Finished = 2,
+    /// Lockstep: no command came within `live.lockstep_timeout_s`; `seq` is the
+    /// [`HungStage`] code of the stage that did not answer.
+    Hung = 3,
+}
+
+/// Which stage of the ring did not answer (the plant sees whether `Nominal k` was
+/// published: if so the filter hung, else the controller).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u64)]
+pub enum HungStage {
+    Controller = 1,
+    Filter = 2,
+}
+
+impl HungStage {
+    pub fn from_u64(v: u64) -> Option<Self> {
+        match v {
+            1 => Some(Self::Controller),
+            2 => Some(Self::Filter),
+            _ => None,
+        }
+    }
 }
 
 impl RecordKind {
@@ -330,6 +358,7 @@ impl RecordKind {
             0 => Some(Self::Started),
             1 => Some(Self::Period),
             2 => Some(Self::Finished),
+            3 => Some(Self::Hung),
             _ => None,
         }
     }

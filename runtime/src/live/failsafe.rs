@@ -80,6 +80,14 @@ impl Failsafe {
         }
     }
 
+    /// Count fault `f` and brake at once, whatever the hold (the lockstep plant's
+    /// answer to a hung stage: waiting longer is not holding).
+    pub fn brake_now(&mut self, f: Fault) -> (Command, CommandSource, Fault) {
+        self.counts[f as usize] += 1;
+        self.bad_run = self.bad_run.saturating_add(1).max(self.hold_periods + 1);
+        (Command::ZERO, CommandSource::Brake, f)
+    }
+
     /// All faults so far.
     pub fn total(&self) -> u64 {
         self.counts.iter().sum()
@@ -164,6 +172,24 @@ mod tests {
         assert!(!f.engaged());
         assert_eq!(f.total(), 3);
         assert_eq!(f.counts[Fault::Missing as usize], 2);
+    }
+
+    #[test]
+    fn brake_now_counts_the_fault_and_skips_the_hold() {
+        let mut f = Failsafe::new(3);
+        let good = Command::new(1.0, 0.2);
+        f.apply(Ok(good));
+        assert_eq!(
+            f.brake_now(Fault::Missing),
+            (Command::ZERO, CommandSource::Brake, Fault::Missing)
+        );
+        assert_eq!(f.total(), 1);
+        assert!(f.engaged());
+        assert_eq!(
+            f.apply(Err(Fault::Missing)).1,
+            CommandSource::Brake,
+            "still braking, no hold after a hang"
+        );
     }
 
     #[test]

@@ -144,7 +144,7 @@ impl Latency {
         match r.source() {
             crate::msg::CommandSource::Hold => self.holds += 1,
             crate::msg::CommandSource::Brake => self.brakes += 1,
-            crate::msg::CommandSource::Fresh => {}
+            crate::msg::CommandSource::Fresh | crate::msg::CommandSource::Stop => {}
         }
         let s = &r.stamps;
         if r.plant_recv_ns != 0 && s.state_pub_ns != 0 {

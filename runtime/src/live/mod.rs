@@ -16,8 +16,12 @@ pub mod bench;
 pub mod clock;
 pub mod failsafe;
 pub mod latency;
+pub mod lock;
 pub mod plant;
+pub mod recover;
+pub mod rows;
 pub mod stage;
+mod stages;
 pub mod supervisor;
 
 use crate::services::RunId;
@@ -35,6 +39,10 @@ pub struct StageArgs {
     /// Prefix of every iceoryx2 service and node of this run.
     #[arg(long)]
     pub run_id: String,
+    /// Plant only: the folder to stream `log.csv` and `live.csv` into (the run folder;
+    /// see [`rows`]).
+    #[arg(long)]
+    pub rows: Option<PathBuf>,
 }
 
 impl StageArgs {

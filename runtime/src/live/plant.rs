@@ -18,18 +18,41 @@
 //!   possible. If no answer comes for [`RESEND_NS`], `State k` is published again (a
 //!   restarted stage then picks the ring up; stages answer a repeated seq from cache).
 //!   A non-finite or out-of-limits command is still a fault (failsafe applies). No
-//!   command for `live.lockstep_timeout_s` (a stage alive but hung) is an error: the
-//!   robot is commanded to stop and the run ends.
+//!   command for `live.lockstep_timeout_s` (a stage alive but hung) ends the run: the
+//!   period is a `missing` fault braked at once, the plant tells the supervisor which
+//!   stage did not answer (it watches `Nominal`: seen means the filter hung, not seen
+//!   the controller) and exits with an error.
+//!
+//! **Every way out brakes, logged.** However the loop ends (the last period, SIGTERM
+//! from the supervisor's stop, the supervisor's death, a hang, a failing port) the
+//! plant commands zero for one more period and logs it as a `stop` row (`brake` for a
+//! hang, which is a fault), then flushes its rows. The supervisor's death reaches the
+//! plant as SIGTERM (`PR_SET_PDEATHSIG`, set when it was spawned) and, as a second
+//! net, the plant sees its parent change (`getppid`) every wait.
+//!
+//! **Rows.** The plant streams `log.csv` and `live.csv` itself ([`super::rows`]), so a
+//! killed supervisor loses no row that was measured; the supervisor's records are for
+//! the latency histograms, progress and the restart policy.
+//!
+//! Phases: [`Ring::open`] (ports and row files), [`Ring::connect`], then per period
+//! [`Ring::collect`] (wait for command k), [`Ring::tick`] (wait for the deadline),
+//! [`Ring::apply`] (check, failsafe, advance, the row) and [`Ring::log`]; and
+//! [`Ring::finish`] (the stop row, the last records, the flush).
 
 use super::clock::{sleep_until, wait_readable_until};
 use super::failsafe::{check, Failsafe};
+use super::rows::RowWriter;
 use super::{stop_flag, STOP_POLL_NS};
 use crate::config::{ClockMode, MAX_OBSTACLES};
 use crate::geometry::{Command, Pose};
-use crate::msg::{now_ns, Fault, Nominal, Record, RecordKind, RefWire, Safe, State};
-use crate::services::{self, Channel, RunId};
+use crate::msg::{
+    now_ns, CommandSource, Fault, HungStage, Nominal, Record, RecordKind, RefWire, Safe, State,
+};
+use crate::services::{self, Channel, Ipc, Receiver, RunId, Sender};
 use crate::Scenario;
-use anyhow::{bail, Result};
+use anyhow::{anyhow, bail, Result};
+use iceoryx2::port::subscriber::Subscriber;
+use std::path::Path;
 use std::sync::atomic::Ordering;
 
 /// Lockstep: re-publish `State k` when no `Safe k` came for this long, ns.
@@ -63,7 +86,6 @@ fn wait_connected(
     record: &Channel<Record>,
     timeout_s: f64,
 ) -> Result<()> {
-    let stop = stop_flag();
     let give_up = now_ns() + (timeout_s * 1e9) as u64;
     loop {
         let mut missing = Vec::new();
@@ -73,7 +95,8 @@ fn wait_connected(
         if nominal.counts().0 < 1 || nominal.event_counts().0 < 1 {
             missing.push("controller's Nominal publisher");
         }
-        if nominal.counts().1 < 1 || nominal.event_counts().1 < 1 {
+        // Two subscribers: the filter's and the plant's own watch of the controller.
+        if nominal.counts().1 < 2 || nominal.event_counts().1 < 1 {
             missing.push("filter's Nominal subscriber");
         }
         if safe.counts().0 < 1 || safe.event_counts().0 < 1 {
@@ -85,7 +108,7 @@ fn wait_connected(
         if missing.is_empty() {
             return Ok(());
         }
-        if stop.load(Ordering::SeqCst) {
+        if stop_flag().load(Ordering::SeqCst) {
             bail!("stopped while waiting for the ring to connect");
         }
         if now_ns() > give_up {
@@ -100,173 +123,366 @@ fn wait_connected(
 }
 
 /// Run the plant stage until the scenario's steps are done or it is told to stop.
+/// `rows_dir`: where to stream `log.csv` and `live.csv` (the run folder; none when
+/// the plant runs outside a supervised run).
 ///
-/// Any error (IPC setup, a port failing mid-run) ends in the defined safe state: the
-/// robot is commanded to stop (`advance(Command::ZERO)`), which is logged, and the
-/// error is returned.
-pub fn run<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<PlantSummary> {
-    ring(s, run, plant).inspect_err(|e| {
-        let applied = plant.advance(Command::ZERO);
-        eprintln!(
-            "plant-proc: {e:#}; robot commanded to stop (v = {} m/s, w = {} rad/s)",
-            applied.v_mps, applied.w_radps
-        );
-    })
+/// Every way out after the ring connected ends with a logged stop row (see the module
+/// documentation); an error before that still commands the robot to stop.
+pub fn run<P: PlantModel>(
+    s: &Scenario,
+    run: &RunId,
+    plant: &mut P,
+    rows_dir: Option<&Path>,
+) -> Result<PlantSummary> {
+    let mut ring = match Ring::open(s, run, rows_dir).and_then(|mut r| r.connect().map(|()| r)) {
+        Ok(r) => r,
+        Err(e) => {
+            let applied = plant.advance(Command::ZERO);
+            eprintln!(
+                "plant-proc: {e:#}; robot commanded to stop (v = {} m/s, w = {} rad/s)",
+                applied.v_mps, applied.w_radps
+            );
+            return Err(e);
+        }
+    };
+    let mut tick = ring.first_tick(plant)?;
+    let ending = ring.periods(plant, &mut tick);
+    ring.finish(plant, &tick, ending)
 }
 
-fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<PlantSummary> {
-    let node = services::node(run, "plant")?;
-    let state_ch = services::state(&node, run)?;
-    let nominal_ch = services::nominal(&node, run)?;
-    let safe_ch = services::safe(&node, run)?;
-    let record_ch = services::record(&node, run)?;
-    let state_tx = state_ch.sender()?;
-    let safe_rx = safe_ch.receiver()?;
-    let record_tx = record_ch.sender()?;
-    wait_connected(
-        &state_ch,
-        &nominal_ch,
-        &safe_ch,
-        &record_ch,
-        s.live.connect_timeout_s,
-    )?;
-    record_tx.send(Record {
-        kind: RecordKind::Started as u8,
-        stamp_ns: now_ns(),
-        ..Record::default()
-    })?;
+/// Why the periods loop ended.
+enum Ending {
+    /// Every period ran.
+    Done,
+    /// SIGTERM/SIGINT, or the supervisor is gone.
+    Stopped { supervisor_gone: bool },
+    /// Lockstep: no command within the timeout.
+    Hung(HungStage),
+    /// A port failed.
+    Failed(anyhow::Error),
+}
 
-    let stop = stop_flag();
-    let realtime = s.live.clock == ClockMode::Realtime;
-    let paced = realtime || s.live.paced;
-    let period_ns = (s.dt_s * 1e9).round() as u64;
-    let steps = s.steps as u64;
-    let n_obst = s.obstacles.len().min(MAX_OBSTACLES);
-    let mut failsafe = Failsafe::new(s.live.failsafe_hold_periods);
-    let mut last_good: Option<Safe> = None;
-    let mut inbox: Vec<Safe> = Vec::with_capacity(services::RING_BUFFER);
+/// What waiting for command k gave.
+enum Collected {
+    Got(Safe, u64),
+    Stale,
+    Missing,
+    End(Ending),
+}
 
-    let t0 = now_ns() + period_ns.min(20_000_000);
-    let mut tick_ns = t0; // when tick k is due (lockstep: when it happened)
-    if paced {
-        sleep_until(t0);
+/// The loop's position: tick k and what was measured for it.
+struct Tick {
+    k: u64,
+    /// When tick k was due (lockstep: when it happened).
+    due_ns: u64,
+    pose: Pose,
+    meas: Pose,
+    state_stamp: u64,
+    plant_compute: u64,
+}
+
+/// The plant's side of the ring: its ports, its row files, its failsafe.
+struct Ring<'a> {
+    s: &'a Scenario,
+    state_ch: Channel<State>,
+    nominal_ch: Channel<Nominal>,
+    safe_ch: Channel<Safe>,
+    record_ch: Channel<Record>,
+    state_tx: Sender<State>,
+    safe_rx: Receiver<Safe>,
+    record_tx: Sender<Record>,
+    /// The plant's watch of the controller's output (lockstep hang diagnosis).
+    nominal_seen: Subscriber<Ipc, Nominal, ()>,
+    rows: Option<RowWriter>,
+    failsafe: Failsafe,
+    last_good: Option<Safe>,
+    inbox: Vec<Safe>,
+    realtime: bool,
+    paced: bool,
+    period_ns: u64,
+    steps: u64,
+    n_obst: usize,
+    parent: i32,
+    // Last: the node outlives its ports.
+    _node: iceoryx2::node::Node<Ipc>,
+}
+
+/// True when this process's parent changed (the supervisor died and the plant was
+/// re-parented), or when there was none to begin with.
+fn parent_gone(parent: i32) -> bool {
+    // SAFETY: getppid has no preconditions.
+    unsafe { libc::getppid() != parent }
+}
+
+impl<'a> Ring<'a> {
+    /// Open every port and the row files.
+    fn open(s: &'a Scenario, run: &RunId, rows_dir: Option<&Path>) -> Result<Self> {
+        let node = services::node(run, "plant")?;
+        let state_ch = services::state(&node, run)?;
+        let nominal_ch = services::nominal(&node, run)?;
+        let safe_ch = services::safe(&node, run)?;
+        let record_ch = services::record(&node, run)?;
+        let nominal_seen = nominal_ch
+            .data
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("creating the plant's watch of {}: {e:?}", nominal_ch.name))?;
+        let n_obst = s.obstacles.len().min(MAX_OBSTACLES);
+        let rows = rows_dir.map(|d| RowWriter::create(d, n_obst)).transpose()?;
+        Ok(Ring {
+            state_tx: state_ch.sender()?,
+            safe_rx: safe_ch.receiver()?,
+            record_tx: record_ch.sender()?,
+            state_ch,
+            nominal_ch,
+            safe_ch,
+            record_ch,
+            nominal_seen,
+            rows,
+            failsafe: Failsafe::new(s.live.failsafe_hold_periods),
+            last_good: None,
+            inbox: Vec::with_capacity(services::RING_BUFFER),
+            realtime: s.live.clock == ClockMode::Realtime,
+            paced: s.live.clock == ClockMode::Realtime || s.live.paced,
+            period_ns: (s.dt_s * 1e9).round() as u64,
+            steps: s.steps as u64,
+            n_obst,
+            // SAFETY: getppid has no preconditions.
+            parent: unsafe { libc::getppid() },
+            s,
+            _node: node,
+        })
     }
-    let mut k: u64 = 0;
-    let mut stopped_early = false;
-    let work_start = now_ns();
-    let mut pose = plant.true_pose();
-    let mut meas = plant.measure();
-    let publish_state = |k: u64, meas: &Pose| {
-        state_tx.send(State {
-            seq: k,
+
+    /// Wait for every port, then tell the supervisor.
+    fn connect(&mut self) -> Result<()> {
+        wait_connected(
+            &self.state_ch,
+            &self.nominal_ch,
+            &self.safe_ch,
+            &self.record_ch,
+            self.s.live.connect_timeout_s,
+        )?;
+        self.record_tx.send(Record {
+            kind: RecordKind::Started as u8,
             stamp_ns: now_ns(),
-            t_s: s.t_of(k as usize),
+            ..Record::default()
+        })?;
+        Ok(())
+    }
+
+    fn publish_state(&self, k: u64, meas: &Pose) -> Result<u64> {
+        let stamp = now_ns();
+        self.state_tx.send(State {
+            seq: k,
+            stamp_ns: stamp,
+            t_s: self.s.t_of(k as usize),
             x_m: meas.x_m,
             y_m: meas.y_m,
             theta_rad: meas.theta_rad,
-        })
-    };
-    let mut state_stamp = now_ns();
-    publish_state(k, &meas)?;
-    let mut plant_compute = now_ns() - work_start;
+        })?;
+        Ok(stamp)
+    }
 
-    while k < steps {
-        // Collect command k.
-        let deadline = tick_ns + period_ns;
-        let mut got: Option<(Safe, u64)> = None;
+    /// Tick 0: measure and publish `State 0`.
+    fn first_tick<P: PlantModel>(&mut self, plant: &mut P) -> Result<Tick> {
+        let t0 = now_ns() + self.period_ns.min(20_000_000);
+        if self.paced {
+            sleep_until(t0);
+        }
+        let work_start = now_ns();
+        let pose = plant.true_pose();
+        let meas = plant.measure();
+        let state_stamp = self.publish_state(0, &meas)?;
+        Ok(Tick {
+            k: 0,
+            due_ns: t0,
+            pose,
+            meas,
+            state_stamp,
+            plant_compute: now_ns() - work_start,
+        })
+    }
+
+    fn stopping(&self) -> Option<Ending> {
+        let gone = parent_gone(self.parent);
+        (gone || stop_flag().load(Ordering::SeqCst)).then_some(Ending::Stopped {
+            supervisor_gone: gone,
+        })
+    }
+
+    /// Every period until the steps are done or something ends the run.
+    fn periods<P: PlantModel>(&mut self, plant: &mut P, tick: &mut Tick) -> Ending {
+        while tick.k < self.steps {
+            let got = match self.collect(tick) {
+                Ok(Collected::End(e)) => return e,
+                Ok(c) => c,
+                Err(e) => return Ending::Failed(e),
+            };
+            let deadline = tick.due_ns + self.period_ns;
+            let overshoot = self.tick(tick, deadline);
+            let rec = self.apply(plant, tick, got, deadline, overshoot);
+            if let Err(e) = self.next_state(plant, tick).and_then(|()| self.log(rec)) {
+                return Ending::Failed(e);
+            }
+        }
+        Ending::Done
+    }
+
+    /// Wait for command k (realtime: until its deadline).
+    fn collect(&mut self, tick: &Tick) -> Result<Collected> {
+        let k = tick.k;
+        let deadline = tick.due_ns + self.period_ns;
         let mut stale = false;
-        let mut last_send = state_stamp;
+        let mut last_send = tick.state_stamp;
         let wait_start = now_ns();
-        let lockstep_timeout_ns = (s.live.lockstep_timeout_s * 1e9) as u64;
+        let lockstep_timeout_ns = (self.s.live.lockstep_timeout_s * 1e9) as u64;
         loop {
-            inbox.clear();
-            safe_rx.drain(&mut inbox)?;
-            for m in &inbox {
+            self.inbox.clear();
+            self.safe_rx.drain(&mut self.inbox)?;
+            let mut got = None;
+            for m in &self.inbox {
                 if m.seq == k && got.is_none() {
                     got = Some((*m, now_ns()));
                 } else if m.seq != k {
                     stale = true;
                 }
             }
-            if got.is_some() || stop.load(Ordering::SeqCst) {
-                break;
+            if let Some(e) = self.stopping() {
+                // Told to stop: period k is not run (its stop row follows).
+                return Ok(Collected::End(e));
+            }
+            if let Some((m, recv)) = got {
+                return Ok(Collected::Got(m, recv));
             }
             let now = now_ns();
-            if realtime {
+            if self.realtime {
                 if now >= deadline {
-                    break;
+                    return Ok(if stale {
+                        Collected::Stale
+                    } else {
+                        Collected::Missing
+                    });
                 }
-                wait_readable_until(safe_rx.fd(), deadline.min(now + STOP_POLL_NS));
+                wait_readable_until(self.safe_rx.fd(), deadline.min(now + STOP_POLL_NS));
             } else {
                 if now - wait_start >= lockstep_timeout_ns {
-                    bail!(
-                        "lockstep: no command for period {k} within live.lockstep_timeout_s = \
-                         {} s (a stage is hung or stopped)",
-                        s.live.lockstep_timeout_s
-                    );
+                    return Ok(Collected::End(Ending::Hung(self.who_hung(k)?)));
                 }
                 if now - last_send >= RESEND_NS {
                     last_send = now;
-                    publish_state(k, &meas)?;
+                    self.publish_state(k, &tick.meas)?;
                 }
-                wait_readable_until(safe_rx.fd(), now + STOP_POLL_NS);
+                wait_readable_until(self.safe_rx.fd(), now + STOP_POLL_NS);
             }
         }
-        if stop.load(Ordering::SeqCst) {
-            // Told to stop: period k is not run (rows 0..k-1 are all recorded).
-            stopped_early = true;
-            break;
+    }
+
+    /// Command k never came: the controller hung if `Nominal k` was never published,
+    /// else the filter.
+    fn who_hung(&self, k: u64) -> Result<HungStage> {
+        let mut seen = false;
+        while let Some(n) = self.nominal_seen.receive()? {
+            seen |= n.seq == k;
         }
-        // Tick k+1.
-        let overshoot;
-        if realtime {
-            overshoot = sleep_until(deadline);
-            tick_ns = deadline;
-        } else if paced {
+        Ok(if seen {
+            HungStage::Filter
+        } else {
+            HungStage::Controller
+        })
+    }
+
+    /// Wait for tick k+1; returns how late the wake-up was.
+    fn tick(&self, tick: &mut Tick, deadline: u64) -> u64 {
+        if self.realtime {
+            let overshoot = sleep_until(deadline);
+            tick.due_ns = deadline;
+            overshoot
+        } else if self.paced {
             let now = now_ns();
-            overshoot = if now < deadline {
+            let overshoot = if now < deadline {
                 sleep_until(deadline)
             } else {
                 0
             };
-            tick_ns = deadline.max(now);
+            tick.due_ns = deadline.max(now);
+            overshoot
         } else {
-            tick_ns = now_ns();
-            overshoot = 0;
+            tick.due_ns = now_ns();
+            0
         }
+    }
+
+    /// Check command k, apply it (or the failsafe's), advance one period; the row.
+    fn apply<P: PlantModel>(
+        &mut self,
+        plant: &mut P,
+        tick: &mut Tick,
+        got: Collected,
+        deadline: u64,
+        overshoot: u64,
+    ) -> Record {
         let work_start = now_ns();
-        let checked = match &got {
-            Some((m, _)) => check(m, k, realtime.then_some(deadline), &s.limits),
-            None if stale => Err(Fault::Stale),
-            None => Err(Fault::Missing),
+        let limits = &self.s.limits;
+        let (checked, got) = match got {
+            Collected::Got(m, recv) => (
+                check(&m, tick.k, self.realtime.then_some(deadline), limits),
+                Some((m, recv)),
+            ),
+            Collected::Stale => (Err(Fault::Stale), None),
+            _ => (Err(Fault::Missing), None),
         };
-        let (u, source, fault) = failsafe.apply(checked);
-        let fresh = if fault == Fault::None {
-            got.map(|g| g.0)
-        } else {
-            None
-        };
+        let (u, source, fault) = self.failsafe.apply(checked);
+        let fresh = got.filter(|_| fault == Fault::None).map(|g| g.0);
         if fresh.is_some() {
-            last_good = fresh;
+            self.last_good = fresh;
         }
         let applied = plant.advance(u);
+        let mut rec = self.row(plant, tick, u, applied, source, fault, fresh);
+        rec.tick_overshoot_ns = overshoot;
+        if let Some((m, recv)) = got {
+            rec.stamps = m.stamps;
+            rec.plant_recv_ns = recv;
+        }
+        rec.stamps.state_pub_ns = tick.state_stamp;
+        tick.plant_compute = now_ns() - work_start;
+        rec
+    }
 
+    /// The record of period `tick.k` (true and measured pose at the tick, the command
+    /// `u` that was chosen and what the plant applied of it).
+    #[allow(clippy::too_many_arguments)]
+    fn row<P: PlantModel>(
+        &self,
+        plant: &P,
+        tick: &Tick,
+        u: Command,
+        applied: Command,
+        source: CommandSource,
+        fault: Fault,
+        fresh: Option<Safe>,
+    ) -> Record {
+        let s = self.s;
         let mut rec = Record {
-            seq: k,
+            seq: tick.k,
             kind: RecordKind::Period as u8,
             fault: fault as u8,
             source: source as u8,
-            n_obstacles: n_obst as u32,
-            t_s: s.t_of(k as usize),
-            pose: [pose.x_m, pose.y_m, pose.theta_rad],
-            measured: [meas.x_m, meas.y_m, meas.theta_rad],
+            n_obstacles: self.n_obst as u32,
+            t_s: s.t_of(tick.k as usize),
+            pose: [tick.pose.x_m, tick.pose.y_m, tick.pose.theta_rad],
+            measured: [tick.meas.x_m, tick.meas.y_m, tick.meas.theta_rad],
             u_applied: [applied.v_mps, applied.w_radps],
-            tick_overshoot_ns: overshoot,
-            faults_total: failsafe.total(),
-            plant_compute_ns: plant_compute,
+            faults_total: self.failsafe.total(),
+            plant_compute_ns: tick.plant_compute,
             ..Record::default()
         };
-        for (i, c) in plant.step_clearance_m().iter().take(n_obst).enumerate() {
+        for (i, c) in plant
+            .step_clearance_m()
+            .iter()
+            .take(self.n_obst)
+            .enumerate()
+        {
             rec.clearance_m[i] = *c;
         }
         match fresh {
@@ -282,13 +498,14 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
                 rec.infeasible = m.infeasible;
             }
             None => {
-                // No usable command this period: the log shows the failsafe's command
-                // as nominal and safe, and the last good period's gains and barriers.
+                // No usable command this period: the log shows the failsafe's (or the
+                // stop's) command as nominal and safe, and the last good period's gains
+                // and barriers.
                 let r = s.reference.sample(rec.t_s);
                 rec.reference = RefWire::from(&r);
                 rec.u_nom = [u.v_mps, u.w_radps];
                 rec.u_safe = [u.v_mps, u.w_radps];
-                if let Some(m) = last_good {
+                if let Some(m) = self.last_good {
                     rec.rho = m.rho;
                     rec.s = m.s;
                     rec.h = m.h;
@@ -296,35 +513,107 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
                 }
             }
         }
-        if let Some((m, recv)) = got {
-            rec.stamps = m.stamps;
-            rec.plant_recv_ns = recv;
-        }
-        rec.stamps.state_pub_ns = state_stamp;
+        rec
+    }
 
-        k += 1;
-        if k < steps {
-            pose = plant.true_pose();
-            meas = plant.measure();
-            state_stamp = now_ns();
-            publish_state(k, &meas)?;
+    /// Tick k+1: measure and (unless it was the last) publish `State k+1`.
+    fn next_state<P: PlantModel>(&self, plant: &mut P, tick: &mut Tick) -> Result<()> {
+        let work_start = now_ns();
+        tick.k += 1;
+        tick.pose = plant.true_pose();
+        tick.meas = plant.measure();
+        if tick.k < self.steps {
+            tick.state_stamp = self.publish_state(tick.k, &tick.meas)?;
         }
-        plant_compute = now_ns() - work_start;
+        tick.plant_compute += now_ns() - work_start;
+        Ok(())
+    }
+
+    /// Send the row to the supervisor and to the row files.
+    fn log(&mut self, mut rec: Record) -> Result<()> {
         rec.stamp_ns = now_ns();
         // No wake-up: the supervisor drains the records every 10 ms, so it never
         // competes with the controller for a CPU right after State is published.
-        record_tx.send_quiet(rec)?;
+        self.record_tx.send_quiet(rec)?;
+        if let Some(rows) = &mut self.rows {
+            rows.push(&rec)?;
+        }
+        Ok(())
     }
-    record_tx.send(Record {
-        kind: RecordKind::Finished as u8,
-        seq: k,
-        stamp_ns: now_ns(),
-        faults_total: failsafe.total(),
-        ..Record::default()
-    })?;
-    Ok(PlantSummary {
-        periods: k,
-        faults: failsafe.total(),
-        stopped_early,
-    })
+
+    /// The way out: command zero for one logged period (`stop`; `brake` with a
+    /// `missing` fault for a hang), tell the supervisor, flush the rows.
+    fn finish<P: PlantModel>(
+        mut self,
+        plant: &mut P,
+        tick: &Tick,
+        ending: Ending,
+    ) -> Result<PlantSummary> {
+        let (u, source, fault) = match &ending {
+            Ending::Hung(_) => self.failsafe.brake_now(Fault::Missing),
+            _ => (Command::ZERO, CommandSource::Stop, Fault::None),
+        };
+        let applied = plant.advance(u);
+        let mut rec = self.row(plant, tick, u, applied, source, fault, None);
+        rec.stamps.state_pub_ns = tick.state_stamp;
+        rec.stamp_ns = now_ns();
+        // The ports may be what failed: the row files do not depend on them.
+        let _ = self.record_tx.send(rec);
+        let logged = match &mut self.rows {
+            Some(rows) => rows.push(&rec).and_then(|()| rows.flush()),
+            None => Ok(()),
+        };
+        if let Ending::Hung(stage) = &ending {
+            let _ = self.record_tx.send(Record {
+                kind: RecordKind::Hung as u8,
+                seq: *stage as u64,
+                stamp_ns: now_ns(),
+                ..Record::default()
+            });
+        }
+        let _ = self.record_tx.send(Record {
+            kind: RecordKind::Finished as u8,
+            seq: tick.k + 1,
+            stamp_ns: now_ns(),
+            faults_total: self.failsafe.total(),
+            ..Record::default()
+        });
+        let why = match &ending {
+            Ending::Done => "run complete".to_string(),
+            Ending::Stopped {
+                supervisor_gone: true,
+            } => "the supervisor is gone".to_string(),
+            Ending::Stopped { .. } => "told to stop".to_string(),
+            Ending::Hung(stage) => format!(
+                "lockstep: no command for period {} within live.lockstep_timeout_s = {} s (the {} \
+                 is hung or stopped)",
+                tick.k,
+                self.s.live.lockstep_timeout_s,
+                match stage {
+                    HungStage::Controller => "controller",
+                    HungStage::Filter => "filter",
+                }
+            ),
+            Ending::Failed(e) => format!("{e:#}"),
+        };
+        eprintln!(
+            "plant-proc: {why}; robot commanded to stop (v = {} m/s, w = {} rad/s), logged as \
+             row {} ({})",
+            applied.v_mps,
+            applied.w_radps,
+            tick.k,
+            source.as_str()
+        );
+        logged?;
+        let summary = PlantSummary {
+            periods: tick.k,
+            faults: self.failsafe.total(),
+            stopped_early: !matches!(ending, Ending::Done),
+        };
+        match ending {
+            Ending::Done | Ending::Stopped { .. } => Ok(summary),
+            Ending::Hung(_) => Err(anyhow!("{why}")),
+            Ending::Failed(e) => Err(e),
+        }
+    }
 }

@@ -1,43 +1,62 @@
-//! `runtime run CONFIG`: the supervisor of a live run.
+//! `runtime run CONFIG`: the supervisor of a live run, a [`Supervisor`] taken through
+//! four steps that every run passes, however it ends:
 //!
-//! 1. Loads and validates the scenario (with the command-line overrides applied)
-//!    before anything starts; finds the stage binaries beside its own executable.
-//! 2. Takes the run folder (a lock file refuses a second run writing the same folder),
-//!    removes the resources of dead iceoryx2 nodes left by crashed earlier runs, makes
-//!    a fresh run id (every service and node name starts with it), writes the config as
-//!    run and starts `plant-proc`, `controller-proc` and `cbf-proc` in their own process
-//!    group (a terminal Ctrl-C reaches only the supervisor, which then stops them in
-//!    order) with `PR_SET_PDEATHSIG` (they die with the supervisor).
-//! 3. Waits (bounded) for the plant's `Started` record: the plant sends it once every
-//!    port of the ring is connected.
-//! 4. Collects one record per period, shows progress, and watches the children every
-//!    10 ms. A stage that dies ends the run (`on_stage_failure = "stop"`) or, for the
-//!    controller and the filter, is restarted after its node's resources are cleaned
-//!    (`"restart"`; the plant's failsafe covers the gap). The plant cannot be restarted:
-//!    it owns the simulated state.
-//! 5. At the end (or on Ctrl-C) stops every stage, cleans up after any that had to be
-//!    killed, checks that no service or node of the run is left, and writes the run
-//!    folder: the same files as `lab sim` plus `live.csv`, the latency histograms and
-//!    `latency.png`, with the latency keys merged into `report.json`.
+//! 1. [`Supervisor::start`] loads and validates the scenario (with the command-line
+//!    overrides applied) before anything starts, finds the stage binaries beside its
+//!    own executable, takes the run folder ([`super::lock`]: `flock`, so two runs into
+//!    one folder never both start), removes the resources of dead iceoryx2 nodes left
+//!    by crashed earlier runs (or names the exact command that does), makes a fresh run
+//!    id (every service and node name starts with it), writes the config as run and
+//!    starts `plant-proc`, `controller-proc` and `cbf-proc` in their own process group
+//!    (a terminal Ctrl-C reaches only the supervisor, which then stops them in order)
+//!    with `PR_SET_PDEATHSIG` = SIGTERM (a dead supervisor's stages stop; the plant
+//!    first logs its stop row).
+//! 2. [`Supervisor::watch`] waits (bounded) for the plant's `Started` record, collects
+//!    one record per period, shows progress and watches the children every 10 ms. A
+//!    stage that dies ends the run (`on_stage_failure = "stop"`) or, for the controller
+//!    and the filter, is restarted after its node's resources are cleaned
+//!    (`"restart"`; the plant's failsafe covers the gap; a controller resumes from the
+//!    gains of the last period logged before its death). The plant cannot be
+//!    restarted: it owns the simulated state. A lockstep hang ends the run naming the
+//!    stage that did not answer (the plant tells). Every way out of the loop, internal
+//!    errors included, is an [`Ending`].
+//! 3. [`Supervisor::shutdown`] brakes and stops: in realtime after a stage failure it
+//!    first lets the failsafe brake; then the plant is stopped (SIGTERM: it logs a
+//!    `stop` row commanding (0, 0) and flushes its rows), then the others; it cleans up
+//!    after any stage that had to be killed and checks that no service or node of the
+//!    run is left.
+//! 4. [`Supervisor::report`] writes the run folder from the rows on disk: the plant
+//!    streamed `log.csv` and `live.csv` ([`super::rows`]; the supervisor appends the
+//!    records a killed plant had not written), then `report.json` with the metrics,
+//!    latency and `live.*` keys, the latency histograms, the plots and `summary.txt`.
 //!
-//! Exit status: 0 for a completed run (deadline misses are reported, not fatal), 2 when
-//! a stage failed, 130 when interrupted; setup errors exit 1 with a message.
+//! Exit status: 0 for a completed run (deadline misses are reported, not fatal), 3 for
+//! a degraded one (the failsafe held or braked more than `live.degraded_fraction` of
+//! the periods), 2 when a stage failed or hung, 130 when interrupted (SIGINT, SIGTERM,
+//! SIGHUP), 1 for setup and internal errors (after the stages were stopped and the
+//! folder written, when a run had started).
+//!
+//! A killed supervisor (SIGKILL) writes nothing more, but nothing measured is lost: the
+//! rows are on disk (at most [`super::rows::FLUSH_NS`] of them were still in the
+//! plant's memory, and the plant flushes them with its stop row), and `runtime recover
+//! DIR` rebuilds `report.json` from them ([`super::recover`]).
 
 use super::latency::Latency;
-use super::{clock, stop_flag};
+use super::lock::FolderLock;
+use super::stages::{spawn, stop_stages, Stage};
+use super::{clock, rows, stop_flag};
 use crate::config::{ClockMode, RawScenario, StageFailure};
-use crate::log::LogRow;
 use crate::metrics::Metrics;
-use crate::msg::{now_ns, Record, RecordKind};
-use crate::services::{self, RunId};
+use crate::msg::{now_ns, CommandSource, HungStage, Record, RecordKind};
+use crate::services::{self, Ipc, RunId};
 use crate::Scenario;
 use anyhow::{anyhow, bail, Context, Result};
+use iceoryx2::node::{Node, NodeState, NodeView};
+use iceoryx2::prelude::CallbackProgression;
 use serde_json::{json, Map, Value};
 use std::collections::BTreeMap;
-use std::io::Write as _;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::Command;
 use std::sync::atomic::Ordering;
 
 /// `runtime run` arguments.
@@ -97,27 +116,43 @@ fn parse_failure(s: &str) -> Result<StageFailure, String> {
     }
 }
 
-/// How a run ended.
+/// How a run ended (`live.outcome`).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
     Completed,
-    StageFailed { stage: String, detail: String },
+    /// Completed, but the failsafe held or braked more than `live.degraded_fraction`
+    /// of the periods.
+    Degraded {
+        fraction: f64,
+    },
+    StageFailed {
+        stage: String,
+        detail: String,
+    },
     Interrupted,
+    /// A setup or internal error after the stages were started.
+    Error {
+        detail: String,
+    },
 }
 
 impl Outcome {
     pub fn exit_code(&self) -> u8 {
         match self {
             Outcome::Completed => 0,
+            Outcome::Error { .. } => 1,
             Outcome::StageFailed { .. } => 2,
+            Outcome::Degraded { .. } => 3,
             Outcome::Interrupted => 130,
         }
     }
-    fn as_str(&self) -> &'static str {
+    pub fn as_str(&self) -> &'static str {
         match self {
             Outcome::Completed => "completed",
+            Outcome::Degraded { .. } => "degraded",
             Outcome::StageFailed { .. } => "stage_failed",
             Outcome::Interrupted => "interrupted",
+            Outcome::Error { .. } => "error",
         }
     }
 }
@@ -244,700 +279,740 @@ fn default_bin_dir() -> Result<PathBuf> {
         .to_path_buf())
 }
 
-/// Exclusive lock on a run folder: `<dir>/.run.lock` holding the owner's pid.
-pub struct FolderLock {
-    path: PathBuf,
+/// The controller slot's stage name (`hil-gateway` with `[hil]`).
+fn controller_stage(s: &Scenario) -> &'static str {
+    if s.hil.is_some() {
+        "hil-gateway"
+    } else {
+        "controller-proc"
+    }
 }
 
-fn pid_alive(pid: i32) -> bool {
-    // SAFETY: signal 0 only checks that the process exists.
-    pid > 0
-        && (unsafe { libc::kill(pid, 0) } == 0
-            || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
-}
-
-impl FolderLock {
-    pub fn take(dir: &Path) -> Result<FolderLock> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join(".run.lock");
-        for _ in 0..2 {
-            match std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&path)
-            {
-                Ok(mut f) => {
-                    write!(f, "{}", std::process::id())
-                        .with_context(|| format!("writing {}", path.display()))?;
-                    return Ok(FolderLock { path });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let pid: i32 = std::fs::read_to_string(&path)
-                        .ok()
-                        .and_then(|t| t.trim().parse().ok())
-                        .unwrap_or(0);
-                    if pid_alive(pid) {
-                        bail!(
-                            "another run (pid {pid}) is writing to {}; wait for it or pick \
-                             another folder with --out",
-                            dir.display()
-                        );
-                    }
-                    eprintln!(
-                        "note: removing the stale lock of a crashed earlier run (pid {pid}) in {}",
-                        dir.display()
-                    );
-                    let _ = std::fs::remove_file(&path);
-                }
-                Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+/// Remove the resources of every dead iceoryx2 node on this host (stages that were
+/// SIGKILLed, runs that crashed). Returns how many were cleaned and, for each one that
+/// could not be, its id, its name (none: the node died while being created) and the
+/// exact command that removes its files.
+pub fn clean_dead_nodes() -> (u64, Vec<String>) {
+    let config = iceoryx2::config::Config::global_config();
+    let mut cleaned = 0;
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(config, |n| {
+        if let NodeState::Dead(d) = n {
+            let id = d.id().value();
+            let name = d.details().as_ref().map(|x| x.name().to_string());
+            match d.blocking_remove_stale_resources(std::time::Duration::from_millis(200)) {
+                Ok(()) => cleaned += 1,
+                Err(e) => dead.push((id, name, format!("{e:?}"))),
             }
         }
-        bail!("could not take the lock {}", path.display())
-    }
-}
-
-impl Drop for FolderLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// One running stage process.
-struct Stage {
-    name: &'static str,
-    bin: PathBuf,
-    child: Child,
-    log: PathBuf,
-    spawned_ns: u64,
-    /// Last CPU sample: (cpu ns, wall ns since spawn).
-    cpu: (u64, u64),
-    /// Last CPU sample of the stage's own children (e.g. the gateway's board
-    /// emulator): (name, cpu ns), same wall time as `cpu`.
-    children_cpu: Vec<(String, u64)>,
-    restarts: u32,
-    exited: Option<ExitStatus>,
-}
-
-fn clk_tck() -> u64 {
-    // SAFETY: sysconf has no preconditions.
-    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    if t > 0 {
-        t as u64
-    } else {
-        100
-    }
-}
-
-/// utime + stime of a process, ns (from /proc/<pid>/stat).
-fn proc_cpu_ns(pid: u32) -> Option<u64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the parenthesised command name; utime, stime are fields 14, 15.
-    let rest = &text[text.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ut: u64 = f.get(11)?.parse().ok()?;
-    let st: u64 = f.get(12)?.parse().ok()?;
-    Some((ut + st) * 1_000_000_000 / clk_tck())
-}
-
-fn spawn(
-    name: &'static str,
-    bin: &Path,
-    cfg: &Path,
-    run: &RunId,
-    dir: &Path,
-    n: u32,
-    extra: &[String],
-) -> Result<Stage> {
-    let log = dir.join(if n == 0 {
-        format!("{name}.log")
-    } else {
-        format!("{name}.{n}.log")
+        CallbackProgression::Continue
     });
-    let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-    let err = out.try_clone().context("duplicating a log handle")?;
-    let mut cmd = Command::new(bin);
-    cmd.arg("--config")
-        .arg(cfg)
-        .arg("--run-id")
-        .arg(run.as_str())
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(out)
-        .stderr(err)
-        .process_group(0);
-    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
-    unsafe {
-        cmd.pre_exec(|| {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let child = cmd
-        .spawn()
-        .with_context(|| format!("starting {}", bin.display()))?;
-    Ok(Stage {
-        name,
-        bin: bin.to_path_buf(),
-        child,
-        log,
-        spawned_ns: now_ns(),
-        cpu: (0, 0),
-        children_cpu: Vec::new(),
-        restarts: n,
-        exited: None,
-    })
-}
-
-impl Stage {
-    fn running(&mut self) -> bool {
-        if self.exited.is_some() {
-            return false;
-        }
-        match self.child.try_wait() {
-            Ok(Some(st)) => {
-                self.exited = Some(st);
-                false
-            }
-            _ => true,
-        }
-    }
-
-    fn sample_cpu(&mut self) {
-        if self.exited.is_none() {
-            let pid = self.child.id();
-            if let Some(c) = proc_cpu_ns(pid) {
-                self.cpu = (c, now_ns() - self.spawned_ns);
-            }
-            let kids = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
-                .unwrap_or_default();
-            let sampled: Vec<(String, u64)> = kids
-                .split_whitespace()
-                .filter_map(|k| {
-                    let k: u32 = k.parse().ok()?;
-                    let comm = std::fs::read_to_string(format!("/proc/{k}/comm")).ok()?;
-                    Some((comm.trim().to_string(), proc_cpu_ns(k)?))
-                })
-                .collect();
-            // Keep the last sample of a child that has gone (it ran until then).
-            if !sampled.is_empty() {
-                self.children_cpu = sampled;
-            }
-        }
-    }
-
-    /// `cpu_ns` as a percentage of one core over the stage's sampled wall time
-    /// (`None` before the first sample).
-    fn pct(&self, cpu_ns: u64) -> Option<f64> {
-        let wall = self.cpu.1;
-        (wall > 0).then(|| cpu_ns as f64 / wall as f64 * 100.0)
-    }
-
-    /// `(label, % of one core)` for the stage and each child it started.
-    fn cpu_rows(&self) -> Vec<(String, f64)> {
-        let Some(own) = self.pct(self.cpu.0) else {
-            return vec![];
-        };
-        std::iter::once((self.name.to_string(), own))
-            .chain(
-                self.children_cpu
-                    .iter()
-                    .filter_map(|(n, c)| Some((format!("{} > {n}", self.name), self.pct(*c)?))),
+    let root = PathBuf::from(config.global.root_path().to_string());
+    let failed = dead
+        .into_iter()
+        .map(|(id, name, why)| {
+            let files = files_naming(&root, &id.to_string());
+            let cmd = if files.is_empty() {
+                format!("no files under {} name it", root.display())
+            } else {
+                format!(
+                    "remove it with: rm -rf {}",
+                    files
+                        .iter()
+                        .map(|f| f.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                )
+            };
+            format!(
+                "node {id} ({}; {why}): {cmd}",
+                name.map_or("incomplete: no details".to_string(), |n| format!("`{n}`"))
             )
-            .collect()
-    }
-
-    fn signal(&self, sig: i32) {
-        if self.exited.is_none() {
-            // SAFETY: sending a signal to our own child.
-            unsafe { libc::kill(self.child.id() as i32, sig) };
-        }
-    }
-
-    /// Tail of the stage's own output, for error messages.
-    fn log_tail(&self) -> String {
-        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
-        let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-        lines[lines.len().saturating_sub(5)..].join(" | ")
-    }
-
-    fn describe_exit(&self) -> String {
-        match self.exited {
-            Some(st) => {
-                use std::os::unix::process::ExitStatusExt;
-                match (st.code(), st.signal()) {
-                    (_, Some(sig)) => format!("killed by signal {sig}"),
-                    (Some(c), _) => format!("exited with status {c}"),
-                    _ => "ended".to_string(),
-                }
-            }
-            None => "running".to_string(),
-        }
-    }
+        })
+        .collect();
+    (cleaned, failed)
 }
 
-/// Stop stages: SIGTERM, wait up to `grace_ms`, then SIGKILL. Returns whether any had
-/// to be killed.
-fn stop_stages(stages: &mut [Stage], grace_ms: u64, mut pump: impl FnMut()) -> bool {
-    for st in stages.iter_mut() {
-        st.sample_cpu();
-        st.signal(libc::SIGTERM);
-    }
-    let until = now_ns() + grace_ms * 1_000_000;
-    while stages.iter_mut().any(|s| s.running()) && now_ns() < until {
-        pump();
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    let mut killed = false;
-    for st in stages.iter_mut() {
-        if st.running() {
-            st.signal(libc::SIGKILL);
-            let _ = st.child.wait().map(|s| st.exited = Some(s));
-            killed = true;
+/// Entries under `root` (two levels) whose file name contains `id`.
+fn files_naming(root: &Path, id: &str) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut dirs = vec![(root.to_path_buf(), 0)];
+    while let Some((d, depth)) = dirs.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if e.file_name().to_string_lossy().contains(id) {
+                out.push(p);
+            } else if depth < 2 && p.is_dir() {
+                dirs.push((p, depth + 1));
+            }
         }
     }
-    killed
+    out.sort();
+    out
 }
 
 /// What the collector gathered.
 struct Collected {
-    rows: BTreeMap<u64, Record>,
+    records: BTreeMap<u64, Record>,
     started: bool,
     finished: bool,
     duplicates: u64,
+    hung: Option<HungStage>,
 }
 
-/// Run the supervisor. Setup errors are `Err`; a run that started always writes its
-/// folder and returns its outcome.
+/// How [`Supervisor::watch`] ended.
+pub enum Ending {
+    /// The plant sent `Finished` after its last period.
+    Finished,
+    /// SIGINT, SIGTERM or SIGHUP.
+    Interrupted,
+    /// A stage died (or hung, in lockstep) after the ring was up.
+    StageFailed {
+        stage: String,
+        detail: String,
+        detected_ns: u64,
+    },
+    /// Start-up or internal error (the stages did not connect, one died while starting,
+    /// an IPC port failed).
+    Error(anyhow::Error),
+}
+
+/// One supervised run: [`start`](Self::start), [`watch`](Self::watch),
+/// [`shutdown`](Self::shutdown), [`report`](Self::report), in that order, for every
+/// run ([`run`]).
+pub struct Supervisor {
+    s: Scenario,
+    args: RunArgs,
+    dir: PathBuf,
+    run: RunId,
+    cfg_path: PathBuf,
+    stages: Vec<Stage>,
+    col: Collected,
+    latency: Latency,
+    inbox: Vec<Record>,
+    bar: indicatif::ProgressBar,
+    wall_start: u64,
+    wall_ns: u64,
+    leftovers: Vec<String>,
+    /// A stage that could not be spawned: `watch` ends at once with it.
+    spawn_error: Option<anyhow::Error>,
+    record_rx: Option<services::Receiver<Record>>,
+    record_ch: Option<services::Channel<Record>>,
+    node: Option<Node<Ipc>>,
+    // Last: released when everything else is done.
+    _lock: FolderLock,
+}
+
+/// Run the supervisor. Errors before any stage started are `Err`; a run that started
+/// always stops its stages, writes its folder and returns its outcome.
 pub fn run(args: &RunArgs) -> Result<Outcome> {
-    let s = load_scenario(args)?;
-    let bin_dir = match &args.bin_dir {
-        Some(d) => d.clone(),
-        None => {
-            let d = default_bin_dir()?;
-            build_under_cargo_run(&d)?;
+    let mut sup = Supervisor::start(args)?;
+    let ending = sup.watch();
+    sup.shutdown(&ending);
+    sup.report(ending)
+}
+
+impl Supervisor {
+    /// Everything up to the started stages. `Err` only when nothing was started.
+    pub fn start(args: &RunArgs) -> Result<Supervisor> {
+        let s = load_scenario(args)?;
+        let bin_dir = match &args.bin_dir {
+            Some(d) => d.clone(),
+            None => {
+                let d = default_bin_dir()?;
+                build_under_cargo_run(&d)?;
+                d
+            }
+        };
+        let names = stages_of(&s);
+        let bins = find_stage_binaries(&bin_dir, &names)?;
+        let dir = args.out.clone().unwrap_or_else(|| {
+            let mut d = crate::report::default_run_dir(&s);
+            d.set_file_name(format!(
+                "{}-live",
+                d.file_name().and_then(|n| n.to_str()).unwrap_or("run")
+            ));
             d
+        });
+        let lock = FolderLock::take(&dir)?;
+        let _ = stop_flag();
+        let run = RunId::generate();
+        let node = services::node(&run, "supervisor")?;
+        let (cleaned, failed) = clean_dead_nodes();
+        if cleaned > 0 {
+            eprintln!(
+                "note: removed the iceoryx2 resources of {cleaned} dead node(s) left by earlier runs"
+            );
         }
-    };
-    let names = stages_of(&s);
-    let bins = find_stage_binaries(&bin_dir, &names)?;
-    let dir = args.out.clone().unwrap_or_else(|| {
-        let mut d = crate::report::default_run_dir(&s);
-        d.set_file_name(format!(
-            "{}-live",
-            d.file_name().and_then(|n| n.to_str()).unwrap_or("run")
-        ));
-        d
-    });
-    let _lock = FolderLock::take(&dir)?;
-    let stop = stop_flag();
-
-    let run = RunId::generate();
-    let node = services::node(&run, "supervisor")?;
-    let (cleaned, failed) = services::cleanup_dead_nodes(&node);
-    if cleaned > 0 {
+        for f in &failed {
+            eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
+        }
+        let cfg_path = dir.join(crate::report::CONFIG_FILE);
+        std::fs::write(&cfg_path, s.to_toml())
+            .with_context(|| format!("writing {}", cfg_path.display()))?;
+        // Rows of an earlier run in this folder are not this run's.
+        for f in [
+            crate::report::LOG_FILE,
+            rows::LIVE_FILE,
+            crate::report::REPORT_FILE,
+        ] {
+            let _ = std::fs::remove_file(dir.join(f));
+        }
+        let record_ch = services::record(&node, &run)?;
+        let record_rx = record_ch.receiver()?;
+        let period_ns = (s.dt_s * 1e9).round() as u64;
+        let bar = progress_bar(args.quiet, s.steps as u64);
+        let mut sup = Supervisor {
+            latency: Latency::new(period_ns),
+            col: Collected {
+                records: BTreeMap::new(),
+                started: false,
+                finished: false,
+                duplicates: 0,
+                hung: None,
+            },
+            inbox: Vec::with_capacity(services::RECORD_BUFFER),
+            stages: Vec::new(),
+            wall_start: now_ns(),
+            wall_ns: 0,
+            leftovers: Vec::new(),
+            spawn_error: None,
+            record_rx: Some(record_rx),
+            record_ch: Some(record_ch),
+            node: Some(node),
+            _lock: lock,
+            args: args.clone(),
+            bar,
+            s,
+            dir,
+            run,
+            cfg_path,
+        };
+        for (name, bin) in names.iter().zip(&bins) {
+            match sup.spawn_stage(name, bin, 0, &[]) {
+                Ok(st) => sup.stages.push(st),
+                Err(e) => {
+                    sup.spawn_error = Some(e);
+                    break;
+                }
+            }
+        }
         eprintln!(
-            "note: removed the iceoryx2 resources of {cleaned} dead node(s) left by earlier runs"
+            "live run {} ({} clock, {} Hz, {} periods), run id {}, folder {}",
+            sup.s.name,
+            clock_name(sup.s.live.clock),
+            sup.s.rate_hz,
+            sup.s.steps,
+            sup.run,
+            sup.dir.display()
         );
+        Ok(sup)
     }
-    if failed > 0 {
-        eprintln!(
-            "note: {failed} dead iceoryx2 node(s) of other processes could not be cleaned up \
-             (incomplete or in use by another cleaner); they do not affect this run"
-        );
-    }
-    let cfg_path = dir.join(crate::report::CONFIG_FILE);
-    std::fs::write(&cfg_path, s.to_toml())
-        .with_context(|| format!("writing {}", cfg_path.display()))?;
-    let record_ch = services::record(&node, &run)?;
-    let record_rx = record_ch.receiver()?;
 
-    let period_ns = (s.dt_s * 1e9).round() as u64;
-    let mut latency = Latency::new(period_ns);
-    let mut col = Collected {
-        rows: BTreeMap::new(),
-        started: false,
-        finished: false,
-        duplicates: 0,
-    };
-    let mut stages: Vec<Stage> = Vec::new();
-    for (name, bin) in names.iter().zip(&bins) {
-        stages.push(spawn(name, bin, &cfg_path, &run, &dir, 0, &[])?);
+    fn spawn_stage(
+        &self,
+        name: &'static str,
+        bin: &Path,
+        n: u32,
+        extra: &[String],
+    ) -> Result<Stage> {
+        let mut extra = extra.to_vec();
+        if name == "plant-proc" {
+            extra.push("--rows".into());
+            extra.push(self.dir.display().to_string());
+        }
+        spawn(name, bin, &self.cfg_path, &self.run, &self.dir, n, &extra)
     }
-    let wall_start = now_ns();
-    eprintln!(
-        "live run {} ({} clock, {} Hz, {} periods), run id {run}, folder {}",
-        s.name,
-        match s.live.clock {
-            ClockMode::Realtime => "realtime",
-            ClockMode::Lockstep => "lockstep",
-        },
-        s.rate_hz,
-        s.steps,
-        dir.display()
-    );
 
-    let mut inbox: Vec<Record> = Vec::with_capacity(services::RECORD_BUFFER);
-    let mut take = |col: &mut Collected, latency: &mut Latency| -> Result<()> {
+    /// Take every record that arrived.
+    fn take(&mut self) -> Result<()> {
+        let Some(rx) = &self.record_rx else {
+            return Ok(());
+        };
         loop {
-            inbox.clear();
-            record_rx.drain(&mut inbox)?;
-            if inbox.is_empty() {
+            self.inbox.clear();
+            rx.drain(&mut self.inbox)?;
+            if self.inbox.is_empty() {
                 return Ok(());
             }
-            for r in &inbox {
+            for r in &self.inbox {
                 match r.kind() {
                     Some(RecordKind::Started) => {
-                        if !col.started {
-                            eprintln!("all ports connected; running");
+                        if !self.col.started {
+                            self.bar
+                                .suspend(|| eprintln!("all ports connected; running"));
                         }
-                        col.started = true;
+                        self.col.started = true;
                     }
-                    Some(RecordKind::Finished) => col.finished = true,
+                    Some(RecordKind::Finished) => self.col.finished = true,
+                    Some(RecordKind::Hung) => self.col.hung = HungStage::from_u64(r.seq),
                     Some(RecordKind::Period) => {
-                        if col.rows.insert(r.seq, *r).is_some() {
-                            col.duplicates += 1;
+                        if self.col.records.insert(r.seq, *r).is_some() {
+                            self.col.duplicates += 1;
                         } else {
-                            latency.add(r);
+                            self.latency.add(r);
                         }
                     }
                     None => {}
                 }
             }
         }
-    };
+    }
 
-    let bar = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let b = indicatif::ProgressBar::new(s.steps as u64);
-        if let Ok(st) = indicatif::ProgressStyle::default_bar()
-            .template("{bar:40} {pos}/{len} periods {elapsed} {msg}")
-        {
-            b.set_style(st);
+    fn wait_records(&mut self, ns: u64) -> Result<()> {
+        if let Some(rx) = &self.record_rx {
+            clock::wait_readable_until(rx.fd(), now_ns() + ns);
         }
-        b
-    };
+        self.take()
+    }
 
-    let connect_deadline = now_ns() + ((s.live.connect_timeout_s + 10.0) * 1e9) as u64;
-    let mut outcome = Outcome::Completed;
-    let mut failure_detect_ns: Option<u64> = None;
-    let mut next_ui = 0u64;
-    let mut setup_error: Option<anyhow::Error> = None;
-    loop {
-        clock::wait_readable_until(record_rx.fd(), now_ns() + 10_000_000);
-        take(&mut col, &mut latency)?;
-        if col.finished {
-            break;
+    /// Collect records and watch the stages until the run ends, however it ends.
+    pub fn watch(&mut self) -> Ending {
+        if let Some(e) = self.spawn_error.take() {
+            return Ending::Error(e);
         }
-        if stop.load(Ordering::SeqCst) {
-            outcome = Outcome::Interrupted;
-            break;
-        }
-        if !col.started && now_ns() > connect_deadline {
-            setup_error = Some(anyhow!(
-                "the stages did not connect within live.connect_timeout_s + 10 s ({} s); see \
-                 the stage logs in {}",
-                s.live.connect_timeout_s + 10.0,
-                dir.display()
-            ));
-            break;
-        }
-        // Watch the children.
-        let mut dead: Option<usize> = None;
-        for (i, st) in stages.iter_mut().enumerate() {
-            if !st.running() {
-                dead = Some(i);
-                break;
+        let connect_deadline = now_ns() + ((self.s.live.connect_timeout_s + 10.0) * 1e9) as u64;
+        let mut next_ui = 0u64;
+        loop {
+            if let Err(e) = self.wait_records(10_000_000) {
+                return Ending::Error(e.context("reading the plant's records"));
             }
-        }
-        if let Some(i) = dead {
-            let detected = now_ns();
-            let st = &stages[i];
-            let detail = format!(
-                "{} {}; its last output: {}",
-                st.name,
-                st.describe_exit(),
-                st.log_tail()
-            );
-            if !col.started {
-                setup_error = Some(anyhow!("{} failed during start-up: {detail}", st.name));
-                break;
+            if let Some(h) = self.col.hung {
+                return self.hung(h);
             }
-            let restartable = st.name != "plant-proc" && st.restarts < 5;
-            if s.live.on_stage_failure == StageFailure::Restart && restartable {
-                bar.suspend(|| eprintln!("{detail}; restarting it"));
-                services::cleanup_dead_nodes(&node);
-                let old = &stages[i];
-                // A controller resumes with the gains it had learnt (the last logged
-                // period's), not from 0.
-                let extra = match (old.name, col.rows.values().next_back()) {
-                    ("controller-proc", Some(last)) => vec![
-                        "--initial-gains".to_string(),
-                        last.rho[0].to_string(),
-                        last.rho[1].to_string(),
-                    ],
-                    _ => vec![],
-                };
-                let fresh = spawn(
-                    old.name,
-                    &old.bin.clone(),
-                    &cfg_path,
-                    &run,
-                    &dir,
-                    old.restarts + 1,
-                    &extra,
-                )?;
-                stages[i] = fresh;
-                continue;
+            if self.col.finished {
+                return Ending::Finished;
             }
-            failure_detect_ns = Some(detected);
-            bar.suspend(|| eprintln!("stage failed: {detail}"));
-            outcome = Outcome::StageFailed {
-                stage: st.name.to_string(),
-                detail,
-            };
-            break;
-        }
-        let now = now_ns();
-        if now >= next_ui {
-            next_ui = now + 200_000_000;
-            for st in stages.iter_mut() {
-                st.sample_cpu();
+            if stop_flag().load(Ordering::SeqCst) {
+                return Ending::Interrupted;
             }
-            bar.set_position(col.rows.len() as u64);
-            bar.set_message(format!(
-                "misses {} faults {}",
-                latency.deadline_misses(),
-                latency.faults_total()
-            ));
+            if !self.col.started && now_ns() > connect_deadline {
+                return Ending::Error(anyhow!(
+                    "the stages did not connect within live.connect_timeout_s + 10 s ({} s); \
+                     see the stage logs in {}",
+                    self.s.live.connect_timeout_s + 10.0,
+                    self.dir.display()
+                ));
+            }
+            if let Some(i) = self.stages.iter_mut().position(|st| !st.running()) {
+                match self.on_death(i) {
+                    Ok(None) => continue,
+                    Ok(Some(ending)) => return ending,
+                    Err(e) => return Ending::Error(e),
+                }
+            }
+            let now = now_ns();
+            if now >= next_ui {
+                next_ui = now + 200_000_000;
+                self.progress();
+            }
         }
     }
-    bar.finish_and_clear();
-    if matches!(outcome, Outcome::StageFailed { .. })
-        && s.live.clock == ClockMode::Realtime
-        && stages
+
+    fn progress(&mut self) {
+        for st in self.stages.iter_mut() {
+            st.sample_cpu();
+        }
+        self.bar.set_position(self.col.records.len() as u64);
+        self.bar.set_message(format!(
+            "misses {} faults {}",
+            self.latency.deadline_misses(),
+            self.latency.faults_total()
+        ));
+    }
+
+    /// The plant reported a lockstep hang: the failed stage is the one that did not
+    /// answer.
+    fn hung(&mut self, h: HungStage) -> Ending {
+        let stage = match h {
+            HungStage::Controller => controller_stage(&self.s),
+            HungStage::Filter => "cbf-proc",
+        };
+        let detail = format!(
+            "{stage} did not answer for live.lockstep_timeout_s = {} s (hung or stopped); the \
+             plant braked and ended the run",
+            self.s.live.lockstep_timeout_s
+        );
+        self.bar.suspend(|| eprintln!("stage failed: {detail}"));
+        Ending::StageFailed {
+            stage: stage.to_string(),
+            detail,
+            detected_ns: now_ns(),
+        }
+    }
+
+    /// Stage `i` has exited: end the run, or restart it (`Ok(None)`).
+    fn on_death(&mut self, i: usize) -> Result<Option<Ending>> {
+        let detected_ns = now_ns();
+        // The records it (the plant) sent before it exited.
+        self.take()?;
+        if let Some(h) = self.col.hung {
+            return Ok(Some(self.hung(h)));
+        }
+        if self.col.finished {
+            return Ok(Some(Ending::Finished));
+        }
+        let st = &self.stages[i];
+        let detail = format!(
+            "{} {}; its last output: {}",
+            st.name,
+            st.describe_exit(),
+            st.log_tail()
+        );
+        if !self.col.started {
+            return Ok(Some(Ending::Error(anyhow!(
+                "{} failed during start-up: {detail}",
+                st.name
+            ))));
+        }
+        let restartable = st.name != "plant-proc" && st.restarts < 5;
+        if self.s.live.on_stage_failure == StageFailure::Restart && restartable {
+            self.bar.suspend(|| eprintln!("{detail}; restarting it"));
+            self.restart(i)?;
+            return Ok(None);
+        }
+        self.bar.suspend(|| eprintln!("stage failed: {detail}"));
+        Ok(Some(Ending::StageFailed {
+            stage: st.name.to_string(),
+            detail,
+            detected_ns,
+        }))
+    }
+
+    /// Respawn stage `i`; a controller resumes with the gains of the last period logged
+    /// before its death, not from 0.
+    fn restart(&mut self, i: usize) -> Result<()> {
+        let extra = if self.stages[i].name == controller_stage(&self.s) {
+            let rho = self.gains_at_death()?;
+            vec![
+                "--initial-gains".to_string(),
+                rho[0].to_string(),
+                rho[1].to_string(),
+            ]
+        } else {
+            vec![]
+        };
+        clean_dead_nodes();
+        let (name, bin, n) = {
+            let old = &self.stages[i];
+            (old.name, old.bin.clone(), old.restarts + 1)
+        };
+        self.stages[i] = self.spawn_stage(name, &bin, n, &extra)?;
+        Ok(())
+    }
+
+    /// The gains of the last period the dead controller answered: wait until the plant
+    /// has logged a period without it (a failsafe row) or, in lockstep, until no row came
+    /// for three periods (at least 100 ms), then take the last row's. Bounded by
+    /// `failsafe_hold_periods + 3` periods + 0.5 s.
+    fn gains_at_death(&mut self) -> Result<[f64; 2]> {
+        let period_ns = (self.s.dt_s * 1e9) as u64;
+        let quiet_ns = (3 * period_ns).max(100_000_000);
+        let until =
+            now_ns() + (u64::from(self.s.live.failsafe_hold_periods) + 3) * period_ns + 500_000_000;
+        let mut last_len = self.col.records.len();
+        let mut last_change = now_ns();
+        while now_ns() < until {
+            self.wait_records(5_000_000)?;
+            if self
+                .col
+                .records
+                .values()
+                .next_back()
+                .is_some_and(|r| r.source() != CommandSource::Fresh)
+            {
+                break;
+            }
+            if self.col.records.len() != last_len {
+                last_len = self.col.records.len();
+                last_change = now_ns();
+            } else if now_ns() - last_change >= quiet_ns {
+                break;
+            }
+        }
+        Ok(self
+            .col
+            .records
+            .values()
+            .next_back()
+            .map_or([0.0; 2], |r| r.rho))
+    }
+
+    fn plant_running(&mut self) -> bool {
+        self.stages
             .iter_mut()
             .any(|st| st.name == "plant-proc" && st.running())
-    {
-        // Controlled stop: let the plant's failsafe run its course (hold, then brake to
-        // zero) so the run ends with the robot commanded to a stop, then stop it.
-        let seen = col.rows.keys().next_back().copied().unwrap_or(0);
-        let budget = (u64::from(s.live.failsafe_hold_periods) + 3) * period_ns + 500_000_000;
+    }
+
+    /// Realtime, after a stage failure: let the plant's failsafe run its course (hold,
+    /// then brake) before the plant is stopped, bounded.
+    fn wait_for_brake(&mut self) {
+        let period_ns = (self.s.dt_s * 1e9) as u64;
+        let seen = self.col.records.keys().next_back().copied().unwrap_or(0);
+        let budget = (u64::from(self.s.live.failsafe_hold_periods) + 3) * period_ns + 500_000_000;
         let until = now_ns() + budget;
         while now_ns() < until {
-            clock::wait_readable_until(record_rx.fd(), now_ns() + 10_000_000);
-            take(&mut col, &mut latency)?;
-            let braked = col
-                .rows
+            if self.wait_records(10_000_000).is_err() {
+                return;
+            }
+            let braked = self
+                .col
+                .records
                 .range(seen + 1..)
-                .any(|(_, r)| r.source() == crate::msg::CommandSource::Brake);
-            let plant_gone = !stages
-                .iter_mut()
-                .any(|st| st.name == "plant-proc" && st.running());
-            if braked || plant_gone || col.finished {
-                break;
+                .any(|(_, r)| r.source() == CommandSource::Brake);
+            if braked || self.col.finished || !self.plant_running() {
+                return;
             }
         }
     }
-    let wall_ns = now_ns() - wall_start;
 
-    // Stop: the plant first (it sends its last records), then the others.
-    let plant_idx = stages
-        .iter()
-        .position(|s| s.name == "plant-proc")
-        .unwrap_or(0);
-    let mut plant = vec![stages.remove(plant_idx)];
-    let mut killed = stop_stages(&mut plant, 2_000, || {
-        let _ = take(&mut col, &mut latency);
-    });
-    killed |= stop_stages(&mut stages, 2_000, || {});
-    stages.extend(plant);
-    // Records already delivered stay readable after the plant has gone.
-    take(&mut col, &mut latency)?;
-    let any_died = stages.iter().any(|s| {
-        use std::os::unix::process::ExitStatusExt;
-        s.exited.is_some_and(|e| e.signal() == Some(libc::SIGKILL))
-    });
-    if killed || any_died || matches!(outcome, Outcome::StageFailed { .. }) {
-        services::cleanup_dead_nodes(&node);
-    }
-    drop(record_rx);
-    drop(record_ch);
-    drop(node);
-    let mut leftovers = services::leftovers(&run).unwrap_or_else(|e| vec![format!("{e:#}")]);
-    if !leftovers.is_empty() {
-        // A last attempt (a node killed at the very end may only now be seen dead).
-        if let Ok(n) = services::node(&run, "cleanup") {
-            std::thread::sleep(std::time::Duration::from_millis(50));
-            services::cleanup_dead_nodes(&n);
+    /// Brake and stop: the plant first (SIGTERM: it logs its stop row and flushes), then
+    /// the others; clean up; check what is left in shared memory.
+    pub fn shutdown(&mut self, ending: &Ending) {
+        self.bar.finish_and_clear();
+        if matches!(ending, Ending::StageFailed { .. })
+            && self.s.live.clock == ClockMode::Realtime
+            && self.plant_running()
+        {
+            self.wait_for_brake();
         }
-        leftovers = services::leftovers(&run).unwrap_or_else(|e| vec![format!("{e:#}")]);
-        if !leftovers.is_empty() {
+        self.wall_ns = now_ns() - self.wall_start;
+        let plant_idx = self.stages.iter().position(|s| s.name == "plant-proc");
+        let mut plant: Vec<Stage> = plant_idx
+            .map(|i| self.stages.remove(i))
+            .into_iter()
+            .collect();
+        let mut killed = stop_stages(&mut plant, 2_000, || {
+            let _ = self.take();
+        });
+        killed |= stop_stages(&mut self.stages, 2_000, || {});
+        self.stages.extend(plant);
+        // Records already delivered stay readable after the plant has gone.
+        if let Err(e) = self.take() {
+            eprintln!("warning: the last records: {e:#}");
+        }
+        let any_died = self.stages.iter().any(|s| {
+            use std::os::unix::process::ExitStatusExt;
+            s.exited.is_some_and(|e| e.signal() == Some(libc::SIGKILL))
+        });
+        if killed || any_died || !matches!(ending, Ending::Finished | Ending::Interrupted) {
+            clean_dead_nodes();
+        }
+        self.record_rx = None;
+        self.record_ch = None;
+        self.node = None;
+        self.leftovers = self.check_leftovers();
+    }
+
+    fn check_leftovers(&self) -> Vec<String> {
+        let list = || services::leftovers(&self.run).unwrap_or_else(|e| vec![format!("{e:#}")]);
+        let mut left = list();
+        if !left.is_empty() {
+            // A last attempt (a node killed at the very end may only now be seen dead).
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            clean_dead_nodes();
+            left = list();
+            if !left.is_empty() {
+                eprintln!(
+                    "warning: iceoryx2 resources of run {} left behind: {}",
+                    self.run,
+                    left.join(", ")
+                );
+            }
+        }
+        left
+    }
+
+    /// The outcome of a finished watch: degraded when the failsafe covered too much.
+    fn outcome(&self, ending: Ending) -> Outcome {
+        match ending {
+            Ending::Finished => {
+                let l = &self.latency;
+                let fraction = (l.holds + l.brakes) as f64 / l.periods.max(1) as f64;
+                if fraction > self.s.live.degraded_fraction {
+                    Outcome::Degraded { fraction }
+                } else {
+                    Outcome::Completed
+                }
+            }
+            Ending::Interrupted => Outcome::Interrupted,
+            Ending::StageFailed { stage, detail, .. } => Outcome::StageFailed { stage, detail },
+            Ending::Error(e) => Outcome::Error {
+                detail: format!("{e:#}"),
+            },
+        }
+    }
+
+    /// Write the run folder from the rows on disk and return the outcome.
+    pub fn report(self, ending: Ending) -> Result<Outcome> {
+        let detected_ns = match &ending {
+            Ending::StageFailed { detected_ns, .. } => Some(*detected_ns),
+            _ => None,
+        };
+        let outcome = self.outcome(ending);
+        let s = &self.s;
+        let dir = &self.dir;
+        let records: Vec<Record> = self.col.records.values().copied().collect();
+        let n_obst = s.obstacles.len().min(crate::config::MAX_OBSTACLES);
+        let appended = rows::append_missing(dir, n_obst, &records)?;
+        if appended > 0 {
             eprintln!(
-                "warning: iceoryx2 resources of run {run} left behind: {}",
-                leftovers.join(", ")
+                "note: {appended} row(s) the plant had not written were added from its records"
             );
         }
-    }
-    if let Some(e) = setup_error {
-        return Err(e);
+        let (all_rows, live_rows) = rows::read_back(dir)?;
+        let expected = all_rows.last().map_or(0, |r| r.seq + 1);
+        let lost = expected - all_rows.len() as u64;
+        // The metrics cover the run's periods (the stop row after the last one is not
+        // one of them), so a completed run's equal those of `lab sim`.
+        let rows: Vec<_> = all_rows
+            .iter()
+            .filter(|r| (r.seq as usize) < s.steps)
+            .cloned()
+            .collect();
+        let metrics = Metrics::from_rows(&rows, s.dt_s, &[]);
+        let mut report = metrics.to_json(&s.name, &s.controller.to_string(), s.seed);
+        report.extend(self.latency.to_json());
+        // The HIL gateway's counters (`hil.*`), when it ran.
+        if let Ok(hil) = crate::report::read_report_json(&dir.join("hil.json")) {
+            report.extend(hil);
+        }
+        report.extend(self.live_keys(&outcome, lost, detected_ns));
+        report.extend(last_row_keys(&all_rows, &live_rows));
+        crate::report::write_report_json(&dir.join(crate::report::REPORT_FILE), &report)?;
+        self.latency.write_histograms(dir)?;
+        if !self.args.no_plots && !rows.is_empty() {
+            if let Err(e) = crate::plots::write_all(dir, s, &rows) {
+                eprintln!("warning: plots: {e:#}");
+            }
+            if let Err(e) = super::latency::plot(&self.latency, &dir.join("latency.png")) {
+                eprintln!("warning: latency plot: {e:#}");
+            }
+        }
+        self.write_summary(&metrics, &outcome, rows.len())?;
+        Ok(outcome)
     }
 
-    // The run folder.
-    let records: Vec<Record> = col.rows.values().copied().collect();
-    let rows: Vec<LogRow> = records.iter().map(|r| r.to_log_row()).collect();
-    let expected = records.last().map_or(0, |r| r.seq + 1);
-    let lost = expected - records.len() as u64;
-    let metrics = Metrics::from_rows(&rows, s.dt_s, &[]);
-    let mut report = metrics.to_json(&s.name, &s.controller.to_string(), s.seed);
-    report.extend(latency.to_json());
-    // The HIL gateway's counters (`hil.*`), when it ran.
-    if let Ok(hil) = crate::report::read_report_json(&dir.join("hil.json")) {
-        report.extend(hil);
-    }
-    report.extend(live_keys(
-        &s,
-        &run,
-        &outcome,
-        &stages,
-        wall_ns,
-        lost,
-        col.duplicates,
-        failure_detect_ns,
-        &leftovers,
-    ));
-    let folder =
-        crate::report::write_run(&dir, &s, &rows, &report, !args.no_plots && !rows.is_empty())?;
-    write_live_csv(&dir.join("live.csv"), &records)?;
-    latency.write_histograms(&dir)?;
-    if !args.no_plots {
-        if let Err(e) = super::latency::plot(&latency, &dir.join("latency.png")) {
-            eprintln!("warning: latency plot: {e:#}");
+    /// The summary: printed, and kept in the folder (`summary.txt`) so nothing the
+    /// terminal showed is lost.
+    fn write_summary(&self, metrics: &Metrics, outcome: &Outcome, n: usize) -> Result<()> {
+        let mut summary = format!("{}\n{}\n", metrics.table(), self.latency.table());
+        for (name, pct) in self.stages.iter().flat_map(Stage::cpu_rows) {
+            summary.push_str(&format!("cpu {name:<16} {pct:>6.2} % of one core\n"));
         }
+        summary.push_str(&match outcome {
+            Outcome::Completed => format!("run completed: {n} periods\n"),
+            Outcome::Degraded { fraction } => format!(
+                "run DEGRADED: {n} periods, {:.1} % of them held or braked by the failsafe \
+                 (more than live.degraded_fraction = {} %)\n",
+                fraction * 100.0,
+                self.s.live.degraded_fraction * 100.0
+            ),
+            Outcome::StageFailed { stage, detail } => {
+                format!("run FAILED: stage {stage} failed ({detail})\n")
+            }
+            Outcome::Interrupted => format!("run interrupted after {n} periods\n"),
+            Outcome::Error { detail } => format!("run FAILED: {detail}\n"),
+        });
+        let summary_path = self.dir.join("summary.txt");
+        std::fs::write(&summary_path, &summary)
+            .with_context(|| format!("writing {}", summary_path.display()))?;
+        if let Outcome::Error { detail } = outcome {
+            eprintln!("error: {detail}");
+        }
+        if self.args.print_summary {
+            print!("{summary}");
+            println!("run folder: {}", self.dir.display());
+        }
+        Ok(())
     }
 
-    // The summary: printed, and kept in the folder (`summary.txt`) so nothing the
-    // terminal showed is lost.
-    let mut summary = format!("{}\n{}\n", metrics.table(), latency.table());
-    for (name, pct) in stages.iter().flat_map(Stage::cpu_rows) {
-        summary.push_str(&format!("cpu {name:<16} {pct:>6.2} % of one core\n"));
-    }
-    summary.push_str(&match &outcome {
-        Outcome::Completed => format!("run completed: {} periods\n", rows.len()),
-        Outcome::StageFailed { stage, detail } => {
-            format!("run FAILED: stage {stage} died ({detail})\n")
+    fn live_keys(
+        &self,
+        outcome: &Outcome,
+        lost: u64,
+        detected_ns: Option<u64>,
+    ) -> Map<String, Value> {
+        let s = &self.s;
+        let mut m = Map::new();
+        m.insert("executor".into(), json!("live"));
+        m.insert("live.run_id".into(), json!(self.run.as_str()));
+        m.insert("live.clock".into(), json!(clock_name(s.live.clock)));
+        m.insert("live.paced".into(), json!(s.live.paced));
+        m.insert("live.outcome".into(), json!(outcome.as_str()));
+        m.insert(
+            "live.completed".into(),
+            json!(*outcome == Outcome::Completed),
+        );
+        m.insert(
+            "live.failed_stage".into(),
+            match outcome {
+                Outcome::StageFailed { stage, .. } => json!(stage),
+                _ => Value::Null,
+            },
+        );
+        let l = &self.latency;
+        m.insert(
+            "live.failsafe_fraction".into(),
+            json!((l.holds + l.brakes) as f64 / l.periods.max(1) as f64),
+        );
+        m.insert(
+            "live.failure_detected_ns".into(),
+            detected_ns.map_or(Value::Null, |t| json!(t)),
+        );
+        m.insert("live.wall_s".into(), json!(self.wall_ns as f64 / 1e9));
+        m.insert("live.lost_rows".into(), json!(lost));
+        m.insert("live.duplicate_rows".into(), json!(self.col.duplicates));
+        m.insert("live.leftover_resources".into(), json!(self.leftovers));
+        for st in &self.stages {
+            let key = st.name.trim_end_matches("-proc");
+            m.insert(
+                format!("cpu.{key}_pct"),
+                st.pct(st.cpu.0).map_or(Value::Null, |p| json!(p)),
+            );
+            let children: u64 = st.children_cpu.iter().map(|(_, c)| c).sum();
+            if let (false, Some(p)) = (st.children_cpu.is_empty(), st.pct(children)) {
+                m.insert(format!("cpu.{key}_children_pct"), json!(p));
+            }
+            m.insert(format!("live.restarts.{key}"), json!(st.restarts));
         }
-        Outcome::Interrupted => format!("run interrupted after {} periods\n", rows.len()),
-    });
-    let summary_path = dir.join("summary.txt");
-    std::fs::write(&summary_path, &summary)
-        .with_context(|| format!("writing {}", summary_path.display()))?;
-    if args.print_summary {
-        print!("{summary}");
-        println!("run folder: {}", folder.dir.display());
+        m
     }
-    Ok(outcome)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn live_keys(
-    s: &Scenario,
-    run: &RunId,
-    outcome: &Outcome,
-    stages: &[Stage],
-    wall_ns: u64,
-    lost: u64,
-    duplicates: u64,
-    failure_detect_ns: Option<u64>,
-    leftovers: &[String],
-) -> Map<String, Value> {
+/// `live.last_command` (the last row's command source: `stop` after every controlled
+/// way out) and `live.last_u_applied` (what the plant applied in it).
+pub fn last_row_keys(rows: &[crate::log::LogRow], live: &[rows::LiveRow]) -> Map<String, Value> {
     let mut m = Map::new();
-    m.insert("executor".into(), json!("live"));
-    m.insert("live.run_id".into(), json!(run.as_str()));
     m.insert(
-        "live.clock".into(),
-        json!(match s.live.clock {
-            ClockMode::Realtime => "realtime",
-            ClockMode::Lockstep => "lockstep",
+        "live.last_command".into(),
+        live.last().map_or(Value::Null, |r| json!(r.command)),
+    );
+    m.insert(
+        "live.last_u_applied".into(),
+        rows.last().map_or(Value::Null, |r| {
+            json!([r.u_applied.v_mps, r.u_applied.w_radps])
         }),
     );
-    m.insert("live.paced".into(), json!(s.live.paced));
-    m.insert("live.outcome".into(), json!(outcome.as_str()));
-    m.insert(
-        "live.completed".into(),
-        json!(*outcome == Outcome::Completed),
-    );
-    m.insert(
-        "live.failed_stage".into(),
-        match outcome {
-            Outcome::StageFailed { stage, .. } => json!(stage),
-            _ => Value::Null,
-        },
-    );
-    m.insert(
-        "live.failure_detected_ns".into(),
-        failure_detect_ns.map_or(Value::Null, |t| json!(t)),
-    );
-    m.insert("live.wall_s".into(), json!(wall_ns as f64 / 1e9));
-    m.insert("live.lost_rows".into(), json!(lost));
-    m.insert("live.duplicate_rows".into(), json!(duplicates));
-    m.insert("live.leftover_resources".into(), json!(leftovers));
-    for st in stages {
-        let key = st.name.trim_end_matches("-proc");
-        m.insert(
-            format!("cpu.{key}_pct"),
-            st.pct(st.cpu.0).map_or(Value::Null, |p| json!(p)),
-        );
-        let children: u64 = st.children_cpu.iter().map(|(_, c)| c).sum();
-        if let (false, Some(p)) = (st.children_cpu.is_empty(), st.pct(children)) {
-            m.insert(format!("cpu.{key}_children_pct"), json!(p));
-        }
-        m.insert(format!("live.restarts.{key}"), json!(st.restarts));
-    }
     m
 }
 
-fn write_live_csv(path: &Path, records: &[Record]) -> Result<()> {
-    let mut text = String::from(
-        "seq,t_s,fault,command,faults_total,e2e_ns,plant_to_controller_ns,controller_to_cbf_ns,\
-         cbf_to_plant_ns,controller_compute_ns,cbf_compute_ns,plant_compute_ns,tick_overshoot_ns\n",
-    );
-    for r in records {
-        let s = &r.stamps;
-        let d = |a: u64, b: u64| {
-            if a != 0 && b >= a {
-                (b - a).to_string()
-            } else {
-                String::new()
-            }
-        };
-        let fresh = r.plant_recv_ns != 0;
-        text += &format!(
-            "{},{:?},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.seq,
-            r.t_s,
-            r.fault().as_str(),
-            r.source().as_str(),
-            r.faults_total,
-            d(s.state_pub_ns, r.plant_recv_ns),
-            d(s.state_pub_ns, s.ctrl_recv_ns),
-            d(s.ctrl_pub_ns, s.cbf_recv_ns),
-            d(s.cbf_pub_ns, r.plant_recv_ns),
-            if fresh {
-                s.ctrl_compute_ns.to_string()
-            } else {
-                String::new()
-            },
-            if fresh {
-                s.cbf_compute_ns.to_string()
-            } else {
-                String::new()
-            },
-            r.plant_compute_ns,
-            r.tick_overshoot_ns
-        );
+fn clock_name(c: ClockMode) -> &'static str {
+    match c {
+        ClockMode::Realtime => "realtime",
+        ClockMode::Lockstep => "lockstep",
     }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn progress_bar(quiet: bool, len: u64) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len);
+    if let Ok(st) = indicatif::ProgressStyle::default_bar()
+        .template("{bar:40} {pos}/{len} periods {elapsed} {msg}")
+    {
+        b.set_style(st);
+    }
+    b
 }
