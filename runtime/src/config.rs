@@ -19,6 +19,26 @@ use std::path::Path;
 /// obstacle in a fixed-size array, so this bounds them.
 pub const MAX_OBSTACLES: usize = 16;
 
+/// Workspace half-size, m: every position of a scenario (start pose, obstacle
+/// centres, reference centres, start points and waypoints) must be within
+/// `[-WORKSPACE_M, WORKSPACE_M]` on each axis, far beyond any lab or field robot's
+/// workspace and small enough that the metrics (squared errors) stay finite.
+pub const WORKSPACE_M: f64 = 1e4;
+
+/// Largest heading (start pose, offset, phase) in magnitude, rad (about 16 turns).
+pub const HEADING_MAX_RAD: f64 = 100.0;
+
+/// Highest control rate, Hz. The live runtime is designed for 50 Hz and measured up to
+/// 1 kHz (the supervisor's record queue holds 4 s at 1 kHz; above that the ring's
+/// hops, each tens of microseconds on this VM, use up the period).
+pub const RATE_MAX_HZ: f64 = 1000.0;
+
+/// Longest run name, characters (it is a folder name).
+pub const NAME_MAX: usize = 100;
+
+/// Longest piece of the offending input an error message echoes, characters.
+pub const ECHO_MAX: usize = 200;
+
 /// What went wrong while loading a config.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -94,7 +114,12 @@ impl Checker {
         if !(value >= lo && value <= hi) {
             self.fail(
                 field,
-                format!("must be in [{lo}, {hi}], got {}", show(value)),
+                format!(
+                    "must be in [{}, {}], got {}",
+                    show(lo),
+                    show(hi),
+                    show(value)
+                ),
             );
         }
     }
@@ -104,7 +129,12 @@ impl Checker {
         if !(value > lo && value <= hi) {
             self.fail(
                 field,
-                format!("must be in ({lo}, {hi}], got {}", show(value)),
+                format!(
+                    "must be in ({}, {}], got {}",
+                    show(lo),
+                    show(hi),
+                    show(value)
+                ),
             );
         }
     }
@@ -119,6 +149,41 @@ impl Checker {
         }
     }
 
+    /// A position coordinate: within the workspace ([`WORKSPACE_M`]).
+    pub fn position(&mut self, field: &str, value: f64) {
+        self.range(field, value, -WORKSPACE_M, WORKSPACE_M);
+    }
+
+    /// A heading: within [`HEADING_MAX_RAD`] in magnitude.
+    pub fn heading(&mut self, field: &str, value: f64) {
+        self.range(field, value, -HEADING_MAX_RAD, HEADING_MAX_RAD);
+    }
+
+    /// `run.name`: it names the run's folder, so a plain file name.
+    pub fn file_name(&mut self, field: &str, name: &str) {
+        let plain = name
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || matches!(ch, '-' | '_' | '.'));
+        let problem = if name.trim().is_empty() {
+            Some("must not be empty".to_string())
+        } else if name.chars().count() > NAME_MAX {
+            Some(format!(
+                "must be at most {NAME_MAX} characters (it names the run's folder), got {}",
+                name.chars().count()
+            ))
+        } else if !plain || name.starts_with('.') {
+            Some(format!(
+                "must be a plain file name (letters, digits, `-`, `_`, `.`, not starting with                  `.`): it names the run's folder under runs/, got \"{}\"",
+                clip(&name.escape_default().to_string(), ECHO_MAX)
+            ))
+        } else {
+            None
+        };
+        if let Some(m) = problem {
+            self.fail(field, m);
+        }
+    }
+
     pub fn finish(self) -> Result<(), Invalid> {
         if self.errors.is_empty() {
             Ok(())
@@ -128,11 +193,71 @@ impl Checker {
     }
 }
 
+/// A number as a message shows it: short (`1e308`, not 309 digits).
 fn show(v: f64) -> String {
     if v.is_nan() {
         "NaN".to_string()
+    } else if v != 0.0 && v.is_finite() && !(1e-4..1e7).contains(&v.abs()) {
+        format!("{v:e}")
     } else {
         format!("{v}")
+    }
+}
+
+/// `text` cut to at most `max` characters (with how much was cut).
+pub fn clip(text: &str, max: usize) -> String {
+    let n = text.chars().count();
+    if n <= max {
+        return text.to_string();
+    }
+    let kept: String = text.chars().take(max).collect();
+    format!("{kept}... ({} more characters)", n - max)
+}
+
+/// A parse error's message with every line cut to [`ECHO_MAX`] characters, at most
+/// 20 lines (TOML errors quote the offending line, which may be huge).
+fn clip_message(message: &str) -> String {
+    let mut lines: Vec<String> = message
+        .lines()
+        .take(20)
+        .map(|l| clip(l, ECHO_MAX))
+        .collect();
+    if message.lines().count() > 20 {
+        lines.push("...".into());
+    }
+    lines.join("\n")
+}
+
+/// Fixed-size arrays given with more (or fewer) elements than the schema holds: serde
+/// reads the first N and drops the rest, so compare the file's arrays with the parsed
+/// scenario written back, path by path.
+fn array_lengths(given: &toml::Value, parsed: &toml::Value, path: &str, c: &mut Checker) {
+    match (given, parsed) {
+        (toml::Value::Table(g), toml::Value::Table(p)) => {
+            for (k, gv) in g {
+                if let Some(pv) = p.get(k) {
+                    let sub = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    array_lengths(gv, pv, &sub, c);
+                }
+            }
+        }
+        (toml::Value::Array(g), toml::Value::Array(p)) => {
+            if g.len() != p.len() {
+                c.fail(
+                    path,
+                    format!("must have {} elements, got {}", p.len(), g.len()),
+                );
+                return;
+            }
+            for (i, (gv, pv)) in g.iter().zip(p).enumerate() {
+                array_lengths(gv, pv, &format!("{path}[{i}]"), c);
+            }
+        }
+        _ => {}
     }
 }
 
@@ -1218,14 +1343,22 @@ impl Scenario {
 
     /// Parse and validate TOML text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let raw: RawScenario = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let parse_error = |e: &dyn fmt::Display| ConfigError::Parse {
             path: origin.to_string(),
-            message: e.to_string(),
-        })?;
-        raw.validate().map_err(|errors| ConfigError::Invalid {
-            path: origin.to_string(),
-            errors,
-        })
+            message: clip_message(&e.to_string()),
+        };
+        let given: toml::Value = toml::from_str(text).map_err(|e| parse_error(&e))?;
+        let raw: RawScenario = toml::from_str(text).map_err(|e| parse_error(&e))?;
+        let mut c = Checker::default();
+        if let Ok(parsed) = toml::Value::try_from(&raw) {
+            array_lengths(&given, &parsed, "", &mut c);
+        }
+        c.finish()
+            .and_then(|()| raw.validate())
+            .map_err(|errors| ConfigError::Invalid {
+                path: origin.to_string(),
+                errors,
+            })
     }
 
     /// The config as TOML, as it was run (after command-line overrides).
@@ -1245,11 +1378,22 @@ impl RawScenario {
     pub fn validate(&self) -> Result<Scenario, Invalid> {
         let mut c = Checker::default();
         let r = &self.run;
-        if r.name.trim().is_empty() {
-            c.fail("run.name", "must not be empty");
-        }
+        c.file_name("run.name", &r.name);
         c.range_open_lo("run.duration_s", r.duration_s, 0.0, 3600.0);
-        c.range("run.rate_hz", r.rate_hz, 1.0, 10_000.0);
+        c.range("run.rate_hz", r.rate_hz, 1.0, RATE_MAX_HZ);
+        if !c.failed("run.duration_s")
+            && !c.failed("run.rate_hz")
+            && (r.duration_s * r.rate_hz).round() < 1.0
+        {
+            c.fail(
+                "run.duration_s",
+                format!(
+                    "must be at least one control period (1 / run.rate_hz = {} s), got {}",
+                    show(1.0 / r.rate_hz),
+                    show(r.duration_s)
+                ),
+            );
+        }
 
         let p = &self.plant;
         if !(1..=1000).contains(&p.substeps) {
@@ -1274,7 +1418,9 @@ impl RawScenario {
             1.0,
         );
         let period = 1.0 / r.rate_hz;
-        if !(p.measurement_delay_s >= 0.0 && p.measurement_delay_s < period) {
+        if !c.failed("run.rate_hz")
+            && !(p.measurement_delay_s >= 0.0 && p.measurement_delay_s < period)
+        {
             c.fail(
                 "plant.measurement_delay_s",
                 format!(
@@ -1359,8 +1505,8 @@ impl RawScenario {
             );
         }
         for (i, o) in self.obstacles.iter().enumerate() {
-            c.finite(&format!("obstacles[{i}].center_m[0]"), o.center_m[0]);
-            c.finite(&format!("obstacles[{i}].center_m[1]"), o.center_m[1]);
+            c.position(&format!("obstacles[{i}].center_m[0]"), o.center_m[0]);
+            c.position(&format!("obstacles[{i}].center_m[1]"), o.center_m[1]);
             c.range_open_lo(&format!("obstacles[{i}].radius_m"), o.radius_m, 0.0, 1000.0);
         }
 
@@ -1389,11 +1535,21 @@ impl RawScenario {
 
         let reference = self.reference_checked(&mut c);
         for (i, v) in self.initial.offset.iter().enumerate() {
-            c.finite(&format!("initial.offset[{i}]"), *v);
+            let field = format!("initial.offset[{i}]");
+            if i < 2 {
+                c.position(&field, *v);
+            } else {
+                c.heading(&field, *v);
+            }
         }
         if let Some(pose) = self.initial.pose {
             for (i, v) in pose.iter().enumerate() {
-                c.finite(&format!("initial.pose[{i}]"), *v);
+                let field = format!("initial.pose[{i}]");
+                if i < 2 {
+                    c.position(&field, *v);
+                } else {
+                    c.heading(&field, *v);
+                }
             }
         }
         // The checks below combine fields; each runs when the fields it reads are sane,
@@ -1495,12 +1651,12 @@ impl RawScenario {
                 omega_radps,
                 phase_rad,
             } => {
-                c.finite("reference.center_m[0]", center_m[0]);
-                c.finite("reference.center_m[1]", center_m[1]);
+                c.position("reference.center_m[0]", center_m[0]);
+                c.position("reference.center_m[1]", center_m[1]);
                 c.range_open_lo("reference.semi_axes_m[0]", semi_axes_m[0], 0.0, 1e4);
                 c.range_open_lo("reference.semi_axes_m[1]", semi_axes_m[1], 0.0, 1e4);
                 c.finite("reference.omega_radps", *omega_radps);
-                c.finite("reference.phase_rad", *phase_rad);
+                c.heading("reference.phase_rad", *phase_rad);
                 Reference::Ellipse {
                     center_m: *center_m,
                     semi_axes_m: *semi_axes_m,
@@ -1513,8 +1669,13 @@ impl RawScenario {
                 velocity_mps,
             } => {
                 for i in 0..2 {
-                    c.finite(&format!("reference.start_m[{i}]"), start_m[i]);
-                    c.finite(&format!("reference.velocity_mps[{i}]"), velocity_mps[i]);
+                    c.position(&format!("reference.start_m[{i}]"), start_m[i]);
+                    c.range(
+                        &format!("reference.velocity_mps[{i}]"),
+                        velocity_mps[i],
+                        -100.0,
+                        100.0,
+                    );
                 }
                 Reference::Piecewise {
                     start_m: *start_m,
@@ -1530,8 +1691,8 @@ impl RawScenario {
                 amplitude_m,
                 omega_radps,
             } => {
-                c.finite("reference.center_m[0]", center_m[0]);
-                c.finite("reference.center_m[1]", center_m[1]);
+                c.position("reference.center_m[0]", center_m[0]);
+                c.position("reference.center_m[1]", center_m[1]);
                 c.range_open_lo("reference.amplitude_m[0]", amplitude_m[0], 0.0, 1e4);
                 c.range_open_lo("reference.amplitude_m[1]", amplitude_m[1], 0.0, 1e4);
                 c.finite("reference.omega_radps", *omega_radps);
@@ -1553,8 +1714,8 @@ impl RawScenario {
                     );
                 }
                 for (i, p) in points_m.iter().enumerate() {
-                    c.finite(&format!("reference.points_m[{i}][0]"), p[0]);
-                    c.finite(&format!("reference.points_m[{i}][1]"), p[1]);
+                    c.position(&format!("reference.points_m[{i}][0]"), p[0]);
+                    c.position(&format!("reference.points_m[{i}][1]"), p[1]);
                 }
                 for (i, w) in points_m.windows(2).enumerate() {
                     if w[0] == w[1] {

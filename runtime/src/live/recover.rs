@@ -49,7 +49,21 @@ pub fn run(args: &RecoverArgs) -> Result<usize> {
     }
     let s = Scenario::load(&cfg).with_context(|| format!("the config of {}", dir.display()))?;
     let (all_rows, live) = rows::read_back(dir)?;
-    let report = rebuild(&s, &all_rows, &live);
+    let mut report = rebuild(&s, &all_rows, &live);
+    // The dead supervisor's iceoryx2 node (its stages cleaned up after themselves).
+    let (cleaned, failed) = super::supervisor::clean_dead_nodes();
+    if cleaned > 0 {
+        eprintln!("note: removed the iceoryx2 resources of {cleaned} dead node(s)");
+    }
+    for f in &failed {
+        eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
+    }
+    if let Ok(id) = std::fs::read_to_string(dir.join(super::supervisor::RUN_ID_FILE)) {
+        let run = crate::services::RunId::parse(id.trim())?;
+        let left = crate::services::leftovers(&run).unwrap_or_else(|e| vec![format!("{e:#}")]);
+        report.insert("live.run_id".into(), json!(run.as_str()));
+        report.insert("live.leftover_resources".into(), json!(left));
+    }
     crate::report::write_report_json(&report_path, &report)?;
     let steps: Vec<_> = all_rows
         .iter()

@@ -279,6 +279,9 @@ fn default_bin_dir() -> Result<PathBuf> {
         .to_path_buf())
 }
 
+/// File in the run folder holding the run id.
+pub const RUN_ID_FILE: &str = "run-id.txt";
+
 /// The controller slot's stage name (`hil-gateway` with `[hil]`).
 fn controller_stage(s: &Scenario) -> &'static str {
     if s.hil.is_some() {
@@ -450,6 +453,10 @@ impl Supervisor {
         let cfg_path = dir.join(crate::report::CONFIG_FILE);
         std::fs::write(&cfg_path, s.to_toml())
             .with_context(|| format!("writing {}", cfg_path.display()))?;
+        // For `runtime recover`: the names of this run's iceoryx2 resources.
+        let id_path = dir.join(RUN_ID_FILE);
+        std::fs::write(&id_path, run.as_str())
+            .with_context(|| format!("writing {}", id_path.display()))?;
         // Rows of an earlier run in this folder are not this run's.
         for f in [
             crate::report::LOG_FILE,
