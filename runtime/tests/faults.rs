@@ -23,6 +23,8 @@ use std::time::{Duration, Instant};
 const WATCHDOG: Duration = Duration::from_secs(120);
 /// Cases running at once.
 const PARALLEL: usize = 3;
+/// Same-folder pairs started at the same instant.
+const PAIRS: usize = 50;
 
 fn runtime_exe() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_runtime"))
@@ -221,8 +223,9 @@ fn inspect(dir: &Path, code: Option<i32>) -> Seen {
     Seen {
         code,
         outcome: report["live.outcome"].as_str().unwrap_or("?").to_string(),
-        failed_stage: report["live.failed_stage"]
-            .as_str()
+        failed_stage: report
+            .get("live.failed_stage")
+            .and_then(|v| v.as_str())
             .unwrap_or("-")
             .to_string(),
         rows: log.len(),
@@ -409,21 +412,32 @@ fn restart_controller(d: &Path) -> Seen {
     let gains: Vec<f64> = g.split(',').map(|x| x.trim().parse().unwrap()).collect();
     let log = runtime::log::read_csv(out.join("log.csv")).unwrap();
     let live = std::fs::read_to_string(out.join("live.csv")).unwrap();
-    let first_failsafe = live
+    // The gap is the longest run of failsafe rows (the VM's own stalls make short ones).
+    let failsafe: Vec<bool> = live
         .lines()
         .skip(1)
-        .position(|l| l.contains(",hold,") || l.contains(",brake,"))
-        .expect("the failsafe covered the gap");
-    let before = &log[first_failsafe - 1];
+        .map(|l| l.contains(",hold,") || l.contains(",brake,"))
+        .collect();
+    let (mut best, mut run_start, mut gap_start) = (0, 0, 0);
+    for (i, f) in failsafe.iter().enumerate() {
+        if !f {
+            run_start = i + 1;
+        } else if i + 1 - run_start > best {
+            best = i + 1 - run_start;
+            gap_start = run_start;
+        }
+    }
+    assert!(best >= 3, "the failsafe covered the gap");
+    let before = &log[gap_start - 1];
     assert_eq!(gains, before.rho.to_vec(), "row {}", before.seq);
     s
 }
 
 /// Same folder, same instant: exactly one run of each pair starts.
 fn race(d: &Path) -> Seen {
-    let cfg = config(d, 0.5);
+    let cfg = config(d, 0.2);
     let mut last = Seen::default();
-    for i in 0..5 {
+    for i in 0..PAIRS {
         let out = d.join(format!("race{i}"));
         let a = start(&cfg, &out, &["--clock", "lockstep", "--rate-hz", "0"]);
         let b = start(&cfg, &out, &["--clock", "lockstep", "--rate-hz", "0"]);
@@ -501,7 +515,7 @@ const CASES: &[Case] = &[
         run: restart_controller,
     },
     Case {
-        name: "5 same-folder pairs",
+        name: "50 same-folder pairs",
         run: race,
     },
 ];
@@ -549,7 +563,7 @@ fn fault_matrix() {
                     s.failed_stage,
                     s.rows,
                     s.last_command,
-                    format!("({}, {})", s.last_u.0, s.last_u.1),
+                    format!("({:.2}, {:.2})", s.last_u.0, s.last_u.1),
                     s.lost,
                     s.leftovers,
                     secs

@@ -333,7 +333,8 @@ fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
     assert_eq!(st.code(), Some(0), "misses are not fatal: {out}");
     lab_sim(&ellipse(), &d.join("lab"));
     let rows = live_rows(&d.join("live"));
-    assert_eq!(rows.len(), 200);
+    assert_eq!(rows.len(), 201, "200 periods and the stop row");
+    assert_eq!(rows[200].2, "stop");
     let clean = rows
         .iter()
         .position(|(_, fault, _)| fault != "none")
@@ -486,13 +487,12 @@ fn nan_from_the_controller_is_rejected_counted_and_safe() {
         &[(runtime::live::stage::INJECT_NAN_ENV, "100..110")],
     );
     let (st, out) = run.finish();
-    assert_eq!(
-        st.code(),
-        Some(0),
-        "rejected commands are counted, not fatal: {out}"
-    );
+    // Rejected commands are counted, not fatal; but 10 failsafe periods of 750 are more
+    // than live.degraded_fraction (1 %), so the run is "degraded".
+    assert_eq!(st.code(), Some(3), "{out}");
     let dir = d.join("live");
     let r = report(&dir);
+    assert_eq!(r["live.outcome"], "degraded");
     assert_eq!(r["faults.non_finite"], 10);
     assert_eq!(r["faults.total"], 10);
     assert_eq!(r["collision"], false);
@@ -537,7 +537,10 @@ fn a_hung_stage_in_lockstep_ends_the_run_with_the_robot_stopped() {
     let dir = d.join("live");
     let r = report(&dir);
     assert_eq!(r["live.outcome"], "stage_failed");
-    assert_eq!(r["live.failed_stage"], "plant-proc");
+    assert_eq!(
+        r["live.failed_stage"], "controller-proc",
+        "the stage that hung"
+    );
     let plant_log = std::fs::read_to_string(dir.join("plant-proc.log")).unwrap();
     assert!(
         plant_log.contains("robot commanded to stop (v = 0 m/s, w = 0 rad/s)"),

@@ -55,16 +55,41 @@ impl StageArgs {
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
+static PARENT_DIED: AtomicBool = AtomicBool::new(false);
 
-/// Install the SIGINT/SIGTERM/SIGHUP handler (once per process) and return the flag it
-/// sets. Loops check it at least every [`STOP_POLL_NS`].
+/// The signal a stage gets when its supervisor dies (`PR_SET_PDEATHSIG`, set when the
+/// supervisor spawns it): its own, so that a stage can tell "the supervisor is gone"
+/// from "the supervisor told me to stop" (SIGTERM). It also sets the stop flag.
+pub const PARENT_DEATH_SIGNAL: i32 = libc::SIGUSR2;
+
+extern "C" fn on_parent_death(_: libc::c_int) {
+    // Atomic stores are async-signal-safe.
+    PARENT_DIED.store(true, Ordering::SeqCst);
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Install the SIGINT/SIGTERM/SIGHUP handler and the [`PARENT_DEATH_SIGNAL`] handler
+/// (once per process) and return the flag they set. Loops check it at least every
+/// [`STOP_POLL_NS`].
 pub fn stop_flag() -> &'static AtomicBool {
     static INSTALLED: std::sync::Once = std::sync::Once::new();
     INSTALLED.call_once(|| {
         // A second handler (tests in one process) is not an error worth failing on.
         let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+        // SAFETY: the handler only stores to atomics.
+        unsafe {
+            libc::signal(
+                PARENT_DEATH_SIGNAL,
+                on_parent_death as extern "C" fn(libc::c_int) as libc::sighandler_t,
+            );
+        }
     });
     &STOP
+}
+
+/// True once [`PARENT_DEATH_SIGNAL`] arrived: the supervisor died.
+pub fn parent_died() -> bool {
+    PARENT_DIED.load(Ordering::SeqCst)
 }
 
 /// How often a waiting loop looks at the stop flag, ns.
@@ -78,6 +103,8 @@ pub fn stage_main<A: clap::Parser>(
     body: impl FnOnce(A) -> Result<()>,
 ) -> std::process::ExitCode {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    // Before anything else: a stop or the supervisor's death must find the handlers.
+    let _ = stop_flag();
     let args = A::parse();
     match body(args).with_context(|| format!("{name} failed")) {
         Ok(()) => std::process::ExitCode::SUCCESS,

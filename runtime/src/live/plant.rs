@@ -27,8 +27,9 @@
 //! from the supervisor's stop, the supervisor's death, a hang, a failing port) the
 //! plant commands zero for one more period and logs it as a `stop` row (`brake` for a
 //! hang, which is a fault), then flushes its rows. The supervisor's death reaches the
-//! plant as SIGTERM (`PR_SET_PDEATHSIG`, set when it was spawned) and, as a second
-//! net, the plant sees its parent change (`getppid`) every wait.
+//! plant as [`super::PARENT_DEATH_SIGNAL`] (`PR_SET_PDEATHSIG`, set when it was
+//! spawned) and, as a second net, the plant sees its parent change (`getppid`) every
+//! wait.
 //!
 //! **Rows.** The plant streams `log.csv` and `live.csv` itself ([`super::rows`]), so a
 //! killed supervisor loses no row that was measured; the supervisor's records are for
@@ -305,7 +306,7 @@ impl<'a> Ring<'a> {
     }
 
     fn stopping(&self) -> Option<Ending> {
-        let gone = parent_gone(self.parent);
+        let gone = super::parent_died() || parent_gone(self.parent);
         (gone || stop_flag().load(Ordering::SeqCst)).then_some(Ending::Stopped {
             supervisor_gone: gone,
         })

@@ -3,7 +3,8 @@
 //!
 //! **Who writes.** The plant is the one writer of `log.csv` and `live.csv` ([`RowWriter`]):
 //! it has every period's record first, and it outlives the supervisor when the
-//! supervisor is killed (the stages get SIGTERM through `PR_SET_PDEATHSIG`; the plant
+//! supervisor is killed (the stages get [`super::PARENT_DEATH_SIGNAL`] through
+//! `PR_SET_PDEATHSIG`; the plant
 //! then logs its stop row and flushes). Lines are buffered in memory and written as
 //! whole lines at least every [`FLUSH_NS`] (and at every exit of the plant's loop), so a
 //! killed plant loses at most the last [`FLUSH_NS`] of rows and never leaves half a line

@@ -1,5 +1,6 @@
 //! The stage processes of a live run as the supervisor sees them: spawning (own
-//! process group, `PR_SET_PDEATHSIG` = SIGTERM so that a dead supervisor's stages stop,
+//! process group, `PR_SET_PDEATHSIG` = [`super::PARENT_DEATH_SIGNAL`] so that a dead supervisor's
+//! stages stop,
 //! the plant with its stop row), watching, CPU sampling and stopping.
 
 use crate::msg::now_ns;
@@ -77,7 +78,7 @@ pub(super) fn spawn(
     // and exec.
     unsafe {
         cmd.pre_exec(move || {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, super::PARENT_DEATH_SIGNAL) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
             // The supervisor died between fork and prctl: no signal would come.

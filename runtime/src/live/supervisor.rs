@@ -9,8 +9,8 @@
 //!    id (every service and node name starts with it), writes the config as run and
 //!    starts `plant-proc`, `controller-proc` and `cbf-proc` in their own process group
 //!    (a terminal Ctrl-C reaches only the supervisor, which then stops them in order)
-//!    with `PR_SET_PDEATHSIG` = SIGTERM (a dead supervisor's stages stop; the plant
-//!    first logs its stop row).
+//!    with `PR_SET_PDEATHSIG` = [`super::PARENT_DEATH_SIGNAL`] (a dead supervisor's
+//!    stages stop; the plant first logs its stop row).
 //! 2. [`Supervisor::watch`] waits (bounded) for the plant's `Started` record, collects
 //!    one record per period, shows progress and watches the children every 10 ms. A
 //!    stage that dies ends the run (`on_stage_failure = "stop"`) or, for the controller
@@ -916,7 +916,12 @@ impl Supervisor {
                 self.s.live.degraded_fraction * 100.0
             ),
             Outcome::StageFailed { stage, detail } => {
-                format!("run FAILED: stage {stage} failed ({detail})\n")
+                let how = if detail.starts_with(&format!("{stage} did not answer")) {
+                    "hung"
+                } else {
+                    "died"
+                };
+                format!("run FAILED: stage {stage} {how} ({detail})\n")
             }
             Outcome::Interrupted => format!("run interrupted after {n} periods\n"),
             Outcome::Error { detail } => format!("run FAILED: {detail}\n"),
