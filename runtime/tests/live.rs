@@ -330,15 +330,17 @@ fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
         &[],
     );
     let (st, out) = run.finish();
-    assert_eq!(st.code(), Some(0), "misses are not fatal: {out}");
+    // Misses are not fatal: the run completes, or is "degraded" (exit 3) when the VM's
+    // stalls made the failsafe cover more than 1 % of the periods.
+    assert!(matches!(st.code(), Some(0) | Some(3)), "{out}");
     lab_sim(&ellipse(), &d.join("lab"));
     let rows = live_rows(&d.join("live"));
     assert_eq!(rows.len(), 201, "200 periods and the stop row");
     assert_eq!(rows[200].2, "stop");
-    let clean = rows
+    let clean = rows[..200]
         .iter()
         .position(|(_, fault, _)| fault != "none")
-        .unwrap_or(rows.len());
+        .unwrap_or(200);
     eprintln!("{clean} of {} periods before the first fault", rows.len());
     if clean > 0 {
         assert_logs_equal(&d.join("lab/log.csv"), &d.join("live/log.csv"), clean, 1e-9);
@@ -414,9 +416,12 @@ fn sigstop_of_a_stage_counts_misses_and_the_run_recovers_after_sigcont() {
     std::thread::sleep(Duration::from_millis(400));
     signal(pid, libc::SIGCONT);
     let (st, out) = run.finish();
-    assert_eq!(st.code(), Some(0), "the run recovers and completes: {out}");
+    // The run recovers and completes; 0.4 s of 6 s under the failsafe is more than
+    // live.degraded_fraction (1 %), so it is "degraded".
+    assert_eq!(st.code(), Some(3), "{out}");
     let dir = d.join("live");
     let r = report(&dir);
+    assert_eq!(r["live.outcome"], "degraded");
     assert!(r["deadline_misses"].as_u64().unwrap() >= 1, "{r:?}");
     let rows = live_rows(&dir);
     let first_bad = rows.iter().position(|(_, f, _)| f != "none").unwrap();
@@ -435,26 +440,33 @@ fn restart_policy_respawns_a_killed_controller_and_the_run_completes() {
     std::thread::sleep(Duration::from_millis(1500));
     signal(run.stage_pid("controller-proc"), libc::SIGKILL);
     let (st, out) = run.finish();
-    assert_eq!(st.code(), Some(0), "{out}");
     assert!(out.contains("restarting"), "{out}");
     let dir = d.join("live");
     let r = report(&dir);
     assert_eq!(r["live.restarts.controller"], 1);
-    assert_eq!(r["live.outcome"], "completed");
+    // Completed, or "degraded" (exit 3) when the failsafe covered more than 1 % of the
+    // periods while the controller was respawned.
+    match st.code() {
+        Some(0) => assert_eq!(r["live.outcome"], "completed"),
+        Some(3) => assert_eq!(r["live.outcome"], "degraded"),
+        c => panic!("exit {c:?}: {out}"),
+    }
     let rows = live_rows(&dir);
     // The respawn can beat the next deadline (then no period misses at all); when it
     // does not, the failsafe covers the gap and fresh commands follow.
-    if let Some(first_bad) = rows.iter().position(|(_, _, c)| c != "fresh") {
+    if let Some(first_bad) = rows
+        .iter()
+        .position(|(_, _, c)| c == "hold" || c == "brake")
+    {
         assert!(
             rows[first_bad..].iter().any(|(_, _, c)| c == "fresh"),
             "the respawned controller drives the plant again"
         );
     }
-    assert_eq!(rows.len(), 300);
+    assert_eq!(rows.len(), 301, "300 periods and the stop row");
     // The respawned controller resumes with the gains learnt so far (from 0 it would
-    // fall to 0). It starts from the last period the supervisor had logged when it
-    // saw the death, so the periods in between (a period adds about 2 % here) are
-    // relearnt: the paper's law only grows, so rho1 falls by at most that.
+    // fall to 0): those of the last period logged before the death (the fault matrix,
+    // tests/faults.rs, checks that exactly), so rho1 never falls.
     let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
     let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
     let col = header.iter().position(|&h| h == "rho1").unwrap();
@@ -529,9 +541,9 @@ fn a_hung_stage_in_lockstep_ends_the_run_with_the_robot_stopped() {
     std::thread::sleep(Duration::from_millis(1000));
     let pid = run.stage_pid("controller-proc");
     signal(pid, libc::SIGSTOP);
-    let seen = run.wait_for("robot commanded to stop");
+    let seen = run.wait_for("did not answer");
     signal(pid, libc::SIGCONT);
-    assert!(seen.contains("lockstep: no command for period"), "{seen}");
+    assert!(seen.contains("controller-proc did not answer"), "{seen}");
     let (st, out) = run.finish();
     assert_eq!(st.code(), Some(2), "{seen}\n{out}");
     let dir = d.join("live");
