@@ -194,7 +194,7 @@ struct Seen {
 fn inspect(dir: &Path, code: Option<i32>) -> Seen {
     let report = runtime::report::read_report_json(&dir.join("report.json"))
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-    let log = runtime::log::read_csv(dir.join("log.csv")).unwrap();
+    let log = asmc_cbf::log::read_csv(dir.join("log.csv")).unwrap();
     let live = std::fs::read_to_string(dir.join("live.csv")).unwrap();
     let live: Vec<Vec<String>> = live
         .lines()
@@ -410,7 +410,7 @@ fn restart_controller(d: &Path) -> Seen {
         .and_then(|t| t.split(']').next())
         .unwrap_or_else(|| panic!("{log1}"));
     let gains: Vec<f64> = g.split(',').map(|x| x.trim().parse().unwrap()).collect();
-    let log = runtime::log::read_csv(out.join("log.csv")).unwrap();
+    let log = asmc_cbf::log::read_csv(out.join("log.csv")).unwrap();
     let live = std::fs::read_to_string(out.join("live.csv")).unwrap();
     // The gap is the longest run of failsafe rows (the VM's own stalls make short ones).
     let failsafe: Vec<bool> = live

@@ -44,32 +44,25 @@ use super::clock::{sleep_until, wait_readable_until};
 use super::failsafe::{check, Failsafe};
 use super::rows::RowWriter;
 use super::{stop_flag, STOP_POLL_NS};
-use crate::config::{ClockMode, MAX_OBSTACLES};
-use crate::geometry::{Command, Pose};
-use crate::msg::{
+use crate::services::{self, Channel, Ipc, Receiver, RunId, Sender};
+use anyhow::{anyhow, bail, Result};
+use asmc_cbf::config::{ClockMode, MAX_OBSTACLES};
+use asmc_cbf::geometry::{Command, Pose};
+use asmc_cbf::msg::{
     now_ns, CommandSource, Fault, HungStage, Nominal, Record, RecordKind, RefWire, Safe, State,
 };
-use crate::services::{self, Channel, Ipc, Receiver, RunId, Sender};
-use crate::Scenario;
-use anyhow::{anyhow, bail, Result};
+use asmc_cbf::Scenario;
 use iceoryx2::port::subscriber::Subscriber;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 
+/// Longest wait after the last record for the supervisor to stop the plant, ns.
+pub const LINGER_NS: u64 = 2_000_000_000;
+
 /// Lockstep: re-publish `State k` when no `Safe k` came for this long, ns.
 pub const RESEND_NS: u64 = 500_000_000;
 
-/// What the live loop needs from a plant (implemented by `plant_proc::Plant`).
-pub trait PlantModel {
-    /// Measured pose for the current tick (draws noise: once per tick).
-    fn measure(&mut self) -> Pose;
-    /// True pose at the current tick.
-    fn true_pose(&self) -> Pose;
-    /// Integrate one period with `u` (saturated); returns the applied command.
-    fn advance(&mut self, u: Command) -> Command;
-    /// Per obstacle, min clearance over the substeps of the last advance, m.
-    fn step_clearance_m(&self) -> &[f64];
-}
+pub use asmc_cbf::stage::PlantModel;
 
 /// How the run ended, for the process's exit status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -163,7 +156,9 @@ enum Ending {
     Failed(anyhow::Error),
 }
 
-/// What waiting for command k gave.
+/// What waiting for command k gave. (`Got` is large; it lives one period on the
+/// stack, where boxing it would allocate in the loop.)
+#[allow(clippy::large_enum_variant)]
 enum Collected {
     Got(Safe, u64),
     Stale,
@@ -542,6 +537,16 @@ impl<'a> Ring<'a> {
         Ok(())
     }
 
+    /// Stay (at most [`LINGER_NS`]) until the supervisor stops the plant: a subscriber
+    /// that has not yet read from this publisher loses its samples when the publisher
+    /// goes, so a short run could otherwise end before the supervisor saw any record.
+    fn linger(&self) {
+        let until = now_ns() + LINGER_NS;
+        while self.record_ch.counts().1 > 0 && self.stopping().is_none() && now_ns() < until {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    }
+
     /// The way out: command zero for one logged period (`stop`; `brake` with a
     /// `missing` fault for a hang), tell the supervisor, flush the rows.
     fn finish<P: PlantModel>(
@@ -606,6 +611,7 @@ impl<'a> Ring<'a> {
             source.as_str()
         );
         logged?;
+        self.linger();
         let summary = PlantSummary {
             periods: tick.k,
             faults: self.failsafe.total(),

@@ -10,10 +10,10 @@
 
 use super::lock::FolderLock;
 use super::rows;
-use crate::metrics::Metrics;
-use crate::msg::Fault;
-use crate::Scenario;
 use anyhow::{bail, Context, Result};
+use asmc_cbf::metrics::Metrics;
+use asmc_cbf::msg::Fault;
+use asmc_cbf::Scenario;
 use serde_json::{json, Map, Value};
 use std::path::PathBuf;
 
@@ -86,7 +86,7 @@ pub fn run(args: &RecoverArgs) -> Result<usize> {
 /// The report of rows read back from disk.
 pub fn rebuild(
     s: &Scenario,
-    all_rows: &[crate::log::LogRow],
+    all_rows: &[asmc_cbf::log::LogRow],
     live: &[rows::LiveRow],
 ) -> Map<String, Value> {
     let steps: Vec<_> = all_rows

@@ -16,9 +16,9 @@
 //! supervisor died, `runtime recover DIR` rebuilds `report.json` from the rows on disk
 //! ([`read_back`]).
 
-use crate::log::{csv_header, csv_line, read_csv_from, LogRow};
-use crate::msg::{now_ns, Record};
 use anyhow::{Context, Result};
+use asmc_cbf::log::{csv_header, csv_line, read_csv_from, LogRow};
+use asmc_cbf::msg::{now_ns, Record};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -219,7 +219,7 @@ pub fn append_missing(dir: &Path, n_obstacles: usize, records: &[Record]) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{CommandSource, RecordKind};
+    use asmc_cbf::msg::{CommandSource, RecordKind};
 
     fn rec(seq: u64) -> Record {
         Record {

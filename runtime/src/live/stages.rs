@@ -3,9 +3,9 @@
 //! stages stop,
 //! the plant with its stop row), watching, CPU sampling and stopping.
 
-use crate::msg::now_ns;
 use crate::services::RunId;
 use anyhow::{Context, Result};
+use asmc_cbf::msg::now_ns;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

@@ -45,12 +45,12 @@ use super::latency::Latency;
 use super::lock::FolderLock;
 use super::stages::{spawn, stop_stages, Stage};
 use super::{clock, rows, stop_flag};
-use crate::config::{ClockMode, RawScenario, StageFailure};
-use crate::metrics::Metrics;
-use crate::msg::{now_ns, CommandSource, HungStage, Record, RecordKind};
 use crate::services::{self, Ipc, RunId};
-use crate::Scenario;
 use anyhow::{anyhow, bail, Context, Result};
+use asmc_cbf::config::{ClockMode, RawScenario, StageFailure};
+use asmc_cbf::metrics::Metrics;
+use asmc_cbf::msg::{now_ns, CommandSource, HungStage, Record, RecordKind};
+use asmc_cbf::Scenario;
 use iceoryx2::node::{Node, NodeState, NodeView};
 use iceoryx2::prelude::CallbackProgression;
 use serde_json::{json, Map, Value};
@@ -860,7 +860,7 @@ impl Supervisor {
         let s = &self.s;
         let dir = &self.dir;
         let records: Vec<Record> = self.col.records.values().copied().collect();
-        let n_obst = s.obstacles.len().min(crate::config::MAX_OBSTACLES);
+        let n_obst = s.obstacles.len().min(asmc_cbf::config::MAX_OBSTACLES);
         let appended = rows::append_missing(dir, n_obst, &records)?;
         if appended > 0 {
             eprintln!(
@@ -994,7 +994,7 @@ impl Supervisor {
 
 /// `live.last_command` (the last row's command source: `stop` after every controlled
 /// way out) and `live.last_u_applied` (what the plant applied in it).
-pub fn last_row_keys(rows: &[crate::log::LogRow], live: &[rows::LiveRow]) -> Map<String, Value> {
+pub fn last_row_keys(rows: &[asmc_cbf::log::LogRow], live: &[rows::LiveRow]) -> Map<String, Value> {
     let mut m = Map::new();
     m.insert(
         "live.last_command".into(),

@@ -1418,9 +1418,8 @@ impl RawScenario {
             1.0,
         );
         let period = 1.0 / r.rate_hz;
-        if !c.failed("run.rate_hz")
-            && !(p.measurement_delay_s >= 0.0 && p.measurement_delay_s < period)
-        {
+        let delay_ok = p.measurement_delay_s >= 0.0 && p.measurement_delay_s < period;
+        if !c.failed("run.rate_hz") && !delay_ok {
             c.fail(
                 "plant.measurement_delay_s",
                 format!(
