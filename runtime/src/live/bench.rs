@@ -290,7 +290,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         a.rate_hz, a.duration
     );
     let outcome = supervisor::run(&run_args)?;
-    if outcome != Outcome::Completed {
+    // Misses are what the bench measures: a run they made "degraded" still counts.
+    if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
         bail!("the live run did not complete: {outcome:?}");
     }
     let live_report = crate::report::read_report_json(&a.out.join("live-run").join("report.json"))?;
