@@ -547,7 +547,7 @@ fn fault_matrix() {
     let mut results = results.into_inner().unwrap();
     results.sort_by_key(|r| r.0);
     let mut table = format!(
-        "{:<34} {:>4} {:<13} {:<16} {:>5} {:<6} {:<10} {:>4} {:>4} {:>5}\n",
+        "{:<34} {:>4} {:<13} {:<16} {:>5} {:<6} {:<12} {:>4} {:>4} {:>5}\n",
         "fault", "exit", "outcome", "failed stage", "rows", "last", "last u", "lost", "left", "s"
     );
     let mut failed = Vec::new();
@@ -556,7 +556,7 @@ fn fault_matrix() {
             Ok(s) => {
                 let _ = writeln!(
                     table,
-                    "{:<34} {:>4} {:<13} {:<16} {:>5} {:<6} {:<10} {:>4} {:>4} {:>5.1}",
+                    "{:<34} {:>4} {:<13} {:<16} {:>5} {:<6} {:<12} {:>4} {:>4} {:>5.1}",
                     name,
                     s.code.map_or("sig".to_string(), |c| c.to_string()),
                     s.outcome,

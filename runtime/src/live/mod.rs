@@ -106,8 +106,10 @@ pub struct StageExit {
 }
 
 /// The stage's standard `main`: parse args, run `body`, print the error chain and
-/// exit 1 on failure ([`StageExit`]'s code when the error is one). Also makes the process die with its supervisor (PDEATHSIG is set
-/// by the supervisor when it spawns the stage; this sets the iceoryx2 log level).
+/// exit 1 on failure ([`StageExit`]'s code when the error is one). First installs the
+/// stop and [`PARENT_DEATH_SIGNAL`] handlers (the supervisor sets `PR_SET_PDEATHSIG`
+/// when it spawns the stage, so the stage stops when the supervisor dies; the plant
+/// logs its stop row first) and sets the iceoryx2 log level.
 pub fn stage_main<A: clap::Parser>(
     name: &str,
     body: impl FnOnce(A) -> Result<()>,
