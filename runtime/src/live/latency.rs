@@ -144,7 +144,7 @@ impl Latency {
         match r.source() {
             asmc_cbf::msg::CommandSource::Hold => self.holds += 1,
             asmc_cbf::msg::CommandSource::Brake => self.brakes += 1,
-            asmc_cbf::msg::CommandSource::Fresh => {}
+            asmc_cbf::msg::CommandSource::Fresh | asmc_cbf::msg::CommandSource::Stop => {}
         }
         let s = &r.stamps;
         if r.plant_recv_ns != 0 && s.state_pub_ns != 0 {

@@ -16,8 +16,12 @@ pub mod bench;
 pub mod clock;
 pub mod failsafe;
 pub mod latency;
+pub mod lock;
 pub mod plant;
+pub mod recover;
+pub mod rows;
 pub mod stage;
+mod stages;
 pub mod supervisor;
 
 use crate::services::RunId;
@@ -35,6 +39,10 @@ pub struct StageArgs {
     /// Prefix of every iceoryx2 service and node of this run.
     #[arg(long)]
     pub run_id: String,
+    /// Plant only: the folder to stream `log.csv` and `live.csv` into (the run folder;
+    /// see [`rows`]).
+    #[arg(long)]
+    pub rows: Option<PathBuf>,
 }
 
 impl StageArgs {
@@ -47,16 +55,41 @@ impl StageArgs {
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
+static PARENT_DIED: AtomicBool = AtomicBool::new(false);
 
-/// Install the SIGINT/SIGTERM/SIGHUP handler (once per process) and return the flag it
-/// sets. Loops check it at least every [`STOP_POLL_NS`].
+/// The signal a stage gets when its supervisor dies (`PR_SET_PDEATHSIG`, set when the
+/// supervisor spawns it): its own, so that a stage can tell "the supervisor is gone"
+/// from "the supervisor told me to stop" (SIGTERM). It also sets the stop flag.
+pub const PARENT_DEATH_SIGNAL: i32 = libc::SIGUSR2;
+
+extern "C" fn on_parent_death(_: libc::c_int) {
+    // Atomic stores are async-signal-safe.
+    PARENT_DIED.store(true, Ordering::SeqCst);
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Install the SIGINT/SIGTERM/SIGHUP handler and the [`PARENT_DEATH_SIGNAL`] handler
+/// (once per process) and return the flag they set. Loops check it at least every
+/// [`STOP_POLL_NS`].
 pub fn stop_flag() -> &'static AtomicBool {
     static INSTALLED: std::sync::Once = std::sync::Once::new();
     INSTALLED.call_once(|| {
         // A second handler (tests in one process) is not an error worth failing on.
         let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+        // SAFETY: the handler only stores to atomics.
+        unsafe {
+            libc::signal(
+                PARENT_DEATH_SIGNAL,
+                on_parent_death as extern "C" fn(libc::c_int) as libc::sighandler_t,
+            );
+        }
     });
     &STOP
+}
+
+/// True once [`PARENT_DEATH_SIGNAL`] arrived: the supervisor died.
+pub fn parent_died() -> bool {
+    PARENT_DIED.load(Ordering::SeqCst)
 }
 
 /// How often a waiting loop looks at the stop flag, ns.
@@ -73,13 +106,17 @@ pub struct StageExit {
 }
 
 /// The stage's standard `main`: parse args, run `body`, print the error chain and
-/// exit 1 on failure ([`StageExit`]'s code when the error is one). Also makes the process die with its supervisor (PDEATHSIG is set
-/// by the supervisor when it spawns the stage; this sets the iceoryx2 log level).
+/// exit 1 on failure ([`StageExit`]'s code when the error is one). First installs the
+/// stop and [`PARENT_DEATH_SIGNAL`] handlers (the supervisor sets `PR_SET_PDEATHSIG`
+/// when it spawns the stage, so the stage stops when the supervisor dies; the plant
+/// logs its stop row first) and sets the iceoryx2 log level.
 pub fn stage_main<A: clap::Parser>(
     name: &str,
     body: impl FnOnce(A) -> Result<()>,
 ) -> std::process::ExitCode {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    // Before anything else: a stop or the supervisor's death must find the handlers.
+    let _ = stop_flag();
     let args = A::parse();
     match body(args).with_context(|| format!("{name} failed")) {
         Ok(()) => std::process::ExitCode::SUCCESS,
