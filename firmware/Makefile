@@ -3,7 +3,8 @@
 #   make -C firmware                 build/asmc.elf + .hex (the firmware),
 #                                    build/codec_test.elf (wire-format check on the board),
 #                                    build/hilsim (the simavr harness)
-#   make -C firmware BAUD=57600      another UART baud (must equal hil.baud in the config)
+#   make -C firmware BAUD=500000     another UART baud (must equal hil.baud in the config;
+#                                    refused unless the 16 MHz clock makes it within 2.5 %)
 #   make -C firmware upload PORT=/dev/ttyACM0   flash a real UNO through its bootloader
 #   make -C firmware size            flash / RAM use
 #
@@ -11,7 +12,7 @@
 
 MCU      ?= atmega328p
 F_CPU    ?= 16000000UL
-BAUD     ?= 115200
+BAUD     ?= 1000000
 PORT     ?= /dev/ttyACM0
 BUILD    ?= build
 

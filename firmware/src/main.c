@@ -23,7 +23,16 @@
 #include "wire.h"
 
 #ifndef BAUD
-#define BAUD 115200UL
+#define BAUD 1000000UL
+#endif
+
+/* U2X: baud = F_CPU / (8 (UBRR + 1)). Refuse at build time a rate the clock cannot
+ * make within 2.5 % (the gateway's limit, hil-gateway/src/budget.rs): at 16 MHz
+ * 1000000, 500000, 250000 are exact, 115200 is +2.1 %, 230400 is -3.5 %. */
+#define UBRR_VALUE ((F_CPU / 8UL + BAUD / 2UL) / BAUD - 1UL)
+#define BAUD_ACTUAL (F_CPU / 8UL / (UBRR_VALUE + 1UL))
+#if (BAUD_ACTUAL * 1000UL > BAUD * 1025UL) || (BAUD_ACTUAL * 1000UL < BAUD * 975UL)
+#error "BAUD: the 16 MHz clock cannot make this rate within 2.5 % (try 1000000, 500000, 250000 or 115200)"
 #endif
 
 /* ---- time -------------------------------------------------------------------- */
@@ -77,7 +86,7 @@ ISR(USART_RX_vect)
 static void uart_init(void)
 {
     UCSR0A = _BV(U2X0); /* first: simavr takes the baud when UBRR0 is written */
-    UBRR0 = (uint16_t)((F_CPU / 8UL + BAUD / 2UL) / BAUD - 1UL);
+    UBRR0 = (uint16_t)UBRR_VALUE;
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00); /* 8N1 */
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }
@@ -138,7 +147,7 @@ static void handle(message_t *m)
         pending_flags = 0;
         send(m);
     } else if (m->tag == MSG_STATE) {
-        uint32_t seq = m->u.state.seq;
+        uint16_t seq = m->u.state.seq;
         uint8_t flags = pending_flags;
         asmc_out_t u = {0.0f, 0.0f, 0};
         uint32_t dt = 0;
@@ -159,7 +168,7 @@ static void handle(message_t *m)
         c->w_radps = out_w;
         c->rho1 = ctl.rho[0];
         c->rho2 = ctl.rho[1];
-        c->step_cycles = dt;
+        c->step_cycles = dt > UINT16_MAX ? UINT16_MAX : (uint16_t)dt;
         c->rx_errors = rx_errors;
         c->flags = (uint8_t)(flags | u.flags);
         pending_flags = 0;

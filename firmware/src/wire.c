@@ -62,6 +62,7 @@ static void put_params(wbuf_t *w, const asmc_params_t *a)
     put_f32(w, a->boundary_layer);
     put_f32(w, a->leakage);
     put_f32(w, a->rho_max);
+    put_f32(w, a->dt_s);
     put_f32(w, a->rho_init[0]);
     put_f32(w, a->rho_init[1]);
     put_varint(w, a->watchdog_ms);
@@ -84,15 +85,14 @@ static void put_body(wbuf_t *w, const message_t *m)
     case MSG_STATE: {
         const state_msg_t *s = &m->u.state;
         put_varint(w, s->seq);
-        put_f32(w, s->xd_m);
-        put_f32(w, s->yd_m);
+        put_f32(w, s->dx_m);
+        put_f32(w, s->dy_m);
         put_f32(w, s->thd_rad);
-        put_f32(w, s->vd_mps);
+        put_f32(w, s->vxd_mps);
+        put_f32(w, s->vyd_mps);
         put_f32(w, s->wd_radps);
-        put_f32(w, s->x_m);
-        put_f32(w, s->y_m);
         put_f32(w, s->theta_rad);
-        put_f32(w, s->dt_s);
+        put_u8(w, s->flags);
         break;
     }
     case MSG_COMMAND: {
@@ -214,6 +214,7 @@ static void get_params(rbuf_t *r, asmc_params_t *a)
     a->boundary_layer = get_f32(r);
     a->leakage = get_f32(r);
     a->rho_max = get_f32(r);
+    a->dt_s = get_f32(r);
     a->rho_init[0] = get_f32(r);
     a->rho_init[1] = get_f32(r);
     a->watchdog_ms = get_u16(r);
@@ -257,26 +258,25 @@ uint8_t wire_decode(uint8_t *frame, uint8_t n, message_t *m)
         break;
     case MSG_STATE: {
         state_msg_t *s = &m->u.state;
-        s->seq = get_u32(&r);
-        s->xd_m = get_f32(&r);
-        s->yd_m = get_f32(&r);
+        s->seq = get_u16(&r);
+        s->dx_m = get_f32(&r);
+        s->dy_m = get_f32(&r);
         s->thd_rad = get_f32(&r);
-        s->vd_mps = get_f32(&r);
+        s->vxd_mps = get_f32(&r);
+        s->vyd_mps = get_f32(&r);
         s->wd_radps = get_f32(&r);
-        s->x_m = get_f32(&r);
-        s->y_m = get_f32(&r);
         s->theta_rad = get_f32(&r);
-        s->dt_s = get_f32(&r);
+        s->flags = get_u8(&r);
         break;
     }
     case MSG_COMMAND: {
         command_msg_t *c = &m->u.command;
-        c->seq = get_u32(&r);
+        c->seq = get_u16(&r);
         c->v_mps = get_f32(&r);
         c->w_radps = get_f32(&r);
         c->rho1 = get_f32(&r);
         c->rho2 = get_f32(&r);
-        c->step_cycles = get_u32(&r);
+        c->step_cycles = get_u16(&r);
         c->rx_errors = get_u16(&r);
         c->flags = get_u8(&r);
         break;

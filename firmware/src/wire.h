@@ -14,7 +14,7 @@
 #include <stdint.h>
 
 /* Protocol version reported in the Ack; FIRMWARE_VERSION in wire.rs. */
-#define FW_VERSION 1
+#define FW_VERSION 2
 
 /* Longest frame either side accepts, delimiter included. */
 #define WIRE_MAX_FRAME 64
@@ -28,6 +28,9 @@ enum { MSG_PARAMS = 0, MSG_ACK = 1, MSG_STATE = 2, MSG_COMMAND = 3 };
 #define FLAG_GUARD_ACTIVE (1u << 3)
 #define FLAG_NON_FINITE (1u << 4)
 
+/* StateFrame flag bits (host -> board). */
+#define STATE_FREEZE_ADAPTATION (1u << 0) /* skip the eq. 40-41 update this period */
+
 /* wire_decode results */
 #define WIRE_OK 0
 #define WIRE_ERR_CRC 1
@@ -35,6 +38,7 @@ enum { MSG_PARAMS = 0, MSG_ACK = 1, MSG_STATE = 2, MSG_COMMAND = 3 };
 
 typedef struct {
     float lambda1, lambda2, c, gamma1, gamma2, c_ex_min, boundary_layer, leakage, rho_max;
+    float dt_s; /* period of the adaptive-law Euler step, s */
     float rho_init[2];
     uint16_t watchdog_ms;
 } asmc_params_t;
@@ -52,14 +56,18 @@ typedef struct {
 } ack_msg_t;
 
 typedef struct {
-    uint32_t seq;
-    float xd_m, yd_m, thd_rad, vd_mps, wd_radps, x_m, y_m, theta_rad, dt_s;
+    uint16_t seq; /* low 16 bits of the plant's tick */
+    float dx_m, dy_m; /* position error, world frame: Xd - X, Yd - Y (host, in f64) */
+    float thd_rad;
+    float vxd_mps, vyd_mps; /* reference velocity, world frame: vd cos thd, vd sin thd */
+    float wd_radps, theta_rad;
+    uint8_t flags; /* STATE_FREEZE_ADAPTATION */
 } state_msg_t;
 
 typedef struct {
-    uint32_t seq;
+    uint16_t seq;
     float v_mps, w_radps, rho1, rho2;
-    uint32_t step_cycles;
+    uint16_t step_cycles; /* saturates at 65535 */
     uint16_t rx_errors;
     uint8_t flags;
 } command_msg_t;

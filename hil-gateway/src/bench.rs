@@ -32,7 +32,7 @@ struct Args {
     #[arg(long, default_value_t = 20.0)]
     duration: f64,
     /// UART baud (the firmware is built for it).
-    #[arg(long, default_value_t = 115_200)]
+    #[arg(long, default_value_t = crate::budget::DEFAULT_BAUD)]
     baud: u32,
     /// Loop rate, Hz.
     #[arg(long, default_value_t = 50.0)]
@@ -72,7 +72,7 @@ fn pty_floor(up: usize, down: usize, n: usize) -> Result<Histogram<u64>> {
     let (m, s, path) = crate::proxy::openpty().context("openpty")?;
     // SAFETY: `m` is an fd we own from here on.
     let mut master = unsafe { <std::fs::File as std::os::fd::FromRawFd>::from_raw_fd(m) };
-    let mut port = serialport::new(&path, 115_200)
+    let mut port = serialport::new(&path, crate::budget::DEFAULT_BAUD)
         .timeout(Duration::from_secs(5))
         .open_native()
         .with_context(|| format!("opening {path}"))?;

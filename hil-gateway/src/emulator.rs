@@ -123,7 +123,7 @@ pub fn build(baud: u32) -> Result<Built, EmulatorError> {
 /// toolchain is missing. Under CI (`CI=true`) or with `HIL_REQUIRE_EMULATOR=1` a
 /// missing toolchain is a failure instead.
 pub fn for_tests(test: &str) -> Option<Built> {
-    match build(115_200) {
+    match build(crate::budget::DEFAULT_BAUD) {
         Ok(b) => Some(b),
         Err(e @ EmulatorError::Missing(_)) => {
             let required = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")

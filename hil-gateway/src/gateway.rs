@@ -94,6 +94,10 @@ pub struct Gateway {
     // Kept alive for the gateway's lifetime; dropping it stops the harness.
     _emulator: Option<Emulator>,
     asmc_cfg: runtime::config::AsmcConfig,
+    /// The run's period, sent to the board in the parameters.
+    dt_s: f64,
+    /// [`crate::wire::state_flags`] of the frames sent (0 unless set).
+    state_flags: u8,
     shadow: Asmc,
     board_gains: [f64; 2],
     consecutive_lost: u32,
@@ -142,6 +146,8 @@ impl Gateway {
             link: None,
             _emulator: em,
             asmc_cfg: s.controllers.asmc.clone(),
+            dt_s: s.dt_s,
+            state_flags: 0,
             shadow: Asmc::new(&s.controllers.asmc),
             board_gains: [0.0; 2],
             consecutive_lost: 0,
@@ -176,7 +182,15 @@ impl Gateway {
             &self.asmc_cfg,
             rho,
             self.cfg.board_watchdog_ms.min(65_535) as u16,
+            self.dt_s,
         )
+    }
+
+    /// [`crate::wire::state_flags`] for the state frames from now on (e.g.
+    /// `FREEZE_ADAPTATION` while a safety layer binds); 0 by default. The host's own
+    /// takeover ASMC does not read them.
+    pub fn set_state_flags(&mut self, flags: u8) {
+        self.state_flags = flags;
     }
 
     fn next_params_seq(&mut self) -> u32 {
@@ -228,7 +242,8 @@ impl Gateway {
             }
         }
         self.last_seq = Some(seq);
-        let frame = StateFrame::new(seq as u32, r, pose, dt_s);
+        let mut frame = StateFrame::new(seq, r, pose);
+        frame.flags = self.state_flags;
         if self.taken_over {
             self.try_hand_back();
             if self.taken_over {

@@ -265,7 +265,7 @@ impl FaultProxy {
     /// Proxy the board at `board_pty`; the gateway opens [`FaultProxy::path`]. Both
     /// directions start in [`Fault::Pass`].
     pub fn start(board_pty: &str) -> std::io::Result<FaultProxy> {
-        let board = serialport::new(board_pty, 115_200)
+        let board = serialport::new(board_pty, crate::budget::DEFAULT_BAUD)
             .open_native()
             .map_err(std::io::Error::other)?;
         let (master, slave, path) = raw_pty()?;

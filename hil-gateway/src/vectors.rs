@@ -15,7 +15,8 @@
 //! generates (run it with `UPDATE_VECTORS=1` to rewrite them).
 
 use crate::wire::{
-    encode_vec, flags, Ack, AsmcParams, CommandFrame, Message, Params, StateFrame, FIRMWARE_VERSION,
+    encode_vec, flags, state_flags, Ack, AsmcParams, CommandFrame, Message, Params, StateFrame,
+    FIRMWARE_VERSION,
 };
 use controller_proc::Asmc;
 use runtime::config::AsmcConfig;
@@ -24,8 +25,8 @@ use std::fmt::Write as _;
 
 /// Named sample messages covering every message type and varint width.
 pub fn sample_messages() -> Vec<(&'static str, Message)> {
-    let params = AsmcParams::from_config(&AsmcConfig::default(), [0.0, 0.0], 200);
-    let mut tuned = AsmcParams::from_config(&param_set_b(), [0.25, 1.5], 65535);
+    let params = AsmcParams::from_config(&AsmcConfig::default(), [0.0, 0.0], 200, 0.02);
+    let mut tuned = AsmcParams::from_config(&param_set_b(), [0.25, 1.5], 65535, 0.001);
     tuned.rho_max = 0.5;
     vec![
         (
@@ -55,30 +56,28 @@ pub fn sample_messages() -> Vec<(&'static str, Message)> {
             "state_start",
             Message::State(StateFrame {
                 seq: 0,
-                xd_m: 6.0,
-                yd_m: 0.0,
+                dx_m: 0.0,
+                dy_m: 0.0,
                 thd_rad: std::f32::consts::FRAC_PI_2,
-                vd_mps: 1.5,
+                vxd_mps: 0.0,
+                vyd_mps: 1.5,
                 wd_radps: 1.0 / 3.0,
-                x_m: 6.0,
-                y_m: 0.0,
                 theta_rad: std::f32::consts::FRAC_PI_2,
-                dt_s: 0.02,
+                flags: 0,
             }),
         ),
         (
             "state_seq_max",
             Message::State(StateFrame {
-                seq: u32::MAX,
-                xd_m: -4.25,
-                yd_m: 2.0,
+                seq: u16::MAX,
+                dx_m: -4.25,
+                dy_m: 1e6,
                 thd_rad: -3.1415925,
-                vd_mps: 0.0,
+                vxd_mps: 0.0,
+                vyd_mps: -0.0,
                 wd_radps: -0.0,
-                x_m: 1e-7,
-                y_m: -1e6,
                 theta_rad: 0.5,
-                dt_s: 0.001,
+                flags: state_flags::FREEZE_ADAPTATION,
             }),
         ),
         (
@@ -102,7 +101,7 @@ pub fn sample_messages() -> Vec<(&'static str, Message)> {
                 w_radps: 0.0,
                 rho1: 2.5,
                 rho2: 7.75,
-                step_cycles: 0,
+                step_cycles: 65535,
                 rx_errors: 65535,
                 flags: flags::WATCHDOG_TRIPPED,
             }),
@@ -187,7 +186,7 @@ fn c_message(m: &Message) -> String {
         Message::Params(p) => {
             let a = &p.asmc;
             format!(
-                "{{MSG_PARAMS, {{.params = {{{}u, {{{}, {}, {}, {}, {}, {}, {}, {}, {}, {{{}, {}}}, {}u}}}}}}}}",
+                "{{MSG_PARAMS, {{.params = {{{}u, {{{}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {{{}, {}}}, {}u}}}}}}}}",
                 p.seq,
                 f(a.lambda1),
                 f(a.lambda2),
@@ -198,6 +197,7 @@ fn c_message(m: &Message) -> String {
                 f(a.boundary_layer),
                 f(a.leakage),
                 f(a.rho_max),
+                f(a.dt_s),
                 f(a.rho_init[0]),
                 f(a.rho_init[1]),
                 a.watchdog_ms
@@ -208,17 +208,16 @@ fn c_message(m: &Message) -> String {
             a.seq, a.firmware_version, a.params_crc, a.flags
         ),
         Message::State(s) => format!(
-            "{{MSG_STATE, {{.state = {{{}u, {}, {}, {}, {}, {}, {}, {}, {}, {}}}}}}}",
+            "{{MSG_STATE, {{.state = {{{}u, {}, {}, {}, {}, {}, {}, {}, {}u}}}}}}",
             s.seq,
-            f(s.xd_m),
-            f(s.yd_m),
+            f(s.dx_m),
+            f(s.dy_m),
             f(s.thd_rad),
-            f(s.vd_mps),
+            f(s.vxd_mps),
+            f(s.vyd_mps),
             f(s.wd_radps),
-            f(s.x_m),
-            f(s.y_m),
             f(s.theta_rad),
-            f(s.dt_s)
+            s.flags
         ),
         Message::Command(c) => format!(
             "{{MSG_COMMAND, {{.command = {{{}u, {}, {}, {}, {}, {}u, {}u, {}u}}}}}}",
@@ -276,7 +275,7 @@ pub fn vectors_h() -> String {
         );
     }
     s.push_str("};\n#define N_BAD_VECTORS (sizeof BAD_VECTORS / sizeof BAD_VECTORS[0])\n\n");
-    let p = AsmcParams::from_config(&AsmcConfig::default(), [0.0, 0.0], 200);
+    let p = AsmcParams::from_config(&AsmcConfig::default(), [0.0, 0.0], 200, 0.02);
     let _ = writeln!(
         s,
         "/* wire_params_checksum of params_table1 */\n#define PARAMS_TABLE1_CRC {}u\n\n#endif",
@@ -310,7 +309,7 @@ pub struct AsmcVector {
     /// Rust `Asmc` output on the f32 inputs widened to f64.
     pub v_mps: f64,
     pub w_radps: f64,
-    /// Gains after the step.
+    /// Gains after the step (unchanged when the state's flags freeze adaptation).
     pub rho: [f64; 2],
     pub guard: bool,
 }
@@ -322,8 +321,11 @@ pub fn asmc_vector_params(set: usize) -> AsmcParams {
     } else {
         param_set_b()
     };
-    AsmcParams::from_config(&cfg, [0.0, 0.0], 1000)
+    AsmcParams::from_config(&cfg, [0.0, 0.0], 1000, VECTOR_DT_S)
 }
+
+/// Period of the ASMC vectors, s.
+pub const VECTOR_DT_S: f64 = 0.02;
 
 fn widen(p: &AsmcParams) -> AsmcConfig {
     AsmcConfig {
@@ -339,21 +341,26 @@ fn widen(p: &AsmcParams) -> AsmcConfig {
     }
 }
 
-/// Widen a frame back to what the Rust controller sees.
+/// Widen a frame back to what the Rust controller sees: the reference at the position
+/// error, the robot at the origin with the frame's heading (the controller only uses
+/// the difference); `dt` is [`VECTOR_DT_S`], the period in the parameters, narrowed to
+/// f32 as the board holds it.
 pub fn frame_inputs(s: &StateFrame) -> (RefSample, Pose, f64) {
+    let th = s.thd_rad as f64;
     let r = RefSample {
         t_s: 0.0,
-        x_m: s.xd_m as f64,
-        y_m: s.yd_m as f64,
+        x_m: s.dx_m as f64,
+        y_m: s.dy_m as f64,
         theta_rad: s.thd_rad as f64,
-        v_mps: s.vd_mps as f64,
+        // vd back from the velocity components: their projection on the heading
+        v_mps: s.vxd_mps as f64 * th.cos() + s.vyd_mps as f64 * th.sin(),
         w_radps: s.wd_radps as f64,
         ..RefSample::default()
     };
     (
         r,
-        Pose::new(s.x_m as f64, s.y_m as f64, s.theta_rad as f64),
-        s.dt_s as f64,
+        Pose::new(0.0, 0.0, s.theta_rad as f64),
+        VECTOR_DT_S as f32 as f64,
     )
 }
 
@@ -361,13 +368,14 @@ pub fn frame_inputs(s: &StateFrame) -> (RefSample, Pose, f64) {
 /// the pose integrated with Euler substeps and a deterministic pseudo-noise on the
 /// measurement; every 40th step the measured pose is thrown ahead of the reference so
 /// that `c + ex` nears 0 (the guard). Samples whose `|s|` is below 1e-3 are left out: at
-/// a sign() switch, f32 and f64 may round to different sides.
+/// a sign() switch, f32 and f64 may round to different sides. Every 25th frame asks
+/// the board to freeze adaptation.
 fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
     let p = asmc_vector_params(set);
     let cfg = widen(&p);
     let mut ctl = Asmc::new(&cfg);
     let reference = Reference::paper_ellipse();
-    let dt = 0.02;
+    let dt = VECTOR_DT_S;
     let mut pose = Pose::new(6.5, -0.3, std::f64::consts::FRAC_PI_2 + 0.2);
     let mut lcg: u64 = 0x2545_F491_4F6C_DD1D ^ set as u64;
     let mut noise = || {
@@ -394,7 +402,10 @@ fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
                 r.theta_rad + 0.1,
             );
         }
-        let frame = StateFrame::new(k as u32, &r, &m, dt);
+        let mut frame = StateFrame::new(k as u64, &r, &m);
+        if k % 25 == 7 {
+            frame.flags = state_flags::FREEZE_ADAPTATION;
+        }
         let (rr, mm, _) = frame_inputs(&frame);
         let e = runtime::BodyError::between(rr.x_m, rr.y_m, rr.theta_rad, &mm);
         let s1 = e.ex_m;
@@ -428,7 +439,11 @@ pub fn asmc_vectors() -> Vec<AsmcVector> {
         for state in inputs(set, 400) {
             let (r, pose, dt) = frame_inputs(&state);
             let e = runtime::BodyError::between(r.x_m, r.y_m, r.theta_rad, &pose);
+            let before = ctl.gains();
             let out = ctl.step(&r, &pose, dt);
+            if state.flags & state_flags::FREEZE_ADAPTATION != 0 {
+                ctl.set_gains(before); // u_k used rho_k; the update is skipped
+            }
             v.push(AsmcVector {
                 set,
                 state,
@@ -442,29 +457,28 @@ pub fn asmc_vectors() -> Vec<AsmcVector> {
     v
 }
 
-const CSV_HEADER: &str = "set,seq,xd_m,yd_m,thd_rad,vd_mps,wd_radps,x_m,y_m,theta_rad,dt_s,v_mps,w_radps,rho1,rho2,guard";
+const CSV_HEADER: &str = "set,seq,dx_m,dy_m,thd_rad,vxd_mps,vyd_mps,wd_radps,theta_rad,flags,v_mps,w_radps,rho1,rho2,guard";
 
 /// The text of `firmware/test/asmc_vectors.csv`.
 pub fn asmc_csv() -> String {
-    let mut s = String::from("# Generated by hil-gateway/src/vectors.rs (Rust controller_proc::Asmc on the f32 inputs); do not edit.\n");
+    let mut s = String::from("# Generated by hil-gateway/src/vectors.rs (Rust controller_proc::Asmc on the f32 inputs, dt = 0.02 s in the parameters); do not edit.\n");
     s.push_str(CSV_HEADER);
     s.push('\n');
     for v in asmc_vectors() {
         let st = &v.state;
         let _ = writeln!(
             s,
-            "{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{}",
+            "{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{:e},{:e},{:e},{:e},{}",
             v.set,
             st.seq,
-            st.xd_m,
-            st.yd_m,
+            st.dx_m,
+            st.dy_m,
             st.thd_rad,
-            st.vd_mps,
+            st.vxd_mps,
+            st.vyd_mps,
             st.wd_radps,
-            st.x_m,
-            st.y_m,
             st.theta_rad,
-            st.dt_s,
+            st.flags,
             v.v_mps,
             v.w_radps,
             v.rho[0],
@@ -484,9 +498,9 @@ pub fn parse_asmc_csv(text: &str) -> Result<Vec<AsmcVector>, String> {
             continue;
         }
         let c: Vec<&str> = line.split(',').collect();
-        if c.len() != 16 {
+        if c.len() != 15 {
             return Err(format!(
-                "line {}: expected 16 columns, got {}",
+                "line {}: expected 15 columns, got {}",
                 i + 1,
                 c.len()
             ));
@@ -507,20 +521,21 @@ pub fn parse_asmc_csv(text: &str) -> Result<Vec<AsmcVector>, String> {
                 seq: c[1]
                     .parse()
                     .map_err(|e| format!("line {}: seq: {e}", i + 1))?,
-                xd_m: f32_at(2)?,
-                yd_m: f32_at(3)?,
+                dx_m: f32_at(2)?,
+                dy_m: f32_at(3)?,
                 thd_rad: f32_at(4)?,
-                vd_mps: f32_at(5)?,
-                wd_radps: f32_at(6)?,
-                x_m: f32_at(7)?,
-                y_m: f32_at(8)?,
-                theta_rad: f32_at(9)?,
-                dt_s: f32_at(10)?,
+                vxd_mps: f32_at(5)?,
+                vyd_mps: f32_at(6)?,
+                wd_radps: f32_at(7)?,
+                theta_rad: f32_at(8)?,
+                flags: c[9]
+                    .parse()
+                    .map_err(|e| format!("line {}: flags: {e}", i + 1))?,
             },
-            v_mps: f64_at(11)?,
-            w_radps: f64_at(12)?,
-            rho: [f64_at(13)?, f64_at(14)?],
-            guard: c[15] == "1",
+            v_mps: f64_at(10)?,
+            w_radps: f64_at(11)?,
+            rho: [f64_at(12)?, f64_at(13)?],
+            guard: c[14] == "1",
         });
     }
     Ok(out)
@@ -589,7 +604,14 @@ mod tests {
         for set in 0..2 {
             let n = v.iter().filter(|x| x.set == set).count();
             let g = v.iter().filter(|x| x.set == set && x.guard).count();
-            assert!(n > 300 && g >= 5, "set {set}: {n} samples, {g} guard cases");
+            let frozen = v
+                .iter()
+                .filter(|x| x.set == set && x.state.flags & state_flags::FREEZE_ADAPTATION != 0)
+                .count();
+            assert!(
+                n > 300 && g >= 5 && frozen >= 10,
+                "set {set}: {n} samples, {g} guard cases, {frozen} frozen"
+            );
         }
     }
 

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 /// Firmware protocol version the host expects in [`Ack::firmware_version`]; the same
 /// number is `FW_VERSION` in `firmware/src/wire.h` (a test checks both agree).
-pub const FIRMWARE_VERSION: u16 = 1;
+pub const FIRMWARE_VERSION: u16 = 2;
 
 /// Largest frame on the wire, delimiter included, that either side accepts. The
 /// board's receive buffer has this size; anything longer is an oversized frame.
@@ -52,6 +52,14 @@ pub mod flags {
     pub const NON_FINITE: u8 = 1 << 4;
 }
 
+/// [`StateFrame::flags`] bits (host -> board).
+pub mod state_flags {
+    /// Freeze adaptation this period: the board computes the command with its current
+    /// gains and skips the eq. 40-41 update (for a safety layer that binds or a command
+    /// that saturates). The gateway sends 0 unless told otherwise.
+    pub const FREEZE_ADAPTATION: u8 = 1 << 0;
+}
+
 /// ASMC parameters as the board holds them (eq. 27-43; [`runtime::config::AsmcConfig`]
 /// in f32), plus the gains to start from and the board's watchdog.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -73,6 +81,9 @@ pub struct AsmcParams {
     pub leakage: f32,
     /// Cap on each adaptive gain; 0 = no cap (the paper).
     pub rho_max: f32,
+    /// Period of the adaptive-law Euler step, s (the run's `1 / rate_hz`; sent once
+    /// here rather than in every [`StateFrame`]).
+    pub dt_s: f32,
     /// Adaptive gains to start from `[rho1, rho2]` (0 at the first connect; the host's
     /// current gains when it reconnects after a takeover, so nothing jumps).
     pub rho_init: [f32; 2],
@@ -100,41 +111,49 @@ pub struct Ack {
     pub flags: u8,
 }
 
-/// Host -> board each period: what the ASMC needs (eq. 7-9, 27-43), in f32.
+/// Host -> board each period: what the ASMC needs (eq. 7-9, 27-43), in f32. The
+/// period `dt` is in [`AsmcParams::dt_s`], not here.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StateFrame {
-    /// The plant's tick (low 32 bits of the `State` seq).
-    pub seq: u32,
-    /// Reference sample at t_k: Xd, Yd (m), thd (rad), vd (m/s), wd (rad/s).
-    pub xd_m: f32,
-    pub yd_m: f32,
+    /// The plant's tick, low 16 bits (a varint of at most 3 bytes; replies are
+    /// matched within one period, so wrapping every 65536 periods is harmless).
+    pub seq: u16,
+    /// Position error in the world frame, reference minus measured: Xd - X, Yd - Y
+    /// (m). The difference is taken in f64 before narrowing, which keeps it exact
+    /// where f32 positions far from the origin would not; the board needs nothing else
+    /// of the positions (eq. 7-8 rotate this).
+    pub dx_m: f32,
+    pub dy_m: f32,
+    /// Reference heading thd (rad).
     pub thd_rad: f32,
-    pub vd_mps: f32,
+    /// Reference velocity in the world frame, `vd cos thd` and `vd sin thd` (m/s):
+    /// the board gets `vd cos eth` and `vd sin eth` (eq. 42-43) by rotating it with the
+    /// `cos th`, `sin th` it needs for eq. 7-8 anyway, instead of a second sin/cos.
+    pub vxd_mps: f32,
+    pub vyd_mps: f32,
+    /// Reference turn rate wd (rad/s).
     pub wd_radps: f32,
-    /// Measured pose; theta wrapped to [-pi, pi) by the host before narrowing to f32.
-    pub x_m: f32,
-    pub y_m: f32,
+    /// Measured heading, wrapped to [-pi, pi) by the host before narrowing to f32.
     pub theta_rad: f32,
-    /// Period used for the adaptive-law Euler step, s.
-    pub dt_s: f32,
+    /// [`state_flags`] bits (0: a plain step).
+    pub flags: u8,
 }
 
 impl StateFrame {
-    /// The frame for tick `seq` (low 32 bits) at reference sample `r` and measured
-    /// `pose`: narrowed to f32, theta wrapped first. The gateway and the firmware's
-    /// test vectors both build frames here.
-    pub fn new(seq: u32, r: &runtime::RefSample, pose: &runtime::Pose, dt_s: f64) -> Self {
+    /// The frame for tick `seq` (low 16 bits kept) at reference sample `r` and
+    /// measured `pose`: narrowed to f32, theta wrapped first, no flags. The gateway and
+    /// the firmware's test vectors both build frames here.
+    pub fn new(seq: u64, r: &runtime::RefSample, pose: &runtime::Pose) -> Self {
         StateFrame {
-            seq,
-            xd_m: r.x_m as f32,
-            yd_m: r.y_m as f32,
+            seq: seq as u16,
+            dx_m: (r.x_m - pose.x_m) as f32,
+            dy_m: (r.y_m - pose.y_m) as f32,
             thd_rad: r.theta_rad as f32,
-            vd_mps: r.v_mps as f32,
+            vxd_mps: (r.v_mps * r.theta_rad.cos()) as f32,
+            vyd_mps: (r.v_mps * r.theta_rad.sin()) as f32,
             wd_radps: r.w_radps as f32,
-            x_m: pose.x_m as f32,
-            y_m: pose.y_m as f32,
             theta_rad: runtime::geometry::wrap_angle(pose.theta_rad) as f32,
-            dt_s: dt_s as f32,
+            flags: 0,
         }
     }
 }
@@ -143,16 +162,17 @@ impl StateFrame {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CommandFrame {
     /// The `seq` of the [`StateFrame`] this answers.
-    pub seq: u32,
+    pub seq: u16,
     /// Nominal command (eq. 42-43), not saturated.
     pub v_mps: f32,
     pub w_radps: f32,
     /// Adaptive gains after this step's update (the ones the next step uses).
     pub rho1: f32,
     pub rho2: f32,
-    /// Cycles of the controller step, measured by the board on Timer1 at clk/1.
-    pub step_cycles: u32,
-    /// Bad frames the board has dropped since reset (wraps).
+    /// Cycles of the controller step, measured by the board on Timer1 at clk/1
+    /// (saturates at 65535 = 4.1 ms at 16 MHz, far above any step).
+    pub step_cycles: u16,
+    /// Bad frames the board has dropped since reset (saturates at 65535).
     pub rx_errors: u16,
     /// [`flags`] bits.
     pub flags: u8,
@@ -172,8 +192,8 @@ impl Message {
         match self {
             Message::Params(m) => m.seq,
             Message::Ack(m) => m.seq,
-            Message::State(m) => m.seq,
-            Message::Command(m) => m.seq,
+            Message::State(m) => m.seq.into(),
+            Message::Command(m) => m.seq.into(),
         }
     }
 }
@@ -185,17 +205,18 @@ impl AsmcParams {
         let mut buf = [0u8; MAX_FRAME_BYTES];
         match postcard::to_slice(self, &mut buf) {
             Ok(b) => CRC16.checksum(b),
-            Err(_) => 0, // cannot happen: the encoding is at most 47 bytes
+            Err(_) => 0, // cannot happen: the encoding is at most 51 bytes
         }
     }
 }
 
 impl AsmcParams {
-    /// The config's ASMC parameters in f32 for the board.
+    /// The config's ASMC parameters in f32 for the board, for a loop of period `dt_s`.
     pub fn from_config(
         a: &runtime::config::AsmcConfig,
         rho_init: [f64; 2],
         watchdog_ms: u16,
+        dt_s: f64,
     ) -> Self {
         Self {
             lambda1: a.lambda1 as f32,
@@ -207,6 +228,7 @@ impl AsmcParams {
             boundary_layer: a.boundary_layer as f32,
             leakage: a.leakage as f32,
             rho_max: a.rho_max.unwrap_or(0.0) as f32,
+            dt_s: dt_s as f32,
             rho_init: [rho_init[0] as f32, rho_init[1] as f32],
             watchdog_ms,
         }
@@ -419,15 +441,14 @@ mod tests {
     pub(crate) fn sample_state() -> StateFrame {
         StateFrame {
             seq: 300,
-            xd_m: 6.0,
-            yd_m: 0.0,
+            dx_m: 0.1,
+            dy_m: -0.1,
             thd_rad: 1.5707964,
-            vd_mps: 1.5,
+            vxd_mps: 0.0,
+            vyd_mps: 1.5,
             wd_radps: 0.33333334,
-            x_m: 5.9,
-            y_m: 0.1,
             theta_rad: 1.5,
-            dt_s: 0.02,
+            flags: 0,
         }
     }
 
@@ -520,7 +541,7 @@ mod tests {
 
     #[test]
     fn params_checksum_changes_with_any_parameter() {
-        let base = AsmcParams::from_config(&Default::default(), [0.0, 0.0], 100);
+        let base = AsmcParams::from_config(&Default::default(), [0.0, 0.0], 100, 0.02);
         let mut other = base;
         other.lambda1 += 1e-3;
         assert_ne!(base.checksum(), other.checksum());

@@ -61,7 +61,7 @@ fn fake_board(
 }
 
 fn params() -> AsmcParams {
-    AsmcParams::from_config(&Default::default(), [0.0; 2], 100)
+    AsmcParams::from_config(&Default::default(), [0.0; 2], 100, 0.02)
 }
 
 #[test]
@@ -72,7 +72,7 @@ fn a_board_with_another_firmware_version_is_refused_naming_both_versions() {
         params_crc: p.asmc.checksum(),
         flags: 0,
     });
-    let mut link = Link::open(&path, 115_200).unwrap();
+    let mut link = Link::open(&path, hil_gateway::budget::DEFAULT_BAUD).unwrap();
     let e = link
         .handshake(
             &params(),
@@ -107,7 +107,7 @@ fn a_board_holding_other_parameters_is_refused_naming_both_checksums() {
         params_crc: p.asmc.checksum() ^ 0x0101,
         flags: 0,
     });
-    let mut link = Link::open(&path, 115_200).unwrap();
+    let mut link = Link::open(&path, hil_gateway::budget::DEFAULT_BAUD).unwrap();
     let e = link
         .handshake(
             &params(),
@@ -142,7 +142,7 @@ fn a_silent_port_is_a_clear_no_ack_error_naming_the_baud() {
     let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
         .to_string_lossy()
         .into_owned();
-    let mut link = Link::open(&path, 115_200).unwrap();
+    let mut link = Link::open(&path, hil_gateway::budget::DEFAULT_BAUD).unwrap();
     let e = link
         .handshake(
             &params(),
@@ -152,7 +152,7 @@ fn a_silent_port_is_a_clear_no_ack_error_naming_the_baud() {
         )
         .unwrap_err();
     assert!(matches!(e, LinkError::NoAck { .. }), "{e}");
-    assert!(e.to_string().contains("BAUD=115200"), "{e}");
+    assert!(e.to_string().contains("BAUD=1000000"), "{e}");
     // SAFETY: closing our fds.
     unsafe {
         libc::close(m);

@@ -21,7 +21,7 @@ fn shipped_hil_configs_load_with_the_papers_hil_sensors() {
     for name in ["hil-sim.toml", "hil.toml"] {
         let s = load(name);
         let h = s.hil.as_ref().expect("[hil] present");
-        assert_eq!(h.baud, 115_200);
+        assert_eq!(h.baud, 1_000_000);
         assert!(s.plant.noise.enabled, "{name}: noise on (paper section 7)");
         assert_eq!(s.plant.noise.position_variance_m2, 0.002);
         assert_eq!(s.plant.noise.heading_variance_rad2, 0.0025);
@@ -74,8 +74,20 @@ fn the_papers_9600_baud_is_refused_before_any_port_is_opened() {
     let m = e.to_string();
     assert!(
         m.contains("9600 baud")
-            && m.contains("47 B up + 36 B down")
+            && m.contains("38 B up + 32 B down")
             && m.contains("20.0 ms period"),
+        "{m}"
+    );
+}
+
+#[test]
+fn a_baud_the_board_cannot_make_is_refused_before_any_port_is_opened() {
+    let s = with_hil("port = \"/dev/does-not-exist\"\nbaud = 230400").unwrap();
+    let e = Gateway::connect(&s).err().expect("refused");
+    assert!(matches!(e, GatewayError::Budget(_)), "{e}");
+    let m = e.to_string();
+    assert!(
+        m.contains("230400 baud") && m.contains("222222") && m.contains("1000000"),
         "{m}"
     );
 }

@@ -5,18 +5,17 @@
 use hil_gateway::wire::{decode_one, encode_vec, Decoder, Message, StateFrame};
 use proptest::prelude::*;
 
-fn state(seq: u32, x: f32) -> Message {
+fn state(seq: u16, x: f32) -> Message {
     Message::State(StateFrame {
         seq,
-        xd_m: x,
-        yd_m: -x,
+        dx_m: x,
+        dy_m: -x,
         thd_rad: 0.5,
-        vd_mps: 1.5,
+        vxd_mps: 0.0,
+        vyd_mps: 1.5,
         wd_radps: 0.25,
-        x_m: x + 0.1,
-        y_m: 0.0,
         theta_rad: 0.4,
-        dt_s: 0.02,
+        flags: 0,
     })
 }
 
@@ -41,7 +40,7 @@ proptest! {
     #[test]
     fn a_good_frame_after_garbage_and_a_delimiter_decodes(
         garbage in proptest::collection::vec(any::<u8>(), 0..300),
-        seq in any::<u32>(),
+        seq in any::<u16>(),
         x in -1e6f32..1e6,
     ) {
         let m = state(seq, x);
@@ -55,7 +54,7 @@ proptest! {
     }
 
     #[test]
-    fn encode_decode_round_trips(seq in any::<u32>(), x in any::<f32>()) {
+    fn encode_decode_round_trips(seq in any::<u16>(), x in any::<f32>()) {
         let m = state(seq, x);
         let f = encode_vec(&m);
         prop_assert!(f.len() <= hil_gateway::wire::MAX_FRAME_BYTES);

@@ -15,7 +15,11 @@ fn shared_asmc_vectors() -> Vec<hil_gateway::vectors::AsmcVector> {
 }
 
 fn connect(em: &Emulator, params: &hil_gateway::wire::AsmcParams) -> Link {
-    let mut link = Link::open(em.pty().to_str().unwrap(), 115_200).unwrap();
+    let mut link = Link::open(
+        em.pty().to_str().unwrap(),
+        hil_gateway::budget::DEFAULT_BAUD,
+    )
+    .unwrap();
     link.handshake(
         params,
         1,
@@ -44,10 +48,13 @@ fn firmware_codec_matches_the_rust_byte_vectors_on_the_avr() {
         return;
     };
     let em = Emulator::start(&b.hilsim, &b.codec_test_elf).unwrap();
-    let mut port = serialport::new(em.pty().to_str().unwrap(), 115_200)
-        .timeout(Duration::from_millis(100))
-        .open_native()
-        .unwrap();
+    let mut port = serialport::new(
+        em.pty().to_str().unwrap(),
+        hil_gateway::budget::DEFAULT_BAUD,
+    )
+    .timeout(Duration::from_millis(100))
+    .open_native()
+    .unwrap();
     let mut text = String::new();
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut buf = [0u8; 256];
@@ -163,7 +170,11 @@ fn state_before_params_gets_a_zero_command_flagged_no_params() {
         return;
     };
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
-    let mut link = Link::open(em.pty().to_str().unwrap(), 115_200).unwrap();
+    let mut link = Link::open(
+        em.pty().to_str().unwrap(),
+        hil_gateway::budget::DEFAULT_BAUD,
+    )
+    .unwrap();
     let c = exchange(&mut link, &shared_asmc_vectors()[0].state);
     assert_ne!(c.flags & flags::NO_PARAMS, 0);
     assert_eq!((c.v_mps, c.w_radps), (0.0, 0.0));
@@ -176,13 +187,13 @@ fn a_busy_or_missing_port_is_a_clear_error() {
     };
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
     let path = em.pty().to_str().unwrap();
-    let _first = Link::open(path, 115_200).unwrap();
-    let e = Link::open(path, 115_200)
+    let _first = Link::open(path, hil_gateway::budget::DEFAULT_BAUD).unwrap();
+    let e = Link::open(path, hil_gateway::budget::DEFAULT_BAUD)
         .err()
         .expect("second open must fail");
     assert!(matches!(e, LinkError::Busy { .. }), "{e}");
     assert!(e.to_string().contains("busy"), "{e}");
-    let e = Link::open("/dev/does-not-exist-hil", 115_200)
+    let e = Link::open("/dev/does-not-exist-hil", hil_gateway::budget::DEFAULT_BAUD)
         .err()
         .unwrap();
     assert!(e.to_string().contains("does not exist"), "{e}");

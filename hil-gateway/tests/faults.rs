@@ -118,7 +118,7 @@ fn setup_with(
     let proxy = FaultProxy::start(em.pty().to_str().unwrap()).unwrap();
     let mut s = scenario(mode, n);
     hil(s.hil.as_mut().unwrap());
-    let link = Link::open(proxy.path(), 115_200).unwrap();
+    let link = Link::open(proxy.path(), hil_gateway::budget::DEFAULT_BAUD).unwrap();
     let g = Gateway::with_link(&s, link).unwrap();
     Some((em, proxy, g, Loop::new(s)))
 }
@@ -330,8 +330,8 @@ fn a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once() {
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
     let proxy = FaultProxy::start(em.pty().to_str().unwrap()).unwrap();
     let s = scenario(LinkLoss::Stop, 3);
-    let mut link = Link::open(proxy.path(), 115_200).unwrap();
-    let params = AsmcParams::from_config(&s.controllers.asmc, [0.0; 2], 2000);
+    let mut link = Link::open(proxy.path(), hil_gateway::budget::DEFAULT_BAUD).unwrap();
+    let params = AsmcParams::from_config(&s.controllers.asmc, [0.0; 2], 2000, s.dt_s);
     link.handshake(
         &params,
         1,
@@ -339,17 +339,16 @@ fn a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once() {
         Duration::from_millis(200),
     )
     .unwrap();
-    let state = |seq: u32| StateFrame {
+    let state = |seq: u16| StateFrame {
         seq,
-        xd_m: 6.0,
-        yd_m: 0.0,
+        dx_m: 0.1,
+        dy_m: -0.1,
         thd_rad: 1.5707964,
-        vd_mps: 1.5,
+        vxd_mps: 0.0,
+        vyd_mps: 1.5,
         wd_radps: 0.33333334,
-        x_m: 5.9,
-        y_m: 0.1,
         theta_rad: 1.5,
-        dt_s: 0.02,
+        flags: 0,
     };
     // Generous deadlines: a reply that is due arrives (the VM may stall); one that is
     // not due would arrive within 200 ms (the board answers in ~9 ms), and a later one
@@ -362,7 +361,7 @@ fn a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once() {
             .unwrap();
         (seq, r)
     };
-    let good = |r: Reply, seq: u32| match r {
+    let good = |r: Reply, seq: u16| match r {
         Reply::Command(c) => {
             assert_eq!(c.seq, seq);
             c

@@ -727,8 +727,9 @@ pub struct HilConfig {
     /// Serial port of the board, e.g. `/dev/ttyACM0`. Required unless `emulator`.
     #[serde(default)]
     pub port: Option<String>,
-    /// UART baud; must equal the firmware's `make BAUD=` (default 115200). The paper
-    /// used 9600, which the link budget refuses at 50 Hz. Range [300, 2000000].
+    /// UART baud; must equal the firmware's `make BAUD=` (default 1000000, exact at
+    /// 16 MHz). The paper used 9600, which the link budget refuses at 50 Hz; the gateway
+    /// also refuses a rate the board cannot make within 2.5 %. Range [300, 2000000].
     #[serde(default = "d_baud")]
     pub baud: u32,
     /// Run the firmware on an emulated ATmega328P (simavr) started by the gateway,
@@ -760,7 +761,7 @@ pub struct HilConfig {
 }
 
 fn d_baud() -> u32 {
-    115_200
+    1_000_000
 }
 fn d_reply_timeout() -> f64 {
     15.0
