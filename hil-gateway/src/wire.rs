@@ -60,7 +60,7 @@ pub mod state_flags {
     pub const FREEZE_ADAPTATION: u8 = 1 << 0;
 }
 
-/// ASMC parameters as the board holds them (eq. 27-43; [`runtime::config::AsmcConfig`]
+/// ASMC parameters as the board holds them (eq. 27-43; [`asmc_cbf::config::AsmcConfig`]
 /// in f32), plus the gains to start from and the board's watchdog.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AsmcParams {
@@ -143,7 +143,7 @@ impl StateFrame {
     /// The frame for tick `seq` (low 16 bits kept) at reference sample `r` and
     /// measured `pose`: narrowed to f32, theta wrapped first, no flags. The gateway and
     /// the firmware's test vectors both build frames here.
-    pub fn new(seq: u64, r: &runtime::RefSample, pose: &runtime::Pose) -> Self {
+    pub fn new(seq: u64, r: &asmc_cbf::RefSample, pose: &asmc_cbf::Pose) -> Self {
         StateFrame {
             seq: seq as u16,
             dx_m: (r.x_m - pose.x_m) as f32,
@@ -152,7 +152,7 @@ impl StateFrame {
             vxd_mps: (r.v_mps * r.theta_rad.cos()) as f32,
             vyd_mps: (r.v_mps * r.theta_rad.sin()) as f32,
             wd_radps: r.w_radps as f32,
-            theta_rad: runtime::geometry::wrap_angle(pose.theta_rad) as f32,
+            theta_rad: asmc_cbf::geometry::wrap_angle(pose.theta_rad) as f32,
             flags: 0,
         }
     }
@@ -213,7 +213,7 @@ impl AsmcParams {
 impl AsmcParams {
     /// The config's ASMC parameters in f32 for the board, for a loop of period `dt_s`.
     pub fn from_config(
-        a: &runtime::config::AsmcConfig,
+        a: &asmc_cbf::config::AsmcConfig,
         rho_init: [f64; 2],
         watchdog_ms: u16,
         dt_s: f64,
