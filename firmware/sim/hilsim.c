@@ -2,13 +2,17 @@
  * hilsim - run a firmware ELF on an emulated ATmega328P (libsimavr) at wall-clock speed,
  * with its UART0 behind a fresh pseudo-terminal.
  *
- *   hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--tick-us US] [--die-with-parent] FIRMWARE.elf
+ *   hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--tick-us US] [--trace FILE]
+ *          [--die-with-parent] FIRMWARE.elf
  *
  * Prints one line "hilsim: pty /dev/pts/N" on stdout once the board runs (and, with
  * --link, makes PATH a symlink to it, removed at exit). Every instance opens its own
  * pty, so several can run at once; nothing shared such as /tmp/simavr-uart0 is made.
  * SIGINT/SIGTERM stop it cleanly (exit 0, link removed); it prints simulated vs wall
- * time on stderr at exit.
+ * time on stderr at exit. --trace FILE logs every UART byte with the simulated cycle
+ * it crossed: "u CYCLE BYTE" when a host byte enters the UART's receiver, "d CYCLE BYTE"
+ * when the firmware sends one (the byte-timing test reads it: simulated cycles are
+ * deterministic, wall-clock times on a loaded VM are not).
  *
  * Single-threaded, instead of simavr's uart_pty part (whose stop hangs and which makes
  * a fixed /tmp link): a cycle timer every tick_us of simulated time (1) paces the
@@ -66,6 +70,7 @@ static size_t in_head, in_len;
 static uint8_t out_buf[8192];
 static size_t out_len;
 static unsigned long long bytes_up, bytes_down, out_dropped;
+static FILE *trace;
 
 static void flush_out(void)
 {
@@ -83,6 +88,8 @@ static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param)
     (void)irq;
     (void)param;
     bytes_down++;
+    if (trace)
+        fprintf(trace, "d %llu %u\n", (unsigned long long)avr->cycle, value & 0xFF);
     if (out_len < sizeof out_buf)
         out_buf[out_len++] = (uint8_t)value;
     else
@@ -128,6 +135,8 @@ static void feed_uart(void)
         uint8_t b = in_buf[in_head++];
         in_len--;
         bytes_up++;
+        if (trace)
+            fprintf(trace, "u %llu %u\n", (unsigned long long)avr->cycle, b);
         avr_raise_irq(uart_in, b); /* may signal XOFF synchronously */
     }
 }
@@ -170,8 +179,8 @@ static void no_sleep(struct avr_t *a, avr_cycle_count_t how_long)
 
 static void usage(void)
 {
-    fprintf(stderr, "usage: hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--tick-us US] [--die-with-parent] "
-                    "FIRMWARE.elf\n");
+    fprintf(stderr, "usage: hilsim [--link PATH] [--mcu NAME] [--freq HZ] [--tick-us US] [--trace FILE] "
+                    "[--die-with-parent] FIRMWARE.elf\n");
 }
 
 int main(int argc, char **argv)
@@ -188,7 +197,14 @@ int main(int argc, char **argv)
             freq = (uint32_t)strtoul(argv[++i], NULL, 10);
         else if (!strcmp(argv[i], "--tick-us") && i + 1 < argc)
             tick_us = (unsigned)strtoul(argv[++i], NULL, 10);
-        else if (!strcmp(argv[i], "--die-with-parent"))
+        else if (!strcmp(argv[i], "--trace") && i + 1 < argc) {
+            trace = fopen(argv[++i], "w");
+            if (!trace) {
+                fprintf(stderr, "hilsim: cannot write %s: %s\n", argv[i], strerror(errno));
+                return 1;
+            }
+            setvbuf(trace, NULL, _IOLBF, 0);
+        } else if (!strcmp(argv[i], "--die-with-parent"))
             die_with_parent = 1;
         else if (argv[i][0] == '-') {
             usage();
@@ -300,6 +316,8 @@ int main(int argc, char **argv)
             wall_s, wall_s > 0 ? sim_s / wall_s : 0.0, bytes_up, bytes_down, out_dropped);
     if (link_path)
         unlink(link_path);
+    if (trace)
+        fclose(trace);
     close(master);
     close(slave);
     avr_terminate(avr);

@@ -6,15 +6,23 @@
 #include "wire.h"
 
 #include <string.h>
+#ifdef __AVR__
+#include <util/crc16.h>
+#endif
 
 uint16_t wire_crc16(const uint8_t *p, uint8_t n)
 {
-    /* Same as avr-libc's _crc_xmodem_update applied from 0xFFFF. */
     uint16_t crc = 0xFFFF;
     for (uint8_t i = 0; i < n; i++) {
+#ifdef __AVR__
+        /* avr-libc's branch-free form of the loop below (~20 cycles a byte instead of
+         * ~100): the board checks one frame and makes another every period. */
+        crc = _crc_xmodem_update(crc, p[i]);
+#else
         crc ^= (uint16_t)p[i] << 8;
         for (uint8_t b = 0; b < 8; b++)
             crc = (crc & 0x8000) ? (uint16_t)((crc << 1) ^ 0x1021) : (uint16_t)(crc << 1);
+#endif
     }
     return crc;
 }

@@ -123,7 +123,12 @@ pub fn build(baud: u32) -> Result<Built, EmulatorError> {
 /// toolchain is missing. Under CI (`CI=true`) or with `HIL_REQUIRE_EMULATOR=1` a
 /// missing toolchain is a failure instead.
 pub fn for_tests(test: &str) -> Option<Built> {
-    match build(crate::budget::DEFAULT_BAUD) {
+    for_tests_at(test, crate::budget::DEFAULT_BAUD)
+}
+
+/// [`for_tests`] with the firmware built for `baud`.
+pub fn for_tests_at(test: &str, baud: u32) -> Option<Built> {
+    match build(baud) {
         Ok(b) => Some(b),
         Err(e @ EmulatorError::Missing(_)) => {
             let required = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
@@ -163,10 +168,29 @@ impl Emulator {
         elf: &Path,
         link: Option<&Path>,
     ) -> Result<Self, EmulatorError> {
+        Self::spawn(hilsim, elf, link, None)
+    }
+
+    /// As [`Emulator::start`], logging every UART byte with its simulated cycle to
+    /// `trace` (`u CYCLE BYTE` host -> board as it enters the UART, `d CYCLE BYTE` board
+    /// -> host as the firmware sends it).
+    pub fn start_traced(hilsim: &Path, elf: &Path, trace: &Path) -> Result<Self, EmulatorError> {
+        Self::spawn(hilsim, elf, None, Some(trace))
+    }
+
+    fn spawn(
+        hilsim: &Path,
+        elf: &Path,
+        link: Option<&Path>,
+        trace: Option<&Path>,
+    ) -> Result<Self, EmulatorError> {
         let mut cmd = Command::new(hilsim);
         cmd.arg("--die-with-parent");
         if let Some(l) = link {
             cmd.arg("--link").arg(l);
+        }
+        if let Some(t) = trace {
+            cmd.arg("--trace").arg(t);
         }
         let mut child = cmd
             .arg(elf)
