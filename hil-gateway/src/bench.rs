@@ -53,7 +53,7 @@ fn pct(h: &Histogram<u64>, scale: f64) -> serde_json::Value {
     })
 }
 
-fn line(name: &str, h: &Histogram<u64>, scale: f64, unit: &str) {
+pub(crate) fn line(name: &str, h: &Histogram<u64>, scale: f64, unit: &str) {
     println!(
         "{name:<28} p50 {:>8.3} {unit}  p90 {:>8.3}  p99 {:>8.3}  p99.9 {:>8.3}  max {:>8.3}  (n = {})",
         h.value_at_quantile(0.5) as f64 / scale,
@@ -111,6 +111,38 @@ fn pty_floor(up: usize, down: usize, n: usize) -> Result<Histogram<u64>> {
     Ok(h)
 }
 
+/// Drive the gateway for `steps` periods of `s.dt_s` in closed loop on the scenario's
+/// reference (a unicycle integrated on the host, Euler, the saturated command held),
+/// paced by an absolute-deadline ticker. Returns (lost replies, ticks more than a
+/// period late).
+pub fn closed_loop(g: &mut Gateway, s: &Scenario, steps: u64) -> (u64, u64) {
+    let period = s.dt_s;
+    let mut pose = s.initial;
+    let mut u = Command::ZERO;
+    let (mut lost, mut misses) = (0u64, 0u64);
+    let start = Instant::now();
+    for k in 0..steps {
+        let deadline = start + Duration::from_secs_f64(k as f64 * period);
+        let now = Instant::now();
+        if deadline > now {
+            std::thread::sleep(deadline - now);
+        } else if now - deadline > Duration::from_secs_f64(period) {
+            misses += 1;
+        }
+        let r = s.reference.sample(k as f64 * period);
+        match g.step(k, &r, &pose, period) {
+            Step::Publish(o) => u = o.u.saturate(&s.limits),
+            _ => lost += 1,
+        }
+        pose = Pose::new(
+            pose.x_m + period * u.v_mps * pose.theta_rad.cos(),
+            pose.y_m + period * u.v_mps * pose.theta_rad.sin(),
+            pose.theta_rad + period * u.w_radps,
+        );
+    }
+    (lost, misses)
+}
+
 /// Run the benchmark; prints a table and returns the JSON.
 pub fn run(duration_s: f64, baud: u32, rate_hz: f64) -> Result<serde_json::Value> {
     let period = 1.0 / rate_hz;
@@ -149,29 +181,8 @@ pub fn run(duration_s: f64, baud: u32, rate_hz: f64) -> Result<serde_json::Value
     let link = Link::open(&em.pty().display().to_string(), baud)?;
     let mut g = Gateway::with_link(&s, link)?;
     let steps = (duration_s * rate_hz).round() as u64;
-    let mut pose = s.initial;
-    let mut u = Command::ZERO;
-    let (mut lost, mut misses) = (0u64, 0u64);
     let start = Instant::now();
-    for k in 0..steps {
-        let deadline = start + Duration::from_secs_f64(k as f64 * period);
-        let now = Instant::now();
-        if deadline > now {
-            std::thread::sleep(deadline - now);
-        } else if now - deadline > Duration::from_secs_f64(period) {
-            misses += 1;
-        }
-        let r = s.reference.sample(k as f64 * period);
-        match g.step(k, &r, &pose, period) {
-            Step::Publish(o) => u = o.u.saturate(&s.limits),
-            _ => lost += 1,
-        }
-        pose = Pose::new(
-            pose.x_m + period * u.v_mps * pose.theta_rad.cos(),
-            pose.y_m + period * u.v_mps * pose.theta_rad.sin(),
-            pose.theta_rad + period * u.w_radps,
-        );
-    }
+    let (lost, misses) = closed_loop(&mut g, &s, steps);
     let wall_s = start.elapsed().as_secs_f64();
     let (l, d) = g.link_stats();
     line("board: serial round trip", &g.rtt_ns, 1e6, "ms");

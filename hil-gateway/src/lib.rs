@@ -6,6 +6,7 @@
 //! - [`budget`]: time on the wire per period from baud and frame sizes; the gateway
 //!   refuses a configuration the link cannot carry.
 //! - [`link`]: the serial port, the Params/Ack handshake and the per-period exchange.
+//! - [`probe`]: `hil-gateway probe`, the check to run first with a real board.
 //! - [`emulator`]: builds `firmware/` and runs its ELF on an emulated ATmega328P
 //!   (simavr) behind a pseudo-terminal.
 //! - [`vectors`]: the shared test vectors (`firmware/test/`), generated from Rust.
@@ -18,6 +19,7 @@ pub mod budget;
 pub mod emulator;
 pub mod gateway;
 pub mod link;
+pub mod probe;
 pub mod proxy;
 pub mod vectors;
 pub mod wire;

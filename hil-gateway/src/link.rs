@@ -13,8 +13,10 @@ use std::time::{Duration, Instant};
 /// Why the link could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
-    #[error("serial port {port} does not exist")]
+    #[error("serial port {port} does not exist (is the board plugged in? `ls /dev/ttyACM* /dev/ttyUSB*` lists the candidates)")]
     NoSuchPort { port: String },
+    #[error("{port} is not a serial port (a tty) but {what}")]
+    NotATty { port: String, what: String },
     #[error("serial port {port} is busy (another program has it open): {detail}")]
     Busy { port: String, detail: String },
     #[error("opening serial port {port} at {baud} baud: {detail}")]
@@ -29,8 +31,9 @@ pub enum LinkError {
         source: std::io::Error,
     },
     #[error(
-        "board on {port} did not acknowledge the parameters within {waited_ms} ms ({tries} tries; \
-         {bad} bad frames seen): is it running this firmware, built with BAUD={baud}?"
+        "board on {port} did not acknowledge the parameters within {waited_ms} ms ({tries} tries): \
+         expected an Ack frame of firmware protocol {want}, {came_back}; is it running this \
+         firmware (`make -C firmware upload PORT={port}`), built with BAUD={baud}?"
     )]
     NoAck {
         port: String,
@@ -38,6 +41,9 @@ pub enum LinkError {
         waited_ms: u128,
         tries: u32,
         bad: u64,
+        want: u16,
+        /// What arrived instead, in words: nothing, or bytes that were no valid frame.
+        came_back: String,
     },
     #[error("board on {port} runs firmware protocol version {got}, this gateway speaks {want}: reflash it (`make -C firmware upload PORT={port}`)")]
     Version { port: String, got: u16, want: u16 },
@@ -76,13 +82,38 @@ pub struct Link {
     pub decoder: Decoder,
     pub stats: LinkStats,
     inbox: std::collections::VecDeque<Message>,
+    /// Bytes received since the port was opened, and the first [`FIRST_BYTES`] of them
+    /// (to say what a board that never answers properly sent instead).
+    pub rx_bytes: u64,
+    first_rx: Vec<u8>,
 }
+
+/// How many of the first received bytes a [`Link`] keeps for error messages.
+pub const FIRST_BYTES: usize = 16;
 
 impl Link {
     /// Open `port` at `baud`, exclusively; input already buffered is dropped.
     pub fn open(port: &str, baud: u32) -> Result<Link, LinkError> {
-        if !std::path::Path::new(port).exists() {
-            return Err(LinkError::NoSuchPort { port: port.into() });
+        let meta = match std::fs::metadata(port) {
+            Ok(m) => m,
+            Err(_) => return Err(LinkError::NoSuchPort { port: port.into() }),
+        };
+        {
+            use std::os::unix::fs::FileTypeExt;
+            let t = meta.file_type();
+            if !t.is_char_device() {
+                let what = if t.is_dir() {
+                    "a directory"
+                } else if t.is_file() {
+                    "a regular file"
+                } else {
+                    "no character device"
+                };
+                return Err(LinkError::NotATty {
+                    port: port.into(),
+                    what: what.into(),
+                });
+            }
         }
         let p = serialport::new(port, baud)
             .timeout(Duration::from_millis(1))
@@ -97,7 +128,16 @@ impl Link {
                     || detail.contains("temporarily unavailable")
                     || detail.contains("EWOULDBLOCK")
                     || detail.contains("EAGAIN");
-                if busy {
+                let not_tty =
+                    matches!(e.kind, serialport::ErrorKind::Io(std::io::ErrorKind::Other))
+                        && (detail.contains("Inappropriate ioctl") || detail.contains("ENOTTY"))
+                        || detail.contains("Not a typewriter");
+                if not_tty {
+                    LinkError::NotATty {
+                        port: port.into(),
+                        what: format!("a device without tty settings ({detail})"),
+                    }
+                } else if busy {
                     LinkError::Busy {
                         port: port.into(),
                         detail,
@@ -118,6 +158,8 @@ impl Link {
             decoder: Decoder::new(),
             stats: LinkStats::default(),
             inbox: Default::default(),
+            rx_bytes: 0,
+            first_rx: Vec::new(),
         })
     }
 
@@ -170,6 +212,9 @@ impl Link {
             match self.port.read(&mut buf) {
                 Ok(0) => {}
                 Ok(n) => {
+                    self.rx_bytes += n as u64;
+                    let keep = (FIRST_BYTES - self.first_rx.len()).min(n);
+                    self.first_rx.extend_from_slice(&buf[..keep]);
                     let (inbox, stats) = (&mut self.inbox, &mut self.stats);
                     self.decoder.feed(&buf[..n], |r| {
                         if let Ok(m) = r {
@@ -243,7 +288,26 @@ impl Link {
             waited_ms: start.elapsed().as_millis(),
             tries,
             bad: self.decoder.stats.bad_frames(),
+            want: wire::FIRMWARE_VERSION,
+            came_back: self.came_back(),
         })
+    }
+
+    /// What the port sent so far, in words (for [`LinkError::NoAck`]).
+    pub fn came_back(&self) -> String {
+        if self.rx_bytes == 0 {
+            return "but nothing came back".into();
+        }
+        let hex: Vec<String> = self.first_rx.iter().map(|b| format!("{b:02x}")).collect();
+        let good = self.decoder.stats.frames_ok;
+        format!(
+            "but {} bytes came back ({} bad frames, {good} valid frames of another kind; first: {}{}): \
+             garbage like this is what a board at another baud or with other firmware sends",
+            self.rx_bytes,
+            self.decoder.stats.bad_frames(),
+            hex.join(" "),
+            if self.rx_bytes as usize > self.first_rx.len() { " ..." } else { "" }
+        )
     }
 
     /// Send one state and wait for the command with the same seq until `deadline`.

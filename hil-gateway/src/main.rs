@@ -7,6 +7,9 @@
 //!   round-trip percentiles to `RUN/hil.json` (every 50 periods and at exit).
 //! - `hil-gateway bench [--duration S] [--baud B] [--rate-hz R] [--out FILE]`: serial
 //!   round trip and the board's step time on the emulated board.
+//! - `hil-gateway probe [--port P] [--baud B] [--config FILE] [--periods N] [--emulator]`:
+//!   the check to run first with a real board (baud, port, firmware, parameters, round
+//!   trip; see [`hil_gateway::probe`]).
 //!
 //! A lost reply publishes a NaN command (the filter rejects it, the plant counts the
 //! fault and holds its last good command). A lost link with `on_link_loss = "stop"`
@@ -34,6 +37,9 @@ fn main() -> std::process::ExitCode {
     let argv: Vec<String> = std::env::args().collect();
     if argv.get(1).map(String::as_str) == Some("bench") {
         return hil_gateway::bench::main(&argv[2..]);
+    }
+    if argv.get(1).map(String::as_str) == Some("probe") {
+        return hil_gateway::probe::main(&argv[2..]);
     }
     runtime::live::stage_main("hil-gateway", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;

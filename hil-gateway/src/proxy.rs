@@ -93,8 +93,9 @@ pub struct FaultProxy {
 }
 
 /// A new pseudo-terminal: `(master fd, slave fd, slave path)`, both fds owned by the
-/// caller. Shared by the proxy and `hil-gateway bench`'s bare-pty floor.
-pub(crate) fn openpty() -> std::io::Result<(i32, i32, String)> {
+/// caller. Shared by the proxy, `hil-gateway bench`'s bare-pty floor and the tests' fake
+/// boards.
+pub fn openpty() -> std::io::Result<(i32, i32, String)> {
     let (mut m, mut s) = (0, 0);
     let mut name = [0 as libc::c_char; 128];
     // SAFETY: openpty writes two fds and a NUL-terminated name into our buffers.
