@@ -402,6 +402,7 @@ impl Gateway {
         put("host_steps", self.stats.host_steps.into());
         put("board_watchdog_trips", l.watchdog_trips.into());
         put("board_rx_errors", self.stats.board_rx_errors.into());
+        put("board_no_params", self.stats.board_no_params.into());
         for (name, h) in [("rtt", &self.rtt_ns)] {
             for (q, key) in [(0.5, "p50"), (0.9, "p90"), (0.99, "p99"), (0.999, "p999")] {
                 put(&format!("{name}.{key}"), h.value_at_quantile(q).into());

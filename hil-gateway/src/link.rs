@@ -106,8 +106,10 @@ impl Link {
                     "a directory"
                 } else if t.is_file() {
                     "a regular file"
+                } else if t.is_block_device() {
+                    "a block device"
                 } else {
-                    "no character device"
+                    "a fifo or socket"
                 };
                 return Err(LinkError::NotATty {
                     port: port.into(),

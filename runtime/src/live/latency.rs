@@ -130,6 +130,13 @@ impl Latency {
         }
     }
 
+    /// A HIL run: the controller stage is `hil-gateway`, whose compute time (state
+    /// received -> nominal published) is the HIL hop, the serial round trip to the
+    /// board; the row says so (the report key stays `compute.controller`).
+    pub fn label_hil(&mut self) {
+        self.series[C_CTRL].label = "HIL hop (serial round trip)";
+    }
+
     fn rec(&mut self, i: usize, from: u64, to: u64) {
         if from != 0 && to >= from {
             self.series[i].hist.saturating_record((to - from).max(1));

@@ -555,6 +555,9 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
 
     let period_ns = (s.dt_s * 1e9).round() as u64;
     let mut latency = Latency::new(period_ns);
+    if s.hil.is_some() {
+        latency.label_hil();
+    }
     let mut col = Collected {
         rows: BTreeMap::new(),
         started: false,
