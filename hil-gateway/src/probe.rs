@@ -120,7 +120,7 @@ fn histogram(h: &Histogram<u64>) {
             .filter(|v| (lo..hi).contains(&v.value_iterated_to()))
             .map(|v| v.count_at_value())
             .sum();
-        let bar = "#".repeat(((n * 50 + total - 1) / total) as usize);
+        let bar = "#".repeat((n * 50).div_ceil(total) as usize);
         let label = if w[1].is_finite() {
             format!("{:>5.1} - {:<4.1} ms", w[0], w[1])
         } else {
