@@ -9,11 +9,16 @@
 //!    other row. It is the optimum of a relaxation (row `i` only) and feasible for the
 //!    full problem, hence the full problem's unique optimum. Every violated row is
 //!    tried (at most [`MAX_OBSTACLES`]).
-//! 3. **Qp**: clarabel, with one slack per row (see `qp.rs`), so it is always feasible.
-//!    `infeasible` is set when the returned command still violates a row by more than
-//!    [`VIOLATION_TOL`] (the barrier cannot be met inside the box).
+//! 3. **Qp**: the QP with one slack per row (see `qp.rs`), so it is always feasible.
+//!    The exact solver ([`crate::exact`], Seidel's algorithm, expected `O(n)`) answers
+//!    it wherever the slack is unused (the rows can be met in the box and every row's
+//!    multiplier is at most `rho`); clarabel answers the rest (slack used, or a
+//!    degenerate multiplier check). `infeasible` is set when the returned command
+//!    still violates a row by more than [`VIOLATION_TOL`] (the barrier cannot be met
+//!    inside the box).
 //! 4. **Fallback**: the pose, the rows or clarabel gave nothing usable: brake,
-//!    `u = 0`, `infeasible = true`. Braking is always safe for the look-ahead barrier:
+//!    `u = 0`, `infeasible = true` (clarabel's error kind in
+//!    [`FilterOutput::solver_error`]). Braking is always safe for the look-ahead barrier:
 //!    its row at `u = 0` reads `0 >= -alpha h_l`, met whenever `h_l >= 0` (and a robot
 //!    that stands still does not approach anything).
 //!
@@ -23,27 +28,22 @@
 //!
 //! The paper's formulation ([`CbfFormulation::Paper`]) is nonconvex (`barrier.rs`).
 //! It is solved locally from `u_nom`: linearise every `g_i` at the current command,
-//! solve the convex problem above (fast path or clarabel), repeat up to
+//! solve the convex problem above (closed form, exact solver or clarabel), repeat up to
 //! [`PAPER_ITERATIONS`] times or until the command moves less than 1e-9, then verify
 //! `g_i(u) >= 0` for every obstacle at the result. If the check fails and braking
 //! meets every condition (`g_i(0) = alpha^2 h_i > 0`), the filter brakes (Fallback,
 //! `infeasible = true`); otherwise it keeps the last iterate with `infeasible = true`.
 
 use crate::barrier::{self, PaperBarrier, Row};
-use crate::qp::CbfQp;
+use crate::exact::{Exact, ExactQp};
+use crate::qp::{BuildError, CbfQp, QpError};
+pub use crate::qp::{MAX_ROWS, NOMINAL_CLAMP};
 use asmc_cbf::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
 use asmc_cbf::{Command, InputLimits, Obstacle, Pose, Scenario};
 
 /// Largest row violation (in units of the normalised row, i.e. of command, m/s or
 /// rad/s) still counted as meeting it.
 pub const VIOLATION_TOL: f64 = 1e-6;
-
-/// A nominal command component is clamped to this many times its limit before it
-/// enters the cost, so absurd inputs cannot overflow the QP data.
-pub const NOMINAL_CLAMP: f64 = 10.0;
-
-/// Most barrier rows a filter holds (one per obstacle).
-pub const MAX_ROWS: usize = MAX_OBSTACLES;
 
 /// Linearise-and-solve rounds for [`CbfFormulation::Paper`].
 pub const PAPER_ITERATIONS: usize = 8;
@@ -68,6 +68,8 @@ pub struct FilterOutput {
     /// by more than [`VIOLATION_TOL`]) or the Fallback was taken.
     pub infeasible: bool,
     pub path: FilterPath,
+    /// Why clarabel gave nothing usable, when it did not (then `path` is `Fallback`).
+    pub solver_error: Option<QpError>,
 }
 
 /// Why a filter could not be built.
@@ -90,7 +92,7 @@ pub enum FilterError {
         r: f64,
     },
     #[error("cbf filter: {0}")]
-    Solver(String),
+    Solver(#[from] BuildError),
 }
 
 /// The safety filter of eq. 73/77. Plain struct, no I/O; see the module docs.
@@ -99,7 +101,9 @@ pub struct SafetyFilter {
     obstacles: Vec<Obstacle>,
     limits: InputLimits,
     qp: Option<CbfQp>,
+    exact: ExactQp,
     fast_path: bool,
+    solver_error: Option<QpError>,
     rows: Vec<Row>,
     paper: Vec<PaperBarrier>,
 }
@@ -179,7 +183,7 @@ impl SafetyFilter {
         }
         let n = obstacles.len();
         let qp = if n > 0 {
-            Some(CbfQp::new(n, cfg.weights, rho, limits).map_err(FilterError::Solver)?)
+            Some(CbfQp::new(n, cfg.weights, rho, limits)?)
         } else {
             None
         };
@@ -188,14 +192,16 @@ impl SafetyFilter {
             obstacles: obstacles.to_vec(),
             limits,
             qp,
+            exact: ExactQp::new(n, cfg.weights, rho, limits),
             fast_path: true,
+            solver_error: None,
             rows: vec![Row::default(); n],
             paper: Vec::with_capacity(n),
         })
     }
 
-    /// `false`: skip the closed-form step and send every constrained step to clarabel
-    /// (tests, benchmarks). Default `true`.
+    /// `false`: skip the closed form and the exact solver and send every constrained
+    /// step to clarabel (the cross-check of tests and benchmarks). Default `true`.
     pub fn set_fast_path(&mut self, enabled: bool) {
         self.fast_path = enabled;
     }
@@ -222,7 +228,9 @@ impl SafetyFilter {
             active: false,
             infeasible: true,
             path: FilterPath::Fallback,
+            solver_error: None,
         };
+        self.solver_error = None;
         let target = self.nominal_target(u_nom);
         if !pose.is_finite() {
             out.active = differs(out.u, u_nom);
@@ -278,6 +286,7 @@ impl SafetyFilter {
         out.u = u;
         out.path = path;
         out.infeasible = infeasible;
+        out.solver_error = self.solver_error;
         out.active = differs(u, u_nom);
         out
     }
@@ -308,6 +317,10 @@ impl SafetyFilter {
             if let Some(u) = closed_form(target, &self.rows, self.cfg.weights, &lim) {
                 return (u, FilterPath::ClosedForm, false);
             }
+            // Exact where the slack problem equals the hard one; else clarabel.
+            if let Exact::Optimal(u) = self.exact.solve(target, &self.rows) {
+                return (u, FilterPath::Qp, false);
+            }
         }
         let Some(qp) = self.qp.as_mut() else {
             // Unreachable with rows present (the solver exists iff n > 0); brake anyway.
@@ -315,7 +328,10 @@ impl SafetyFilter {
         };
         match qp.solve(target, &self.rows) {
             Ok(sol) => (sol.u, FilterPath::Qp, sol.max_violation > VIOLATION_TOL),
-            Err(_) => (Command::ZERO, FilterPath::Fallback, true),
+            Err(e) => {
+                self.solver_error = Some(e);
+                (Command::ZERO, FilterPath::Fallback, true)
+            }
         }
     }
 
