@@ -25,8 +25,9 @@
  * sin and cos of th from one range reduction and two short polynomials (sincos_f),
  * instead of four avr-libc calls of ~1,700 cycles each (sin, cos of th and of eth);
  * dt g_i, 1 - dt sigma and 1/phi computed once at asmc_init; rho sw(s) as a sign choice
- * rather than a product; the finiteness, sign and order tests of positive floats on
- * their bits rather than by soft-float comparisons.
+ * rather than a product; no product with a gain that is exactly 1; the finiteness,
+ * sign and order tests of positive floats on their bits rather than by soft-float
+ * comparisons.
  */
 #include "asmc.h"
 
@@ -146,6 +147,13 @@ static float clamp_gain(const asmc_t *a, float g)
     return g;
 }
 
+/* k x, skipping the soft-float call when k is exactly 1 (x * 1 == x in IEEE 754, NaN
+ * included: the same result, ~150 cycles less; Table 1 has c = lambda2 = 1). */
+static float scale(uint8_t k_is_one, float k, float x)
+{
+    return k_is_one ? x : k * x;
+}
+
 /* rho sw(s): sign(s) rho, or sat(s / phi) rho. */
 static float sw_gain(const asmc_t *a, float rho, float s)
 {
@@ -164,6 +172,9 @@ void asmc_init(asmc_t *a, const asmc_params_t *p)
     a->has_bl = p->boundary_layer > 0.0f;
     a->has_leak = p->leakage != 0.0f && p->dt_s > 0.0f;
     a->phi_bits = a->has_bl ? bits(p->boundary_layer) : 0;
+    a->c_is_one = p->c == 1.0f;
+    a->l1_is_one = p->lambda1 == 1.0f;
+    a->l2_is_one = p->lambda2 == 1.0f;
     a->c_ex_min_bits = p->c_ex_min > 0.0f ? bits(p->c_ex_min) : 0;
     a->rho[0] = clamp_gain(a, p->rho_init[0]);
     a->rho[1] = clamp_gain(a, p->rho_init[1]);
@@ -200,14 +211,16 @@ asmc_out_t asmc_step(asmc_t *a, const state_msg_t *s)
     float vd_seth = s->vyd_mps * cth - s->vxd_mps * sth; /* vd sin eth */
 
     float s1 = ex;              /* eq. 27 */
-    float s2 = ey + p->c * eth; /* eq. 28 */
+    float s2 = ey + scale(a->c_is_one, p->c, eth); /* eq. 28 */
     float den = p->c + ex;
     if ((bits(den) & 0x7FFFFFFFUL) < a->c_ex_min_bits) { /* |den| < c_ex_min */
         den = den < 0.0f ? -p->c_ex_min : p->c_ex_min; /* + at exactly 0 */
         out.flags |= FLAG_GUARD_ACTIVE;
     }
-    float w = (vd_seth + p->c * s->wd_radps + p->lambda2 * s2 + sw_gain(a, a->rho[1], s2)) / den; /* eq. 42 */
-    float v = vd_ceth + w * ey + p->lambda1 * s1 + sw_gain(a, a->rho[0], s1); /* eq. 43 */
+    float w = (vd_seth + scale(a->c_is_one, p->c, s->wd_radps) + scale(a->l2_is_one, p->lambda2, s2) +
+               sw_gain(a, a->rho[1], s2)) /
+              den;                                                                        /* eq. 42 */
+    float v = vd_ceth + w * ey + scale(a->l1_is_one, p->lambda1, s1) + sw_gain(a, a->rho[0], s1); /* eq. 43 */
     if (!(is_fin(v) && is_fin(w))) {
         out.flags |= FLAG_NON_FINITE;
         return out;

@@ -14,7 +14,7 @@ typedef struct {
      * c_ex_min (0 when it is not positive: no guard), and which options are on */
     float dt_gamma[2], keep, inv_phi;
     uint32_t phi_bits, c_ex_min_bits;
-    uint8_t has_cap, has_bl, has_leak;
+    uint8_t has_cap, has_bl, has_leak, c_is_one, l1_is_one, l2_is_one;
 } asmc_t;
 
 typedef struct {
