@@ -469,8 +469,12 @@ impl Supervisor {
         let record_rx = record_ch.receiver()?;
         let period_ns = (s.dt_s * 1e9).round() as u64;
         let bar = progress_bar(args.quiet, s.steps as u64);
+        let mut latency = Latency::new(period_ns);
+        if s.hil.is_some() {
+            latency.label_hil();
+        }
         let mut sup = Supervisor {
-            latency: Latency::new(period_ns),
+            latency,
             col: Collected {
                 records: BTreeMap::new(),
                 started: false,
