@@ -150,10 +150,18 @@ proptest! {
                 prop_assert!(q.max_violation > 0.0, "{:?}", q);
             }
             Exact::UsesSlack(u) => {
-                // clarabel's optimum is cheaper in W than the hard one, using slack
-                prop_assert!(!q.polished, "{:?} hard {:?}", q, u);
-                prop_assert!(cost(q.u, u_nom, w) < cost(u, u_nom, w));
-                prop_assert!(q.max_violation > 0.0);
+                // clarabel's optimum is cheaper in W than the hard one, using slack,
+                // unless it is cheaper by no more than the polish's 1e-6 relative
+                // tolerance: then the polish returns the hard optimum itself (found by
+                // proptest: weights [874, 1], slack weight 3.8, a gain of 3.1e-7 relative).
+                let (hard, raw) = (cost(u, u_nom, w), cost(q.raw, u_nom, w));
+                if q.polished {
+                    prop_assert!(close(q.u, u, 1e-9), "{:?} hard {:?}", q, u);
+                    prop_assert!(raw >= hard * (1.0 - 1e-6), "{:?} hard {:?}", q, u);
+                } else {
+                    prop_assert!(cost(q.u, u_nom, w) < hard, "{:?} hard {:?}", q, u);
+                    prop_assert!(q.max_violation > 0.0);
+                }
             }
             Exact::Degenerate(u) => {
                 prop_assert!(u.within(&LIM) && max_violation(u, &rows) <= 1e-11);
