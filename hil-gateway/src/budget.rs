@@ -196,7 +196,7 @@ pub enum BudgetError {
         "link budget: at {baud} baud one period moves {up_bytes} B up + {down_bytes} B down = \
          {wire_ms:.1} ms on the wire ({round_trip_ms:.1} ms with the board's compute), more \
          than {max_percent:.0} % of the {period_ms:.1} ms period; raise hil.baud to at least \
-         {min_baud} or lower run.rate_hz"
+         {min_baud} (1000000, 500000 and 250000 are exact at 16 MHz) or lower run.rate_hz"
     )]
     TooSlow {
         baud: u32,
