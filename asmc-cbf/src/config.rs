@@ -28,11 +28,6 @@ pub const WORKSPACE_M: f64 = 1e4;
 /// Largest heading (start pose, offset, phase) in magnitude, rad (about 16 turns).
 pub const HEADING_MAX_RAD: f64 = 100.0;
 
-/// Highest control rate, Hz. The live runtime is designed for 50 Hz and measured up to
-/// 1 kHz (the supervisor's record queue holds 4 s at 1 kHz; above that the ring's
-/// hops, each tens of microseconds on this VM, use up the period).
-pub const RATE_MAX_HZ: f64 = 1000.0;
-
 /// Longest run name, characters (it is a folder name).
 pub const NAME_MAX: usize = 100;
 
@@ -173,7 +168,7 @@ impl Checker {
             ))
         } else if !plain || name.starts_with('.') {
             Some(format!(
-                "must be a plain file name (letters, digits, `-`, `_`, `.`, not starting with                  `.`): it names the run's folder under runs/, got \"{}\"",
+                "must be a plain file name (letters, digits, `-`, `_`, `.`, not starting with `.`): it names the run's folder under runs/, got \"{}\"",
                 clip(&name.escape_default().to_string(), ECHO_MAX)
             ))
         } else {
@@ -1380,7 +1375,7 @@ impl RawScenario {
         let r = &self.run;
         c.file_name("run.name", &r.name);
         c.range_open_lo("run.duration_s", r.duration_s, 0.0, 3600.0);
-        c.range("run.rate_hz", r.rate_hz, 1.0, RATE_MAX_HZ);
+        c.range("run.rate_hz", r.rate_hz, 1.0, 10_000.0);
         if !c.failed("run.duration_s")
             && !c.failed("run.rate_hz")
             && (r.duration_s * r.rate_hz).round() < 1.0

@@ -685,13 +685,13 @@ const BAD: &[Bad] = &[
         what: "rate_hz = 10000",
         edit: |t| set(t, "rate_hz", "rate_hz = 10000.0"),
         field: "run.rate_hz",
-        says: "must be in [1, 1000]",
+        says: "a live run must be at most 1000 Hz",
     },
     Bad {
         what: "rate_hz = nan",
         edit: |t| set(t, "rate_hz", "rate_hz = nan"),
         field: "run.rate_hz",
-        says: "got NaN",
+        says: "must be in [1, 10000], got NaN",
     },
     Bad {
         what: "unknown key with a 10 MB string",

@@ -175,6 +175,13 @@ pub fn stages_of(s: &Scenario) -> Vec<&'static str> {
         .collect()
 }
 
+/// Highest control rate of a live run, Hz (the lab simulates up to 10 kHz). The live
+/// runtime is designed for 50 Hz and measured up to 1 kHz: the supervisor's record
+/// queue holds 4 s at 1 kHz, and above that the ring's three hops (tens of
+/// microseconds each on this VM, milliseconds when the host stalls it) use up the
+/// period, so most periods would be failsafe periods.
+pub const LIVE_RATE_MAX_HZ: f64 = 1000.0;
+
 /// Apply the command-line overrides and validate.
 pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
     let s = Scenario::load(&args.config)?;
@@ -201,12 +208,20 @@ pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
             raw.run.rate_hz = r;
         }
     }
-    raw.validate().map_err(|errors| {
+    let s = raw.validate().map_err(|errors| {
         anyhow!(
             "invalid config {} (after command-line overrides): {errors}",
             args.config.display()
         )
-    })
+    })?;
+    if !(s.rate_hz <= LIVE_RATE_MAX_HZ) {
+        bail!(
+            "invalid config {} (after command-line overrides): run.rate_hz: a live run must be at most {LIVE_RATE_MAX_HZ} Hz (the runtime is designed for 50 Hz), got {}",
+            args.config.display(),
+            s.rate_hz
+        );
+    }
+    Ok(s)
 }
 
 /// Find the stage binaries in `dir`; the error names every missing one and how to
