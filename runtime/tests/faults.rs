@@ -156,11 +156,43 @@ fn wait_child(child: &mut Child, started: Instant) -> ExitStatus {
             return s;
         }
         if started.elapsed() > WATCHDOG {
+            let stuck = describe_tree(child.id());
             let _ = child.kill();
-            panic!("did not finish within {WATCHDOG:?}");
+            panic!("did not finish within {WATCHDOG:?}; processes: {stuck}");
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// The process and its children with their states and kernel wait channels, for a
+/// watchdog's message.
+fn describe_tree(pid: u32) -> String {
+    let one = |p: &str| {
+        let stat = std::fs::read_to_string(format!("/proc/{p}/stat")).unwrap_or_default();
+        let wchan = std::fs::read_to_string(format!("/proc/{p}/wchan")).unwrap_or_default();
+        format!(
+            "[{p} {} wchan {wchan}]",
+            stat.split(") ")
+                .nth(1)
+                .unwrap_or("?")
+                .chars()
+                .take(1)
+                .collect::<String>()
+                + " "
+                + stat
+                    .split(" (")
+                    .nth(1)
+                    .and_then(|s| s.split(')').next())
+                    .unwrap_or("?")
+        )
+    };
+    let kids =
+        std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
+    std::iter::once(pid.to_string())
+        .chain(kids.split_whitespace().map(str::to_string))
+        .map(|p| one(&p))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn signal(pid: i32, sig: i32) {
