@@ -55,9 +55,7 @@ pub fn run(args: &RecoverArgs) -> Result<usize> {
     if cleaned > 0 {
         eprintln!("note: removed the iceoryx2 resources of {cleaned} dead node(s)");
     }
-    for f in &failed {
-        eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
-    }
+    super::supervisor::report_uncleaned(&failed);
     if let Ok(id) = std::fs::read_to_string(dir.join(super::supervisor::RUN_ID_FILE)) {
         let run = crate::services::RunId::parse(id.trim())?;
         let left = crate::services::leftovers(&run).unwrap_or_else(|e| vec![format!("{e:#}")]);

@@ -318,7 +318,7 @@ pub fn clean_dead_nodes() -> (u64, Vec<String>) {
         if let NodeState::Dead(d) = n {
             let id = d.id().value();
             let name = d.details().as_ref().map(|x| x.name().to_string());
-            match d.blocking_remove_stale_resources(std::time::Duration::from_millis(200)) {
+            match d.try_remove_stale_resources() {
                 Ok(()) => cleaned += 1,
                 Err(e) => dead.push((id, name, format!("{e:?}"))),
             }
@@ -349,6 +349,21 @@ pub fn clean_dead_nodes() -> (u64, Vec<String>) {
         })
         .collect();
     (cleaned, failed)
+}
+
+/// Name the dead nodes that could not be cleaned (the first three, with their `rm`
+/// commands; they do not affect this run).
+pub fn report_uncleaned(failed: &[String]) {
+    for f in failed.iter().take(3) {
+        eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
+    }
+    if failed.len() > 3 {
+        eprintln!(
+            "note: {} more dead iceoryx2 node(s) could not be cleaned up (they do not affect \
+             this run)",
+            failed.len() - 3
+        );
+    }
 }
 
 /// Entries under `root` (two levels) whose file name contains `id`.
@@ -462,9 +477,7 @@ impl Supervisor {
                 "note: removed the iceoryx2 resources of {cleaned} dead node(s) left by earlier runs"
             );
         }
-        for f in &failed {
-            eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
-        }
+        report_uncleaned(&failed);
         let cfg_path = dir.join(crate::report::CONFIG_FILE);
         std::fs::write(&cfg_path, s.to_toml())
             .with_context(|| format!("writing {}", cfg_path.display()))?;
