@@ -175,6 +175,13 @@ pub fn stages_of(s: &Scenario) -> Vec<&'static str> {
         .collect()
 }
 
+/// Highest control rate of a live run, Hz (the lab simulates up to 10 kHz). The live
+/// runtime is designed for 50 Hz and measured up to 1 kHz: the supervisor's record
+/// queue holds 4 s at 1 kHz, and above that the ring's three hops (tens of
+/// microseconds each on this VM, milliseconds when the host stalls it) use up the
+/// period, so most periods would be failsafe periods.
+pub const LIVE_RATE_MAX_HZ: f64 = 1000.0;
+
 /// Apply the command-line overrides and validate.
 pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
     let s = Scenario::load(&args.config)?;
@@ -201,12 +208,20 @@ pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
             raw.run.rate_hz = r;
         }
     }
-    raw.validate().map_err(|errors| {
+    let s = raw.validate().map_err(|errors| {
         anyhow!(
             "invalid config {} (after command-line overrides): {errors}",
             args.config.display()
         )
-    })
+    })?;
+    if !(s.rate_hz <= LIVE_RATE_MAX_HZ) {
+        bail!(
+            "invalid config {} (after command-line overrides): run.rate_hz: a live run must be at most {LIVE_RATE_MAX_HZ} Hz (the runtime is designed for 50 Hz), got {}",
+            args.config.display(),
+            s.rate_hz
+        );
+    }
+    Ok(s)
 }
 
 /// Find the stage binaries in `dir`; the error names every missing one and how to
@@ -303,7 +318,7 @@ pub fn clean_dead_nodes() -> (u64, Vec<String>) {
         if let NodeState::Dead(d) = n {
             let id = d.id().value();
             let name = d.details().as_ref().map(|x| x.name().to_string());
-            match d.blocking_remove_stale_resources(std::time::Duration::from_millis(200)) {
+            match d.try_remove_stale_resources() {
                 Ok(()) => cleaned += 1,
                 Err(e) => dead.push((id, name, format!("{e:?}"))),
             }
@@ -334,6 +349,21 @@ pub fn clean_dead_nodes() -> (u64, Vec<String>) {
         })
         .collect();
     (cleaned, failed)
+}
+
+/// Name the dead nodes that could not be cleaned (the first three, with their `rm`
+/// commands; they do not affect this run).
+pub fn report_uncleaned(failed: &[String]) {
+    for f in failed.iter().take(3) {
+        eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
+    }
+    if failed.len() > 3 {
+        eprintln!(
+            "note: {} more dead iceoryx2 node(s) could not be cleaned up (they do not affect \
+             this run)",
+            failed.len() - 3
+        );
+    }
 }
 
 /// Entries under `root` (two levels) whose file name contains `id`.
@@ -447,9 +477,7 @@ impl Supervisor {
                 "note: removed the iceoryx2 resources of {cleaned} dead node(s) left by earlier runs"
             );
         }
-        for f in &failed {
-            eprintln!("note: a dead iceoryx2 node could not be cleaned up: {f}");
-        }
+        report_uncleaned(&failed);
         let cfg_path = dir.join(crate::report::CONFIG_FILE);
         std::fs::write(&cfg_path, s.to_toml())
             .with_context(|| format!("writing {}", cfg_path.display()))?;
