@@ -428,15 +428,34 @@ pub struct AsmcConfig {
     #[serde(default = "d_guard")]
     pub c_ex_min: f64,
     /// Boundary-layer width phi: `sign(s)` becomes `sat(s/phi)`. 0 = off (the paper).
-    /// Range [0, 10].
-    #[serde(default)]
+    /// Product default 0.05, range [0, 10].
+    #[serde(default = "d_phi")]
     pub boundary_layer: f64,
-    /// Leakage sigma: `rho' = gamma |s| - sigma rho`. 0 = off (the paper). Range [0, 100].
-    #[serde(default)]
+    /// Leakage sigma: `rho' = gamma |s| - sigma rho`. 0 = off (the paper). Product
+    /// default 0.05 1/s, range [0, 100].
+    #[serde(default = "d_leak")]
     pub leakage: f64,
-    /// Cap on each adaptive gain; absent = no cap (the paper). Range (0, 1000].
-    #[serde(default)]
+    /// Cap on each adaptive gain; absent = no cap (the paper). Product default 5,
+    /// range (0, 1000].
+    #[serde(default = "d_rho_max")]
     pub rho_max: Option<f64>,
+    /// Freeze the adaptation (eq. 40-41) in a period whose previous command was
+    /// overridden: the applied command differed from the nominal one (the filter bound
+    /// or the box clipped), so the error is not the controller's to learn from
+    /// (conditional integration against wind-up). Product default true; the paper
+    /// false.
+    #[serde(default = "yes")]
+    pub freeze_when_overridden: bool,
+}
+
+fn d_phi() -> f64 {
+    0.05
+}
+fn d_leak() -> f64 {
+    0.05
+}
+fn d_rho_max() -> Option<f64> {
+    Some(5.0)
 }
 
 fn d_l1() -> f64 {
@@ -455,6 +474,20 @@ fn yes() -> bool {
     true
 }
 
+impl AsmcConfig {
+    /// The paper's law exactly (Table 1, `sign()`, gains that only grow, no freeze):
+    /// what `configs/paper/` runs.
+    pub fn paper() -> Self {
+        Self {
+            boundary_layer: 0.0,
+            leakage: 0.0,
+            rho_max: None,
+            freeze_when_overridden: false,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for AsmcConfig {
     fn default() -> Self {
         Self {
@@ -464,9 +497,10 @@ impl Default for AsmcConfig {
             gamma1: d_g1(),
             gamma2: 1.0,
             c_ex_min: d_guard(),
-            boundary_layer: 0.0,
-            leakage: 0.0,
-            rho_max: None,
+            boundary_layer: d_phi(),
+            leakage: d_leak(),
+            rho_max: d_rho_max(),
+            freeze_when_overridden: true,
         }
     }
 }
@@ -562,6 +596,9 @@ pub enum CbfFormulation {
     Lookahead,
     /// The paper's literal eq. 77/80 condition (bilinear; solved locally from u_nom).
     Paper,
+    /// A hard row on the robot centre (`h = |q - c|^2 - (R + margin)^2`, brakes only)
+    /// plus the look-ahead row as a soft steering row: dropped when both cannot be met.
+    Centre,
 }
 
 /// `[cbf]`: the safety filter.
@@ -576,7 +613,8 @@ pub struct CbfConfig {
     /// Class-K gain alpha, 1/s. Paper: 2.25. Range (0, 1000].
     #[serde(default = "d_alpha")]
     pub alpha: f64,
-    /// Look-ahead distance l of the barrier point, m. Default 0.3, range (0, 5].
+    /// Look-ahead distance l of the barrier point, m. Default 0.1 (product; the paper
+    /// configs use 0.3, the filter before the shaping layer), range (0, 5].
     #[serde(default = "d_lookahead")]
     pub lookahead_m: f64,
     /// Extra safety margin added to every radius, m. Default 0.05, range [0, 5].
@@ -594,13 +632,25 @@ pub struct CbfConfig {
     /// default weights exactly the cap), range [1, 1e12].
     #[serde(default = "d_slack")]
     pub slack_weight: f64,
+    /// Barrier rows in distance form `|p - c| - r` (product default true) instead of
+    /// the squared form `|p - c|^2 - r^2` (the paper's eq. 78 shape; `configs/paper/`).
+    /// Same safe set; the distance form brakes far less far away (cbf-proc
+    /// `barrier::lookahead_robust`).
+    #[serde(default = "yes")]
+    pub distance_barrier: bool,
+    /// `[cbf.robust]`: tightening against the disturbance bound and sensor noise.
+    #[serde(default)]
+    pub robust: crate::layer::RobustConfig,
+    /// `[cbf.shaping]`: preview shaping of the reference around the obstacles.
+    #[serde(default)]
+    pub shaping: crate::layer::ShapingConfig,
 }
 
 fn d_alpha() -> f64 {
     2.25
 }
 fn d_lookahead() -> f64 {
-    0.3
+    0.1
 }
 fn d_margin() -> f64 {
     0.05
@@ -610,6 +660,26 @@ fn d_weights() -> [f64; 2] {
 }
 fn d_slack() -> f64 {
     1e4
+}
+
+impl CbfConfig {
+    /// The filter as it was before the safety layer (issue 8/14): look-ahead 0.3 m, no
+    /// robust tightening, no shaping. `configs/paper/` runs it as the paper's baseline.
+    pub fn paper() -> Self {
+        Self {
+            lookahead_m: 0.3,
+            distance_barrier: false,
+            robust: crate::layer::RobustConfig {
+                enabled: false,
+                ..Default::default()
+            },
+            shaping: crate::layer::ShapingConfig {
+                enabled: false,
+                ..Default::default()
+            },
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for CbfConfig {
@@ -622,6 +692,9 @@ impl Default for CbfConfig {
             margin_m: d_margin(),
             weights: d_weights(),
             slack_weight: d_slack(),
+            distance_barrier: true,
+            robust: crate::layer::RobustConfig::default(),
+            shaping: crate::layer::ShapingConfig::default(),
         }
     }
 }
@@ -1192,9 +1265,34 @@ pub struct Scenario {
     pub tune: TuneConfig,
     /// Hardware in the loop, when configured.
     pub hil: Option<HilConfig>,
+    /// The reference shaped around the obstacles (`[cbf.shaping]`), when there is
+    /// anything to shape: the controller tracks it ([`Scenario::tracked_sample`]).
+    pub shaped: Option<crate::shaping::Shaped>,
+    /// The filter's robust tightening, resolved from `[cbf.robust]` and `[plant]`.
+    pub robust: crate::layer::Robustness,
 }
 
 impl Scenario {
+    /// The reference sample the controller tracks at `t_s`: the shaped reference when
+    /// there is one, else the scenario's reference.
+    pub fn tracked_sample(&self, t_s: f64) -> crate::reference::RefSample {
+        match &self.shaped {
+            Some(sh) => sh.sample(t_s),
+            None => self.reference.sample(t_s),
+        }
+    }
+
+    /// Radius at which the filter's row lets the robot centre pass an obstacle of
+    /// radius `r` tangentially without acting, m: `r + margin + sensor margin` for the
+    /// centre row, and for the look-ahead row (`h_l = |p - c|^2 - (r_c + l)^2`,
+    /// `|p - c|^2 = |q - c|^2 + l^2` when passing tangentially)
+    /// `sqrt(r_c^2 + 2 l r_c)`.
+    pub fn pass_radius_m(cbf: &CbfConfig, robust: &crate::layer::Robustness, r: f64) -> f64 {
+        let rc = r + cbf.margin_m + robust.sensor_margin_m;
+        let l = cbf.lookahead_m;
+        (rc * rc + 2.0 * l * rc).sqrt()
+    }
+
     /// Read, parse and validate a TOML file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
@@ -1338,6 +1436,8 @@ impl RawScenario {
         c.range_open_lo("cbf.weights[0]", f.weights[0], 0.0, 1e6);
         c.range_open_lo("cbf.weights[1]", f.weights[1], 0.0, 1e6);
         c.range("cbf.slack_weight", f.slack_weight, 1.0, 1e12);
+        f.shaping.check(&mut c);
+        f.robust.check(&mut c, p, f.lookahead_m);
 
         if self.obstacles.len() > MAX_OBSTACLES {
             c.fail(
@@ -1439,9 +1539,51 @@ impl RawScenario {
                 }
             }
         }
+        let robust = f.robust.resolve(p, f.lookahead_m);
+        if let (Some(initial), true) = (initial, f.enabled && f.formulation != CbfFormulation::Paper) {
+            for (i, o) in obstacles.iter().enumerate() {
+                if c.failed(&format!("obstacles[{i}]")) || c.failed("cbf") || !(o.clearance_m(initial.x_m, initial.y_m) > 0.0) {
+                    continue;
+                }
+                // The filter's barrier at the start: the robot must start inside its safe set.
+                let l = if f.formulation == CbfFormulation::Lookahead { f.lookahead_m } else { 0.0 };
+                let (s, co) = initial.theta_rad.sin_cos();
+                let d = (initial.x_m + l * co - o.center_x_m).hypot(initial.y_m + l * s - o.center_y_m);
+                let r = o.radius_m + f.margin_m + robust.sensor_margin_m + l;
+                if !(d >= r) {
+                    c.fail(
+                        "initial",
+                        format!(
+                            "start pose ({:.3}, {:.3}, {:.3} rad) is inside the filter's inflated \
+                             obstacles[{i}]: its barrier point is {d:.3} m from the centre ({}, {}), \
+                             closer than radius + margin + lookahead = {r:.3} m",
+                            initial.x_m, initial.y_m, initial.theta_rad, o.center_x_m, o.center_y_m
+                        ),
+                    );
+                }
+            }
+        }
         c.finish()?;
         let (Some(reference), Some(initial)) = (reference, initial) else {
             unreachable!("a missing reference or start pose was reported as an error above");
+        };
+        let shaped = if f.enabled && f.shaping.enabled && f.formulation != CbfFormulation::Paper {
+            let circles: Vec<crate::shaping::PassCircle> = obstacles
+                .iter()
+                .map(|o| crate::shaping::PassCircle {
+                    center_m: [o.center_x_m, o.center_y_m],
+                    radius_m: Scenario::pass_radius_m(f, &robust, o.radius_m) + f.shaping.clearance_m,
+                })
+                .collect();
+            crate::shaping::Shaped::build(
+                &reference,
+                &circles,
+                r.duration_s,
+                f.shaping.width_m,
+                f.shaping.max_offset_m,
+            )
+        } else {
+            None
         };
 
         Ok(Scenario {
@@ -1466,6 +1608,8 @@ impl RawScenario {
             live: l.clone(),
             tune: self.tune.clone(),
             hil: self.hil.clone(),
+            shaped,
+            robust,
         })
     }
 

@@ -8,11 +8,13 @@
 
 pub mod config;
 pub mod geometry;
+pub mod layer;
 pub mod log;
 pub mod metrics;
 pub mod msg;
 pub mod names;
 pub mod reference;
+pub mod shaping;
 
 pub use config::{ConfigError, Scenario};
 pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};

@@ -53,11 +53,21 @@ pub struct State {
     pub x_m: f64,
     pub y_m: f64,
     pub theta_rad: f64,
+    /// The command the plant applied over the previous period (tick k-1), saturated;
+    /// 0 at tick 0. The controller compares it with its own nominal command of k-1 to
+    /// tell whether the filter or the box overrode it (ASMC: freeze the adaptation).
+    pub applied_v_mps: f64,
+    pub applied_w_radps: f64,
 }
 
 impl State {
     pub fn pose(&self) -> Pose {
         Pose::new(self.x_m, self.y_m, self.theta_rad)
+    }
+
+    /// The command applied over the previous period.
+    pub fn applied(&self) -> Command {
+        Command::new(self.applied_v_mps, self.applied_w_radps)
     }
 }
 

@@ -40,6 +40,11 @@ pub struct RefSample {
 }
 
 impl RefSample {
+    /// The sample with position `p`, first and second derivatives `d`, `dd` (eq. 9).
+    pub fn derived(t_s: f64, p: [f64; 2], d: [f64; 2], dd: [f64; 2]) -> Self {
+        Self::from_derivatives(t_s, p, d, dd)
+    }
+
     fn from_derivatives(t_s: f64, p: [f64; 2], d: [f64; 2], dd: [f64; 2]) -> Self {
         let v2 = d[0] * d[0] + d[1] * d[1];
         let v = v2.sqrt();

@@ -96,6 +96,108 @@ pub fn lookahead(
     (h, row)
 }
 
+/// What the robust tightening needs besides the pose (module docs of
+/// `asmc_cbf::layer`): the box bound `[dx, dy, dth]` (m/s, m/s, rad/s) and the
+/// body-frame tracking error `[ex, ey]` (m) of the pose against the reference the
+/// plant's disturbance couples to.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Disturbance {
+    pub bound: [f64; 3],
+    pub err_m: [f64; 2],
+}
+
+/// [`lookahead`] tightened against every disturbance inside `d`'s box.
+///
+/// The plant moves the robot with `x' = f(x, u) + G d` (`asmc_cbf::layer` module
+/// docs), so the look-ahead point moves as `p' = v e1 + l w e2 - dx e1 - dy e2
+/// + dth (-ey e1 + ex e2 - l e2)` and, with `a = (a_v, a_w)` the row's gradient
+/// (`a_v = 2 (p-c).e1`, `a_w = 2 l (p-c).e2`),
+///
+/// ```text
+/// dhdot/ddx  = -a_v
+/// dhdot/ddy  = -a_w / l
+/// dhdot/ddth = -ey a_v + (ex - l) a_w / l
+/// kappa = |a_v| dxbar + |a_w / l| dybar + |-ey a_v + (ex - l) a_w / l| dthbar
+/// ```
+///
+/// `kappa` is the largest amount any `|d_i| <= dbar_i` can lower `hdot`, so the row
+/// `a . u >= -alpha h + kappa` implies `hdot >= -alpha h` for all of them.
+///
+/// `distance = true` uses the distance form `h_d = |p - c| - r` instead of
+/// `h_l = |p - c|^2 - r^2` (same zero set, so the same guarantee): its row is `h_l`'s
+/// divided by `2 |p - c|` except the right-hand side, `-alpha h_d`, which allows a
+/// closing speed of `alpha (|p - c| - r)` where `h_l` allows only
+/// `alpha (|p - c| - r) (|p - c| + r) / (2 |p - c|)`, about half of it far away: the
+/// squared form brakes a robot heading past an obstacle metres before it. The
+/// returned barrier value is `h_l` (m^2) in both cases, for the log.
+pub fn lookahead_robust(
+    pose: &Pose,
+    obstacle: &Obstacle,
+    alpha: f64,
+    lookahead_m: f64,
+    margin_m: f64,
+    d: &Disturbance,
+    distance: bool,
+) -> (f64, Row) {
+    let (h, mut row) = lookahead(pose, obstacle, alpha, lookahead_m, margin_m);
+    if distance {
+        let r = obstacle.radius_m + lookahead_m + margin_m;
+        to_distance_form(&mut row, h, r, alpha);
+    }
+    let [av, aw] = row.a;
+    let [dxb, dyb, dthb] = d.bound;
+    let [ex, ey] = d.err_m;
+    let l = lookahead_m;
+    let kappa = av.abs() * dxb + (aw / l).abs() * dyb + (-ey * av + (ex - l) * aw / l).abs() * dthb;
+    row.b += kappa;
+    (h, row)
+}
+
+/// The hard centre row of [`asmc_cbf::config::CbfFormulation::Centre`]:
+/// `h_c = |q - c|^2 - (R + margin)^2` on the robot centre `q`, `hdot_c = 2 v dpar`
+/// (it can only brake: the yaw rate does not move the centre), tightened as
+/// [`lookahead_robust`] with the centre's disturbance gradient
+/// `dhdot/dd = (-2 dpar, -2 dperp, -2 ey dpar + 2 ex dperp)`.
+/// At `u = 0` the untightened row reads `0 >= -alpha h_c`: braking is admissible.
+pub fn centre(
+    pose: &Pose,
+    obstacle: &Obstacle,
+    alpha: f64,
+    margin_m: f64,
+    d: &Disturbance,
+    distance: bool,
+) -> (f64, Row) {
+    let (s, c) = pose.theta_rad.sin_cos();
+    let dx = pose.x_m - obstacle.center_x_m;
+    let dy = pose.y_m - obstacle.center_y_m;
+    let r = obstacle.radius_m + margin_m;
+    let h = dx * dx + dy * dy - r * r;
+    let dpar = dx * c + dy * s;
+    let dperp = -dx * s + dy * c;
+    let [dxb, dyb, dthb] = d.bound;
+    let [ex, ey] = d.err_m;
+    let mut row = Row {
+        a: [2.0 * dpar, 0.0],
+        b: -alpha * h,
+    };
+    let mut g = 2.0; // the gradient's scale: 2 for h_c, 1 / |q - c| for the distance form
+    if distance {
+        to_distance_form(&mut row, h, r, alpha);
+        g = 1.0 / (h + r * r).sqrt().max(1e-9);
+    }
+    let kappa = g * (dpar.abs() * dxb + dperp.abs() * dyb + (-ey * dpar + ex * dperp).abs() * dthb);
+    row.b += kappa;
+    (h, row)
+}
+
+/// Turn the row of `h = |x - c|^2 - r^2` into the row of `h_d = |x - c| - r`:
+/// gradient divided by `2 |x - c|`, right-hand side `-alpha h_d`.
+fn to_distance_form(row: &mut Row, h: f64, r: f64, alpha: f64) {
+    let dist = (h + r * r).max(0.0).sqrt().max(1e-9);
+    row.a = [row.a[0] / (2.0 * dist), row.a[1] / (2.0 * dist)];
+    row.b = -alpha * (dist - r);
+}
+
 /// The paper's literal barrier data at one pose: `h` (eq. 78), the along-heading
 /// distance `dpar` that eq. 79-80 use.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -31,7 +31,8 @@
 
 use crate::barrier::{self, PaperBarrier, Row};
 use crate::qp::CbfQp;
-use asmc_cbf::config::{CbfConfig, CbfFormulation, MAX_OBSTACLES};
+use asmc_cbf::config::{CbfConfig, CbfFormulation, PlantConfig, MAX_OBSTACLES};
+use asmc_cbf::layer::Robustness;
 use asmc_cbf::{Command, InputLimits, Obstacle, Pose, Scenario};
 
 /// Largest row violation (in units of the normalised row, i.e. of command, m/s or
@@ -99,9 +100,14 @@ pub struct SafetyFilter {
     obstacles: Vec<Obstacle>,
     limits: InputLimits,
     qp: Option<CbfQp>,
+    /// [`CbfFormulation::Centre`]: the solver for the hard and the soft rows together.
+    qp_both: Option<CbfQp>,
     fast_path: bool,
     rows: Vec<Row>,
+    /// [`CbfFormulation::Centre`]: hard centre rows, then soft look-ahead rows.
+    both: Vec<Row>,
     paper: Vec<PaperBarrier>,
+    robust: Robustness,
 }
 
 fn check(
@@ -124,7 +130,19 @@ fn check(
 impl SafetyFilter {
     /// The filter for a validated scenario (`s.cbf`, `s.obstacles`, `s.limits`).
     pub fn from_scenario(s: &Scenario) -> Result<Self, FilterError> {
-        Self::new(&s.cbf, &s.obstacles, s.limits)
+        let mut f = Self::new(&s.cbf, &s.obstacles, s.limits)?;
+        f.robust = s.robust;
+        Ok(f)
+    }
+
+    /// Replace the robust tightening ([`SafetyFilter::new`] derives it from
+    /// `cfg.robust` and the default plant: eq. 83 at scale 1, no noise, no delay).
+    pub fn set_robustness(&mut self, r: Robustness) {
+        self.robust = r;
+    }
+
+    pub fn robustness(&self) -> Robustness {
+        self.robust
     }
 
     /// Check the parameters (ranges as in `asmc_cbf::config`) and build the clarabel
@@ -183,14 +201,27 @@ impl SafetyFilter {
         } else {
             None
         };
+        let qp_both = if n > 0 && cfg.formulation == CbfFormulation::Centre {
+            Some(CbfQp::new(2 * n, cfg.weights, rho, limits).map_err(FilterError::Solver)?)
+        } else {
+            None
+        };
+        let plant = PlantConfig {
+            v_max_mps: limits.v_max_mps,
+            w_max_radps: limits.w_max_radps,
+            ..PlantConfig::default()
+        };
         Ok(SafetyFilter {
             cfg: cfg.clone(),
             obstacles: obstacles.to_vec(),
             limits,
             qp,
+            qp_both,
             fast_path: true,
             rows: vec![Row::default(); n],
+            both: vec![Row::default(); 2 * n],
             paper: Vec::with_capacity(n),
+            robust: cfg.robust.resolve(&plant, cfg.lookahead_m),
         })
     }
 
@@ -212,8 +243,23 @@ impl SafetyFilter {
         self.limits
     }
 
-    /// One filter step. Never panics; the command is always finite and within limits.
+    /// [`SafetyFilter::filter_tracking`] with no reference known: the robust
+    /// tightening takes the tracking error as 0 (the yaw disturbance's coupling to the
+    /// error is then not covered). The executors pass the reference.
     pub fn filter(&mut self, pose: &Pose, u_nom: Command) -> FilterOutput {
+        self.filter_tracking(pose, None, u_nom)
+    }
+
+    /// One filter step at the measured `pose`; `reference_xy` is the position the
+    /// plant's disturbance couples the tracking error to (the scenario's reference at
+    /// this tick), used by the robust tightening. Never panics; the command is always
+    /// finite and within limits.
+    pub fn filter_tracking(
+        &mut self,
+        pose: &Pose,
+        reference_xy: Option<[f64; 2]>,
+        u_nom: Command,
+    ) -> FilterOutput {
         let n = self.obstacles.len();
         let mut out = FilterOutput {
             u: Command::ZERO,
@@ -231,19 +277,51 @@ impl SafetyFilter {
         // Barrier values (and, for the look-ahead formulation, the rows).
         let mut finite = true;
         self.paper.clear();
+        let err_m = match reference_xy {
+            Some([xd, yd]) => {
+                let e = asmc_cbf::BodyError::between(xd, yd, 0.0, pose);
+                [e.ex_m, e.ey_m]
+            }
+            None => [0.0; 2],
+        };
+        let d = barrier::Disturbance {
+            bound: self.robust.bound,
+            err_m,
+        };
+        let margin = self.cfg.margin_m + self.robust.sensor_margin_m;
+        let n = self.obstacles.len();
         for (i, o) in self.obstacles.iter().enumerate() {
             match self.cfg.formulation {
                 CbfFormulation::Lookahead => {
-                    let (h, row) = barrier::lookahead(
+                    let (h, row) = barrier::lookahead_robust(
                         pose,
                         o,
                         self.cfg.alpha,
                         self.cfg.lookahead_m,
-                        self.cfg.margin_m,
+                        margin,
+                        &d,
+                        self.cfg.distance_barrier,
                     );
                     finite &= h.is_finite() && row.is_finite();
                     out.h[i] = h;
                     self.rows[i] = row.normalized();
+                }
+                CbfFormulation::Centre => {
+                    let (h, row) = barrier::centre(pose, o, self.cfg.alpha, margin, &d, self.cfg.distance_barrier);
+                    let (hl, soft) = barrier::lookahead_robust(
+                        pose,
+                        o,
+                        self.cfg.alpha,
+                        self.cfg.lookahead_m,
+                        margin,
+                        &d,
+                        self.cfg.distance_barrier,
+                    );
+                    finite &= h.is_finite() && row.is_finite() && hl.is_finite() && soft.is_finite();
+                    out.h[i] = h;
+                    self.rows[i] = row.normalized();
+                    self.both[i] = self.rows[i];
+                    self.both[n + i] = soft.normalized();
                 }
                 CbfFormulation::Paper => {
                     let b = barrier::paper(pose, o, self.cfg.alpha);
@@ -268,6 +346,23 @@ impl SafetyFilter {
         let (u, path, infeasible) = match self.cfg.formulation {
             CbfFormulation::Lookahead => self.solve_rows(target),
             CbfFormulation::Paper => self.solve_paper(target),
+            CbfFormulation::Centre => {
+                // Hard and soft rows together; when they cannot both be met, the hard
+                // rows alone (the soft steering row is dropped, the guarantee kept).
+                let (u, path, infeasible) = solve(
+                    target,
+                    &self.both,
+                    self.cfg.weights,
+                    &self.limits,
+                    self.fast_path,
+                    self.qp_both.as_mut(),
+                );
+                if infeasible {
+                    self.solve_rows(target)
+                } else {
+                    (u, path, infeasible)
+                }
+            }
         };
         // Belt and braces: whatever happened above, never emit a non-finite command.
         let (u, path, infeasible) = if u.is_finite() && u.within(&self.limits) {
@@ -299,24 +394,14 @@ impl SafetyFilter {
 
     /// Steps 1-4 of the module docs for the rows in `self.rows`.
     fn solve_rows(&mut self, target: Command) -> (Command, FilterPath, bool) {
-        let lim = self.limits;
-        let u0 = target.saturate(&lim);
-        if self.rows.iter().all(|r| r.residual(u0) >= 0.0) {
-            return (u0, FilterPath::Unconstrained, false);
-        }
-        if self.fast_path {
-            if let Some(u) = closed_form(target, &self.rows, self.cfg.weights, &lim) {
-                return (u, FilterPath::ClosedForm, false);
-            }
-        }
-        let Some(qp) = self.qp.as_mut() else {
-            // Unreachable with rows present (the solver exists iff n > 0); brake anyway.
-            return (Command::ZERO, FilterPath::Fallback, true);
-        };
-        match qp.solve(target, &self.rows) {
-            Ok(sol) => (sol.u, FilterPath::Qp, sol.max_violation > VIOLATION_TOL),
-            Err(_) => (Command::ZERO, FilterPath::Fallback, true),
-        }
+        solve(
+            target,
+            &self.rows,
+            self.cfg.weights,
+            &self.limits,
+            self.fast_path,
+            self.qp.as_mut(),
+        )
     }
 
     /// The paper's eq. 77 condition, solved locally (module docs).
@@ -360,6 +445,34 @@ impl SafetyFilter {
         } else {
             (u, path, true)
         }
+    }
+}
+
+/// Steps 1-4 of the module docs for `rows` with solver `qp`.
+fn solve(
+    target: Command,
+    rows: &[Row],
+    weights: [f64; 2],
+    lim: &InputLimits,
+    fast_path: bool,
+    qp: Option<&mut CbfQp>,
+) -> (Command, FilterPath, bool) {
+    let u0 = target.saturate(lim);
+    if rows.iter().all(|r| r.residual(u0) >= 0.0) {
+        return (u0, FilterPath::Unconstrained, false);
+    }
+    if fast_path {
+        if let Some(u) = closed_form(target, rows, weights, lim) {
+            return (u, FilterPath::ClosedForm, false);
+        }
+    }
+    let Some(qp) = qp else {
+        // Unreachable with rows present (the solver exists iff n > 0); brake anyway.
+        return (Command::ZERO, FilterPath::Fallback, true);
+    };
+    match qp.solve(target, rows) {
+        Ok(sol) => (sol.u, FilterPath::Qp, sol.max_violation > VIOLATION_TOL),
+        Err(_) => (Command::ZERO, FilterPath::Fallback, true),
     }
 }
 

@@ -9,8 +9,8 @@ fn main() -> std::process::ExitCode {
     runtime::live::stage_main("cbf-proc", |args: runtime::live::StageArgs| {
         let (s, run) = args.load()?;
         let mut f = SafetyFilter::from_scenario(&s)?;
-        run_filter(&s, &run, |pose, u_nom| {
-            let o = f.filter(pose, u_nom);
+        run_filter(&s, &run, |pose, reference_xy, u_nom| {
+            let o = f.filter_tracking(pose, reference_xy, u_nom);
             SafeOut {
                 u: o.u,
                 h: o.h,

@@ -15,7 +15,22 @@
 //! - **Boundary layer.** `sw(s) = sign(s)` (paper) or `sat(s / phi)` when
 //!   `boundary_layer = phi > 0`, against chattering at 50 Hz.
 //! - **Leakage / cap.** `sigma = leakage > 0` lets the gains decay; `rho_max` caps
-//!   them. Both off by default: the paper's law only grows.
+//!   them. The product defaults (`asmc_cbf::config::AsmcConfig`) have both on;
+//!   `configs/paper/` and [`AsmcConfig::paper`] have both off: the paper's law only
+//!   grows.
+//! - **Freeze while overridden** (`freeze_when_overridden`, product default on).
+//!   Before each step the executor hands the controller the command the plant applied
+//!   over the previous period ([`Asmc::observe_applied`]; live: `State::applied`). If
+//!   it differs from the controller's own nominal command of that period
+//!   ([`overridden`]: the safety filter bound or the input box clipped), the error
+//!   the robot now shows is not the controller's doing, and integrating it only winds
+//!   the gains up (issue 14: held at a wall, rho1 grew to 17.7 and the law asked for
+//!   v = -22 m/s). So that step skips the adaptation update (conditional
+//!   integration); the command itself is computed as always. The decision uses only
+//!   what the controller stage has in the live ring, so lab and live agree bit for bit.
+//!   **HIL:** the board runs this law; it must skip its `rho` update in a step whose
+//!   host frame carries the freeze flag, and the host sets that flag from
+//!   [`overridden`]`(last nominal from the board, last applied)`.
 //!
 //! The gains start at 0. Each step uses the current `rho_k` for `u_k`, then updates
 //! `rho_{k+1} = rho_k + dt (g |s_k| - sigma rho_k)` (explicit Euler), clamped to
@@ -49,6 +64,23 @@ pub struct Asmc {
     rho_max: f64,
     /// Adaptive gains [rho1_hat, rho2_hat].
     rho: [f64; 2],
+    /// Freeze the adaptation in a step whose previous command was overridden.
+    freeze_when_overridden: bool,
+    /// The last nominal command this controller produced.
+    last_u: Option<Command>,
+    /// The next step skips the adaptation update.
+    frozen: bool,
+}
+
+/// Relative tolerance of [`overridden`].
+pub const OVERRIDE_TOL: f64 = 1e-9;
+
+/// The applied command differs from the nominal one in some component by more than
+/// [`OVERRIDE_TOL`] (relative, at least absolute 1e-9): the filter or the box changed
+/// it. A non-finite nominal counts as overridden.
+pub fn overridden(nominal: Command, applied: Command) -> bool {
+    let d = |a: f64, b: f64| !((a - b).abs() <= OVERRIDE_TOL * a.abs().max(1.0));
+    d(nominal.v_mps, applied.v_mps) || d(nominal.w_radps, applied.w_radps)
 }
 
 impl Asmc {
@@ -63,7 +95,23 @@ impl Asmc {
             sigma: p.leakage,
             rho_max: p.rho_max.unwrap_or(f64::INFINITY),
             rho: [0.0; 2],
+            freeze_when_overridden: p.freeze_when_overridden,
+            last_u: None,
+            frozen: false,
         }
+    }
+
+    /// Tell the controller the command applied over the previous period (see the
+    /// module docs); the next [`Asmc::step`] then skips its adaptation update if that
+    /// command was [`overridden`] and `freeze_when_overridden` is on.
+    pub fn observe_applied(&mut self, applied: Command) {
+        self.frozen = self.freeze_when_overridden
+            && self.last_u.is_some_and(|u| overridden(u, applied));
+    }
+
+    /// The next step skips its adaptation update.
+    pub fn is_frozen(&self) -> bool {
+        self.frozen
     }
 
     /// Current gains `[rho1_hat, rho2_hat]`: the ones the next step uses.
@@ -81,9 +129,11 @@ impl Asmc {
         }
     }
 
-    /// Gains back to 0.
+    /// Gains back to 0 (and nothing observed).
     pub fn reset(&mut self) {
         self.rho = [0.0; 2];
+        self.last_u = None;
+        self.frozen = false;
     }
 
     /// One step: the command of eq. 42-43 for the errors of `pose` against `r`, then
@@ -99,7 +149,12 @@ impl Asmc {
             };
         }
         let mut rho = self.rho;
-        let Some([v, w, s1, s2]) = self.step_generic::<f64>(&mut rho, r, pose, dt_s) else {
+        let dt_adapt = if std::mem::take(&mut self.frozen) {
+            0.0
+        } else {
+            dt_s
+        };
+        let Some([v, w, s1, s2]) = self.step_generic::<f64>(&mut rho, r, pose, dt_adapt) else {
             return ControlOutput {
                 u: Command::ZERO,
                 gains,
@@ -107,6 +162,7 @@ impl Asmc {
             };
         };
         self.rho = rho;
+        self.last_u = Some(Command::new(v, w));
         ControlOutput {
             u: Command::new(v, w),
             gains,

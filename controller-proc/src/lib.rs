@@ -104,6 +104,14 @@ impl Controller {
         }
     }
 
+    /// The command the plant applied over the previous period (ASMC: may freeze the
+    /// next adaptation update, see [`asmc`]); no effect on the others.
+    pub fn observe_applied(&mut self, applied: Command) {
+        if let Controller::Asmc(c) = self {
+            c.observe_applied(applied);
+        }
+    }
+
     /// Overwrite the adaptive gains (HIL takeover). No effect on PD or backstepping.
     /// See [`Asmc::set_gains`] for how bad values are treated.
     pub fn set_gains(&mut self, g: [f64; 2]) {

@@ -30,7 +30,10 @@ fn main() -> std::process::ExitCode {
             c.set_gains([g[0], g[1]]);
             eprintln!("controller-proc: starting with gains {g:?}");
         }
-        run_controller(&s, &run, |r, pose, dt_s| {
+        run_controller(&s, &run, |r, pose, dt_s, applied| {
+            if let Some(a) = applied {
+                c.observe_applied(a);
+            }
             let o = c.step(r, pose, dt_s);
             NominalOut {
                 u: o.u,

@@ -43,7 +43,9 @@ fn main() -> std::process::ExitCode {
             s.hil.as_ref().map_or(0, |h| h.baud)
         );
         let mut periods = 0u64;
-        let r = run_controller(&s, &run, |r, pose, dt_s| {
+        // `_applied`: the command applied over the previous period; the board would need
+        // it (or a host-side freeze flag) to freeze its adaptation (layer branch report).
+        let r = run_controller(&s, &run, |r, pose, dt_s, _applied| {
             let seq = (r.t_s / dt_s).round().max(0.0) as u64;
             let out = match g.step(seq, r, pose, dt_s) {
                 Step::Publish(o) => NominalOut {

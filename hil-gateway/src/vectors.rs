@@ -24,7 +24,7 @@ use std::fmt::Write as _;
 
 /// Named sample messages covering every message type and varint width.
 pub fn sample_messages() -> Vec<(&'static str, Message)> {
-    let params = AsmcParams::from_config(&AsmcConfig::default(), [0.0, 0.0], 200);
+    let params = AsmcParams::from_config(&AsmcConfig::paper(), [0.0, 0.0], 200);
     let mut tuned = AsmcParams::from_config(&param_set_b(), [0.25, 1.5], 65535);
     tuned.rho_max = 0.5;
     vec![
@@ -276,7 +276,7 @@ pub fn vectors_h() -> String {
         );
     }
     s.push_str("};\n#define N_BAD_VECTORS (sizeof BAD_VECTORS / sizeof BAD_VECTORS[0])\n\n");
-    let p = AsmcParams::from_config(&AsmcConfig::default(), [0.0, 0.0], 200);
+    let p = AsmcParams::from_config(&AsmcConfig::paper(), [0.0, 0.0], 200);
     let _ = writeln!(
         s,
         "/* wire_params_checksum of params_table1 */\n#define PARAMS_TABLE1_CRC {}u\n\n#endif",
@@ -298,6 +298,7 @@ pub fn param_set_b() -> AsmcConfig {
         boundary_layer: 0.2,
         leakage: 0.1,
         rho_max: Some(0.5),
+        freeze_when_overridden: false,
     }
 }
 
@@ -318,7 +319,7 @@ pub struct AsmcVector {
 /// The parameters of each set as sent to the board.
 pub fn asmc_vector_params(set: usize) -> AsmcParams {
     let cfg = if set == 0 {
-        AsmcConfig::default()
+        AsmcConfig::paper()
     } else {
         param_set_b()
     };
@@ -336,6 +337,7 @@ fn widen(p: &AsmcParams) -> AsmcConfig {
         boundary_layer: p.boundary_layer as f64,
         leakage: p.leakage as f64,
         rho_max: (p.rho_max > 0.0).then_some(p.rho_max as f64),
+        freeze_when_overridden: false,
     }
 }
 

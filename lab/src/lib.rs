@@ -8,9 +8,12 @@
 //!
 //! 1. `t = k * dt`
 //! 2. `meas = plant.measure()` (true pose at `t - delay`, plus seeded noise)
-//! 3. `r = scenario.reference.sample(t)`
-//! 4. `out = controller.step(&r, &meas, dt)` (nominal command, gains used, sliding vars)
-//! 5. `f = filter.filter(&meas, out.u)` (safe command, barrier values, flags)
+//! 3. `r = scenario.reference.sample(t)`; `rc = scenario.tracked_sample(t)` (the
+//!    reference shaped around the obstacles, when configured; else `r`)
+//! 4. for `k > 0`: `controller.observe_applied(applied_{k-1})`; then
+//!    `out = controller.step(&rc, &meas, dt)` (nominal command, gains used, sliding vars)
+//! 5. `f = filter.filter_tracking(&meas, Some(r position), out.u)` (safe command,
+//!    barrier values, flags; the robust rows couple to the scenario's reference)
 //! 6. record row k (true pose at `t`, measurement, reference, errors, commands, ...)
 //! 7. `applied = plant.advance(f.u)`; complete row k with the applied command and the
 //!    plant's clearance over the substeps of `[t, t + dt]`.
@@ -114,16 +117,21 @@ pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult
         let t = s.t_of(k);
         let meas = plant.measure();
         let r = s.reference.sample(t);
+        let rc = s.tracked_sample(t);
+        let rxy = Some([r.x_m, r.y_m]);
+        if k > 0 {
+            controller.observe_applied(plant.last_applied());
+        }
         let (out, f) = match times.as_mut() {
             None => {
-                let out = controller.step(&r, &meas, dt);
-                (out, filter.filter(&meas, out.u))
+                let out = controller.step(&rc, &meas, dt);
+                (out, filter.filter_tracking(&meas, rxy, out.u))
             }
             Some(tm) => {
                 let t0 = Instant::now();
-                let out = controller.step(&r, &meas, dt);
+                let out = controller.step(&rc, &meas, dt);
                 let t1 = Instant::now();
-                let f = filter.filter(&meas, out.u);
+                let f = filter.filter_tracking(&meas, rxy, out.u);
                 let t2 = Instant::now();
                 tm.controller_ns.push((t1 - t0).as_nanos() as u64);
                 tm.filter_ns.push((t2 - t1).as_nanos() as u64);

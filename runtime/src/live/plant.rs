@@ -156,7 +156,7 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
     let work_start = now_ns();
     let mut pose = plant.true_pose();
     let mut meas = plant.measure();
-    let publish_state = |k: u64, meas: &Pose| {
+    let publish_state = |k: u64, meas: &Pose, applied: Command| {
         state_tx.send(State {
             seq: k,
             stamp_ns: now_ns(),
@@ -164,10 +164,14 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
             x_m: meas.x_m,
             y_m: meas.y_m,
             theta_rad: meas.theta_rad,
+            applied_v_mps: applied.v_mps,
+            applied_w_radps: applied.w_radps,
         })
     };
     let mut state_stamp = now_ns();
-    publish_state(k, &meas)?;
+    // The command applied over the previous period, carried in State (0 at tick 0).
+    let mut last_applied = Command::ZERO;
+    publish_state(k, &meas, last_applied)?;
     let mut plant_compute = now_ns() - work_start;
 
     while k < steps {
@@ -207,7 +211,7 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
                 }
                 if now - last_send >= RESEND_NS {
                     last_send = now;
-                    publish_state(k, &meas)?;
+                    publish_state(k, &meas, last_applied)?;
                 }
                 wait_readable_until(safe_rx.fd(), now + STOP_POLL_NS);
             }
@@ -250,6 +254,7 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
             last_good = fresh;
         }
         let applied = plant.advance(u);
+        last_applied = applied;
 
         let mut rec = Record {
             seq: k,
@@ -307,7 +312,7 @@ fn ring<P: PlantModel>(s: &Scenario, run: &RunId, plant: &mut P) -> Result<Plant
             pose = plant.true_pose();
             meas = plant.measure();
             state_stamp = now_ns();
-            publish_state(k, &meas)?;
+            publish_state(k, &meas, last_applied)?;
         }
         plant_compute = now_ns() - work_start;
         rec.stamp_ns = now_ns();

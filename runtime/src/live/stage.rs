@@ -100,11 +100,16 @@ where
 }
 
 /// The controller stage: `State k` -> reference sample at `t_k` + control law ->
-/// `Nominal k`. `step` is the controller's `step(&r, &measured, dt)`.
+/// `Nominal k`. `step` is the controller's `step(&r, &measured, dt)` after it has seen
+/// the command applied over the previous period (`State::applied`, `None` at tick 0).
+/// `r` is the reference the controller tracks ([`Scenario::tracked_sample`]: shaped
+/// around the obstacles when configured); `Nominal::reference` carries the scenario's
+/// reference, which the log and the metrics score against and the filter's robust
+/// tightening couples to.
 pub fn run_controller(
     s: &Scenario,
     run: &RunId,
-    mut step: impl FnMut(&RefSample, &Pose, f64) -> NominalOut,
+    mut step: impl FnMut(&RefSample, &Pose, f64, Option<Command>) -> NominalOut,
 ) -> Result<()> {
     let inject = inject_nan_range()?;
     let node = services::node(run, "controller")?;
@@ -122,7 +127,9 @@ pub fn run_controller(
         }
         let t0 = now_ns();
         let r = s.reference.sample(m.t_s);
-        let mut out = step(&r, &m.pose(), s.dt_s);
+        let tracked = s.tracked_sample(m.t_s);
+        let applied = (m.seq > 0).then(|| m.applied());
+        let mut out = step(&tracked, &m.pose(), s.dt_s, applied);
         if inject.as_ref().is_some_and(|range| range.contains(&m.seq)) {
             out.u.v_mps = f64::NAN;
         }
@@ -151,11 +158,12 @@ pub fn run_controller(
 }
 
 /// The filter stage: `Nominal k` -> safety filter -> `Safe k`. `filter` is the safety
-/// filter's `filter(&measured, u_nom)`.
+/// filter's `filter_tracking(&measured, reference_xy, u_nom)`, with the scenario's
+/// reference position of tick k (`Nominal::reference`).
 pub fn run_filter(
     _s: &Scenario,
     run: &RunId,
-    mut filter: impl FnMut(&Pose, Command) -> SafeOut,
+    mut filter: impl FnMut(&Pose, Option<[f64; 2]>, Command) -> SafeOut,
 ) -> Result<()> {
     let node = services::node(run, "cbf")?;
     let rx = services::nominal(&node, run)?.receiver()?;
@@ -186,7 +194,7 @@ pub fn run_filter(
             ..Safe::default()
         };
         if u_nom.is_finite() && m.pose().is_finite() {
-            let f = filter(&m.pose(), u_nom);
+            let f = filter(&m.pose(), Some([m.reference.x_m, m.reference.y_m]), u_nom);
             out.v_mps = f.u.v_mps;
             out.w_radps = f.u.w_radps;
             out.h = f.h;
