@@ -435,8 +435,8 @@ pub struct AsmcConfig {
     /// default 0.05 1/s, range [0, 100].
     #[serde(default = "d_leak")]
     pub leakage: f64,
-    /// Cap on each adaptive gain; absent = no cap (the paper). Product default 5,
-    /// range (0, 1000].
+    /// Cap on each adaptive gain. Product default 5, range (0, 1000]; `inf` = no cap
+    /// (the paper).
     #[serde(default = "d_rho_max")]
     pub rho_max: Option<f64>,
     /// Freeze the adaptation (eq. 40-41) in a period whose previous command was
@@ -610,7 +610,10 @@ pub struct CbfConfig {
     pub enabled: bool,
     #[serde(default)]
     pub formulation: CbfFormulation,
-    /// Class-K gain alpha, 1/s. Paper: 2.25. Range (0, 1000].
+    /// Class-K gain alpha, 1/s. Paper: 2.25 (`configs/paper/`). Product default 10:
+    /// a first-order row lets the robot close on an obstacle at `alpha` times its gap
+    /// at most, and at 2.25 a straight pass at 2.5-3 m/s then needs 0.4-0.5 m of extra
+    /// berth (README "Safety layer"). Range (0, 1000].
     #[serde(default = "d_alpha")]
     pub alpha: f64,
     /// Look-ahead distance l of the barrier point, m. Default 0.1 (product; the paper
@@ -647,7 +650,7 @@ pub struct CbfConfig {
 }
 
 fn d_alpha() -> f64 {
-    2.25
+    10.0
 }
 fn d_lookahead() -> f64 {
     0.1
@@ -667,6 +670,7 @@ impl CbfConfig {
     /// robust tightening, no shaping. `configs/paper/` runs it as the paper's baseline.
     pub fn paper() -> Self {
         Self {
+            alpha: 2.25,
             lookahead_m: 0.3,
             distance_barrier: false,
             robust: crate::layer::RobustConfig {
@@ -1391,7 +1395,8 @@ impl RawScenario {
             10.0,
         );
         c.range("controller.asmc.leakage", a.leakage, 0.0, 100.0);
-        if let Some(m) = a.rho_max {
+        // `inf` spells "no cap" in TOML (which has no null), as the paper configs do.
+        if let Some(m) = a.rho_max.filter(|m| *m != f64::INFINITY) {
             c.range_open_lo("controller.asmc.rho_max", m, 0.0, 1000.0);
         }
         let pd = &self.controller.pd;

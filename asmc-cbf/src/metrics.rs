@@ -20,12 +20,19 @@
 //!   (the closed form, the QP or the braking fallback decided) / N.
 //! - `infeasible_steps`: rows where the barrier could not be met within the box.
 //! - `max_abs_v_mps`, `max_abs_w_radps`: of the applied command.
+//! - `barrier_violations`: rows where some obstacle's barrier value `h` (the filter's,
+//!   at the measured pose of the sample) was negative; `barrier_deepest_m2`: the most
+//!   negative such `h`, as a positive number (0 when none). `collision` stays the
+//!   robot-centre-in-circle flag of the true pose.
+//! - `blocked_s`: time the robot was held: rows where a barrier row decided the
+//!   command and the applied forward speed was below [`BLOCKED_SPEED_FRACTION`] of the
+//!   reference speed, times `dt`.
 
 use crate::log::LogRow;
 use serde_json::{Map, Value};
 
 /// Every key [`Metrics::to_json`] writes, in order. The README documents each.
-pub const REPORT_KEYS: [&str; 27] = [
+pub const REPORT_KEYS: [&str; 30] = [
     "scenario",
     "controller",
     "seed",
@@ -53,7 +60,14 @@ pub const REPORT_KEYS: [&str; 27] = [
     "infeasible_steps",
     "max_abs_v_mps",
     "max_abs_w_radps",
+    "barrier_violations",
+    "barrier_deepest_m2",
+    "blocked_s",
 ];
+
+/// A row counts as blocked when a barrier decided its command and `|v_applied|` is
+/// below this fraction of the reference speed.
+pub const BLOCKED_SPEED_FRACTION: f64 = 0.1;
 
 /// Per-axis values: X (m), Y (m), wrapped heading (rad).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -100,6 +114,12 @@ pub struct Metrics {
     pub max_abs_v_mps: f64,
     /// Largest `|w|` applied, rad/s.
     pub max_abs_w_radps: f64,
+    /// Rows where some barrier value was negative at the sample.
+    pub barrier_violations: usize,
+    /// Deepest barrier violation, m^2 (>= 0; 0 when none).
+    pub barrier_deepest_m2: f64,
+    /// Time held by the filter (module docs), s.
+    pub blocked_s: f64,
 }
 
 impl Metrics {
@@ -142,6 +162,19 @@ impl Metrics {
             active += usize::from(r.filter_active);
             barrier += usize::from(r.filter_active && r.filter_path.barrier_decided());
             infeasible += usize::from(r.filter_infeasible);
+            let hmin = r.h[..r.n_obstacles.min(r.h.len())]
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+            if hmin < 0.0 || hmin.is_nan() {
+                m.barrier_violations += 1;
+                m.barrier_deepest_m2 = m.barrier_deepest_m2.max(-hmin);
+            }
+            if r.filter_path.barrier_decided()
+                && r.u_applied.v_mps.abs() < BLOCKED_SPEED_FRACTION * r.vd_mps.abs()
+            {
+                m.blocked_s += dt_s;
+            }
             for (c, v) in clear.iter_mut().zip(r.clearance()) {
                 *c = c.min(*v);
             }
@@ -225,6 +258,9 @@ impl Metrics {
         j.insert("infeasible_steps".into(), self.infeasible_steps.into());
         j.insert("max_abs_v_mps".into(), num(self.max_abs_v_mps));
         j.insert("max_abs_w_radps".into(), num(self.max_abs_w_radps));
+        j.insert("barrier_violations".into(), self.barrier_violations.into());
+        j.insert("barrier_deepest_m2".into(), num(self.barrier_deepest_m2));
+        j.insert("blocked_s".into(), num(self.blocked_s));
         j
     }
 
@@ -241,7 +277,7 @@ impl Metrics {
             .map(|c| format!("{c:.4}"))
             .collect::<Vec<_>>()
             .join(", ");
-        let rows: [(&str, String); 12] = [
+        let rows: [(&str, String); 14] = [
             (
                 "steps",
                 format!(
@@ -291,6 +327,14 @@ impl Metrics {
                 ),
             ),
             ("infeasible steps", format!("{}", self.infeasible_steps)),
+            (
+                "barrier violations",
+                format!(
+                    "{} steps (deepest {:.4} m^2)",
+                    self.barrier_violations, self.barrier_deepest_m2
+                ),
+            ),
+            ("blocked", format!("{:.2} s", self.blocked_s)),
         ];
         for (k, v) in rows {
             s.push_str(&format!("{k:<22} {v}\n"));

@@ -10,7 +10,8 @@ fn quick_report_contains_every_table_and_its_figures() {
     let out = std::env::temp_dir().join(format!("lab-report-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let r = generate(&ReportOptions {
-        configs: PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs")),
+        configs: PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/paper")),
+        product: PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs")),
         out: out.clone(),
         quick: true,
         progress: false,

@@ -216,8 +216,11 @@ pub fn run_complexity(a: ComplexityArgs) -> anyhow::Result<()> {
 #[derive(Debug, Args)]
 pub struct ReportArgs {
     /// Folder with ellipse.toml, line.toml and line-obstacle.toml.
-    #[arg(long, value_name = "DIR", default_value = "configs")]
+    #[arg(long, value_name = "DIR", default_value = "configs/paper")]
     pub configs: PathBuf,
+    /// Folder with the product versions of the same three configs.
+    #[arg(long, value_name = "DIR", default_value = "configs")]
+    pub product: PathBuf,
     /// Output folder (report.md and its PNGs).
     #[arg(long, value_name = "DIR", default_value = "runs/report")]
     pub out: PathBuf,
@@ -234,6 +237,7 @@ pub fn run_report(a: ReportArgs) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
     let out = report::generate(&report::ReportOptions {
         configs: a.configs,
+        product: a.product,
         out: a.out,
         quick: a.quick,
         progress: !a.quiet,

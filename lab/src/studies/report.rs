@@ -23,9 +23,10 @@ use std::path::{Path, PathBuf};
 pub const CONFIGS: [&str; 3] = ["ellipse.toml", "line.toml", "line-obstacle.toml"];
 
 /// Section headings the report always contains (tests check them).
-pub const SECTIONS: [&str; 9] = [
+pub const SECTIONS: [&str; 10] = [
     "## Table 1",
     "## Table 2",
+    "## Paper settings and product settings",
     "## Table 3",
     "## Chattering and its remedy",
     "## Obstacle on the line path",
@@ -38,8 +39,12 @@ pub const SECTIONS: [&str; 9] = [
 /// Options of a report run.
 #[derive(Clone, Debug)]
 pub struct ReportOptions {
-    /// Folder holding the configs of [`CONFIGS`].
+    /// Folder holding the configs of [`CONFIGS`]: the paper's settings
+    /// (`configs/paper`), for the paper's tables.
     pub configs: PathBuf,
+    /// Folder holding the product versions of [`CONFIGS`] (`configs`), shown beside
+    /// the paper's in "Paper settings and product settings".
+    pub product: PathBuf,
     /// Output folder (report.md, PNGs, tuned.toml).
     pub out: PathBuf,
     /// Short runs for tests (see the module docs).
@@ -213,6 +218,9 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             }
         );
     }
+
+    // Paper vs product.
+    paper_vs_product(&mut md, o, &ellipse, &line_obs)?;
 
     // Table 2.
     let _ = writeln!(md, "## Table 2: ellipse, RMSE (Figs. 3-9)\n");
@@ -614,4 +622,63 @@ fn ranking_note(asmc_better: [bool; 3]) -> String {
             no.join(", ")
         ),
     }
+}
+
+/// "Paper settings and product settings": the ASMC on the ellipse and the obstacle
+/// line with the paper's settings, the paper's settings plus only the adaptation
+/// freeze (to measure what the freeze costs), and the product settings.
+fn paper_vs_product(
+    md: &mut String,
+    o: &ReportOptions,
+    ellipse: &Scenario,
+    line_obs: &Scenario,
+) -> anyhow::Result<()> {
+    let _ = writeln!(
+        md,
+        "## Paper settings and product settings\n\n\
+         ASMC + filter. *paper*: `{}` (sign(), gains that only grow, the look-ahead filter \
+         of l = 0.3 m without robust rows or shaping). *paper + freeze*: the same with only \
+         `controller.asmc.freeze_when_overridden = true`, so its cost on the paper's \
+         ellipse is measured. *product*: `{}` (boundary layer, leakage and cap, freeze, \
+         the safety layer: robust distance-form rows with l = 0.1 m, alpha 10, preview \
+         shaping). RMSE against the scenario's reference.\n\n\
+         | scenario | settings | RMSE X | RMSE Y | RMSE theta | min clearance m | collision | barrier violations | blocked s | final rho1, rho2 |\n\
+         |---|---|---|---|---|---|---|---|---|---|",
+        o.configs.display(),
+        o.product.display()
+    );
+    for (paper, file) in [(ellipse, CONFIGS[0]), (line_obs, CONFIGS[2])] {
+        let product = load(&o.product, file, o.quick)?;
+        let mut freeze = paper.raw.clone();
+        freeze.controller.asmc.freeze_when_overridden = true;
+        let freeze = freeze
+            .validate()
+            .map_err(|e| anyhow::anyhow!("paper config with the freeze: {e}"))?;
+        for (label, s) in [
+            ("paper", paper),
+            ("paper + freeze", &freeze),
+            ("product", &product),
+        ] {
+            let mut s = s.clone();
+            s.controller = asmc_cbf::config::ControllerKind::Asmc;
+            let r = crate::simulate(&s)?;
+            let m = &r.metrics;
+            let _ = writeln!(
+                md,
+                "| {} | {label} | {:.4} | {:.4} | {:.4} | {} | {} | {} | {:.2} | {:.3}, {:.3} |",
+                s.name,
+                m.rmse.x,
+                m.rmse.y,
+                m.rmse.theta,
+                m.min_clearance_m.map_or("-".into(), |c| format!("{c:.3}")),
+                if m.collision { "YES" } else { "no" },
+                m.barrier_violations,
+                m.blocked_s,
+                r.final_gains[0],
+                r.final_gains[1]
+            );
+        }
+    }
+    md.push('\n');
+    Ok(())
 }
