@@ -616,7 +616,7 @@ pub struct CbfConfig {
     /// berth (README "Safety layer"). Range (0, 1000].
     #[serde(default = "d_alpha")]
     pub alpha: f64,
-    /// Look-ahead distance l of the barrier point, m. Default 0.1 (product; the paper
+    /// Look-ahead distance l of the barrier point, m. Default 0.07 (product; the paper
     /// configs use 0.3, the filter before the shaping layer), range (0, 5].
     #[serde(default = "d_lookahead")]
     pub lookahead_m: f64,
@@ -653,7 +653,7 @@ fn d_alpha() -> f64 {
     10.0
 }
 fn d_lookahead() -> f64 {
-    0.1
+    0.07
 }
 fn d_margin() -> f64 {
     0.05

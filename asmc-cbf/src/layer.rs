@@ -67,9 +67,9 @@ pub struct RobustConfig {
     /// `[plant.disturbance]` (eq. 83 peaks times scale). Each in [0, 100].
     #[serde(default)]
     pub disturbance_bound: Option<[f64; 3]>,
-    /// Largest tracking error the guarantee covers, m (module docs). Default 1, range
-    /// [0, 100].
-    #[serde(default = "one")]
+    /// Largest tracking error the guarantee covers, m (module docs). Default 0.5,
+    /// range [0, 100].
+    #[serde(default = "half")]
     pub error_bound_m: f64,
     /// Standard deviations of sensor noise covered by the noise margin. Default 2,
     /// range [0, 10].
@@ -84,8 +84,8 @@ pub struct RobustConfig {
 fn yes() -> bool {
     true
 }
-fn one() -> f64 {
-    1.0
+fn half() -> f64 {
+    0.5
 }
 fn two() -> f64 {
     2.0
@@ -96,7 +96,7 @@ impl Default for RobustConfig {
         Self {
             enabled: true,
             disturbance_bound: None,
-            error_bound_m: 1.0,
+            error_bound_m: 0.5,
             noise_sigmas: 2.0,
             accept_unguaranteed: false,
         }

@@ -392,16 +392,32 @@ impl SafetyFilter {
         )
     }
 
-    /// Steps 1-4 of the module docs for the rows in `self.rows`.
+    /// Steps 1-4 of the module docs for the rows in `self.rows`. When the rows
+    /// cannot be met inside the box (slack used), the problem is solved again with the
+    /// target `u = 0`: the least-violating command closest to a stop, not to the
+    /// nominal command (blocked means stopped; a nominal command that asks for full
+    /// speed into the obstacle must not pull the slack solution along).
     fn solve_rows(&mut self, target: Command) -> (Command, FilterPath, bool) {
-        solve(
+        let first = solve(
             target,
             &self.rows,
             self.cfg.weights,
             &self.limits,
             self.fast_path,
             self.qp.as_mut(),
-        )
+        );
+        if !first.2 || self.cfg.formulation == CbfFormulation::Paper {
+            return first;
+        }
+        let (u, path, _) = solve(
+            Command::ZERO,
+            &self.rows,
+            self.cfg.weights,
+            &self.limits,
+            self.fast_path,
+            self.qp.as_mut(),
+        );
+        (u, path, true)
     }
 
     /// The paper's eq. 77 condition, solved locally (module docs).

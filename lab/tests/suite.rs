@@ -4,7 +4,7 @@
 
 use lab::suite::gen::{self, Category, Origin, KINDS};
 use lab::suite::{output, run_suite, score, SuiteOptions};
-use runtime::config::ControllerKind;
+use asmc_cbf::config::ControllerKind;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -167,6 +167,7 @@ fn small(timing: bool) -> SuiteOptions {
         configs: None,
         timing,
         progress: false,
+        layer: None,
     }
 }
 

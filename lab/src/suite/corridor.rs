@@ -19,7 +19,7 @@
 //! Blocked when some `R_k` is empty. A reference that moves more than `W` in one step
 //! would skip over obstacles; the references of the suite move at most 0.4 m.
 
-use runtime::{Obstacle, Reference};
+use asmc_cbf::{Obstacle, Reference};
 use std::collections::VecDeque;
 
 /// Half-width `W` of the corridor: the radius of the disc around the reference, m.
@@ -191,7 +191,7 @@ fn centre_of(x0: f64, y0: f64, i: usize, j: usize) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use runtime::reference::Segment;
+    use asmc_cbf::reference::Segment;
 
     fn line() -> Reference {
         Reference::Piecewise {

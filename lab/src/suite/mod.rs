@@ -18,7 +18,7 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use runtime::config::ControllerKind;
+use asmc_cbf::config::ControllerKind;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -68,6 +68,53 @@ pub struct SuiteArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// TOML with a `[cbf]` table (and optionally `[controller.asmc]`) that replaces
+    /// every scenario's, so safety-layer candidates are compared on the same suite
+    /// (README "Safety layer").
+    #[arg(long, value_name = "FILE")]
+    pub layer: Option<PathBuf>,
+    /// Write every case's config (after `--layer`) as DIR/<case>.toml, so any case
+    /// can be rerun alone with `lab sim`.
+    #[arg(long, value_name = "DIR")]
+    pub dump_configs: Option<PathBuf>,
+}
+
+/// The `--layer` file: the filter's and the ASMC's settings every scenario gets.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayerOverride {
+    pub cbf: asmc_cbf::config::CbfConfig,
+    #[serde(default)]
+    pub controller: Option<LayerController>,
+}
+
+/// `[controller]` of a `--layer` file: only the ASMC.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayerController {
+    pub asmc: asmc_cbf::config::AsmcConfig,
+}
+
+impl LayerOverride {
+    /// Read a `--layer` file.
+    pub fn load(path: &std::path::Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading --layer {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("parsing --layer {}", path.display()))
+    }
+
+    /// `case` with these settings, validated again.
+    pub fn apply(&self, case: &mut gen::Case) -> anyhow::Result<()> {
+        let mut raw = case.scenario.raw.clone();
+        raw.cbf = self.cbf.clone();
+        if let Some(c) = &self.controller {
+            raw.controller.asmc = c.asmc.clone();
+        }
+        case.scenario = raw
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{} with the --layer settings: {e}", case.name))?;
+        Ok(())
+    }
 }
 
 fn parse_controller(s: &str) -> Result<ControllerKind, String> {
@@ -91,6 +138,8 @@ pub struct SuiteOptions {
     pub configs: Option<PathBuf>,
     pub timing: bool,
     pub progress: bool,
+    /// Settings every scenario gets (`--layer`).
+    pub layer: Option<LayerOverride>,
 }
 
 /// One run of the suite: a case with a controller.
@@ -135,7 +184,25 @@ pub fn run_case(
 
 /// Generate the suite and run it.
 pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
-    let cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
+    let mut cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
+    if let Some(l) = &o.layer {
+        // A case the settings refuse (e.g. a start inside the larger inflated circle of
+        // a longer look-ahead) is left out and counted, so candidates still compare.
+        let before = cases.len();
+        let mut kept = Vec::with_capacity(before);
+        for mut c in cases {
+            if l.apply(&mut c).is_ok() {
+                kept.push(c);
+            }
+        }
+        if kept.len() < before {
+            eprintln!(
+                "lab suite: --layer settings refuse {} of {before} cases (left out)",
+                before - kept.len()
+            );
+        }
+        cases = kept;
+    }
     let jobs: Vec<(usize, ControllerKind)> = (0..cases.len())
         .flat_map(|i| o.controllers.iter().map(move |&c| (i, c)))
         .collect();
@@ -210,11 +277,20 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
         configs,
         timing: !a.no_timing,
         progress: !a.quiet,
+        layer: a.layer.as_deref().map(LayerOverride::load).transpose()?,
     };
     let dir = a
         .out
         .unwrap_or_else(|| PathBuf::from(format!("runs/suite-seed{}", o.seed)));
     let suite = run_suite(&o)?;
+    if let Some(d) = &a.dump_configs {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        for c in &suite.cases {
+            let text = toml::to_string(&c.scenario.raw)
+                .with_context(|| format!("writing the config of {}", c.name))?;
+            std::fs::write(d.join(format!("{}.toml", c.name)), text)?;
+        }
+    }
     let files = output::write(&suite, &dir, !a.no_plots)?;
     print!("{}", output::summary(&suite));
     println!(

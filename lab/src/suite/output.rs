@@ -6,7 +6,7 @@ use super::score::{quantile, quantile_u64, Stall};
 use super::{corridor, gen, score, Suite};
 use crate::studies::plot::{self, Line, Panel, PALETTE};
 use anyhow::Context;
-use runtime::config::ControllerKind;
+use asmc_cbf::config::ControllerKind;
 use runtime::plots::register_font;
 use serde::Serialize;
 use serde_json::{json, Value};

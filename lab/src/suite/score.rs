@@ -2,7 +2,7 @@
 //! the README's `lab suite` section).
 
 use crate::SimResult;
-use runtime::Scenario;
+use asmc_cbf::Scenario;
 use serde::Serialize;
 
 /// Along-track lag at the end above which a run has stalled, m.
