@@ -1545,15 +1545,25 @@ impl RawScenario {
             }
         }
         let robust = f.robust.resolve(p, f.lookahead_m);
-        if let (Some(initial), true) = (initial, f.enabled && f.formulation != CbfFormulation::Paper) {
+        if let (Some(initial), true) =
+            (initial, f.enabled && f.formulation != CbfFormulation::Paper)
+        {
             for (i, o) in obstacles.iter().enumerate() {
-                if c.failed(&format!("obstacles[{i}]")) || c.failed("cbf") || !(o.clearance_m(initial.x_m, initial.y_m) > 0.0) {
+                if c.failed(&format!("obstacles[{i}]"))
+                    || c.failed("cbf")
+                    || !(o.clearance_m(initial.x_m, initial.y_m) > 0.0)
+                {
                     continue;
                 }
                 // The filter's barrier at the start: the robot must start inside its safe set.
-                let l = if f.formulation == CbfFormulation::Lookahead { f.lookahead_m } else { 0.0 };
+                let l = if f.formulation == CbfFormulation::Lookahead {
+                    f.lookahead_m
+                } else {
+                    0.0
+                };
                 let (s, co) = initial.theta_rad.sin_cos();
-                let d = (initial.x_m + l * co - o.center_x_m).hypot(initial.y_m + l * s - o.center_y_m);
+                let d =
+                    (initial.x_m + l * co - o.center_x_m).hypot(initial.y_m + l * s - o.center_y_m);
                 let r = o.radius_m + f.margin_m + robust.sensor_margin_m + l;
                 if !(d >= r) {
                     c.fail(
@@ -1577,7 +1587,8 @@ impl RawScenario {
                 .iter()
                 .map(|o| crate::shaping::PassCircle {
                     center_m: [o.center_x_m, o.center_y_m],
-                    radius_m: Scenario::pass_radius_m(f, &robust, o.radius_m) + f.shaping.clearance_m,
+                    radius_m: Scenario::pass_radius_m(f, &robust, o.radius_m)
+                        + f.shaping.clearance_m,
                 })
                 .collect();
             crate::shaping::Shaped::build(

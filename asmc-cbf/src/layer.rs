@@ -156,7 +156,12 @@ impl RobustConfig {
     pub fn check(&self, c: &mut Checker, plant: &PlantConfig, lookahead_m: f64) {
         if let Some(b) = self.disturbance_bound {
             for (i, v) in b.iter().enumerate() {
-                c.range(&format!("cbf.robust.disturbance_bound[{i}]"), *v, 0.0, 100.0);
+                c.range(
+                    &format!("cbf.robust.disturbance_bound[{i}]"),
+                    *v,
+                    0.0,
+                    100.0,
+                );
             }
         }
         c.range("cbf.robust.error_bound_m", self.error_bound_m, 0.0, 100.0);

@@ -71,7 +71,14 @@ fn frame(r: &RefSample) -> ([f64; 2], [f64; 2], [f64; 2]) {
 
 /// Smallest `delta >= 0` putting `p + side delta n` outside every circle, if at most
 /// `max`.
-fn offset(p: [f64; 2], t: [f64; 2], n: [f64; 2], side: f64, circles: &[PassCircle], max: f64) -> Option<f64> {
+fn offset(
+    p: [f64; 2],
+    t: [f64; 2],
+    n: [f64; 2],
+    side: f64,
+    circles: &[PassCircle],
+    max: f64,
+) -> Option<f64> {
     let mut d = 0.0f64;
     for _ in 0..(4 * circles.len() + 4) {
         let mut moved = false;
@@ -113,9 +120,9 @@ impl Shaped {
         let n = (duration_s / GRID_S).ceil() as usize + 1;
         let samples: Vec<RefSample> = (0..n).map(|j| base.sample(j as f64 * GRID_S)).collect();
         let inside = |r: &RefSample| {
-            circles.iter().any(|c| {
-                (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1]) < c.radius_m
-            })
+            circles
+                .iter()
+                .any(|c| (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1]) < c.radius_m)
         };
         let mut bumps = Vec::new();
         let mut j = 0;
@@ -206,7 +213,8 @@ impl Shaped {
         let (p, t, n) = frame(&r);
         let h = 1e-4;
         let wd = r.w_radps;
-        let wdd = (self.base.sample(t_s + h).w_radps - self.base.sample(t_s - h).w_radps) / (2.0 * h);
+        let wdd =
+            (self.base.sample(t_s + h).w_radps - self.base.sample(t_s - h).w_radps) / (2.0 * h);
         let n1 = [-wd * t[0], -wd * t[1]];
         let n2 = [-wdd * t[0] - wd * wd * n[0], -wdd * t[1] - wd * wd * n[1]];
         let pos = [p[0] + d0 * n[0], p[1] + d0 * n[1]];

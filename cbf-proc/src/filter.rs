@@ -307,7 +307,14 @@ impl SafetyFilter {
                     self.rows[i] = row.normalized();
                 }
                 CbfFormulation::Centre => {
-                    let (h, row) = barrier::centre(pose, o, self.cfg.alpha, margin, &d, self.cfg.distance_barrier);
+                    let (h, row) = barrier::centre(
+                        pose,
+                        o,
+                        self.cfg.alpha,
+                        margin,
+                        &d,
+                        self.cfg.distance_barrier,
+                    );
                     let (hl, soft) = barrier::lookahead_robust(
                         pose,
                         o,
@@ -317,7 +324,8 @@ impl SafetyFilter {
                         &d,
                         self.cfg.distance_barrier,
                     );
-                    finite &= h.is_finite() && row.is_finite() && hl.is_finite() && soft.is_finite();
+                    finite &=
+                        h.is_finite() && row.is_finite() && hl.is_finite() && soft.is_finite();
                     out.h[i] = h;
                     self.rows[i] = row.normalized();
                     self.both[i] = self.rows[i];

@@ -105,8 +105,8 @@ impl Asmc {
     /// module docs); the next [`Asmc::step`] then skips its adaptation update if that
     /// command was [`overridden`] and `freeze_when_overridden` is on.
     pub fn observe_applied(&mut self, applied: Command) {
-        self.frozen = self.freeze_when_overridden
-            && self.last_u.is_some_and(|u| overridden(u, applied));
+        self.frozen =
+            self.freeze_when_overridden && self.last_u.is_some_and(|u| overridden(u, applied));
     }
 
     /// The next step skips its adaptation update.

@@ -2,9 +2,9 @@
 //! scenarios, blockedness separates walls from open paths, the same seed writes the
 //! same bytes, and bad arguments are refused by the real binary.
 
+use asmc_cbf::config::ControllerKind;
 use lab::suite::gen::{self, Category, Origin, KINDS};
 use lab::suite::{output, run_suite, score, SuiteOptions};
-use asmc_cbf::config::ControllerKind;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -16,10 +16,10 @@
 
 use super::corridor;
 use anyhow::Context;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use asmc_cbf::config::{InitialConfig, ObstacleConfig, RawReference, RawScenario};
 use asmc_cbf::{RefSample, Scenario};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
 use std::path::Path;

@@ -15,10 +15,10 @@ pub mod output;
 pub mod score;
 
 use anyhow::Context;
+use asmc_cbf::config::ControllerKind;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use asmc_cbf::config::ControllerKind;
 use std::path::PathBuf;
 use std::time::Instant;
 
