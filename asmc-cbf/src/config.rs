@@ -1109,6 +1109,19 @@ pub struct TuneBounds {
     /// Filter weight ratio W_v / W_w. Default [0.1, 100].
     #[serde(default = "d_b_ratio")]
     pub weight_ratio: [f64; 2],
+    /// Look-ahead distance of the safety layer's rows, m. Default [0.05, 0.3].
+    #[serde(default = "d_b_look")]
+    pub lookahead_m: [f64; 2],
+    /// Smoothing length of the preview shaping, m. Default [0.2, 2].
+    #[serde(default = "d_b_width")]
+    pub shaping_width_m: [f64; 2],
+}
+
+fn d_b_look() -> [f64; 2] {
+    [0.05, 0.3]
+}
+fn d_b_width() -> [f64; 2] {
+    [0.2, 2.0]
 }
 
 fn d_b_lambda() -> [f64; 2] {
@@ -1137,13 +1150,15 @@ impl Default for TuneBounds {
             gamma2: d_b_gamma(),
             alpha: d_b_alpha(),
             weight_ratio: d_b_ratio(),
+            lookahead_m: d_b_look(),
+            shaping_width_m: d_b_width(),
         }
     }
 }
 
 impl TuneBounds {
     /// Parameter names in the order of [`TuneBounds::as_array`].
-    pub const NAMES: [&'static str; 7] = [
+    pub const NAMES: [&'static str; 9] = [
         "lambda1",
         "lambda2",
         "c",
@@ -1151,10 +1166,12 @@ impl TuneBounds {
         "gamma2",
         "alpha",
         "weight_ratio",
+        "lookahead_m",
+        "shaping_width_m",
     ];
 
     /// The bounds in the order of [`TuneBounds::NAMES`].
-    pub fn as_array(&self) -> [[f64; 2]; 7] {
+    pub fn as_array(&self) -> [[f64; 2]; 9] {
         [
             self.lambda1,
             self.lambda2,
@@ -1163,6 +1180,8 @@ impl TuneBounds {
             self.gamma2,
             self.alpha,
             self.weight_ratio,
+            self.lookahead_m,
+            self.shaping_width_m,
         ]
     }
 }
@@ -1193,7 +1212,7 @@ impl TuneConfig {
         c.range("tune.penalty_weight", self.penalty_weight, 0.0, 1e12);
         c.range("tune.collision_penalty", self.collision_penalty, 0.0, 1e12);
         // (lo_open, lo, hi): the parameter's own range elsewhere in the schema.
-        let allowed: [(bool, f64, f64); 7] = [
+        let allowed: [(bool, f64, f64); 9] = [
             (true, 0.0, 100.0),
             (true, 0.0, 100.0),
             (true, 0.0, 100.0),
@@ -1201,6 +1220,8 @@ impl TuneConfig {
             (false, 0.0, 100.0),
             (true, 0.0, 1000.0),
             (true, 0.0, 1e6),
+            (true, 0.0, 5.0),
+            (true, 0.0, 100.0),
         ];
         for ((name, [lo, hi]), (open, min, max)) in TuneBounds::NAMES
             .iter()

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Parameter names, in the order of a particle's position.
-pub const NAMES: [&str; 7] = TuneBounds::NAMES;
+pub const NAMES: [&str; 9] = TuneBounds::NAMES;
 
 /// The parts of the cost of one run.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -61,7 +61,7 @@ pub fn cost_of_rows(rows: &[LogRow], dt_s: f64, t: &TuneConfig, collision: bool)
 }
 
 /// The particle position of the scenario's own parameters.
-pub fn position_of(s: &Scenario) -> [f64; 7] {
+pub fn position_of(s: &Scenario) -> [f64; 9] {
     let a = &s.controllers.asmc;
     [
         a.lambda1,
@@ -71,6 +71,8 @@ pub fn position_of(s: &Scenario) -> [f64; 7] {
         a.gamma2,
         s.cbf.alpha,
         s.cbf.weights[0] / s.cbf.weights[1],
+        s.cbf.lookahead_m,
+        s.cbf.shaping.width_m,
     ]
 }
 
@@ -83,12 +85,31 @@ fn set_raw(raw: &mut RawScenario, x: &[f64]) {
     a.gamma2 = x[4];
     raw.cbf.alpha = x[5];
     raw.cbf.weights = [x[6], 1.0];
+    raw.cbf.lookahead_m = x[7];
+    raw.cbf.shaping.width_m = x[8];
 }
 
 /// `s` with the parameters `x` (order [`NAMES`]). The fields are set on the validated
 /// scenario directly (the bounds were validated against the same ranges), so an
 /// evaluation does not pay for a full validation.
+///
+/// The safety layer's look-ahead and shaping width change what validation derives
+/// (the shaped reference, the sensor margin, the rejectability check), so when they
+/// move the scenario is validated again; [`try_apply`] says `None` if it is refused.
 pub fn apply(s: &Scenario, x: &[f64]) -> Scenario {
+    try_apply(s, x).unwrap_or_else(|| apply_fields(s, x))
+}
+
+/// [`apply`], or `None` when the new layer parameters make the scenario invalid.
+pub fn try_apply(s: &Scenario, x: &[f64]) -> Option<Scenario> {
+    let s2 = apply_fields(s, x);
+    if s2.cbf.lookahead_m == s.cbf.lookahead_m && s2.cbf.shaping.width_m == s.cbf.shaping.width_m {
+        return Some(s2);
+    }
+    s2.raw.validate().ok()
+}
+
+fn apply_fields(s: &Scenario, x: &[f64]) -> Scenario {
     let mut s = s.clone();
     let a = &mut s.controllers.asmc;
     a.lambda1 = x[0];
@@ -98,13 +119,20 @@ pub fn apply(s: &Scenario, x: &[f64]) -> Scenario {
     a.gamma2 = x[4];
     s.cbf.alpha = x[5];
     s.cbf.weights = [x[6], 1.0];
+    s.cbf.lookahead_m = x[7];
+    s.cbf.shaping.width_m = x[8];
     set_raw(&mut s.raw, x);
     s
 }
 
 /// Simulate `s` with parameters `x` and score it; an error scores `+inf`.
 pub fn evaluate(s: &Scenario, x: &[f64]) -> CostParts {
-    let s2 = apply(s, x);
+    let Some(s2) = try_apply(s, x) else {
+        return CostParts {
+            total: f64::INFINITY,
+            ..CostParts::default()
+        };
+    };
     match crate::simulate(&s2) {
         Ok(r) => cost_of_rows(&r.rows, s2.dt_s, &s2.tune, r.metrics.collision),
         Err(_) => CostParts {
@@ -135,7 +163,7 @@ pub struct TuneOutcome {
     pub pso: PsoResult,
     /// Cost of the config's own parameters (Table 1 for the paper's configs).
     pub initial: CostParts,
-    pub initial_position: [f64; 7],
+    pub initial_position: [f64; 9],
     /// Cost of the best position (re-evaluated, with its parts).
     pub best: CostParts,
     /// The tuned, validated scenario.
