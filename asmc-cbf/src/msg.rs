@@ -492,7 +492,8 @@ mod tests {
     #[test]
     fn messages_are_fixed_size_and_plain() {
         // Sizes are part of the wire contract between processes built together.
-        assert_eq!(std::mem::size_of::<State>(), 48);
+        // State: seq, stamp, t, pose (3), the applied command (2): 8 x 8 bytes.
+        assert_eq!(std::mem::size_of::<State>(), 64);
         assert!(std::mem::size_of::<Safe>() < 1024);
         assert!(std::mem::size_of::<Record>() < 1024);
         assert_eq!(std::mem::align_of::<Record>(), 8);

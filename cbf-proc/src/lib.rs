@@ -6,9 +6,16 @@
 //! `W = diag(cbf.weights)`, that keeps every obstacle's barrier condition and the input
 //! box `|v| <= v_max`, `|w| <= w_max`.
 //!
-//! * [`barrier`]: the convex look-ahead barrier (default) and the paper's literal
-//!   eq. 77/80 condition, with the proof that `h_l >= 0` keeps the robot centre at
-//!   least `R + margin` from the obstacle centre.
+//! * [`barrier`]: the convex look-ahead barrier (default; squared or distance form,
+//!   robustly tightened against the disturbance box, `asmc_cbf::layer`), the hard
+//!   centre row of the `centre` formulation, and the paper's literal eq. 77/80
+//!   condition, with the proof that `h_l >= 0` keeps the robot centre at least
+//!   `R + margin` from the obstacle centre.
+//!
+//! The product defaults (the safety layer of issues 8 and 14: distance-form robust
+//! rows, l = 0.07 m, alpha 10, with the reference shaped ahead of the filter) and the
+//! measurements that chose them are in the README, "Safety layer". The weight study
+//! below was made on the filter before that layer ([`asmc_cbf::config::CbfConfig::paper`]).
 //! * [`filter`]: the filter, its fast path (unconstrained, closed-form projection),
 //!   the clarabel QP with slack, and the fallbacks.
 //! * [`qp`]: the clarabel problem, built once and updated each step.
@@ -21,7 +28,8 @@
 //! use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 //!
 //! let obstacle = Obstacle { center_x_m: 2.0, center_y_m: 0.0, radius_m: 0.4 };
-//! let mut f = SafetyFilter::new(&CbfConfig::default(), &[obstacle], InputLimits::default())?;
+//! // The filter before the safety layer (l = 0.3 m, squared barrier, alpha 2.25).
+//! let mut f = SafetyFilter::new(&CbfConfig::paper(), &[obstacle], InputLimits::default())?;
 //! // Driving straight at the obstacle, 1.2 m away: the filter intervenes.
 //! let out = f.filter(&Pose::new(0.8, 0.0, 0.0), Command::new(1.5, 0.0));
 //! assert!(out.active && !out.infeasible);

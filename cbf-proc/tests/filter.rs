@@ -30,7 +30,7 @@ fn close(a: Command, b: Command, tol: f64) -> bool {
 
 #[test]
 fn far_from_obstacle_the_clipped_nominal_passes_through() {
-    let mut f = SafetyFilter::new(&CbfConfig::default(), &[paper_obstacle()], LIM).unwrap();
+    let mut f = SafetyFilter::new(&CbfConfig::paper(), &[paper_obstacle()], LIM).unwrap();
     let out = f.filter(&Pose::new(6.0, 0.0, 1.57), Command::new(5.0, -0.5));
     assert_eq!(out.path, FilterPath::Unconstrained);
     assert_eq!(out.u, Command::new(3.5, -0.5));
@@ -50,7 +50,7 @@ fn far_from_obstacle_the_clipped_nominal_passes_through() {
 
 #[test]
 fn head_on_approach_takes_the_closed_form_and_meets_the_row_with_equality() {
-    let cfg = CbfConfig::default();
+    let cfg = CbfConfig::paper();
     let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();
     // 1.2 m from the centre, slightly off axis, driving at it at 2 m/s.
     let pose = Pose::new(-5.2, 1.95, 0.0);
@@ -76,7 +76,7 @@ fn updated_solver_equals_a_freshly_built_one() {
     // A sequence of different problems through one solver, each compared with a
     // solver built from scratch for that problem alone.
     let n = 3;
-    let cfg = CbfConfig::default();
+    let cfg = CbfConfig::paper();
     let mut qp = CbfQp::new(n, cfg.weights, cfg.slack_weight, LIM).unwrap();
     let obstacles = [obs(1.0, 0.2, 0.4), obs(1.5, -0.6, 0.3), obs(-2.0, 2.0, 0.5)];
     let mut k = 0;
@@ -112,7 +112,7 @@ fn updated_solver_equals_a_freshly_built_one() {
 fn multiple_obstacles_every_row_is_met() {
     // Two obstacles either side of the heading, both close: no single projection
     // works, clarabel decides; the result meets both rows.
-    let cfg = CbfConfig::default();
+    let cfg = CbfConfig::paper();
     let o = [
         obs(1.0, 0.55, 0.4),
         obs(1.0, -0.55, 0.4),
@@ -136,7 +136,7 @@ fn multiple_obstacles_every_row_is_met() {
 fn inside_the_inflated_circle_slack_is_used_and_flagged() {
     // Look-ahead point well inside R + l + margin, facing the centre: the row asks
     // for hdot_l >= alpha |h_l| > 0, more than the box allows when |h_l| is large.
-    let cfg = CbfConfig::default();
+    let cfg = CbfConfig::paper();
     let mut f = SafetyFilter::new(&cfg, &[obs(0.0, 0.0, 2.0)], LIM).unwrap();
     let out = f.filter(&Pose::new(-0.8, 0.0, 0.0), Command::new(1.0, 0.0));
     assert!(out.infeasible, "{out:?}");
@@ -147,7 +147,7 @@ fn inside_the_inflated_circle_slack_is_used_and_flagged() {
 
 #[test]
 fn non_finite_inputs_never_produce_nan() {
-    let cfg = CbfConfig::default();
+    let cfg = CbfConfig::paper();
     for form in [CbfFormulation::Lookahead, CbfFormulation::Paper] {
         let cfg = CbfConfig {
             formulation: form,
@@ -189,26 +189,26 @@ fn non_finite_inputs_never_produce_nan() {
 fn bad_parameters_are_refused_with_field_and_value() {
     let cfg = CbfConfig {
         alpha: f64::NAN,
-        ..CbfConfig::default()
+        ..CbfConfig::paper()
     };
     let e = SafetyFilter::new(&cfg, &[], LIM).err().unwrap().to_string();
     assert!(e.contains("cbf.alpha") && e.contains("NaN"), "{e}");
     let cfg = CbfConfig {
         weights: [0.0, 1.0],
-        ..CbfConfig::default()
+        ..CbfConfig::paper()
     };
     let e = SafetyFilter::new(&cfg, &[], LIM).err().unwrap().to_string();
     assert!(
         e.contains("cbf.weights[0]") && e.contains("(0, 1e6]"),
         "{e}"
     );
-    let e = SafetyFilter::new(&CbfConfig::default(), &[obs(0.0, 0.0, -1.0)], LIM)
+    let e = SafetyFilter::new(&CbfConfig::paper(), &[obs(0.0, 0.0, -1.0)], LIM)
         .err()
         .unwrap()
         .to_string();
     assert!(e.contains("obstacles[0]") && e.contains("radius"), "{e}");
     let many = vec![obs(0.0, 0.0, 1.0); MAX_OBSTACLES + 1];
-    let e = SafetyFilter::new(&CbfConfig::default(), &many, LIM)
+    let e = SafetyFilter::new(&CbfConfig::paper(), &many, LIM)
         .err()
         .unwrap()
         .to_string();
@@ -219,7 +219,7 @@ fn bad_parameters_are_refused_with_field_and_value() {
 fn disabled_filter_only_clips() {
     let cfg = CbfConfig {
         enabled: false,
-        ..CbfConfig::default()
+        ..CbfConfig::paper()
     };
     let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();
     let out = f.filter(&Pose::new(-5.0, 2.0, 0.0), Command::new(9.0, 0.0));
@@ -232,7 +232,7 @@ fn disabled_filter_only_clips() {
 fn paper_formulation_meets_its_own_condition_from_a_violating_nominal() {
     let cfg = CbfConfig {
         formulation: CbfFormulation::Paper,
-        ..CbfConfig::default()
+        ..CbfConfig::paper()
     };
     let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();
     let pose = Pose::new(-5.0, 2.1, 0.0);
@@ -265,7 +265,7 @@ proptest! {
         n in 1usize..4,
         centres in proptest::collection::vec((-3.0..3.0f64, -3.0..3.0f64, 0.1..1.0f64), 3),
     ) {
-        let cfg = CbfConfig { weights: [wv, 1.0], ..CbfConfig::default() };
+        let cfg = CbfConfig { weights: [wv, 1.0], ..CbfConfig::paper() };
         let rows: Vec<Row> = centres[..n]
             .iter()
             .map(|&(x, y, r)| barrier::lookahead(&pose, &obs(x, y, r), cfg.alpha, cfg.lookahead_m, cfg.margin_m).1.normalized())
@@ -282,8 +282,8 @@ proptest! {
     #[test]
     fn fast_path_and_clarabel_filters_agree(pose in arb_pose(), u in arb_u()) {
         let o = [obs(0.5, 0.3, 0.4), obs(-0.8, -0.2, 0.6)];
-        let mut fast = SafetyFilter::new(&CbfConfig::default(), &o, LIM).unwrap();
-        let mut slow = SafetyFilter::new(&CbfConfig::default(), &o, LIM).unwrap();
+        let mut fast = SafetyFilter::new(&CbfConfig::paper(), &o, LIM).unwrap();
+        let mut slow = SafetyFilter::new(&CbfConfig::paper(), &o, LIM).unwrap();
         slow.set_fast_path(false);
         let a = fast.filter(&pose, u);
         let b = slow.filter(&pose, u);
@@ -302,7 +302,7 @@ fn a_stalled_clarabel_solve_is_polished_to_the_closed_form() {
     let u = Command::new(4.23705946430157, -1.3060981761120973);
     let cfg = CbfConfig {
         weights: [5.9069597087910655, 1.0],
-        ..CbfConfig::default()
+        ..CbfConfig::paper()
     };
     let centres = [
         (-1.6642393413390566, -0.4595120508016693, 0.1),

@@ -125,13 +125,13 @@ fn straight(cfg: &CbfConfig, offset_m: f64) -> Pass {
 fn weights(wv: f64, ww: f64) -> CbfConfig {
     CbfConfig {
         weights: [wv, ww],
-        ..CbfConfig::default()
+        ..CbfConfig::paper()
     }
 }
 
 #[test]
 fn default_weights_steer_around_the_paper_obstacle_equal_weights_brake() {
-    let chosen = ellipse(&CbfConfig::default());
+    let chosen = ellipse(&CbfConfig::paper());
     let equal = ellipse(&weights(1.0, 1.0));
     println!("default {chosen:?}\nequal   {equal:?}");
     // chosen: keeps well over half the reference speed, never crawls, gets past and
@@ -153,7 +153,7 @@ fn default_weights_steer_around_the_paper_obstacle_equal_weights_brake() {
 #[test]
 fn default_weights_pass_an_obstacle_on_the_line_equal_weights_stop_in_front() {
     for offset in [0.01, 0.05, 0.1, 0.2, 0.3] {
-        let chosen = straight(&CbfConfig::default(), offset);
+        let chosen = straight(&CbfConfig::paper(), offset);
         let equal = straight(&weights(1.0, 1.0), offset);
         println!("offset {offset}: default {chosen:?}\n            equal   {equal:?}");
         assert!(

@@ -36,7 +36,7 @@ fn one_step_matches_eq_42_43_computed_by_hand() {
     // Then rho1 = 0 + 0.02 * 0.5 * 1 = 0.01, rho2 = 0 + 0.02 * 1 * 0.8 = 0.016.
     let r = reference(1.0, 0.5, 0.3, 1.2, 0.4);
     let pose = Pose::new(0.0, 0.0, 0.0);
-    let mut c = Asmc::new(&AsmcConfig::default());
+    let mut c = Asmc::new(&AsmcConfig::paper());
     assert_eq!(c.gains(), [0.0, 0.0], "gains start at 0");
 
     let out = c.step(&r, &pose, DT);
@@ -68,7 +68,7 @@ fn one_step_matches_eq_42_43_computed_by_hand() {
 fn zero_error_gives_pure_feedforward_and_no_adaptation() {
     let r = reference(2.0, -1.0, 0.7, 1.5, -0.3);
     let pose = Pose::new(2.0, -1.0, 0.7);
-    let mut c = Asmc::new(&AsmcConfig::default());
+    let mut c = Asmc::new(&AsmcConfig::paper());
     c.set_gains([0.2, 0.3]);
     let out = c.step(&r, &pose, DT);
     // s = 0 and sign(0) = 0: v = vd, w = c wd / c = wd.
@@ -82,7 +82,7 @@ fn guard_holds_c_plus_ex_at_its_minimum_and_keeps_the_sign() {
     // Robot at the origin facing +X; ex = xd, ey = yd = 0.5, eth = 0.3, c = 1,
     // c_ex_min = 0.05. Numerator of eq. 42: 1.2 sin 0.3 + 0.4 + (0.5 + 0.3).
     let num = 1.2 * (0.3f64).sin() + 0.4 + 0.8;
-    let cfg = AsmcConfig::default();
+    let cfg = AsmcConfig::paper();
     assert_eq!(cfg.c_ex_min, 0.05);
     let w_at = |ex: f64| {
         let mut c = Asmc::new(&cfg);
@@ -125,7 +125,7 @@ fn boundary_layer_replaces_sign_by_sat_s_over_phi() {
     let step = |phi: f64| {
         let mut c = Asmc::new(&AsmcConfig {
             boundary_layer: phi,
-            ..AsmcConfig::default()
+            ..AsmcConfig::paper()
         });
         c.set_gains([0.4, 0.6]);
         c.step(&r, &pose, DT)
@@ -142,10 +142,10 @@ fn boundary_layer_replaces_sign_by_sat_s_over_phi() {
     assert!(close(sign.u.w_radps - layer.u.w_radps, 0.36 / 1.1, 1e-12));
     // Outside the layer sat = sign.
     let wide = reference(0.8, 0.0, 0.7, 1.0, 0.5);
-    let mut a = Asmc::new(&AsmcConfig::default());
+    let mut a = Asmc::new(&AsmcConfig::paper());
     let mut b = Asmc::new(&AsmcConfig {
         boundary_layer: 0.5,
-        ..AsmcConfig::default()
+        ..AsmcConfig::paper()
     });
     a.set_gains([0.4, 0.6]);
     b.set_gains([0.4, 0.6]);
@@ -162,7 +162,7 @@ fn gains_after(cfg: &AsmcConfig, n: usize) -> ([f64; 2], Vec<ControlOutput>) {
 
 #[test]
 fn without_leakage_the_gains_grow_linearly_with_the_error() {
-    let (g, _) = gains_after(&AsmcConfig::default(), 500);
+    let (g, _) = gains_after(&AsmcConfig::paper(), 500);
     // rho1 = n dt g1 |s1| = 500 * 0.02 * 0.5 * 0.5; rho2 = 500 * 0.02 * 1 * 0.25.
     assert!(close(g[0], 2.5, 1e-9) && close(g[1], 2.5, 1e-9), "{g:?}");
 }
@@ -171,7 +171,7 @@ fn without_leakage_the_gains_grow_linearly_with_the_error() {
 fn leakage_makes_the_gains_settle_at_gamma_s_over_sigma() {
     let cfg = AsmcConfig {
         leakage: 0.5,
-        ..AsmcConfig::default()
+        ..AsmcConfig::paper()
     };
     let (g, _) = gains_after(&cfg, 2000);
     // Fixed point of rho' = gamma |s| - sigma rho (Euler has the same one):
@@ -192,7 +192,7 @@ fn leakage_makes_the_gains_settle_at_gamma_s_over_sigma() {
 fn cap_bounds_the_gains() {
     let cfg = AsmcConfig {
         rho_max: Some(0.3),
-        ..AsmcConfig::default()
+        ..AsmcConfig::paper()
     };
     let (g, outs) = gains_after(&cfg, 500);
     assert_eq!(g, [0.3, 0.3]);
@@ -206,7 +206,7 @@ fn cap_bounds_the_gains() {
 
 #[test]
 fn zero_dt_computes_u_without_adapting() {
-    let mut c = Asmc::new(&AsmcConfig::default());
+    let mut c = Asmc::new(&AsmcConfig::paper());
     let out = c.step(&reference(1.0, 0.5, 0.3, 1.2, 0.4), &Pose::default(), 0.0);
     assert!(close(out.u.v_mps, 1.821_259_849, 1e-9));
     assert_eq!(c.gains(), [0.0, 0.0]);
@@ -222,7 +222,7 @@ fn non_finite_input_gives_a_zero_command_and_keeps_the_gains() {
         reference(1.0, 0.5, 0.3, f64::NAN, 0.4),
         reference(1.0, 0.5, 0.3, 1.2, f64::NEG_INFINITY),
     ];
-    let mut c = Asmc::new(&AsmcConfig::default());
+    let mut c = Asmc::new(&AsmcConfig::paper());
     c.set_gains([0.1, 0.2]);
     for r in &bad_refs {
         let out = c.step(r, &good_p, DT);
@@ -245,7 +245,7 @@ fn non_finite_input_gives_a_zero_command_and_keeps_the_gains() {
 
 #[test]
 fn controller_enum_exposes_and_sets_the_adaptive_gains() {
-    let mut c = Controller::Asmc(Asmc::new(&AsmcConfig::default()));
+    let mut c = Controller::Asmc(Asmc::new(&AsmcConfig::paper()));
     c.step(&reference(1.0, 0.5, 0.3, 1.2, 0.4), &Pose::default(), DT);
     assert!(close(c.gains()[0], 0.01, 1e-15));
     c.set_gains([1.0, 2.0]);
@@ -262,7 +262,7 @@ proptest! {
         vd in prop::num::f64::ANY, wd in -1e3f64..1e3, dt in prop::num::f64::ANY,
         rho in (0.0f64..1e3, 0.0f64..1e3), phi in prop::sample::select(vec![0.0, 0.1]),
     ) {
-        let mut c = Asmc::new(&AsmcConfig { boundary_layer: phi, ..AsmcConfig::default() });
+        let mut c = Asmc::new(&AsmcConfig { boundary_layer: phi, ..AsmcConfig::paper() });
         c.set_gains([rho.0, rho.1]);
         let out = c.step(&reference(rx, ry, rth, vd, wd), &Pose::new(x, y, th), dt);
         prop_assert!(out.u.is_finite(), "{out:?}");

@@ -132,7 +132,7 @@ fn asmc_beats_its_non_adaptive_core_under_disturbance() {
 
 #[test]
 fn boundary_layer_reduces_chattering_of_w() {
-    let sign = run("", "asmc");
+    let sign = run("[controller.asmc]\nboundary_layer = 0.0\n", "asmc");
     let layer = run("[controller.asmc]\nboundary_layer = 0.05\n", "asmc");
     eprintln!(
         "TV(w): sign {:.3}, boundary layer {:.3}",

@@ -113,8 +113,9 @@ fn every_controller_keeps_the_ellipse_safe() {
 /// of it at the same tracking error.
 #[test]
 fn a_thin_boundary_layer_removes_the_chattering_at_equal_tracking() {
-    let paper = lab::simulate(&load("ellipse.toml")).unwrap().metrics;
-    let mut raw = load("ellipse.toml").raw;
+    // The paper's settings (sign(), configs/paper/), then only the boundary layer on.
+    let paper = lab::simulate(&load("paper/ellipse.toml")).unwrap().metrics;
+    let mut raw = load("paper/ellipse.toml").raw;
     raw.controller.asmc.boundary_layer = 0.02;
     let smooth = lab::simulate(&raw.validate().unwrap()).unwrap().metrics;
     assert!(!smooth.collision);
