@@ -574,7 +574,7 @@ fn an_invalid_config_is_refused_before_anything_starts() {
     let d = scratch("badcfg");
     let text = std::fs::read_to_string(ellipse())
         .unwrap()
-        .replace("alpha = 2.25", "alpha = nan");
+        .replace("alpha = 10.0", "alpha = nan");
     let cfg = d.join("bad.toml");
     std::fs::write(&cfg, text).unwrap();
     let (st, out) = run_to_end(&[cfg.to_str().unwrap()], &d.join("live"));
