@@ -15,6 +15,7 @@ pub mod msg;
 pub mod names;
 pub mod reference;
 pub mod shaping;
+pub mod stage;
 
 pub use config::{ConfigError, Scenario};
 pub use geometry::{BodyError, Command, InputLimits, Obstacle, Pose};

@@ -11,14 +11,16 @@
 //!   centre row of the `centre` formulation, and the paper's literal eq. 77/80
 //!   condition, with the proof that `h_l >= 0` keeps the robot centre at least
 //!   `R + margin` from the obstacle centre.
+//! * [`filter`]: the filter, its fast path (unconstrained, closed-form projection,
+//!   the exact QP solver), the clarabel QP with slack, and the fallbacks.
+//! * [`exact`]: the QP solved exactly by Seidel's algorithm (expected `O(n)`, fixed row
+//!   order, bit-for-bit repeatable), and when its answer is the slack problem's.
+//! * [`qp`]: the clarabel problem with slack, built once and updated each step.
 //!
 //! The product defaults (the safety layer of issues 8 and 14: distance-form robust
 //! rows, l = 0.07 m, alpha 10, with the reference shaped ahead of the filter) and the
 //! measurements that chose them are in the README, "Safety layer". The weight study
 //! below was made on the filter before that layer ([`asmc_cbf::config::CbfConfig::paper`]).
-//! * [`filter`]: the filter, its fast path (unconstrained, closed-form projection),
-//!   the clarabel QP with slack, and the fallbacks.
-//! * [`qp`]: the clarabel problem, built once and updated each step.
 //!
 //! # Example
 //!
@@ -94,9 +96,12 @@
 //! waits (the symmetric deadlock of any CBF-QP; 1 cm of offset is enough to break it).
 
 pub mod barrier;
+pub mod exact;
 pub mod filter;
 pub mod qp;
+pub mod stage;
 
 pub use barrier::Row;
+pub use exact::{Exact, ExactQp};
 pub use filter::{closed_form, FilterError, FilterOutput, FilterPath, SafetyFilter};
-pub use qp::{CbfQp, QpError, QpSolution};
+pub use qp::{BuildError, CbfQp, FreshError, QpError, QpSolution};

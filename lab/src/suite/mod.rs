@@ -36,8 +36,15 @@ ends more than 1.5 m behind the reference along the track, or stops (|v| < 0.05 
 for more than 2 s while the reference moves; blocked scenarios (no collision-free path
 within 1 m of the reference, obstacles inflated by cbf.margin_m) never count stalls.
 Excess clearance: min clearance - margin, per obstacle the reference itself enters.
+Excess clearance is aggregated over the open runs that did not stall.
 Writes DIR/suite.json, DIR/suite.csv and DIR/suite.png; the README (`lab suite`)
-defines every field.")]
+defines every field. The default (670 scenarios x 4 controllers) takes about 100 s of
+CPU; the wall time is printed.
+
+Examples:
+  lab suite                                   the benchmark, all four controllers
+  lab suite --count 66 --controller asmc,mpc  every (kind, category) pair once
+  lab suite --no-timing --seed 3              byte-identical files for seed 3")]
 pub struct SuiteArgs {
     /// Generated scenarios, on top of the fixed cases and the shipped configs.
     #[arg(long, value_name = "N", default_value_t = DEFAULT_COUNT,
@@ -50,6 +57,12 @@ pub struct SuiteArgs {
     #[arg(long, value_name = "NAME", value_delimiter = ',',
           value_parser = parse_controller)]
     pub controller: Vec<ControllerKind>,
+    /// Run only these categories, comma-separated (shipped, head_on, grazing, fastest,
+    /// cluster, near, start_offset, aimed_start, mixed, wall, dead_end, narrow_gap)
+    /// [default: all]. A generated case keeps its number, so it is the same case as in
+    /// the whole suite.
+    #[arg(long, value_name = "CATEGORY", value_delimiter = ',')]
+    pub only: Vec<gen::Category>,
     /// Output folder [default: runs/suite-seed<S>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -136,6 +149,8 @@ pub struct SuiteOptions {
     pub seed: u64,
     pub controllers: Vec<ControllerKind>,
     pub configs: Option<PathBuf>,
+    /// Categories to keep (empty: all).
+    pub only: Vec<gen::Category>,
     pub timing: bool,
     pub progress: bool,
     /// Settings every scenario gets (`--layer`).
@@ -202,6 +217,10 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
             );
         }
         cases = kept;
+    }
+    cases.retain(|c| o.only.is_empty() || o.only.contains(&c.category));
+    if cases.is_empty() {
+        anyhow::bail!("no scenario of the categories given to --only (raise --count?)");
     }
     let jobs: Vec<(usize, ControllerKind)> = (0..cases.len())
         .flat_map(|i| o.controllers.iter().map(move |&c| (i, c)))
@@ -275,6 +294,7 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
         seed: a.seed,
         controllers,
         configs,
+        only: a.only,
         timing: !a.no_timing,
         progress: !a.quiet,
         layer: a.layer.as_deref().map(LayerOverride::load).transpose()?,
