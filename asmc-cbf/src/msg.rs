@@ -53,11 +53,21 @@ pub struct State {
     pub x_m: f64,
     pub y_m: f64,
     pub theta_rad: f64,
+    /// The command the plant applied over the previous period (tick k-1), saturated;
+    /// 0 at tick 0. The controller compares it with its own nominal command of k-1 to
+    /// tell whether the filter or the box overrode it (ASMC: freeze the adaptation).
+    pub applied_v_mps: f64,
+    pub applied_w_radps: f64,
 }
 
 impl State {
     pub fn pose(&self) -> Pose {
         Pose::new(self.x_m, self.y_m, self.theta_rad)
+    }
+
+    /// The command applied over the previous period.
+    pub fn applied(&self) -> Command {
+        Command::new(self.applied_v_mps, self.applied_w_radps)
     }
 }
 
@@ -562,7 +572,8 @@ mod tests {
     #[test]
     fn messages_are_fixed_size_and_plain() {
         // Sizes are part of the wire contract between processes built together.
-        assert_eq!(std::mem::size_of::<State>(), 48);
+        // State: seq, stamp, t, pose (3), the applied command (2): 8 x 8 bytes.
+        assert_eq!(std::mem::size_of::<State>(), 64);
         assert!(std::mem::size_of::<Safe>() < 1024); // 720 with MAX_OBSTACLES = 64
                                                      // 1320 bytes with MAX_OBSTACLES = 64 (two arrays of 64 f64: h, clearance).
         assert!(std::mem::size_of::<Record>() < 2048);

@@ -22,8 +22,11 @@ impl FilterOutput {
 }
 
 impl SafetyFilter {
-    /// Filter the nominal command of `n` at the pose `n` was computed from.
+    /// Filter the nominal command of `n` at the pose `n` was computed from; the robust
+    /// rows couple to the scenario's reference `n` carries.
     pub fn answer(&mut self, n: &Nominal) -> Safe {
-        self.filter(&n.pose(), n.command()).to_safe(n)
+        let reference_xy = Some([n.reference.x_m, n.reference.y_m]);
+        self.filter_tracking(&n.pose(), reference_xy, n.command())
+            .to_safe(n)
     }
 }

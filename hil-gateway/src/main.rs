@@ -53,7 +53,10 @@ fn main() -> std::process::ExitCode {
         let mut periods = 0u64;
         let r = run_controller(&run, |state| {
             let r = s.reference.sample(state.t_s);
-            let out = match g.step(state.seq, &r, &state.pose(), s.dt_s) {
+            // The board tracks the shaped reference (the safety layer's preview); it has
+            // no adaptation freeze yet (`State::applied` would drive it).
+            let tracked = s.tracked_sample(state.t_s);
+            let out = match g.step(state.seq, &tracked, &state.pose(), s.dt_s) {
                 Step::Publish(o) => Nominal::reply(state, &r, o.u, o.rho, o.s),
                 Step::Lost => Nominal::reply(
                     state,

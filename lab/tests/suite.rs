@@ -168,6 +168,7 @@ fn small(timing: bool) -> SuiteOptions {
         only: Vec::new(),
         timing,
         progress: false,
+        layer: None,
     }
 }
 

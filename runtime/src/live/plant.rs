@@ -175,6 +175,9 @@ struct Tick {
     meas: Pose,
     state_stamp: u64,
     plant_compute: u64,
+    /// The command applied over the period before tick k (0 at tick 0), carried in
+    /// `State k` (the controller freezes its adaptation when it was overridden).
+    applied: Command,
 }
 
 /// The plant's side of the ring: its ports, its row files, its failsafe.
@@ -267,7 +270,7 @@ impl<'a> Ring<'a> {
         Ok(())
     }
 
-    fn publish_state(&self, k: u64, meas: &Pose) -> Result<u64> {
+    fn publish_state(&self, k: u64, meas: &Pose, applied: Command) -> Result<u64> {
         let stamp = now_ns();
         self.state_tx.send(State {
             seq: k,
@@ -276,6 +279,8 @@ impl<'a> Ring<'a> {
             x_m: meas.x_m,
             y_m: meas.y_m,
             theta_rad: meas.theta_rad,
+            applied_v_mps: applied.v_mps,
+            applied_w_radps: applied.w_radps,
         })?;
         Ok(stamp)
     }
@@ -289,7 +294,7 @@ impl<'a> Ring<'a> {
         let work_start = now_ns();
         let pose = plant.true_pose();
         let meas = plant.measure();
-        let state_stamp = self.publish_state(0, &meas)?;
+        let state_stamp = self.publish_state(0, &meas, Command::ZERO)?;
         Ok(Tick {
             k: 0,
             due_ns: t0,
@@ -297,6 +302,7 @@ impl<'a> Ring<'a> {
             meas,
             state_stamp,
             plant_compute: now_ns() - work_start,
+            applied: Command::ZERO,
         })
     }
 
@@ -367,7 +373,7 @@ impl<'a> Ring<'a> {
                 }
                 if now - last_send >= RESEND_NS {
                     last_send = now;
-                    self.publish_state(k, &tick.meas)?;
+                    self.publish_state(k, &tick.meas, tick.applied)?;
                 }
                 wait_readable_until(self.safe_rx.fd(), now + STOP_POLL_NS);
             }
@@ -434,6 +440,7 @@ impl<'a> Ring<'a> {
             self.last_good = fresh;
         }
         let applied = plant.advance(u);
+        tick.applied = applied;
         let mut rec = self.row(plant, tick, u, applied, source, fault, fresh);
         rec.tick_overshoot_ns = overshoot;
         if let Some((m, recv)) = got {
@@ -519,7 +526,7 @@ impl<'a> Ring<'a> {
         tick.pose = plant.true_pose();
         tick.meas = plant.measure();
         if tick.k < self.steps {
-            tick.state_stamp = self.publish_state(tick.k, &tick.meas)?;
+            tick.state_stamp = self.publish_state(tick.k, &tick.meas, tick.applied)?;
         }
         tick.plant_compute += now_ns() - work_start;
         Ok(())
