@@ -193,6 +193,12 @@ impl Gateway {
         self.state_flags = flags;
     }
 
+    /// The command the plant applied over the previous period (`State::applied`): the
+    /// host's takeover ASMC freezes its adaptation on it as `controller-proc` does.
+    pub fn observe_applied(&mut self, applied: Command) {
+        self.shadow.observe_applied(applied);
+    }
+
     fn next_params_seq(&mut self) -> u32 {
         self.params_seq = self.params_seq.wrapping_add(16);
         self.params_seq

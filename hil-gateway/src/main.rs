@@ -18,7 +18,9 @@
 use anyhow::Context;
 use asmc_cbf::msg::Nominal;
 use asmc_cbf::Command;
+use controller_proc::asmc::overridden;
 use hil_gateway::gateway::{Gateway, Step};
+use hil_gateway::wire::state_flags;
 use runtime::live::stage::run_controller;
 use runtime::live::StageExit;
 use std::path::Path;
@@ -51,12 +53,30 @@ fn main() -> std::process::ExitCode {
             s.hil.as_ref().map_or(0, |h| h.baud)
         );
         let mut periods = 0u64;
+        let freeze = s.controllers.asmc.freeze_when_overridden;
+        let mut last_u: Option<Command> = None;
         let r = run_controller(&run, |state| {
             let r = s.reference.sample(state.t_s);
-            // The board tracks the shaped reference (the safety layer's preview); it has
-            // no adaptation freeze yet (`State::applied` would drive it).
+            // The board tracks the shaped reference (the safety layer's preview), and
+            // skips its adaptation update when its last command was overridden (the
+            // filter bound or the box clipped), as controller-proc's ASMC does.
             let tracked = s.tracked_sample(state.t_s);
-            let out = match g.step(state.seq, &tracked, &state.pose(), s.dt_s) {
+            if state.seq > 0 {
+                g.observe_applied(state.applied());
+            }
+            let overridden =
+                state.seq > 0 && last_u.is_some_and(|u| overridden(u, state.applied()));
+            g.set_state_flags(if freeze && overridden {
+                state_flags::FREEZE_ADAPTATION
+            } else {
+                0
+            });
+            let step = g.step(state.seq, &tracked, &state.pose(), s.dt_s);
+            last_u = match &step {
+                Step::Publish(o) => Some(o.u),
+                _ => None,
+            };
+            let out = match step {
                 Step::Publish(o) => Nominal::reply(state, &r, o.u, o.rho, o.s),
                 Step::Lost => Nominal::reply(
                     state,
