@@ -306,22 +306,22 @@ fn lockstep_live_run_equals_lab_sim() {
 #[test]
 fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
     let d = scratch("realtime");
+    // One config for both executors: the preview shaping of the reference is computed
+    // over the run's duration, so a `--duration` override alone would change it.
+    let cfg = d.join("ellipse-4s.toml");
+    let text = std::fs::read_to_string(ellipse()).unwrap();
+    assert!(text.contains("duration_s = 15.0"), "configs/ellipse.toml runs 15 s");
+    std::fs::write(&cfg, text.replacen("duration_s = 15.0", "duration_s = 4.0", 1)).unwrap();
     let run = start(
         &d.join("live"),
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "realtime",
-            "--duration",
-            "4",
-        ],
+        &[cfg.to_str().unwrap(), "--clock", "realtime"],
         &[],
     );
     let (st, out) = run.finish();
     // Misses are not fatal: the run completes, or is "degraded" (exit 3) when the VM's
     // stalls made the failsafe cover more than 1 % of the periods.
     assert!(matches!(st.code(), Some(0) | Some(3)), "{out}");
-    lab_sim(&ellipse(), &d.join("lab"));
+    lab_sim(&cfg, &d.join("lab"));
     let rows = live_rows(&d.join("live"));
     assert_eq!(rows.len(), 201, "200 periods and the stop row");
     assert_eq!(rows[200].2, "stop");

@@ -152,8 +152,9 @@ impl RobustConfig {
     }
 
     /// Range checks, then the rejectability check of the module docs for look-ahead
-    /// `l` (skipped when a field it reads failed).
-    pub fn check(&self, c: &mut Checker, plant: &PlantConfig, lookahead_m: f64) {
+    /// `l` (skipped when a field it reads failed, and without obstacles: then no row
+    /// exists to guarantee).
+    pub fn check(&self, c: &mut Checker, plant: &PlantConfig, lookahead_m: f64, obstacles: bool) {
         if let Some(b) = self.disturbance_bound {
             for (i, v) in b.iter().enumerate() {
                 c.range(
@@ -166,7 +167,12 @@ impl RobustConfig {
         }
         c.range("cbf.robust.error_bound_m", self.error_bound_m, 0.0, 100.0);
         c.range("cbf.robust.noise_sigmas", self.noise_sigmas, 0.0, 10.0);
-        if !self.enabled || self.accept_unguaranteed || c.failed("cbf") || c.failed("plant") {
+        if !self.enabled
+            || !obstacles
+            || self.accept_unguaranteed
+            || c.failed("cbf")
+            || c.failed("plant")
+        {
             return;
         }
         let [dx, dy, dth] = self.bound(plant);

@@ -315,7 +315,9 @@ proptest! {
 fn the_exact_solver_is_repeatable_bit_for_bit() {
     // Two filters, the same inputs: identical bits (the row order is fixed).
     let o = ring(MAX_OBSTACLES);
-    let cfg = CbfConfig::default();
+    // The plain look-ahead rows (no robust tightening): this sequence keeps them
+    // feasible, so many steps reach the exact solver.
+    let cfg = CbfConfig::paper();
     let mut f1 = SafetyFilter::new(&cfg, &o, LIM).unwrap();
     let mut f2 = SafetyFilter::new(&cfg, &o, LIM).unwrap();
     let mut qp = 0;
