@@ -214,7 +214,7 @@ pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
             args.config.display()
         )
     })?;
-    if !(s.rate_hz <= LIVE_RATE_MAX_HZ) {
+    if s.rate_hz > LIVE_RATE_MAX_HZ {
         bail!(
             "invalid config {} (after command-line overrides): run.rate_hz: a live run must be at most {LIVE_RATE_MAX_HZ} Hz (the runtime is designed for 50 Hz), got {}",
             args.config.display(),
