@@ -19,6 +19,7 @@
 //! clearance ([`asmc_cbf::metrics::Metrics::from_rows`]).
 
 pub mod studies;
+pub mod suite;
 
 use anyhow::Context;
 use asmc_cbf::config::{ConfigError, ControllerKind, RawReference};
@@ -61,8 +62,9 @@ pub struct StepTimes {
 /// Options of a lab run beyond the scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SimOptions {
-    /// Use the filter's closed-form path when one constraint is active (default). False:
-    /// every constrained filter step goes through clarabel (comparisons, benchmarks).
+    /// Use the filter's fast path, the closed form and the exact QP solver (default).
+    /// False: every constrained filter step goes through clarabel (comparisons,
+    /// benchmarks).
     pub fast_path: bool,
     /// Time the controller and the filter of every step (the complexity study).
     pub timing: bool,
@@ -200,6 +202,11 @@ pub enum Command {
     Complexity(studies::ComplexityArgs),
     /// All of the studies into one Markdown report with its PNGs.
     Report(studies::ReportArgs),
+    /// The avoidance benchmark: the shipped configs, fixed blocked cases (walls, dead
+    /// ends, narrow gaps) and seeded generated scenarios, every controller, in
+    /// parallel; collisions, stalls, RMSE, excess clearance, step-time p99 into
+    /// suite.json, suite.csv and suite.png.
+    Suite(suite::SuiteArgs),
 }
 
 #[derive(Debug, Args)]
@@ -229,6 +236,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sensitivity(a) => studies::run_sensitivity(a),
         Command::Complexity(a) => studies::run_complexity(a),
         Command::Report(a) => studies::run_report(a),
+        Command::Suite(a) => suite::run(a),
     }
 }
 
