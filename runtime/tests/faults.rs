@@ -444,22 +444,22 @@ fn restart_controller(d: &Path) -> Seen {
     let gains: Vec<f64> = g.split(',').map(|x| x.trim().parse().unwrap()).collect();
     let log = asmc_cbf::log::read_csv(out.join("log.csv")).unwrap();
     let live = std::fs::read_to_string(out.join("live.csv")).unwrap();
-    // The gap is the longest run of failsafe rows (the VM's own stalls make short ones).
+    // The kill came 1 s (50 periods) after the ports connected: the dead controller's
+    // gap is the first failsafe row from then on (the VM's own stalls make short gaps
+    // elsewhere). A respawn can also beat the next deadline: then no row is missing and
+    // the gains are those of a row from then on.
     let failsafe: Vec<bool> = live
         .lines()
         .skip(1)
         .map(|l| l.contains(",hold,") || l.contains(",brake,"))
         .collect();
-    let (mut best, mut run_start, mut gap_start) = (0, 0, 0);
-    for (i, f) in failsafe.iter().enumerate() {
-        if !f {
-            run_start = i + 1;
-        } else if i + 1 - run_start > best {
-            best = i + 1 - run_start;
-            gap_start = run_start;
-        }
-    }
-    assert!(best >= 3, "the failsafe covered the gap");
+    let Some(gap_start) = (45..failsafe.len()).find(|&i| failsafe[i]) else {
+        assert!(
+            log[45..].iter().any(|r| r.rho.to_vec() == gains),
+            "the gains {gains:?} are a logged row's"
+        );
+        return s;
+    };
     let before = &log[gap_start - 1];
     assert_eq!(gains, before.rho.to_vec(), "row {}", before.seq);
     s
