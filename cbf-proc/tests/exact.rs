@@ -282,7 +282,7 @@ proptest! {
         v in -5.0..5.0f64, w in -3.0..3.0f64,
     ) {
         let o = ring(MAX_OBSTACLES);
-        let cfg = CbfConfig::default();
+        let cfg = CbfConfig::paper();
         let mut fast = SafetyFilter::new(&cfg, &o, LIM).unwrap();
         let mut slow = SafetyFilter::new(&cfg, &o, LIM).unwrap();
         slow.set_fast_path(false);
@@ -307,7 +307,7 @@ proptest! {
 fn the_exact_solver_is_repeatable_bit_for_bit() {
     // Two filters, the same inputs: identical bits (the row order is fixed).
     let o = ring(MAX_OBSTACLES);
-    let cfg = CbfConfig::default();
+    let cfg = CbfConfig::paper();
     let mut f1 = SafetyFilter::new(&cfg, &o, LIM).unwrap();
     let mut f2 = SafetyFilter::new(&cfg, &o, LIM).unwrap();
     let mut qp = 0;
