@@ -79,7 +79,14 @@ pub const OVERRIDE_TOL: f64 = 1e-9;
 /// [`OVERRIDE_TOL`] (relative, at least absolute 1e-9): the filter or the box changed
 /// it. A non-finite nominal counts as overridden.
 pub fn overridden(nominal: Command, applied: Command) -> bool {
-    let d = |a: f64, b: f64| !((a - b).abs() <= OVERRIDE_TOL * a.abs().max(1.0));
+    // Not "within the tolerance": a NaN difference counts as overridden.
+    let d = |a: f64, b: f64| {
+        let tol = OVERRIDE_TOL * a.abs().max(1.0);
+        !matches!(
+            (a - b).abs().partial_cmp(&tol),
+            Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+        )
+    };
     d(nominal.v_mps, applied.v_mps) || d(nominal.w_radps, applied.w_radps)
 }
 
