@@ -310,8 +310,15 @@ fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
     // over the run's duration, so a `--duration` override alone would change it.
     let cfg = d.join("ellipse-4s.toml");
     let text = std::fs::read_to_string(ellipse()).unwrap();
-    assert!(text.contains("duration_s = 15.0"), "configs/ellipse.toml runs 15 s");
-    std::fs::write(&cfg, text.replacen("duration_s = 15.0", "duration_s = 4.0", 1)).unwrap();
+    assert!(
+        text.contains("duration_s = 15.0"),
+        "configs/ellipse.toml runs 15 s"
+    );
+    std::fs::write(
+        &cfg,
+        text.replacen("duration_s = 15.0", "duration_s = 4.0", 1),
+    )
+    .unwrap();
     let run = start(
         &d.join("live"),
         &[cfg.to_str().unwrap(), "--clock", "realtime"],

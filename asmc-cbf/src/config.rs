@@ -1614,7 +1614,8 @@ impl RawScenario {
         c.range_open_lo("cbf.weights[1]", f.weights[1], 0.0, 1e6);
         c.range("cbf.slack_weight", f.slack_weight, 1.0, 1e12);
         f.shaping.check(&mut c);
-        f.robust.check(&mut c, p, f.lookahead_m, !self.obstacles.is_empty());
+        f.robust
+            .check(&mut c, p, f.lookahead_m, !self.obstacles.is_empty());
 
         if self.obstacles.len() > MAX_OBSTACLES {
             c.fail(

@@ -1,6 +1,6 @@
 //! The fault matrix: every way a live run can be hurt, with the real processes and real
 //! shared memory, and what each must leave behind. Prints its table (run with
-//! `cargo test --release -p runtime --test faults -- --nocapture`).
+//! `cargo test --release -p system-tests --test faults -- --nocapture`).
 //!
 //! Faults: SIGKILL and SIGSTOP of each stage and of the supervisor, SIGINT and SIGTERM
 //! of the supervisor, a hung stage under the lockstep clock, a killed controller under
@@ -27,25 +27,15 @@ const PARALLEL: usize = 3;
 const PAIRS: usize = 50;
 
 fn runtime_exe() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_runtime"))
+    system_tests::bin("runtime")
 }
 
 fn bin_dir() -> PathBuf {
-    let dir = runtime_exe().parent().unwrap().to_path_buf();
-    for b in ["plant-proc", "controller-proc", "cbf-proc"] {
-        assert!(
-            dir.join(b).is_file(),
-            "{} is missing: build every workspace binary in one invocation, e.g. `cargo test \
-             --workspace --release` or `cargo build --release --workspace`",
-            dir.join(b).display()
-        );
-    }
-    dir
+    system_tests::bin_dir().to_path_buf()
 }
 
 fn ellipse_text() -> String {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/ellipse.toml");
-    std::fs::read_to_string(p).unwrap()
+    std::fs::read_to_string(system_tests::config("ellipse.toml")).unwrap()
 }
 
 fn scratch(name: &str) -> PathBuf {
