@@ -500,12 +500,21 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
 pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
     let p = |name: &str| dir.join(name);
-    let ctl = s.controller.to_string();
-
     xy_plot(&p(PLOT_FILES[0]), s, rows)?;
+    position_plot(&p(PLOT_FILES[1]), s, rows)?;
+    heading_plot(&p(PLOT_FILES[2]), s, rows)?;
+    controls_plot(&p(PLOT_FILES[3]), s, rows)?;
+    errors_plot(&p(PLOT_FILES[4]), rows)?;
+    barrier_plot(&p(PLOT_FILES[5]), s, rows)?;
+    gains_plot(&p(PLOT_FILES[6]), rows)?;
+    Ok(PLOT_FILES.iter().map(|f| p(f)).collect())
+}
 
+/// X and Y against their references (Fig. 3).
+fn position_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
+    let ctl = s.controller.to_string();
     figure(
-        &p(PLOT_FILES[1]),
+        path,
         &[
             (
                 "X position against reference (Fig. 3)",
@@ -524,8 +533,12 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 ],
             ),
         ],
-    )?;
+    )
+}
 
+/// Heading against the reference heading, unwrapped (Fig. 4).
+fn heading_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
+    let ctl = s.controller.to_string();
     let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
     let th = unwrap_angles(rows.iter().map(|r| r.pose.theta_rad));
     let thd = unwrap_angles(rows.iter().map(|r| r.thd_rad));
@@ -538,7 +551,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
     };
     let zip = |v: &[f64], off: f64| t.iter().zip(v).map(|(a, b)| (*a, b + off)).collect();
     figure(
-        &p(PLOT_FILES[2]),
+        path,
         &[(
             "Heading against reference, unwrapped (Fig. 4)",
             "heading [rad]",
@@ -547,10 +560,12 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 Line::new(format!("{ctl} theta"), zip(&th, 0.0), BLUE_),
             ],
         )],
-    )?;
+    )
+}
 
+/// v and w: nominal against safe (applied), with the references (Fig. 6).
+fn controls_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
     let lim = s.limits;
-    let flat = |v: f64| vec![(0.0, v), (s.duration_s, v)];
     let v_title = format!(
         "Forward speed v: nominal and safe (Fig. 6; limit |v| <= {} m/s)",
         lim.v_max_mps
@@ -560,7 +575,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
         lim.w_max_radps
     );
     figure(
-        &p(PLOT_FILES[3]),
+        path,
         &[
             (
                 &v_title,
@@ -581,10 +596,13 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 ],
             ),
         ],
-    )?;
+    )
+}
 
+/// The three tracking errors (Fig. 7).
+fn errors_plot(path: &Path, rows: &[LogRow]) -> Result<(), PlotError> {
     figure(
-        &p(PLOT_FILES[4]),
+        path,
         &[
             (
                 "Error in X: Xd - X (Fig. 7)",
@@ -606,8 +624,12 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 )],
             ),
         ],
-    )?;
+    )
+}
 
+/// Barrier value and clearance per obstacle.
+fn barrier_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
+    let flat = |v: f64| vec![(0.0, v), (s.duration_s, v)];
     let n = rows.first().map_or(0, |r| r.n_obstacles);
     let mut h_series: Vec<Line> = (0..n)
         .map(|i| {
@@ -632,7 +654,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
         clear.push(Line::new("collision (0)", flat(0.0), RED_).dashed());
     }
     figure(
-        &p(PLOT_FILES[5]),
+        path,
         &[
             (
                 "Barrier value h(t) per obstacle (filter's formulation)",
@@ -645,10 +667,13 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 clear,
             ),
         ],
-    )?;
+    )
+}
 
+/// The ASMC's adaptive gains (eq. 40-41).
+fn gains_plot(path: &Path, rows: &[LogRow]) -> Result<(), PlotError> {
     figure(
-        &p(PLOT_FILES[6]),
+        path,
         &[(
             "Adaptive gains (eq. 40-41)",
             "rho1_hat [m/s], rho2_hat [m rad/s]",
@@ -657,9 +682,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
                 Line::new("rho2_hat", ts(rows, |r| r.rho[1]), ORANGE_),
             ],
         )],
-    )?;
-
-    Ok(PLOT_FILES.iter().map(|f| p(f)).collect())
+    )
 }
 
 #[cfg(test)]
