@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use system_tests::signal;
 
 const WATCHDOG: Duration = Duration::from_secs(120);
 /// Cases running at once.
@@ -126,17 +127,9 @@ impl Run {
         (st, self.seen)
     }
 
+    /// Pid of the supervisor's child running `stage`.
     fn stage_pid(&self, stage: &str) -> i32 {
-        let pid = self.child.id();
-        let kids =
-            std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
-        for k in kids.split_whitespace() {
-            let comm = std::fs::read_to_string(format!("/proc/{k}/comm")).unwrap_or_default();
-            if comm.trim() == stage {
-                return k.parse().unwrap();
-            }
-        }
-        panic!("no child {stage} of the supervisor ({kids})");
+        system_tests::child_pid(self.child.id(), stage)
     }
 }
 
@@ -183,11 +176,6 @@ fn describe_tree(pid: u32) -> String {
         .map(|p| one(&p))
         .collect::<Vec<_>>()
         .join(" ")
-}
-
-fn signal(pid: i32, sig: i32) {
-    // SAFETY: signalling a process this test started (or its supervisor did).
-    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
 }
 
 /// A process gone or a zombie (an orphan nobody reaps yet).

@@ -119,3 +119,24 @@ pub fn bin_dir() -> &'static Path {
 pub fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
 }
+
+/// Pid of the child of `parent` whose command name is `comm` (a stage the supervisor
+/// started). Panics naming the children when there is none.
+pub fn child_pid(parent: u32, comm: &str) -> i32 {
+    let kids = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))
+        .unwrap_or_default();
+    for k in kids.split_whitespace() {
+        let name = std::fs::read_to_string(format!("/proc/{k}/comm")).unwrap_or_default();
+        if name.trim() == comm {
+            return k.parse().expect("a pid");
+        }
+    }
+    panic!("no child process {comm} of {parent} (children: {kids})");
+}
+
+/// Send `sig` to `pid` (a process the test started, directly or through the
+/// supervisor); panics when that fails.
+pub fn signal(pid: i32, sig: i32) {
+    // SAFETY: kill(2) with a pid and a signal number; no memory is shared.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
+}

@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use system_tests::signal;
 
 const WATCHDOG: Duration = Duration::from_secs(120);
 
@@ -131,22 +132,8 @@ impl Run {
 
     /// Pid of the supervisor's child running `stage`.
     fn stage_pid(&self, stage: &str) -> i32 {
-        let pid = self.child.id();
-        let kids =
-            std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
-        for k in kids.split_whitespace() {
-            let comm = std::fs::read_to_string(format!("/proc/{k}/comm")).unwrap_or_default();
-            if comm.trim() == stage {
-                return k.parse().unwrap();
-            }
-        }
-        panic!("no child process {stage} of the supervisor (children: {kids})");
+        system_tests::child_pid(self.child.id(), stage)
     }
-}
-
-fn signal(pid: i32, sig: i32) {
-    // SAFETY: signalling a process this test started (through the supervisor).
-    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
 }
 
 fn report(dir: &Path) -> serde_json::Map<String, Value> {
