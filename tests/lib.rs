@@ -140,3 +140,129 @@ pub fn signal(pid: i32, sig: i32) {
     // SAFETY: kill(2) with a pid and a signal number; no memory is shared.
     assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
 }
+
+/// What a `run.mcap` holds, read back with the `mcap` crate.
+pub struct McapContents {
+    /// Topic -> (schema name, schema encoding, message encoding).
+    pub channels: std::collections::BTreeMap<String, (String, String, String)>,
+    /// Log times per topic, in file order.
+    pub log_ns: std::collections::BTreeMap<String, Vec<u64>>,
+    /// All log times, in file order.
+    pub all_log_ns: Vec<u64>,
+    /// Attachment names.
+    pub attachments: Vec<String>,
+    /// The `config.toml` attachment.
+    pub config: Option<String>,
+    /// Metadata `run`.
+    pub run: std::collections::BTreeMap<String, String>,
+}
+
+/// Read `path` (a `run.mcap`) with the `mcap` crate: every message, the summary's
+/// channels and schemas, the attachments and the metadata.
+pub fn read_mcap(path: &Path) -> McapContents {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut c = McapContents {
+        channels: Default::default(),
+        log_ns: Default::default(),
+        all_log_ns: Vec::new(),
+        attachments: Vec::new(),
+        config: None,
+        run: Default::default(),
+    };
+    for m in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+        let m = m.expect("a readable message");
+        c.log_ns
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(m.log_time);
+        c.all_log_ns.push(m.log_time);
+    }
+    let summary = mcap::Summary::read(&bytes)
+        .expect("a readable summary")
+        .expect("a summary section");
+    for ch in summary.channels.values() {
+        let schema = ch.schema.as_ref().expect("every channel has a schema");
+        c.channels.insert(
+            ch.topic.clone(),
+            (
+                schema.name.clone(),
+                schema.encoding.clone(),
+                ch.message_encoding.clone(),
+            ),
+        );
+    }
+    for i in &summary.attachment_indexes {
+        let a = mcap::read::attachment(&bytes, i).expect("a readable attachment");
+        if a.name == "config.toml" {
+            c.config = Some(String::from_utf8(a.data.to_vec()).expect("UTF-8 config"));
+        }
+        c.attachments.push(a.name);
+    }
+    for i in &summary.metadata_indexes {
+        let m = mcap::read::metadata(&bytes, i).expect("readable metadata");
+        if m.name == "run" {
+            c.run = m.metadata;
+        }
+    }
+    c
+}
+
+/// The checks every `run.mcap` passes: the channels with Foxglove's schemas, exactly
+/// `periods` messages on each per-period channel (at the rows' times), log times that
+/// never go back, the config attached. `live` runs also have `/live`.
+pub fn assert_run_mcap(dir: &Path, live: bool) {
+    use runtime::view::topic;
+    let rows = asmc_cbf::log::read_csv(dir.join("log.csv")).expect("log.csv");
+    let c = read_mcap(&dir.join(runtime::view::MCAP_FILE));
+    let expect = [
+        (topic::TF, "foxglove.FrameTransforms", "protobuf"),
+        (topic::ROBOT, "foxglove.PoseInFrame", "protobuf"),
+        (topic::REFERENCE, "foxglove.PoseInFrame", "protobuf"),
+        (topic::SCENE, "foxglove.SceneUpdate", "protobuf"),
+        (topic::DRIVEN, "foxglove.SceneUpdate", "protobuf"),
+        (topic::COMMANDS, "asmc_cbf.Commands", "json"),
+        (topic::BARRIERS, "asmc_cbf.Barriers", "json"),
+        (topic::CONTROLLER, "asmc_cbf.Controller", "json"),
+    ];
+    for (t, schema, enc) in expect {
+        let (s, _, e) = c
+            .channels
+            .get(t)
+            .unwrap_or_else(|| panic!("no channel {t}: {:?}", c.channels.keys()));
+        assert_eq!((s.as_str(), e.as_str()), (schema, enc), "{t}");
+    }
+    assert_eq!(c.channels.contains_key(topic::LIVE), live, "/live");
+    let times: Vec<u64> = rows.iter().map(|r| (r.t_s * 1e9).round() as u64).collect();
+    let mut per_period = topic::PER_PERIOD.to_vec();
+    if live {
+        per_period.push(topic::LIVE);
+    }
+    for t in per_period {
+        assert_eq!(
+            c.log_ns.get(t),
+            Some(&times),
+            "{t}: one message per period of log.csv ({} rows), at its t_s",
+            rows.len()
+        );
+    }
+    let scenes = c.count(topic::SCENE);
+    assert!(scenes >= 1 + rows.len() / 50, "{scenes} /scene messages");
+    assert!(
+        c.all_log_ns.windows(2).all(|w| w[0] <= w[1]),
+        "log times go back"
+    );
+    let config = c.config.as_deref().expect("config.toml attached");
+    let on_disk = std::fs::read_to_string(dir.join("config.toml")).expect("config.toml");
+    assert_eq!(config, on_disk, "the attached config is the run's");
+    assert_eq!(
+        c.run.get("executor").map(String::as_str),
+        Some(if live { "live" } else { "lab" })
+    );
+}
+
+impl McapContents {
+    /// Messages on `topic`.
+    pub fn count(&self, topic: &str) -> usize {
+        self.log_ns.get(topic).map_or(0, Vec::len)
+    }
+}

@@ -287,6 +287,9 @@ fn lockstep_live_run_equals_lab_sim() {
         assert!(r[k].as_u64().unwrap() > 0, "{k}");
     }
     assert!(d.join("live/latency/latency.e2e.hdr").is_file());
+    // Both executors write run.mcap: every channel, one message per period.
+    system_tests::assert_run_mcap(&d.join("live"), true);
+    system_tests::assert_run_mcap(&d.join("lab"), false);
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -744,5 +747,112 @@ fn bench_measures_floor_bare_ring_and_live_loop_into_bench_json() {
     for m in ["floor.misses", "bare.misses", "live.misses"] {
         assert!(b[m].is_u64(), "{m}");
     }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// `times` (a client's log times of one topic) is a run of consecutive periods of
+/// `rows` (log.csv's t_s): no period missing, none twice.
+fn consecutive_periods(times: &[u64], rows: &[u64]) -> bool {
+    let Some(first) = times.first() else {
+        return false;
+    };
+    let Some(i) = rows.iter().position(|t| t == first) else {
+        return false;
+    };
+    rows.get(i..i + times.len()) == Some(times)
+}
+
+#[test]
+fn foxglove_websocket_advertises_every_channel_and_sends_each_period() {
+    use runtime::view::{client::Client, topic};
+    let d = scratch("foxglove");
+    let e = ellipse();
+    let args = [
+        e.to_str().unwrap(),
+        "--clock",
+        "realtime",
+        "--duration",
+        "60",
+        "--foxglove",
+        "127.0.0.1:0",
+    ];
+    let run = start(&d.join("live"), &args, &[]);
+    let said = run.wait_for("foxglove: serving ws://127.0.0.1:");
+    let port: u16 = said
+        .split("ws://127.0.0.1:")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no port in: {said}"));
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let mut c = Client::connect(addr, Duration::from_millis(100)).unwrap();
+    // At least 100 periods (2 s at 50 Hz) on /tf; the watchdog bounds the wait.
+    while c.seen.count(topic::TF) < 100 {
+        assert!(
+            run.started.elapsed() < WATCHDOG,
+            "only {:?}",
+            c.seen.log_ns.keys()
+        );
+        assert!(c.poll().unwrap(), "the server closed the connection early");
+    }
+    signal(run.child.id() as i32, libc::SIGINT);
+    while c.poll().unwrap() {
+        assert!(run.started.elapsed() < WATCHDOG, "the server never closed");
+    }
+    let (st, out) = run.finish();
+    assert_eq!(st.code(), Some(130), "{out}");
+    let dir = d.join("live");
+    let rows: Vec<u64> = read_csv(dir.join("log.csv"))
+        .unwrap()
+        .iter()
+        .map(|r| (r.t_s * 1e9).round() as u64)
+        .collect();
+    let seen = &c.seen;
+    for (t, schema) in [
+        (topic::TF, "foxglove.FrameTransforms"),
+        (topic::SCENE, "foxglove.SceneUpdate"),
+        (topic::DRIVEN, "foxglove.SceneUpdate"),
+        (topic::ROBOT, "foxglove.PoseInFrame"),
+        (topic::LIVE, "asmc_cbf.Live"),
+    ] {
+        assert_eq!(
+            seen.channels.get(t).map(String::as_str),
+            Some(schema),
+            "{t}"
+        );
+    }
+    let mut per_period = topic::PER_PERIOD.to_vec();
+    per_period.push(topic::LIVE);
+    for t in per_period {
+        let times = seen.log_ns.get(t).map(Vec::as_slice).unwrap_or_default();
+        // One message per period for (at least) the 2 s it watched, none lost.
+        assert!(times.len() >= 50, "{t}: {} messages", times.len());
+        assert!(
+            consecutive_periods(times, &rows),
+            "{t}: periods missing or repeated"
+        );
+    }
+    // The viewer changed nothing: the folder is a normal live run's, with its run.mcap.
+    system_tests::assert_run_mcap(&dir, true);
+    assert_clean_end(&d);
+}
+
+#[test]
+fn a_foxglove_port_in_use_is_refused_before_anything_starts() {
+    let d = scratch("foxglove-busy");
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = busy.local_addr().unwrap().to_string();
+    let (st, out) = run_to_end(
+        &[ellipse().to_str().unwrap(), "--foxglove", &addr],
+        &d.join("live"),
+    );
+    assert_eq!(st.code(), Some(1), "{out}");
+    assert!(
+        out.contains(&format!("starting the Foxglove WebSocket server on {addr}")),
+        "{out}"
+    );
+    assert!(!out.contains("all ports connected"), "{out}");
+    assert!(!d.join("live/log.csv").exists());
+    drop(busy);
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -6,6 +6,7 @@
 //! - `report.json`: one flat JSON object with dotted keys ([`asmc_cbf::metrics`]), into
 //!   which other writers merge their own keys (e.g. `latency.e2e.p50`) with
 //!   [`merge_report_json`];
+//! - `run.mcap`: the run for Foxglove ([`crate::view`]);
 //! - PNG plots ([`crate::plots::PLOT_FILES`]).
 
 use crate::plots::{self, PlotError};
@@ -28,6 +29,8 @@ pub enum ReportError {
     Log(#[from] LogError),
     #[error(transparent)]
     Plot(#[from] PlotError),
+    #[error("{path}: {message}")]
+    Mcap { path: String, message: String },
 }
 
 /// Paths of a written run folder.
@@ -37,6 +40,7 @@ pub struct RunFolder {
     pub config: PathBuf,
     pub log: PathBuf,
     pub report: PathBuf,
+    pub mcap: PathBuf,
     pub plots: Vec<PathBuf>,
 }
 
@@ -58,8 +62,8 @@ fn io_at(path: &Path) -> impl Fn(std::io::Error) -> ReportError + '_ {
 }
 
 /// Write a whole run folder into `dir` (created if needed; files in it are replaced):
-/// the config as run, the log, `report` as `report.json` and, when `with_plots`, the
-/// PNG plots.
+/// the config as run, the log, `report` as `report.json`, `run.mcap` and, when
+/// `with_plots`, the PNG plots.
 pub fn write_run(
     dir: &Path,
     s: &Scenario,
@@ -74,6 +78,11 @@ pub fn write_run(
     log::write_csv(rows, &log_path)?;
     let report_path = dir.join(REPORT_FILE);
     write_report_json(&report_path, report)?;
+    let mcap = dir.join(crate::view::MCAP_FILE);
+    crate::view::write_mcap(&mcap, s, rows).map_err(|e| ReportError::Mcap {
+        path: mcap.display().to_string(),
+        message: format!("{e:#}"),
+    })?;
     let plots = if with_plots {
         plots::write_all(dir, s, rows)?
     } else {
@@ -84,6 +93,7 @@ pub fn write_run(
         config,
         log: log_path,
         report: report_path,
+        mcap,
         plots,
     })
 }

@@ -46,6 +46,10 @@ pub struct BenchArgs {
     /// Folder of the stage binaries (default: beside this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Also (d): the live loop again, serving `--foxglove` on 127.0.0.1 with a client
+    /// subscribed to every channel, right after (c); prints the ratio (d)/(c).
+    #[arg(long)]
+    pub foxglove: bool,
 }
 
 /// `runtime bench-node` (internal): one forwarding hop of the bare ring.
@@ -271,6 +275,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         bin_dir: a.bin_dir.clone(),
         quiet: true,
         no_plots: true,
+        foxglove: None,
         print_summary: false,
     };
     supervisor::load_scenario(&run_args)?;
@@ -301,6 +306,12 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         .and_then(|v| v.as_u64())
         .unwrap_or(0);
 
+    let viewer = if a.foxglove {
+        Some(with_viewer(a, &run_args)?)
+    } else {
+        None
+    };
+
     let ratio = |x: u64, y: u64| if y > 0 { x as f64 / y as f64 } else { f64::NAN };
     let mut m = Map::new();
     m.insert("rate_hz".into(), json!(a.rate_hz));
@@ -312,6 +323,16 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     insert(&mut m, "live.e2e", &live_s, live_m);
     m.insert("ratio.p50".into(), json!(ratio(live_s.p50, bare_s.p50)));
     m.insert("ratio.p99".into(), json!(ratio(live_s.p99, bare_s.p99)));
+    if let Some((s, misses, seen)) = &viewer {
+        insert(&mut m, "foxglove.e2e", s, *misses);
+        m.insert(
+            "foxglove.messages".into(),
+            json!(seen.log_ns.values().map(Vec::len).sum::<usize>()),
+        );
+        m.insert("foxglove.channels".into(), json!(seen.channels.len()));
+        m.insert("ratio.foxglove_p50".into(), json!(ratio(s.p50, live_s.p50)));
+        m.insert("ratio.foxglove_p99".into(), json!(ratio(s.p99, live_s.p99)));
+    }
     for k in ["cpu.plant_pct", "cpu.controller_pct", "cpu.cbf_pct"] {
         m.insert(
             format!("live.{k}"),
@@ -334,11 +355,23 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     println!("{}", line("(a) floor overshoot", &floor_s, floor_m));
     println!("{}", line("(b) bare ring e2e", &bare_s, bare_m));
     println!("{}", line("(c) live loop e2e", &live_s, live_m));
+    if let Some((s, misses, _)) = &viewer {
+        println!("{}", line("(d) live + Foxglove", s, *misses));
+    }
     println!(
         "ratio (c)/(b): p50 {:.2}, p99 {:.2}",
         ratio(live_s.p50, bare_s.p50),
         ratio(live_s.p99, bare_s.p99)
     );
+    if let Some((s, _, seen)) = &viewer {
+        println!(
+            "ratio (d)/(c): p50 {:.2}, p99 {:.2}; the client got {} messages on {} channels",
+            ratio(s.p50, live_s.p50),
+            ratio(s.p99, live_s.p99),
+            seen.log_ns.values().map(Vec::len).sum::<usize>(),
+            seen.channels.len()
+        );
+    }
     for k in ["plant", "controller", "cbf"] {
         if let Some(v) = live_report
             .get(&format!("cpu.{k}_pct"))
@@ -351,6 +384,52 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     println!("live run folder: {}", a.out.join("live-run").display());
     println!("wrote {}", path.display());
     Ok(())
+}
+
+/// (d): the live run of `run_args` again, serving Foxglove on a free local port with a
+/// client ([`crate::view::client`]) subscribed to every channel. Its e2e summary,
+/// misses, and what the client received.
+fn with_viewer(
+    a: &BenchArgs,
+    run_args: &RunArgs,
+) -> Result<(Summary, u64, crate::view::client::Seen)> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let out = a.out.join("live-run-foxglove");
+    let args = RunArgs {
+        out: Some(out.clone()),
+        foxglove: Some(addr),
+        ..run_args.clone()
+    };
+    eprintln!(
+        "(d) live loop again, serving Foxglove on {addr} with a client subscribed to every channel"
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let client = {
+        let stop = stop.clone();
+        std::thread::spawn(move || crate::view::client::Client::watch(addr, &stop))
+    };
+    let outcome = supervisor::run(&args);
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let seen = client
+        .join()
+        .map_err(|_| anyhow::anyhow!("the Foxglove client thread panicked"))?;
+    let outcome = outcome?;
+    if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
+        bail!("the live run with a Foxglove client did not complete: {outcome:?}");
+    }
+    if seen.count(crate::view::topic::TF) == 0 {
+        bail!("the Foxglove client received nothing: (d) did not measure a connected client");
+    }
+    let report = crate::report::read_report_json(&out.join("report.json"))?;
+    let s = summary_from_report(&report, "latency.e2e")?;
+    let misses = report
+        .get("deadline_misses")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0);
+    Ok((s, misses, seen))
 }
 
 /// A one-line description of the machine (CPU model, cores, kernel).

@@ -46,6 +46,7 @@ use super::lock::FolderLock;
 use super::stages::{spawn, stop_stages, Stage};
 use super::{clock, rows, stop_flag};
 use crate::services::{self, Ipc, RunId};
+use crate::view::{Recorder, MCAP_FILE};
 use anyhow::{anyhow, bail, Context, Result};
 use asmc_cbf::config::{ClockMode, RawScenario, StageFailure};
 use asmc_cbf::metrics::Metrics;
@@ -55,6 +56,7 @@ use iceoryx2::node::{Node, NodeState, NodeView};
 use iceoryx2::prelude::CallbackProgression;
 use serde_json::{json, Map, Value};
 use std::collections::BTreeMap;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::atomic::Ordering;
@@ -90,10 +92,29 @@ pub struct RunArgs {
     /// Skip the PNG plots (faster; tests).
     #[arg(long)]
     pub no_plots: bool,
+    /// Serve the run live to Foxglove (Open connection > Foxglove WebSocket >
+    /// ws://ADDR). Without ADDR: 127.0.0.1:8765, this machine only. Another address
+    /// (e.g. 0.0.0.0:8765, anyone on the network, no authentication) is your explicit
+    /// choice; a bare PORT means 127.0.0.1:PORT, and port 0 takes a free one (printed).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = DEFAULT_FOXGLOVE, value_parser = parse_foxglove)]
+    pub foxglove: Option<SocketAddr>,
     /// Print the metric, latency and CPU tables at the end (not a flag: `runtime
     /// bench` turns it off so that its own table is the only one it prints).
     #[arg(skip = true)]
     pub print_summary: bool,
+}
+
+/// Where `runtime run --foxglove` listens without an address: this machine only.
+pub const DEFAULT_FOXGLOVE: &str = "127.0.0.1:8765";
+
+fn parse_foxglove(s: &str) -> Result<SocketAddr, String> {
+    if let Ok(port) = s.parse::<u16>() {
+        return Ok(SocketAddr::from(([127, 0, 0, 1], port)));
+    }
+    s.parse().map_err(|_| {
+        format!("`{s}` is not an address: give IP:PORT (e.g. 127.0.0.1:8765) or a PORT")
+    })
 }
 
 fn parse_clock(s: &str) -> Result<ClockMode, String> {
@@ -431,6 +452,8 @@ pub struct Supervisor {
     spawn_error: Option<anyhow::Error>,
     record_rx: Option<services::Receiver<Record>>,
     record_ch: Option<services::Channel<Record>>,
+    /// `run.mcap`, and the live Foxglove server when asked; fed by [`Self::take`].
+    view: Option<Recorder>,
     node: Option<Node<Ipc>>,
     // Last: released when everything else is done.
     _lock: FolderLock,
@@ -493,6 +516,14 @@ impl Supervisor {
         ] {
             let _ = std::fs::remove_file(dir.join(f));
         }
+        let mut view = Recorder::create(&dir.join(MCAP_FILE), &s, "live")?;
+        if let Some(addr) = args.foxglove {
+            let port = view.serve(addr, &s.name)?;
+            eprintln!(
+                "foxglove: serving ws://{}:{port} (in Foxglove: Open connection > Foxglove WebSocket)",
+                addr.ip()
+            );
+        }
         let record_ch = services::record(&node, &run)?;
         let record_rx = record_ch.receiver()?;
         let period_ns = (s.dt_s * 1e9).round() as u64;
@@ -518,6 +549,7 @@ impl Supervisor {
             spawn_error: None,
             record_rx: Some(record_rx),
             record_ch: Some(record_ch),
+            view: Some(view),
             node: Some(node),
             _lock: lock,
             args: args.clone(),
@@ -590,6 +622,9 @@ impl Supervisor {
                             self.col.duplicates += 1;
                         } else {
                             self.latency.add(r);
+                            if let Some(v) = &mut self.view {
+                                v.period(&r.to_log_row(), Some((r, wall_unix_ns())));
+                            }
                         }
                     }
                     None => {}
@@ -830,6 +865,11 @@ impl Supervisor {
         if let Err(e) = self.take() {
             eprintln!("warning: the last records: {e:#}");
         }
+        if let Some(v) = self.view.take() {
+            if let Err(e) = v.finish() {
+                eprintln!("warning: {}: {e:#}", MCAP_FILE);
+            }
+        }
         let any_died = self.stages.iter().any(|s| {
             use std::os::unix::process::ExitStatusExt;
             s.exited.is_some_and(|e| e.signal() == Some(libc::SIGKILL))
@@ -1039,6 +1079,13 @@ pub fn last_row_keys(rows: &[asmc_cbf::log::LogRow], live: &[rows::LiveRow]) -> 
         }),
     );
     m
+}
+
+/// Now, ns since the Unix epoch (the wall stamp of a record in `run.mcap`).
+fn wall_unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 fn clock_name(c: ClockMode) -> &'static str {
