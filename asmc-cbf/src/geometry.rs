@@ -76,18 +76,12 @@ pub struct InputLimits {
 }
 
 impl InputLimits {
-    /// The range each limit must lie in, as the error messages print it.
-    pub const RANGE: &'static str = "(0, 100]";
-
-    /// The first limit outside [`Self::RANGE`] (NaN included), as `(field, value)`;
-    /// for the constructors that take raw limits (the filter, the MPC).
-    pub fn out_of_range(&self) -> Option<(&'static str, f64)> {
-        [
-            ("limits.v_max_mps", self.v_max_mps),
-            ("limits.w_max_radps", self.w_max_radps),
-        ]
-        .into_iter()
-        .find(|&(_, v)| !(v > 0.0 && v <= 100.0))
+    /// Each limit inside [`crate::config::plant::LIMIT`] (NaN fails), for the
+    /// constructors that take raw limits (the filter, the MPC).
+    pub fn check(&self, c: &mut crate::config::Checker) {
+        let range = crate::config::plant::LIMIT;
+        c.within("limits.v_max_mps", self.v_max_mps, range);
+        c.within("limits.w_max_radps", self.w_max_radps, range);
     }
 }
 

@@ -38,7 +38,7 @@ use crate::barrier::{self, PaperBarrier, Row};
 use crate::exact::{Exact, ExactQp};
 use crate::qp::{BuildError, CbfQp, QpError};
 pub use crate::qp::{MAX_ROWS, NOMINAL_CLAMP};
-use asmc_cbf::config::{CbfConfig, CbfFormulation, PlantConfig, MAX_OBSTACLES};
+use asmc_cbf::config::{CbfConfig, CbfFormulation, Invalid, PlantConfig, MAX_OBSTACLES};
 use asmc_cbf::layer::Robustness;
 use asmc_cbf::{Command, InputLimits, Obstacle, Pose, Scenario};
 
@@ -76,22 +76,10 @@ pub struct FilterOutput {
 /// Why a filter could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FilterError {
-    #[error("cbf filter: {count} obstacles given, at most {max} are supported")]
-    TooManyObstacles { count: usize, max: usize },
-    #[error("cbf filter: {field} must be in {range}, got {value}")]
-    Parameter {
-        field: &'static str,
-        range: &'static str,
-        value: f64,
-    },
-    #[error("cbf filter: obstacles[{index}] {what}: centre ({x}, {y}), radius {r}")]
-    Obstacle {
-        index: usize,
-        what: &'static str,
-        x: f64,
-        y: f64,
-        r: f64,
-    },
+    /// Parts that were not validated together ([`SafetyFilter::new`]) are out of the
+    /// ranges of `asmc_cbf::config`: every failing field.
+    #[error("cbf filter: {0}")]
+    Invalid(Invalid),
     #[error("cbf filter: {0}")]
     Solver(#[from] BuildError),
 }
@@ -115,28 +103,13 @@ pub struct SafetyFilter {
     robust: Robustness,
 }
 
-fn check(
-    field: &'static str,
-    value: f64,
-    ok: bool,
-    range: &'static str,
-) -> Result<(), FilterError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(FilterError::Parameter {
-            field,
-            range,
-            value,
-        })
-    }
-}
-
 impl SafetyFilter {
     /// The filter for a validated scenario (`s.cbf`, `s.obstacles`, `s.limits`).
+    /// Validation has checked every range [`SafetyFilter::new`] checks; only
+    /// building the clarabel solver can fail.
     pub fn from_scenario(s: &Scenario) -> Result<Self, FilterError> {
-        let mut f = Self::new(&s.cbf, &s.obstacles, s.limits)?;
-        f.robust = s.robust;
+        let mut f = Self::build(s.cbf(), s.obstacles(), s.limits())?;
+        f.robust = s.robust();
         Ok(f)
     }
 
@@ -150,56 +123,26 @@ impl SafetyFilter {
         self.robust
     }
 
-    /// Check the parameters (ranges as in `asmc_cbf::config`) and build the clarabel
-    /// solver once for `obstacles.len()` rows.
+    /// The filter from parts that were not validated together (tests, benchmarks):
+    /// checks them with the ranges of `asmc_cbf::config`
+    /// ([`CbfConfig::check_filter`]), then builds the clarabel solver once for
+    /// `obstacles.len()` rows.
     pub fn new(
         cfg: &CbfConfig,
         obstacles: &[Obstacle],
         limits: InputLimits,
     ) -> Result<Self, FilterError> {
-        if obstacles.len() > MAX_OBSTACLES {
-            return Err(FilterError::TooManyObstacles {
-                count: obstacles.len(),
-                max: MAX_OBSTACLES,
-            });
-        }
-        let a = cfg.alpha;
-        check("cbf.alpha", a, a > 0.0 && a <= 1000.0, "(0, 1000]")?;
-        let l = cfg.lookahead_m;
-        check("cbf.lookahead_m", l, l > 0.0 && l <= 5.0, "(0, 5]")?;
-        let m = cfg.margin_m;
-        check("cbf.margin_m", m, (0.0..=5.0).contains(&m), "[0, 5]")?;
-        let [wv, ww] = cfg.weights;
-        check("cbf.weights[0]", wv, wv > 0.0 && wv <= 1e6, "(0, 1e6]")?;
-        check("cbf.weights[1]", ww, ww > 0.0 && ww <= 1e6, "(0, 1e6]")?;
+        cfg.check_filter(obstacles, limits)
+            .map_err(FilterError::Invalid)?;
+        Self::build(cfg, obstacles, limits)
+    }
+
+    fn build(
+        cfg: &CbfConfig,
+        obstacles: &[Obstacle],
+        limits: InputLimits,
+    ) -> Result<Self, FilterError> {
         let rho = cfg.slack_weight;
-        check(
-            "cbf.slack_weight",
-            rho,
-            (1.0..=1e12).contains(&rho),
-            "[1, 1e12]",
-        )?;
-        if let Some((field, value)) = limits.out_of_range() {
-            check(field, value, false, InputLimits::RANGE)?;
-        }
-        for (index, o) in obstacles.iter().enumerate() {
-            let what = if !(o.center_x_m.is_finite() && o.center_y_m.is_finite()) {
-                Some("centre must be finite")
-            } else if !(o.radius_m > 0.0 && o.radius_m <= 1000.0) {
-                Some("radius must be in (0, 1000]")
-            } else {
-                None
-            };
-            if let Some(what) = what {
-                return Err(FilterError::Obstacle {
-                    index,
-                    what,
-                    x: o.center_x_m,
-                    y: o.center_y_m,
-                    r: o.radius_m,
-                });
-            }
-        }
         let n = obstacles.len();
         let qp = if n > 0 {
             Some(CbfQp::new(n, cfg.weights, rho, limits)?)

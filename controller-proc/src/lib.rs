@@ -62,14 +62,14 @@ pub enum Controller {
 impl Controller {
     /// The controller `s.controller` names, with its parameters from `s.controllers`.
     pub fn from_scenario(s: &Scenario) -> Controller {
-        let p = &s.controllers;
-        match s.controller {
+        let p = &s.controllers();
+        match s.controller() {
             ControllerKind::Asmc => Controller::Asmc(Asmc::new(&p.asmc)),
             ControllerKind::Pd => Controller::Pd(Pd::new(&p.pd)),
             ControllerKind::Backstepping => {
                 Controller::Backstepping(Backstepping::new(&p.backstepping))
             }
-            ControllerKind::Mpc => Controller::Mpc(Box::new(Mpc::from_validated(s))),
+            ControllerKind::Mpc => Controller::Mpc(Box::new(Mpc::from_scenario(s))),
         }
     }
 

@@ -34,12 +34,12 @@ fn main() -> std::process::ExitCode {
         run_controller(&run, |state| {
             // The log and the filter get the scenario's reference; the controller tracks
             // the shaped one, and learns whether its last command was overridden.
-            let r = s.reference.sample(state.t_s);
+            let r = s.reference().sample(state.t_s);
             let tracked = s.tracked_sample(state.t_s);
             if state.seq > 0 {
                 c.observe_applied(state.applied());
             }
-            let o = c.step(&tracked, &state.pose(), s.dt_s);
+            let o = c.step(&tracked, &state.pose(), s.dt_s());
             Ok(Some(Nominal::reply(state, &r, o.u, o.gains, o.s)))
         })
     })

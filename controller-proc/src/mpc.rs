@@ -47,7 +47,8 @@
 #![allow(non_snake_case)]
 
 use crate::{inputs_finite, ControlOutput};
-use asmc_cbf::config::{CbfConfig, MpcConfig};
+use asmc_cbf::config::cbf::{ALPHA, LOOKAHEAD_M};
+use asmc_cbf::config::{CbfConfig, Checker, Invalid, MpcConfig, Range};
 use asmc_cbf::{BodyError, Command, InputLimits, Obstacle, Pose, RefSample, Reference, Scenario};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -55,18 +56,14 @@ use clarabel::solver::{
     SolverStatus, SupportedConeT, ZeroConeT,
 };
 
-/// Why an MPC could not be built.
+/// Why an MPC could not be built from parts that were not validated together
+/// ([`Mpc::new`]): every failing field, with the ranges of `asmc_cbf::config`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum MpcError {
-    #[error("mpc: controller.mpc.horizon must be in [1, 200] control periods, got {0}")]
-    Horizon(usize),
-    #[error("mpc: {field} must be in {range}, got {value}")]
-    Parameter {
-        field: &'static str,
-        range: &'static str,
-        value: f64,
-    },
-}
+#[error("mpc: {0}")]
+pub struct MpcError(pub Invalid);
+
+/// `dt_s` of [`Mpc::new`]: one control period at `run.rate_hz` (at least 1 Hz).
+const DT_S: Range = Range::open_lo(0.0, 1.0);
 
 /// Fallback gains (Kanayama form, paper section 5): `[kx, ky, kth]`.
 const FALLBACK_GAINS: [f64; 3] = [2.0, 4.0, 1.0];
@@ -150,49 +147,27 @@ impl PartialEq for Mpc {
     }
 }
 
-fn check(field: &'static str, value: f64, ok: bool, range: &'static str) -> Result<(), MpcError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(MpcError::Parameter {
-            field,
-            range,
-            value,
-        })
-    }
-}
-
 impl Mpc {
-    /// The MPC for a validated scenario (`s.controllers.mpc`, `s.cbf`, `s.obstacles`,
-    /// `s.limits`, `s.reference`, `s.dt_s`).
-    pub fn from_scenario(s: &Scenario) -> Result<Mpc, MpcError> {
-        Mpc::new(
-            &s.controllers.mpc,
-            &s.cbf,
-            &s.obstacles,
-            s.limits,
-            s.reference.clone(),
-            s.dt_s,
-        )
-    }
-
-    /// The MPC for a validated scenario, infallible: `Scenario` validation checks the
-    /// same ranges as [`Mpc::new`] (horizon in [1, 200], weights, alpha, look-ahead,
-    /// limits; `dt = 1 / rate_hz` with `rate_hz >= 1`). What `Controller::from_scenario`
+    /// The MPC for a validated scenario (`[controller.mpc]`, `[cbf]`, the obstacles,
+    /// the input box, the reference and the period): validation has checked every
+    /// range [`Mpc::new`] checks, so this cannot fail. What `Controller::from_scenario`
     /// uses.
-    pub fn from_validated(s: &Scenario) -> Mpc {
+    pub fn from_scenario(s: &Scenario) -> Mpc {
         Mpc::build(
-            &s.controllers.mpc,
-            &s.cbf,
-            &s.obstacles,
-            s.limits,
-            s.reference.clone(),
-            s.dt_s,
+            &s.controllers().mpc,
+            s.cbf(),
+            s.obstacles(),
+            s.limits(),
+            s.reference().clone(),
+            s.dt_s(),
         )
     }
 
-    /// Check the parameters (ranges as in `asmc_cbf::config`) and set up the problem
-    /// structure; the solver itself is built at the first step.
+    /// The MPC from parts that were not validated together (tests, benchmarks):
+    /// checks them with the ranges of `asmc_cbf::config` (`[controller.mpc]`; with
+    /// `cbf_constraint` also `cbf.alpha` and `cbf.lookahead_m`; the input box; `dt_s`
+    /// in (0, 1]) and sets up the problem structure; the solver itself is built at the
+    /// first step.
     pub fn new(
         cfg: &MpcConfig,
         cbf: &CbfConfig,
@@ -201,38 +176,15 @@ impl Mpc {
         reference: Reference,
         dt_s: f64,
     ) -> Result<Mpc, MpcError> {
-        if !(1..=200).contains(&cfg.horizon) {
-            return Err(MpcError::Horizon(cfg.horizon));
-        }
-        for (i, q) in cfg.q.iter().enumerate() {
-            let f = [
-                "controller.mpc.q[0]",
-                "controller.mpc.q[1]",
-                "controller.mpc.q[2]",
-            ][i];
-            check(f, *q, (0.0..=1e6).contains(q), "[0, 1e6]")?;
-        }
-        for (i, r) in cfg.r.iter().enumerate() {
-            let f = ["controller.mpc.r[0]", "controller.mpc.r[1]"][i];
-            check(f, *r, *r > 0.0 && *r <= 1e6, "(0, 1e6]")?;
-        }
-        let tf = cfg.terminal_factor;
-        check(
-            "controller.mpc.terminal_factor",
-            tf,
-            (0.0..=1e6).contains(&tf),
-            "[0, 1e6]",
-        )?;
-        check("dt_s", dt_s, dt_s > 0.0 && dt_s <= 1.0, "(0, 1]")?;
-        if let Some((field, value)) = limits.out_of_range() {
-            check(field, value, false, InputLimits::RANGE)?;
-        }
+        let mut c = Checker::default();
+        cfg.check(&mut c);
+        c.within("dt_s", dt_s, DT_S);
+        limits.check(&mut c);
         if cfg.cbf_constraint {
-            let a = cbf.alpha;
-            check("cbf.alpha", a, a > 0.0 && a <= 1000.0, "(0, 1000]")?;
-            let l = cbf.lookahead_m;
-            check("cbf.lookahead_m", l, l > 0.0 && l <= 5.0, "(0, 5]")?;
+            c.within("cbf.alpha", cbf.alpha, ALPHA);
+            c.within("cbf.lookahead_m", cbf.lookahead_m, LOOKAHEAD_M);
         }
+        c.finish().map_err(MpcError)?;
         Ok(Mpc::build(cfg, cbf, obstacles, limits, reference, dt_s))
     }
 

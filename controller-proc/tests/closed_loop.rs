@@ -26,18 +26,18 @@ fn run(extra: &str, controller: &str) -> Run {
          [reference]\nkind = \"paper_ellipse\"\n{extra}\n"
     );
     let s = Scenario::from_toml_str(&text, "closed-loop").unwrap();
-    assert_eq!((s.dt_s, s.steps), (0.02, 750));
-    assert!(s.plant.disturbance.enabled, "eq. 83 disturbances are on");
+    assert_eq!((s.dt_s(), s.steps()), (0.02, 750));
+    assert!(s.plant().disturbance.enabled, "eq. 83 disturbances are on");
     let mut plant = Plant::new(&s);
     let mut ctrl = Controller::from_scenario(&s);
     let mut sq = [0.0; 3];
     let (mut max_err, mut late_err, mut tv_w) = (0.0f64, 0.0f64, 0.0);
     let mut max_abs = Command::ZERO;
     let mut prev_w: Option<f64> = None;
-    for _ in 0..s.steps {
-        let r = s.reference.sample(plant.time_s());
+    for _ in 0..s.steps() {
+        let r = s.reference().sample(plant.time_s());
         let y = plant.measure();
-        let out = ctrl.step(&r, &y, s.dt_s);
+        let out = ctrl.step(&r, &y, s.dt_s());
         assert!(out.u.is_finite());
         let u = plant.advance(out.u);
         if let Some(p) = prev_w {
@@ -48,7 +48,7 @@ fn run(extra: &str, controller: &str) -> Run {
         max_abs.w_radps = max_abs.w_radps.max(u.w_radps.abs());
         // Score the true pose against the reference at the new tick (t = 0.02..15).
         let p = plant.true_pose();
-        let rd = s.reference.sample(plant.time_s());
+        let rd = s.reference().sample(plant.time_s());
         let e = [
             rd.x_m - p.x_m,
             rd.y_m - p.y_m,
@@ -63,7 +63,7 @@ fn run(extra: &str, controller: &str) -> Run {
             late_err = late_err.max(pos);
         }
     }
-    let n = s.steps as f64;
+    let n = s.steps() as f64;
     Run {
         rmse: sq.map(|v| (v / n).sqrt()),
         max_pos_err_m: max_err,

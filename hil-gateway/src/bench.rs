@@ -116,8 +116,8 @@ fn pty_floor(up: usize, down: usize, n: usize) -> Result<Histogram<u64>> {
 /// paced by an absolute-deadline ticker. Returns (lost replies, ticks more than a
 /// period late).
 pub fn closed_loop(g: &mut Gateway, s: &Scenario, steps: u64) -> (u64, u64) {
-    let period = s.dt_s;
-    let mut pose = s.initial;
+    let period = s.dt_s();
+    let mut pose = s.initial();
     let mut u = Command::ZERO;
     let (mut lost, mut misses) = (0u64, 0u64);
     let start = Instant::now();
@@ -129,9 +129,9 @@ pub fn closed_loop(g: &mut Gateway, s: &Scenario, steps: u64) -> (u64, u64) {
         } else if now - deadline > Duration::from_secs_f64(period) {
             misses += 1;
         }
-        let r = s.reference.sample(k as f64 * period);
+        let r = s.reference().sample(k as f64 * period);
         match g.step(k, &r, &pose, period) {
-            Step::Publish(o) => u = o.u.saturate(&s.limits),
+            Step::Publish(o) => u = o.u.saturate(&s.limits()),
             _ => lost += 1,
         }
         pose = Pose::new(
@@ -164,22 +164,28 @@ pub fn run(duration_s: f64, baud: u32, rate_hz: f64) -> Result<serde_json::Value
 
     let built = emulator::build(baud)?;
     let em = Emulator::start(&built.hilsim, &built.firmware_elf)?;
-    let mut s = Scenario::load(concat!(
+    let port = em.pty().display().to_string();
+    let s = Scenario::load(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../configs/hil-sim.toml"
     ))
-    .context("loading configs/hil-sim.toml")?;
-    s.hil = Some(HilConfig {
-        emulator: false,
-        port: Some(em.pty().display().to_string()),
-        baud,
-        reply_timeout_ms: period * 1e3 * 0.95,
-        link_loss_periods: 1_000_000,
-        ..HilConfig::default()
-    });
-    s.dt_s = period;
-    let link = Link::open(&em.pty().display().to_string(), baud)?;
+    .context("loading configs/hil-sim.toml")?
+    .with(|raw| {
+        raw.run.rate_hz = rate_hz;
+        // The bench integrates the robot on the host (closed_loop), with no sensor delay.
+        raw.plant.measurement_delay_s = 0.0;
+        raw.hil = Some(HilConfig {
+            emulator: false,
+            port: Some(port.clone()),
+            baud,
+            reply_timeout_ms: period * 1e3 * 0.95,
+            ..HilConfig::default()
+        });
+    })
+    .context("the bench's link settings")?;
+    let link = Link::open(&port, baud)?;
     let mut g = Gateway::with_link(&s, link)?;
+    g.count_losses_only();
     let steps = (duration_s * rate_hz).round() as u64;
     let start = Instant::now();
     let (lost, misses) = closed_loop(&mut g, &s, steps);

@@ -101,6 +101,8 @@ pub struct Gateway {
     shadow: Asmc,
     board_gains: [f64; 2],
     consecutive_lost: u32,
+    /// [`Gateway::count_losses_only`].
+    count_only: bool,
     taken_over: bool,
     last_try: Instant,
     last_seq: Option<u64>,
@@ -119,8 +121,9 @@ impl Gateway {
     /// Check the link budget, start the emulator if configured, open the port and
     /// hand the board the controller parameters.
     pub fn connect(s: &Scenario) -> Result<Gateway, GatewayError> {
-        let cfg = s.hil.clone().ok_or(GatewayError::NoHil)?;
-        LinkBudget::new(cfg.baud, s.dt_s).check(cfg.max_link_load, cfg.reply_timeout_ms * 1e-3)?;
+        let cfg = s.hil().cloned().ok_or(GatewayError::NoHil)?;
+        LinkBudget::new(cfg.baud, s.dt_s())
+            .check(cfg.max_link_load, cfg.reply_timeout_ms * 1e-3)?;
         let (port, em) = if cfg.emulator {
             let built = emulator::build(cfg.baud)?;
             let em = Emulator::start(&built.hilsim, &built.firmware_elf)?;
@@ -134,9 +137,17 @@ impl Gateway {
 
     /// Use an already open link (tests: a fault proxy in between).
     pub fn with_link(s: &Scenario, link: Link) -> Result<Gateway, GatewayError> {
-        let cfg = s.hil.clone().ok_or(GatewayError::NoHil)?;
+        let cfg = s.hil().cloned().ok_or(GatewayError::NoHil)?;
         let port = link.port_name().to_string();
         Gateway::fresh(s, cfg, port, None).handshake(link)
+    }
+
+    /// For the measurement tools (`hil-gateway bench`, `hil-gateway probe`), never in a
+    /// run: count every lost reply, but never declare the link lost (no stop, no
+    /// takeover), so a measurement runs its full length whatever
+    /// `hil.link_loss_periods` says.
+    pub fn count_losses_only(&mut self) {
+        self.count_only = true;
     }
 
     /// A gateway with no link yet: zero gains, empty counters and histograms.
@@ -145,12 +156,13 @@ impl Gateway {
             port,
             link: None,
             _emulator: em,
-            asmc_cfg: s.controllers.asmc.clone(),
-            dt_s: s.dt_s,
+            asmc_cfg: s.controllers().asmc.clone(),
+            dt_s: s.dt_s(),
             state_flags: 0,
-            shadow: Asmc::new(&s.controllers.asmc),
+            shadow: Asmc::new(&s.controllers().asmc),
             board_gains: [0.0; 2],
             consecutive_lost: 0,
+            count_only: false,
             taken_over: false,
             last_try: Instant::now(),
             last_seq: None,
@@ -327,7 +339,7 @@ impl Gateway {
     fn lost(&mut self) -> Step {
         self.stats.lost_replies += 1;
         self.consecutive_lost += 1;
-        if self.consecutive_lost < self.cfg.link_loss_periods {
+        if self.count_only || self.consecutive_lost < self.cfg.link_loss_periods {
             return Step::Lost;
         }
         self.stats.link_losses += 1;

@@ -50,13 +50,13 @@ fn main() -> std::process::ExitCode {
         eprintln!(
             "hil-gateway: board on {} acknowledged the parameters ({} baud)",
             g.port(),
-            s.hil.as_ref().map_or(0, |h| h.baud)
+            s.hil().as_ref().map_or(0, |h| h.baud)
         );
         let mut periods = 0u64;
-        let freeze = s.controllers.asmc.freeze_when_overridden;
+        let freeze = s.controllers().asmc.freeze_when_overridden;
         let mut last_u: Option<Command> = None;
         let r = run_controller(&run, |state| {
-            let r = s.reference.sample(state.t_s);
+            let r = s.reference().sample(state.t_s);
             // The board tracks the shaped reference (the safety layer's preview), and
             // skips its adaptation update when its last command was overridden (the
             // filter bound or the box clipped), as controller-proc's ASMC does.
@@ -71,7 +71,7 @@ fn main() -> std::process::ExitCode {
             } else {
                 0
             });
-            let step = g.step(state.seq, &tracked, &state.pose(), s.dt_s);
+            let step = g.step(state.seq, &tracked, &state.pose(), s.dt_s());
             last_u = match &step {
                 Step::Publish(o) => Some(o.u),
                 _ => None,
@@ -92,7 +92,7 @@ fn main() -> std::process::ExitCode {
                             "link to the board on {} lost ({} consecutive replies missing) \
                              and hil.on_link_loss = \"stop\"",
                             g.port(),
-                            s.hil.as_ref().map_or(0, |h| h.link_loss_periods)
+                            s.hil().as_ref().map_or(0, |h| h.link_loss_periods)
                         ),
                     }
                     .into())

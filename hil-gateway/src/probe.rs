@@ -133,9 +133,9 @@ fn histogram(h: &Histogram<u64>) {
 /// The probe; prints as it goes. `Ok(false)`: the link-budget verdict failed.
 fn run(args: &Args) -> Result<bool> {
     let s = load(&args.config)?;
-    let cfg = s.hil.clone().unwrap_or_default();
+    let cfg = s.hil().cloned().unwrap_or_default();
     let baud = args.baud.unwrap_or(cfg.baud);
-    let period = s.dt_s;
+    let period = s.dt_s();
     let rate = baud_error(baud);
     println!(
         "baud: {baud} requested; the board (16 MHz, U2X, UBRR {}) makes {:.0} ({:+.2} %)",
@@ -181,7 +181,7 @@ fn run(args: &Args) -> Result<bool> {
         println!("{w}");
     }
     let params = AsmcParams::from_config(
-        &s.controllers.asmc,
+        &s.controllers().asmc,
         [0.0; 2],
         cfg.board_watchdog_ms.min(65_535) as u16,
         period,
@@ -206,15 +206,18 @@ fn run(args: &Args) -> Result<bool> {
         params.checksum()
     );
 
-    let mut run = s.clone();
-    run.hil = Some(HilConfig {
-        port: Some(port.clone()),
-        baud,
-        emulator: false,
-        link_loss_periods: u32::MAX,
-        ..cfg.clone()
-    });
+    let run = s
+        .with(|raw| {
+            raw.hil = Some(HilConfig {
+                port: Some(port.clone()),
+                baud,
+                emulator: false,
+                ..cfg.clone()
+            })
+        })
+        .context("the probe's link settings")?;
     let mut g = Gateway::with_link(&run, link)?;
+    g.count_losses_only();
     let (lost, late) = closed_loop(&mut g, &run, args.periods);
     let (l, d) = g.link_stats();
     histogram(&g.rtt_ns);

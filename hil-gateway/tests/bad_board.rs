@@ -171,27 +171,30 @@ fn the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_ba
     std::fs::create_dir_all(&dir).unwrap();
     let port = dir.join("board");
     let mut em = Emulator::start_linked(&b.hilsim, &b.firmware_elf, Some(&port)).unwrap();
-    let mut s = asmc_cbf::Scenario::load(concat!(
+    let s = asmc_cbf::Scenario::load(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../configs/hil-sim.toml"
     ))
+    .unwrap()
+    .with(|raw| {
+        raw.hil = Some(HilConfig {
+            emulator: false,
+            port: Some(port.display().to_string()),
+            reply_timeout_ms: 19.0,
+            link_loss_periods: 3,
+            on_link_loss: LinkLoss::Takeover,
+            ..HilConfig::default()
+        })
+    })
     .unwrap();
-    s.hil = Some(HilConfig {
-        emulator: false,
-        port: Some(port.display().to_string()),
-        reply_timeout_ms: 19.0,
-        link_loss_periods: 3,
-        on_link_loss: LinkLoss::Takeover,
-        ..HilConfig::default()
-    });
     let mut g = Gateway::connect(&s).unwrap();
-    let pose = s.initial;
+    let pose = s.initial();
     let mut k = 0u64;
     let mut step = |g: &mut Gateway| {
-        let r = s.reference.sample(k as f64 * s.dt_s);
+        let r = s.reference().sample(k as f64 * s.dt_s());
         k += 1;
         std::thread::sleep(Duration::from_millis(20));
-        g.step(k, &r, &pose, s.dt_s)
+        g.step(k, &r, &pose, s.dt_s())
     };
     let mut board = 0;
     for _ in 0..50 {

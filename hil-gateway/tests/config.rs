@@ -20,19 +20,22 @@ fn with_hil(extra: &str) -> Result<Scenario, String> {
 fn shipped_hil_configs_load_with_the_papers_hil_sensors() {
     for name in ["hil-sim.toml", "hil.toml"] {
         let s = load(name);
-        let h = s.hil.as_ref().expect("[hil] present");
+        let h = s.hil().expect("[hil] present");
         assert_eq!(h.baud, 1_000_000);
-        assert!(s.plant.noise.enabled, "{name}: noise on (paper section 7)");
-        assert_eq!(s.plant.noise.position_variance_m2, 0.002);
-        assert_eq!(s.plant.noise.heading_variance_rad2, 0.0025);
-        assert_eq!(s.plant.measurement_delay_s, 0.001);
+        assert!(
+            s.plant().noise.enabled,
+            "{name}: noise on (paper section 7)"
+        );
+        assert_eq!(s.plant().noise.position_variance_m2, 0.002);
+        assert_eq!(s.plant().noise.heading_variance_rad2, 0.0025);
+        assert_eq!(s.plant().measurement_delay_s, 0.001);
     }
-    assert!(load("hil-sim.toml").hil.unwrap().emulator);
+    assert!(load("hil-sim.toml").hil().unwrap().emulator);
     assert_eq!(
-        load("hil.toml").hil.unwrap().port.as_deref(),
+        load("hil.toml").hil().unwrap().port.as_deref(),
         Some("/dev/ttyACM0")
     );
-    assert!(load("ellipse.toml").hil.is_none());
+    assert!(load("ellipse.toml").hil().is_none());
 }
 
 #[test]

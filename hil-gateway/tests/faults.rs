@@ -17,9 +17,16 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 fn scenario(on_link_loss: LinkLoss, link_loss_periods: u32) -> Scenario {
+    scenario_with(on_link_loss, link_loss_periods, |_| {})
+}
+
+fn scenario_with(
+    on_link_loss: LinkLoss,
+    link_loss_periods: u32,
+    hil: impl FnOnce(&mut HilConfig),
+) -> Scenario {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/hil-sim.toml");
-    let mut s = Scenario::load(path).unwrap();
-    s.hil = Some(HilConfig {
+    let mut h = HilConfig {
         emulator: false,
         port: Some("proxy".into()),
         reply_timeout_ms: 19.0, // generous: this VM stalls; the counts are what we check
@@ -27,8 +34,12 @@ fn scenario(on_link_loss: LinkLoss, link_loss_periods: u32) -> Scenario {
         on_link_loss,
         board_watchdog_ms: 2000,
         ..HilConfig::default()
-    });
-    s
+    };
+    hil(&mut h);
+    Scenario::load(path)
+        .unwrap()
+        .with(|raw| raw.hil = Some(h))
+        .unwrap()
 }
 
 /// A tiny closed loop driving the gateway: Euler unicycle, command held when lost.
@@ -42,9 +53,9 @@ struct Loop {
 impl Loop {
     fn new(s: Scenario) -> Self {
         let pose = Pose::new(
-            s.initial.x_m + 0.3,
-            s.initial.y_m - 0.2,
-            s.initial.theta_rad + 0.1,
+            s.initial().x_m + 0.3,
+            s.initial().y_m - 0.2,
+            s.initial().theta_rad + 0.1,
         );
         Loop {
             s,
@@ -54,12 +65,12 @@ impl Loop {
         }
     }
     fn step(&mut self, g: &mut Gateway) -> Step {
-        let r = self.s.reference.sample(self.k as f64 * self.s.dt_s);
-        let out = g.step(self.k, &r, &self.pose, self.s.dt_s);
+        let r = self.s.reference().sample(self.k as f64 * self.s.dt_s());
+        let out = g.step(self.k, &r, &self.pose, self.s.dt_s());
         if let Step::Publish(o) = out {
-            self.u = o.u.saturate(&self.s.limits);
+            self.u = o.u.saturate(&self.s.limits());
         }
-        let dt = self.s.dt_s;
+        let dt = self.s.dt_s();
         self.pose.x_m += dt * self.u.v_mps * self.pose.theta_rad.cos();
         self.pose.y_m += dt * self.u.v_mps * self.pose.theta_rad.sin();
         self.pose.theta_rad += dt * self.u.w_radps;
@@ -116,8 +127,7 @@ fn setup_with(
     let b = emulator::for_tests(test)?;
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
     let proxy = FaultProxy::start(em.pty().to_str().unwrap()).unwrap();
-    let mut s = scenario(mode, n);
-    hil(s.hil.as_mut().unwrap());
+    let s = scenario_with(mode, n, hil);
     let link = Link::open(proxy.path(), hil_gateway::budget::DEFAULT_BAUD).unwrap();
     let g = Gateway::with_link(&s, link).unwrap();
     Some((em, proxy, g, Loop::new(s)))
@@ -216,12 +226,12 @@ fn silent_board_is_taken_over_from_its_last_gains_without_a_jump_and_handed_back
     assert_eq!(lp.step(&mut g), Step::Lost);
     assert_eq!(lp.step(&mut g), Step::Lost);
     // The host ASMC from the board's last gains, on the same inputs.
-    let r = lp.s.reference.sample(lp.k as f64 * lp.s.dt_s);
-    let mut warm = Asmc::new(&lp.s.controllers.asmc);
+    let r = lp.s.reference().sample(lp.k as f64 * lp.s.dt_s());
+    let mut warm = Asmc::new(&lp.s.controllers().asmc);
     warm.set_gains(board_gains);
-    let expect = warm.step(&r, &lp.pose, lp.s.dt_s).u;
-    let cold = Asmc::new(&lp.s.controllers.asmc)
-        .step(&r, &lp.pose, lp.s.dt_s)
+    let expect = warm.step(&r, &lp.pose, lp.s.dt_s()).u;
+    let cold = Asmc::new(&lp.s.controllers().asmc)
+        .step(&r, &lp.pose, lp.s.dt_s())
         .u;
     let Step::Publish(o) = lp.step(&mut g) else {
         panic!("takeover on the 3rd lost period")
@@ -331,7 +341,7 @@ fn a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once() {
     let proxy = FaultProxy::start(em.pty().to_str().unwrap()).unwrap();
     let s = scenario(LinkLoss::Stop, 3);
     let mut link = Link::open(proxy.path(), hil_gateway::budget::DEFAULT_BAUD).unwrap();
-    let params = AsmcParams::from_config(&s.controllers.asmc, [0.0; 2], 2000, s.dt_s);
+    let params = AsmcParams::from_config(&s.controllers().asmc, [0.0; 2], 2000, s.dt_s());
     link.handshake(
         &params,
         1,

@@ -108,17 +108,17 @@ pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult
     let mut filter = SafetyFilter::from_scenario(s)
         .map_err(|e| anyhow::anyhow!("building the safety filter: {e}"))?;
     filter.set_fast_path(opts.fast_path);
-    let dt = s.dt_s;
-    let mut rows = Vec::with_capacity(s.steps);
+    let dt = s.dt_s();
+    let mut rows = Vec::with_capacity(s.steps());
     let mut times = opts.timing.then(|| StepTimes {
-        controller_ns: Vec::with_capacity(s.steps),
-        filter_ns: Vec::with_capacity(s.steps),
-        total_ns: Vec::with_capacity(s.steps),
+        controller_ns: Vec::with_capacity(s.steps()),
+        filter_ns: Vec::with_capacity(s.steps()),
+        total_ns: Vec::with_capacity(s.steps()),
     });
-    for k in 0..s.steps {
+    for k in 0..s.steps() {
         let t = s.t_of(k);
         let meas = plant.measure();
-        let r = s.reference.sample(t);
+        let r = s.reference().sample(t);
         let rc = s.tracked_sample(t);
         let rxy = Some([r.x_m, r.y_m]);
         if k > 0 {
@@ -170,15 +170,15 @@ pub fn with_overrides(
     controller: Option<ControllerKind>,
     seed: Option<u64>,
 ) -> anyhow::Result<Scenario> {
-    let mut raw = s.raw.clone();
-    if let Some(c) = controller {
-        raw.run.controller = c;
-    }
-    if let Some(seed) = seed {
-        raw.run.seed = seed;
-    }
-    raw.validate()
-        .map_err(|e| anyhow::anyhow!("invalid config after overrides: {e}"))
+    let s = s.with(|raw| {
+        if let Some(c) = controller {
+            raw.run.controller = c;
+        }
+        if let Some(seed) = seed {
+            raw.run.seed = seed;
+        }
+    })?;
+    Ok(s)
 }
 
 // ---------------------------------------------------------------------------------
@@ -264,24 +264,24 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let dir = a.out.unwrap_or_else(|| report::default_run_dir(&s));
     let json = res
         .metrics
-        .to_json(&s.name, &s.controller.to_string(), s.seed);
+        .to_json(s.name(), &s.controller().to_string(), s.seed());
     let folder = report::write_run(&dir, &s, &res.rows, &json, !a.no_plots)
         .with_context(|| format!("writing run folder {}", dir.display()))?;
 
     println!(
         "lab sim: {} | controller {} | seed {} | {} obstacle(s) | cbf {}",
-        s.name,
-        s.controller,
-        s.seed,
-        s.obstacles.len(),
-        if s.cbf.enabled { "on" } else { "off" }
+        s.name(),
+        s.controller(),
+        s.seed(),
+        s.obstacles().len(),
+        if s.cbf().enabled { "on" } else { "off" }
     );
     print!("{}", res.metrics.table());
-    if matches!(s.raw.reference, RawReference::PaperEllipse {}) {
-        if let Some(p) = paper_table2(s.controller) {
+    if matches!(s.raw().reference, RawReference::PaperEllipse {}) {
+        if let Some(p) = paper_table2(s.controller()) {
             println!(
                 "{:<22} {:>10.5} {:>10.5} {:>10.5}   (paper Table 2, {}+CBF; not expected to match exactly)",
-                "paper RMSE", p[0], p[1], p[2], s.controller
+                "paper RMSE", p[0], p[1], p[2], s.controller()
             );
         }
     }

@@ -62,9 +62,9 @@ fn a_300_s_run_keeps_its_last_lap_as_good_as_its_first() {
         .unwrap()
         .replace("duration_s = 15.0", "duration_s = 300.0"),
     );
-    assert_eq!(s.duration_s, 300.0);
+    assert_eq!(s.duration_s(), 300.0);
     let r = lab::simulate(&s).unwrap();
-    let lap = (4.0 * std::f64::consts::PI / s.dt_s).round() as usize;
+    let lap = (4.0 * std::f64::consts::PI / s.dt_s()).round() as usize;
     let rmse = |rows: &[asmc_cbf::log::LogRow]| {
         let n = rows.len() as f64;
         let sq: f64 = rows
@@ -88,7 +88,7 @@ fn a_300_s_run_keeps_its_last_lap_as_good_as_its_first() {
     // |v| does not sit at its limit (the paper's law did in 966 of the last 1000 periods).
     let sat = r.rows[n - 1000..]
         .iter()
-        .filter(|r| r.u_applied.v_mps.abs() >= s.limits.v_max_mps - 1e-9)
+        .filter(|r| r.u_applied.v_mps.abs() >= s.limits().v_max_mps - 1e-9)
         .count();
     assert!(
         sat < 100,
@@ -116,13 +116,13 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
     let (mut bad, mut total, mut collisions) = (0usize, 0usize, 0usize);
     for seed in 1..=20u64 {
         let s = scenario(&base.replace("seed = 1 ", &format!("seed = {seed} ")));
-        assert!(s.plant.noise.enabled && s.robust.sensor_margin_m > 0.0);
-        assert_eq!(s.seed, seed);
+        assert!(s.plant().noise.enabled && s.robust().sensor_margin_m > 0.0);
+        assert_eq!(s.seed(), seed);
         let r = lab::simulate(&s).unwrap();
         collisions += usize::from(r.metrics.collision);
-        let o = &s.obstacles[0];
-        let l = s.cbf.lookahead_m;
-        let rad = o.radius_m + l + s.cbf.margin_m;
+        let o = &s.obstacles()[0];
+        let l = s.cbf().lookahead_m;
+        let rad = o.radius_m + l + s.cbf().margin_m;
         for row in &r.rows {
             let p = row.pose;
             let d = (p.x_m + l * p.theta_rad.cos() - o.center_x_m)
@@ -135,7 +135,7 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
     println!(
         "sensor noise (20 seeds x 750 periods, noise_sigmas 2, margin {:.3} m): true-pose barrier \
          violated in {bad} of {total} periods = {:.4} %, {collisions} collisions",
-        scenario(&base).robust.sensor_margin_m,
+        scenario(&base).robust().sensor_margin_m,
         100.0 * rate
     );
     assert_eq!(collisions, 0);

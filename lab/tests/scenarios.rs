@@ -28,7 +28,7 @@ fn scratch(case: &str) -> PathBuf {
 #[test]
 fn ellipse_is_collision_free_and_tracks_within_justified_bounds() {
     let s = load("ellipse.toml");
-    assert_eq!(s.steps, 750);
+    assert_eq!(s.steps(), 750);
     let r = lab::simulate(&s).unwrap();
     let m = &r.metrics;
     assert_eq!(r.rows.len(), 750);
@@ -71,7 +71,7 @@ fn ellipse_is_collision_free_and_tracks_within_justified_bounds() {
 fn without_the_filter_the_ellipse_reference_leads_into_the_obstacle() {
     // Regression guard for the filter's purpose: the same scenario with the CBF off
     // tracks the reference into the circle.
-    let mut raw = load("ellipse.toml").raw;
+    let mut raw = load("ellipse.toml").raw().clone();
     raw.cbf.enabled = false;
     let s = raw.validate().unwrap();
     let m = lab::simulate(&s).unwrap().metrics;
@@ -115,7 +115,7 @@ fn every_controller_keeps_the_ellipse_safe() {
 fn a_thin_boundary_layer_removes_the_chattering_at_equal_tracking() {
     // The paper's settings (sign(), configs/paper/), then only the boundary layer on.
     let paper = lab::simulate(&load("paper/ellipse.toml")).unwrap().metrics;
-    let mut raw = load("paper/ellipse.toml").raw;
+    let mut raw = load("paper/ellipse.toml").raw().clone();
     raw.controller.asmc.boundary_layer = 0.02;
     let smooth = lab::simulate(&raw.validate().unwrap()).unwrap().metrics;
     assert!(!smooth.collision);
@@ -138,7 +138,7 @@ fn a_thin_boundary_layer_removes_the_chattering_at_equal_tracking() {
 /// noise by 1/dt; the README's `derivative_filter_s = 0.05` cuts error and effort.
 #[test]
 fn a_filtered_pd_derivative_tracks_better_under_sensor_noise() {
-    let mut raw = load("ellipse.toml").raw;
+    let mut raw = load("ellipse.toml").raw().clone();
     raw.run.controller = ControllerKind::Pd;
     raw.plant.noise.enabled = true;
     let plain = lab::simulate(&raw.clone().validate().unwrap())
@@ -163,7 +163,7 @@ fn a_filtered_pd_derivative_tracks_better_under_sensor_noise() {
 
 #[test]
 fn same_config_and_seed_give_identical_logs_even_with_noise() {
-    let mut raw = load("ellipse.toml").raw;
+    let mut raw = load("ellipse.toml").raw().clone();
     raw.plant.noise.enabled = true;
     raw.plant.measurement_delay_s = 0.001;
     let s = raw.validate().unwrap();
@@ -205,7 +205,7 @@ fn rows_follow_the_documented_tick_order() {
     let r = lab::simulate(&s).unwrap();
     for (k, row) in r.rows.iter().enumerate() {
         assert_eq!(row.seq, k as u64);
-        assert_eq!(row.t_s, k as f64 * s.dt_s);
+        assert_eq!(row.t_s, k as f64 * s.dt_s());
         // Noise and delay are off: the controller saw the true pose of the same tick.
         assert_eq!(row.measured, row.pose);
         // The applied command is the safe one (within limits, so not re-saturated).
@@ -217,7 +217,7 @@ fn rows_follow_the_documented_tick_order() {
     }
     // Row 0 is the configured start pose.
     let first = &r.rows[0];
-    assert_eq!(first.pose, s.initial);
+    assert_eq!(first.pose, s.initial());
 }
 
 #[test]
@@ -249,8 +249,8 @@ fn lab_sim_writes_a_complete_run_folder() {
 
     // The config as run: overrides included, and it loads back.
     let s = Scenario::load(out.join(report::CONFIG_FILE)).unwrap();
-    assert_eq!(s.controller, ControllerKind::Pd);
-    assert_eq!(s.seed, 7);
+    assert_eq!(s.controller(), ControllerKind::Pd);
+    assert_eq!(s.seed(), 7);
 
     // report.json: every documented key, the overrides, consistent with the log.
     let j = report::read_report_json(&out.join(report::REPORT_FILE)).unwrap();

@@ -7,7 +7,7 @@ use lab::studies::{compare, sensitivity};
 fn config(name: &str, duration_s: f64) -> Scenario {
     let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
     let s = Scenario::load(&path).unwrap();
-    let mut raw = s.raw.clone();
+    let mut raw = s.raw().clone();
     raw.run.duration_s = duration_s;
     raw.validate().unwrap()
 }

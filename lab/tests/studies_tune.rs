@@ -97,7 +97,7 @@ fn the_tuned_toml_loads_and_carries_the_best_parameters() {
     let o = tune::tune(&s, settings(4, 2, 1), false).unwrap();
     let text = tune::tuned_toml(&o, "test");
     let t = Scenario::from_toml_str(&text, "tuned").unwrap();
-    let a = &t.controllers.asmc;
+    let a = &t.controllers().asmc;
     assert_eq!(
         [
             a.lambda1,
@@ -105,12 +105,12 @@ fn the_tuned_toml_loads_and_carries_the_best_parameters() {
             a.c,
             a.gamma1,
             a.gamma2,
-            t.cbf.alpha,
-            t.cbf.weights[0]
+            t.cbf().alpha,
+            t.cbf().weights[0]
         ],
         o.pso.best[..7]
     );
-    assert_eq!(t.cbf.weights[1], 1.0);
+    assert_eq!(t.cbf().weights[1], 1.0);
     // Re-running the tuned config scores the cost the swarm found.
     let again = tune::evaluate(&t, &tune::position_of(&t));
     assert_eq!(again.total, o.pso.best_cost);

@@ -59,9 +59,9 @@ fn the_generator_covers_every_category_and_reference_kind_with_valid_scenarios()
         );
         let s = &c.scenario;
         // Valid: the raw config validates again to the same scenario.
-        assert_eq!(&c.scenario.raw.validate().unwrap(), s, "{}", c.name);
+        assert_eq!(&c.scenario.raw().validate().unwrap(), s, "{}", c.name);
         assert!(
-            !s.obstacles.is_empty() && s.obstacles.len() <= 16,
+            !s.obstacles().is_empty() && s.obstacles().len() <= 16,
             "{}",
             c.name
         );
@@ -69,20 +69,20 @@ fn the_generator_covers_every_category_and_reference_kind_with_valid_scenarios()
             continue;
         }
         // The start is outside every inflated obstacle, with room for the look-ahead.
-        for o in &s.obstacles {
-            let cl = o.clearance_m(s.initial.x_m, s.initial.y_m);
+        for o in s.obstacles() {
+            let cl = o.clearance_m(s.initial().x_m, s.initial().y_m);
             assert!(
-                cl >= s.cbf.margin_m + 2.0 * s.cbf.lookahead_m,
+                cl >= s.cbf().margin_m + 2.0 * s.cbf().lookahead_m,
                 "{}: start clearance {cl}",
                 c.name
             );
         }
         // The disturbances are on everywhere, blocked cases included.
-        assert!(s.plant.disturbance.enabled, "{}", c.name);
+        assert!(s.plant().disturbance.enabled, "{}", c.name);
     }
     let counts: Vec<usize> = generated
         .iter()
-        .map(|c| c.scenario.obstacles.len())
+        .map(|c| c.scenario.obstacles().len())
         .collect();
     assert_eq!(counts.iter().min(), Some(&1));
     assert!(*counts.iter().max().unwrap() >= 12, "{counts:?}");
@@ -101,17 +101,20 @@ fn the_generator_covers_every_category_and_reference_kind_with_valid_scenarios()
     // Start offsets are off the reference; aimed starts point at an obstacle.
     for c in &generated {
         let s = &c.scenario;
-        let r0 = s.reference.sample(0.0);
+        let r0 = s.reference().sample(0.0);
         match c.category {
             Category::StartOffset => {
-                let off = (s.initial.x_m - r0.x_m).hypot(s.initial.y_m - r0.y_m)
-                    + (s.initial.theta_rad - r0.theta_rad).abs();
+                let off = (s.initial().x_m - r0.x_m).hypot(s.initial().y_m - r0.y_m)
+                    + (s.initial().theta_rad - r0.theta_rad).abs();
                 assert!(off > 1e-3, "{}", c.name);
             }
             Category::AimedStart => {
-                let (sn, cs) = s.initial.theta_rad.sin_cos();
-                let hit = s.obstacles.iter().any(|o| {
-                    let (dx, dy) = (o.center_x_m - s.initial.x_m, o.center_y_m - s.initial.y_m);
+                let (sn, cs) = s.initial().theta_rad.sin_cos();
+                let hit = s.obstacles().iter().any(|o| {
+                    let (dx, dy) = (
+                        o.center_x_m - s.initial().x_m,
+                        o.center_y_m - s.initial().y_m,
+                    );
                     let along = dx * cs + dy * sn;
                     along > 0.0 && (dx * sn - dy * cs).abs() < o.radius_m
                 });
@@ -137,12 +140,12 @@ fn a_wall_across_the_path_is_blocked_and_a_clear_path_is_not() {
     }
     // Issue 14's wall: seven r 0.4 circles 0.8 m apart across a straight 1 m/s path.
     let w = &get("wall-7").scenario;
-    assert_eq!(w.obstacles.len(), 7);
+    assert_eq!(w.obstacles().len(), 7);
     assert!(w
-        .obstacles
+        .obstacles()
         .iter()
         .all(|o| o.radius_m == 0.4 && o.center_x_m == 4.0));
-    assert_eq!(w.reference.sample(3.0).v_mps, 1.0);
+    assert_eq!(w.reference().sample(3.0).v_mps, 1.0);
 }
 
 #[test]
@@ -207,7 +210,7 @@ fn only_keeps_the_named_categories_with_the_cases_of_the_whole_suite() {
         ]
     );
     let whole = gen::generate(o.seed, 8).unwrap();
-    assert_eq!(s.cases[3].scenario.raw, whole.scenario.raw);
+    assert_eq!(s.cases[3].scenario.raw(), whole.scenario.raw());
 }
 
 fn lab(args: &[&str]) -> (Option<i32>, String) {

@@ -50,7 +50,7 @@ fn advance(c: &mut Criterion) {
     c.bench_function("plant_full_15s_run", |b| {
         b.iter(|| {
             let mut p = Plant::new(&s);
-            for _ in 0..s.steps {
+            for _ in 0..s.steps() {
                 black_box(p.measure());
                 p.advance(Command::new(1.5, 0.5));
             }

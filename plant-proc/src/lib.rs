@@ -11,13 +11,13 @@
 //! #     "doc",
 //! # ).unwrap();
 //! let mut plant = plant_proc::Plant::new(&s);
-//! for _ in 0..s.steps {
+//! for _ in 0..s.steps() {
 //!     let y = plant.measure();                      // pose the controller sees at t_k
 //!     let u = asmc_cbf::Command::new(1.5, 1.0);      // (the controller + filter go here)
 //!     let applied = plant.advance(u);               // t_k -> t_k+1, returns u saturated
-//!     assert!(applied.within(&s.limits) && y.is_finite());
+//!     assert!(applied.within(&s.limits()) && y.is_finite());
 //! }
-//! assert_eq!(plant.tick(), s.steps as u64);
+//! assert_eq!(plant.tick(), s.steps() as u64);
 //! ```
 //!
 //! Everything is a pure function of the scenario (including its seed) and the command
@@ -73,27 +73,27 @@ impl Plant {
     /// `s.obstacles`, `s.seed`, `s.dt_s` and `s.limits`. The scenario is validated, so
     /// this cannot fail.
     pub fn new(s: &Scenario) -> Plant {
-        let p = &s.plant;
-        let initial = s.initial;
+        let p = &s.plant();
+        let initial = s.initial();
         let clear: Vec<f64> = s
-            .obstacles
+            .obstacles()
             .iter()
             .map(|o| o.clearance_m(initial.x_m, initial.y_m))
             .collect();
         Plant {
-            dt_s: s.dt_s,
+            dt_s: s.dt_s(),
             substeps: p.substeps.max(1),
             k: 0,
             state: [initial.x_m, initial.y_m, initial.theta_rad],
-            reference: s.reference.clone(),
-            obstacles: s.obstacles.clone(),
-            limits: s.limits,
+            reference: s.reference().clone(),
+            obstacles: s.obstacles().to_vec(),
+            limits: s.limits(),
             disturbance: p.disturbance.clone(),
             delay_s: p.measurement_delay_s,
             // Before t = 0 the robot rests at its initial pose, so the delayed pose of
             // tick 0 is the initial pose.
             delayed: initial,
-            noise: SensorNoise::new(&p.noise, s.seed, SENSOR_NOISE_STREAM),
+            noise: SensorNoise::new(&p.noise, s.seed(), SENSOR_NOISE_STREAM),
             measured: None,
             step_clearance_m: clear.clone(),
             min_clearance_m: clear,

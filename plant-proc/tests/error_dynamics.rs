@@ -27,7 +27,7 @@ fn command(t: f64) -> Command {
 }
 
 fn errors(plant: &Plant, s: &asmc_cbf::Scenario) -> BodyError {
-    let r = s.reference.sample(plant.time_s());
+    let r = s.reference().sample(plant.time_s());
     BodyError::between(r.x_m, r.y_m, r.theta_rad, &plant.true_pose())
 }
 
@@ -39,7 +39,7 @@ fn error_derivatives_of_the_true_pose_match_eq_13_to_15() {
         common::ELLIPSE,
         "[initial]\noffset = [0.6, -0.8, 0.5]\n",
     );
-    let dt = s.dt_s;
+    let dt = s.dt_s();
     // One check point in each piece of eq. 83 (dx on; nothing; dy const; dy sin;
     // dy sin + dth), away from the switching times.
     let checks_s = [1.0, 2.5, 4.5, 7.0, 9.5, 11.0, 12.5];
@@ -63,7 +63,7 @@ fn error_derivatives_of_the_true_pose_match_eq_13_to_15() {
             e,
             "true_error() is the error of true_pose()"
         );
-        let r = s.reference.sample(plant.time_s());
+        let r = s.reference().sample(plant.time_s());
         let [dx, dy, dth] = plant.disturbance_at(plant.time_s());
         plant.advance(u);
         let e_after = errors(&plant, &s);

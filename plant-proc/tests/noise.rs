@@ -115,7 +115,7 @@ fn measurements(seed: u64, ticks: usize) -> Vec<[f64; 3]> {
         common::ELLIPSE
     );
     let s = asmc_cbf::Scenario::from_toml_str(&text, "seeded").unwrap();
-    assert_eq!(s.seed, seed);
+    assert_eq!(s.seed(), seed);
     let mut plant = Plant::new(&s);
     (0..ticks)
         .map(|k| {
@@ -159,7 +159,7 @@ fn measuring_twice_in_one_tick_returns_the_same_draw() {
 fn disabled_noise_measures_the_true_pose() {
     let s = common::scenario(50.0, common::ELLIPSE, "");
     assert!(
-        !s.plant.noise.enabled,
+        !s.plant().noise.enabled,
         "noise is off by default (paper's simulations)"
     );
     let mut plant = Plant::new(&s);

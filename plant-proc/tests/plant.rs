@@ -272,7 +272,7 @@ fn clearance_is_checked_at_substeps_not_only_at_ticks() {
     for _ in 0..50 {
         plant.advance(Command::new(1.0, 0.0));
         let p = plant.true_pose();
-        tick_min = tick_min.min(s.obstacles[0].clearance_m(p.x_m, p.y_m));
+        tick_min = tick_min.min(s.obstacles()[0].clearance_m(p.x_m, p.y_m));
         assert!(plant.step_clearance_m()[0] >= plant.min_clearance_m()[0]);
     }
     assert!(
@@ -299,7 +299,7 @@ fn time_and_tick_count_periods_without_drift() {
         plant.advance(Command::ZERO);
     }
     assert_eq!(plant.tick(), 750);
-    assert_eq!(plant.time_s(), 750.0 * s.dt_s);
+    assert_eq!(plant.time_s(), 750.0 * s.dt_s());
     assert!((plant.time_s() - 15.0).abs() < 1e-12);
 }
 
@@ -340,7 +340,7 @@ proptest::proptest! {
         for (v, w) in cmds {
             proptest::prop_assert!(plant.measure().is_finite());
             let applied = plant.advance(Command::new(v, w));
-            proptest::prop_assert!(applied.is_finite() && applied.within(&s.limits));
+            proptest::prop_assert!(applied.is_finite() && applied.within(&s.limits()));
             proptest::prop_assert!(plant.true_pose().is_finite());
             proptest::prop_assert!(plant.step_clearance_m()[0].is_finite());
             proptest::prop_assert!(plant.min_clearance_m()[0] <= plant.step_clearance_m()[0]);

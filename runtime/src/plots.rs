@@ -486,9 +486,9 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
     };
     xy_on(
         &root,
-        &format!("{}: path in the plane ({})", s.name, s.controller),
+        &format!("{}: path in the plane ({})", s.name(), s.controller()),
         28,
-        &s.obstacles,
+        s.obstacles(),
         &[reference, robot],
         rows.first().map(|r| (r.pose.x_m, r.pose.y_m)),
     )
@@ -512,7 +512,7 @@ pub fn write_all(dir: &Path, s: &Scenario, rows: &[LogRow]) -> Result<Vec<PathBu
 
 /// X and Y against their references (Fig. 3).
 fn position_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
-    let ctl = s.controller.to_string();
+    let ctl = s.controller().to_string();
     figure(
         path,
         &[
@@ -538,7 +538,7 @@ fn position_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotE
 
 /// Heading against the reference heading, unwrapped (Fig. 4).
 fn heading_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
-    let ctl = s.controller.to_string();
+    let ctl = s.controller().to_string();
     let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
     let th = unwrap_angles(rows.iter().map(|r| r.pose.theta_rad));
     let thd = unwrap_angles(rows.iter().map(|r| r.thd_rad));
@@ -565,7 +565,7 @@ fn heading_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotEr
 
 /// v and w: nominal against safe (applied), with the references (Fig. 6).
 fn controls_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
-    let lim = s.limits;
+    let lim = s.limits();
     let v_title = format!(
         "Forward speed v: nominal and safe (Fig. 6; limit |v| <= {} m/s)",
         lim.v_max_mps
@@ -629,7 +629,7 @@ fn errors_plot(path: &Path, rows: &[LogRow]) -> Result<(), PlotError> {
 
 /// Barrier value and clearance per obstacle.
 fn barrier_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> {
-    let flat = |v: f64| vec![(0.0, v), (s.duration_s, v)];
+    let flat = |v: f64| vec![(0.0, v), (s.duration_s(), v)];
     let n = rows.first().map_or(0, |r| r.n_obstacles);
     let mut h_series: Vec<Line> = (0..n)
         .map(|i| {

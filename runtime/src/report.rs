@@ -47,7 +47,7 @@ pub const REPORT_FILE: &str = "report.json";
 
 /// The default folder of a run: `runs/<name>-<controller>-seed<seed>`.
 pub fn default_run_dir(s: &Scenario) -> PathBuf {
-    PathBuf::from("runs").join(format!("{}-{}-seed{}", s.name, s.controller, s.seed))
+    PathBuf::from("runs").join(format!("{}-{}-seed{}", s.name(), s.controller(), s.seed()))
 }
 
 fn io_at(path: &Path) -> impl Fn(std::io::Error) -> ReportError + '_ {
@@ -143,15 +143,15 @@ radius_m = 0.4
     }
 
     fn rows(s: &Scenario) -> Vec<LogRow> {
-        (0..s.steps)
+        (0..s.steps())
             .map(|k| {
                 let t = s.t_of(k);
-                let r = s.reference.sample(t);
+                let r = s.reference().sample(t);
                 let pose = asmc_cbf::geometry::Pose::new(r.x_m + 0.1, r.y_m, r.theta_rad);
                 let mut row = LogRow::new(k as u64, t, pose, pose, &r);
                 row.n_obstacles = 1;
-                row.h[0] = s.obstacles[0].h_paper(pose.x_m, pose.y_m);
-                row.clearance_m[0] = s.obstacles[0].clearance_m(pose.x_m, pose.y_m);
+                row.h[0] = s.obstacles()[0].h_paper(pose.x_m, pose.y_m);
+                row.clearance_m[0] = s.obstacles()[0].clearance_m(pose.x_m, pose.y_m);
                 row.rho = [0.01 * t, 0.02 * t];
                 row
             })
@@ -162,11 +162,18 @@ radius_m = 0.4
     fn run_folder_holds_config_log_report_and_plots() {
         let s = scenario();
         let rows = rows(&s);
-        let m = Metrics::from_rows(&rows, s.dt_s, &[]);
+        let m = Metrics::from_rows(&rows, s.dt_s(), &[]);
         let dir = std::env::temp_dir().join(format!("runtime-report-{}", std::process::id()));
-        let f = write_run(&dir, &s, &rows, &m.to_json(&s.name, "asmc", s.seed), true).unwrap();
+        let f = write_run(
+            &dir,
+            &s,
+            &rows,
+            &m.to_json(s.name(), "asmc", s.seed()),
+            true,
+        )
+        .unwrap();
         let back = Scenario::load(&f.config).unwrap();
-        assert_eq!(back.raw, s.raw);
+        assert_eq!(back.raw(), s.raw());
         assert_eq!(log::read_csv(&f.log).unwrap(), rows);
         let j = read_report_json(&f.report).unwrap();
         for k in REPORT_KEYS {

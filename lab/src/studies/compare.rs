@@ -45,11 +45,11 @@ impl PaperTable {
     /// The paper's table for `s`: its reference and exactly the paper's obstacle
     /// (centre (-4, 2), radius 0.4), or none.
     pub fn of(s: &Scenario) -> PaperTable {
-        let paper_obstacle = s.obstacles.len() == 1
-            && s.obstacles[0].center_x_m == -4.0
-            && s.obstacles[0].center_y_m == 2.0
-            && s.obstacles[0].radius_m == 0.4;
-        match s.raw.reference {
+        let paper_obstacle = s.obstacles().len() == 1
+            && s.obstacles()[0].center_x_m == -4.0
+            && s.obstacles()[0].center_y_m == 2.0
+            && s.obstacles()[0].radius_m == 0.4;
+        match s.raw().reference {
             _ if !paper_obstacle => PaperTable::None,
             RawReference::PaperEllipse {} => PaperTable::Table2,
             RawReference::PaperLine { .. } => PaperTable::Table3,
@@ -84,7 +84,7 @@ pub fn compare(s: &Scenario, unfiltered: bool) -> anyhow::Result<Comparison> {
                     timing: false,
                 },
             )
-            .with_context(|| format!("running {} on {}", w.label(f), s.name))
+            .with_context(|| format!("running {} on {}", w.label(f), s.name()))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     Ok(Comparison {
@@ -259,7 +259,7 @@ fn states_panels(c: &Comparison, runs: &[&StudyRun], fig: &str) -> Vec<Panel> {
             color(r.which),
         ));
     }
-    let n = &c.scenario.name;
+    let n = &c.scenario.name();
     vec![
         Panel {
             title: format!("{n}: X position ({fig})"),
@@ -306,7 +306,7 @@ fn xy_lines(runs: &[&StudyRun]) -> Vec<Line> {
 /// Figs. 8-9 ASMC against backstepping, Figs. 10-11 ASMC against MPC.
 pub fn write_figures(c: &Comparison, dir: &Path) -> anyhow::Result<Vec<(String, PathBuf)>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let n = c.scenario.name.clone();
+    let n = c.scenario.name().to_string();
     let p = |f: &str| dir.join(format!("{n}_{f}.png"));
     let all: Vec<&StudyRun> = c.runs.iter().filter(|r| r.filtered).collect();
     let pick = |ws: &[Which]| -> Vec<&StudyRun> {
@@ -314,7 +314,7 @@ pub fn write_figures(c: &Comparison, dir: &Path) -> anyhow::Result<Vec<(String, 
             .filter_map(|w| all.iter().copied().find(|r| r.which == *w))
             .collect()
     };
-    let obstacles = &c.scenario.obstacles;
+    let obstacles = &c.scenario.obstacles();
     let mut out = Vec::new();
 
     let st = states_panels(c, &all, "Fig. 3");
@@ -364,7 +364,7 @@ pub fn write_figures(c: &Comparison, dir: &Path) -> anyhow::Result<Vec<(String, 
             Panel {
                 title: format!(
                     "{n}: applied forward speed v (Fig. 6; |v| <= {} m/s)",
-                    c.scenario.limits.v_max_mps
+                    c.scenario.limits().v_max_mps
                 ),
                 x_label: "time t [s]".into(),
                 y_label: "v [m/s]".into(),
@@ -373,7 +373,7 @@ pub fn write_figures(c: &Comparison, dir: &Path) -> anyhow::Result<Vec<(String, 
             Panel {
                 title: format!(
                     "{n}: applied yaw rate w (Fig. 6; |w| <= {} rad/s)",
-                    c.scenario.limits.w_max_radps
+                    c.scenario.limits().w_max_radps
                 ),
                 x_label: "time t [s]".into(),
                 y_label: "w [rad/s]".into(),

@@ -69,7 +69,7 @@ pub struct Complexity {
 /// (no parallel runs, so they do not compete for the two cores).
 pub fn complexity(s: &Scenario, repeats: usize) -> anyhow::Result<Complexity> {
     let repeats = repeats.max(1);
-    let period_us = s.dt_s * 1e6;
+    let period_us = s.dt_s() * 1e6;
     let mut timings = Vec::new();
     for w in Which::ALL {
         let mut all = StepTimes::default();
@@ -139,7 +139,7 @@ pub fn table(c: &Complexity) -> String {
 /// total step time against the deadline).
 pub fn write_figures(c: &Complexity, dir: &Path) -> anyhow::Result<Vec<(String, PathBuf)>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let n = &c.scenario.name;
+    let n = &c.scenario.name();
     let mut out = Vec::new();
     let groups: Vec<(String, Vec<f64>)> = c
         .timings

@@ -114,27 +114,31 @@ pub struct StudyRun {
     pub times: Option<StepTimes>,
 }
 
-/// `s` with the filter switched on or off, validated again. Off also drops the MPC's
-/// own CBF constraint (`controller.mpc.cbf_constraint`), so "without the filter" means
-/// no barrier anywhere, for every controller.
-pub fn with_filter(s: &Scenario, enabled: bool) -> anyhow::Result<Scenario> {
-    if s.cbf.enabled == enabled && (enabled || !s.controllers.mpc.cbf_constraint) {
+/// `s` with the controller `which` and the filter switched on or off, validated
+/// again. Off also drops the MPC's own CBF constraint
+/// (`controller.mpc.cbf_constraint`), so "without the filter" means no barrier
+/// anywhere, for every controller.
+pub fn configure(s: &Scenario, which: Which, filter: bool) -> anyhow::Result<Scenario> {
+    let unchanged = s.controller() == which.kind()
+        && s.cbf().enabled == filter
+        && (filter || !s.controllers().mpc.cbf_constraint);
+    if unchanged {
         return Ok(s.clone());
     }
-    let mut raw = s.raw.clone();
-    raw.cbf.enabled = enabled;
-    if !enabled {
-        raw.controller.mpc.cbf_constraint = false;
-    }
-    raw.validate()
-        .map_err(|e| anyhow::anyhow!("invalid config with cbf.enabled = {enabled}: {e}"))
+    let s = s.with(|raw| {
+        raw.run.controller = which.kind();
+        raw.cbf.enabled = filter;
+        if !filter {
+            raw.controller.mpc.cbf_constraint = false;
+        }
+    })?;
+    Ok(s)
 }
 
 /// Run `s` lock-step with the controller `which`: [`crate::simulate_with`], the one
 /// loop `lab sim` runs, on the scenario with that controller and filter setting.
 pub fn run(s: &Scenario, which: Which, opts: RunOptions) -> anyhow::Result<StudyRun> {
-    let mut s = with_filter(s, opts.filter)?;
-    s.controller = which.kind();
+    let s = configure(s, which, opts.filter)?;
     let r = crate::simulate_with(
         &s,
         crate::SimOptions {

@@ -100,7 +100,7 @@ pub struct ComplexityArgs {
 }
 
 fn out_dir(out: Option<PathBuf>, study: &str, s: &Scenario) -> PathBuf {
-    out.unwrap_or_else(|| Path::new("runs").join(format!("{study}-{}", s.name)))
+    out.unwrap_or_else(|| Path::new("runs").join(format!("{study}-{}", s.name())))
 }
 
 fn print_figures(figs: &[(String, PathBuf)]) {
@@ -115,8 +115,8 @@ pub fn run_compare(a: CompareArgs) -> anyhow::Result<()> {
     let c = compare::compare(&s, a.unfiltered)?;
     println!(
         "lab compare: {} ({} obstacle(s))\n",
-        s.name,
-        s.obstacles.len()
+        s.name(),
+        s.obstacles().len()
     );
     print!("{}", compare::table(&c));
     if let Some(t) = compare::paper_table(&c) {
@@ -138,7 +138,7 @@ pub fn run_tune(a: TuneArgs) -> anyhow::Result<()> {
     pso::check_settings(settings)?;
     println!(
         "lab tune: {} | {} particles x {} iterations, seed {} | {} rayon threads",
-        s.name,
+        s.name(),
         settings.particles,
         settings.iterations,
         settings.seed,
@@ -148,7 +148,10 @@ pub fn run_tune(a: TuneArgs) -> anyhow::Result<()> {
     println!(
         "{} evaluations of one {} s scenario in {:.3} s wall time on {} rayon threads \
          (target: 30 x 50 in under 5 s)\n",
-        o.pso.evaluations, s.duration_s, o.elapsed_s, o.threads
+        o.pso.evaluations,
+        s.duration_s(),
+        o.elapsed_s,
+        o.threads
     );
     print!("{}", tune::table(&o));
     let edge = tune::at_bounds(&o);
@@ -171,7 +174,7 @@ pub fn run_sensitivity(a: SensitivityArgs) -> anyhow::Result<()> {
     let st = sensitivity::sensitivity(&s)?;
     println!(
         "lab sensitivity: {} | {} cases (ASMC+CBF)\n",
-        s.name,
+        s.name(),
         st.cases.len()
     );
     print!("{}", sensitivity::table(&st));
@@ -199,7 +202,7 @@ pub fn run_complexity(a: ComplexityArgs) -> anyhow::Result<()> {
     let c = complexity::complexity(&s, a.repeats)?;
     println!(
         "lab complexity: {} | {} runs x {} steps per controller, period {} us (this machine: wall clock)\n",
-        s.name, c.repeats, s.steps, c.period_us
+        s.name(), c.repeats, s.steps(), c.period_us
     );
     print!("{}", complexity::table(&c));
     print!("{}", flops_section());

@@ -65,10 +65,10 @@ fn load(dir: &Path, name: &str, quick: bool) -> anyhow::Result<Scenario> {
     if !quick {
         return Ok(s);
     }
-    let mut raw = s.raw.clone();
-    raw.run.duration_s = raw.run.duration_s.min(4.0);
-    raw.validate()
-        .map_err(|e| anyhow::anyhow!("{name} shortened for --quick: {e}"))
+    let s = s
+        .with(|raw| raw.run.duration_s = raw.run.duration_s.min(4.0))
+        .with_context(|| format!("{name} shortened for --quick"))?;
+    Ok(s)
 }
 
 fn img(out: &mut String, dir: &Path, label: &str, p: &Path) {
@@ -132,7 +132,7 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         PsoSettings {
             particles: 6,
             iterations: 3,
-            seed: ellipse.tune.seed,
+            seed: ellipse.tune().seed,
         }
     } else {
         tune::settings(&ellipse, None, None, None)
@@ -257,8 +257,8 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
                 a.rmse.y < p.rmse.y,
                 a.rmse.theta < p.rmse.theta
             ]),
-            ellipse.cbf.margin_m,
-            ellipse.cbf.weights,
+            ellipse.cbf().margin_m,
+            ellipse.cbf().weights,
             a.tv_w,
             p.tv_w,
         );
@@ -279,10 +279,10 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         "\nWithout the filter the reference runs through the obstacle (it passes {:.3} m \
          from the centre of a {} m circle): {} collide; with the filter none does.\n",
         ellipse
-            .obstacles
+            .obstacles()
             .first()
             .map_or(f64::NAN, |o| closest_approach(&c_ell, o)),
-        ellipse.obstacles.first().map_or(f64::NAN, |o| o.radius_m),
+        ellipse.obstacles().first().map_or(f64::NAN, |o| o.radius_m),
         if unsafe_runs.is_empty() {
             "none".to_string()
         } else {
@@ -321,7 +321,7 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
          unsmoothed corner makes wd an impulse). The paper's MPC horizon and weights are \
          not given; ours are in `[controller.mpc]`.\n",
         100.0 * active,
-        match line.raw.reference {
+        match line.raw().reference {
             asmc_cbf::config::RawReference::PaperLine { corner_blend_s } => corner_blend_s,
             _ => f64::NAN,
         }
@@ -433,11 +433,10 @@ pub const CHATTER_PHI: f64 = 0.02;
 /// applied w over time.
 fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
     use super::plot::{self, Line, Panel, PALETTE};
-    let mut raw = s.raw.clone();
-    raw.run.controller = asmc_cbf::config::ControllerKind::Asmc;
-    let paper = crate::simulate(&raw.validate()?)?;
-    raw.controller.asmc.boundary_layer = CHATTER_PHI;
-    let smooth = crate::simulate(&raw.validate()?)?;
+    let paper = s.with(|raw| raw.run.controller = asmc_cbf::config::ControllerKind::Asmc)?;
+    let smooth = paper.with(|raw| raw.controller.asmc.boundary_layer = CHATTER_PHI)?;
+    let paper = crate::simulate(&paper)?;
+    let smooth = crate::simulate(&smooth)?;
     let (a, b) = (&paper.metrics, &smooth.metrics);
     let mut md = String::new();
     let _ = writeln!(
@@ -465,7 +464,7 @@ fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
     let w = |rows: &[asmc_cbf::log::LogRow]| -> Vec<(f64, f64)> {
         rows.iter().map(|r| (r.t_s, r.u_applied.w_radps)).collect()
     };
-    let path = dir.join(format!("{}-chattering.png", s.name));
+    let path = dir.join(format!("{}-chattering.png", s.name()));
     plot::panels(
         &path,
         &[
@@ -649,24 +648,21 @@ fn paper_vs_product(
     );
     for (paper, file) in [(ellipse, CONFIGS[0]), (line_obs, CONFIGS[2])] {
         let product = load(&o.product, file, o.quick)?;
-        let mut freeze = paper.raw.clone();
-        freeze.controller.asmc.freeze_when_overridden = true;
-        let freeze = freeze
-            .validate()
-            .map_err(|e| anyhow::anyhow!("paper config with the freeze: {e}"))?;
+        let freeze = paper
+            .with(|raw| raw.controller.asmc.freeze_when_overridden = true)
+            .context("paper config with the freeze")?;
         for (label, s) in [
             ("paper", paper),
             ("paper + freeze", &freeze),
             ("product", &product),
         ] {
-            let mut s = s.clone();
-            s.controller = asmc_cbf::config::ControllerKind::Asmc;
+            let s = s.with(|raw| raw.run.controller = asmc_cbf::config::ControllerKind::Asmc)?;
             let r = crate::simulate(&s)?;
             let m = &r.metrics;
             let _ = writeln!(
                 md,
                 "| {} | {label} | {:.4} | {:.4} | {:.4} | {} | {} | {} | {:.2} | {:.3}, {:.3} |",
-                s.name,
+                s.name(),
                 m.rmse.x,
                 m.rmse.y,
                 m.rmse.theta,

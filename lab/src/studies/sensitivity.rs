@@ -9,7 +9,7 @@
 use super::exec::{self, RunOptions, StudyRun, Which};
 use super::plot::{self, Line, Panel, PALETTE};
 use anyhow::Context;
-use asmc_cbf::config::RawScenario;
+use asmc_cbf::config::ConfigError;
 use asmc_cbf::Scenario;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -59,16 +59,9 @@ pub struct Sensitivity {
     pub cases: Vec<Case>,
 }
 
-fn variant(raw: &RawScenario, f: impl FnOnce(&mut RawScenario)) -> Result<Scenario, String> {
-    let mut r = raw.clone();
-    f(&mut r);
-    r.validate().map_err(|e| e.to_string())
-}
-
 /// Build and run every case (in parallel).
 pub fn sensitivity(s: &Scenario) -> anyhow::Result<Sensitivity> {
-    let raw = &s.raw;
-    let mut specs: Vec<(Group, String, f64, Result<Scenario, String>)> =
+    let mut specs: Vec<(Group, String, f64, Result<Scenario, ConfigError>)> =
         vec![(Group::Nominal, "nominal".into(), 0.0, Ok(s.clone()))];
     for (g, name) in [
         (Group::Lambda1, "lambda1"),
@@ -76,7 +69,7 @@ pub fn sensitivity(s: &Scenario) -> anyhow::Result<Sensitivity> {
         (Group::C, "c"),
     ] {
         for f in FACTORS {
-            let sc = variant(raw, |r| {
+            let sc = s.with(|r| {
                 let a = &mut r.controller.asmc;
                 match g {
                     Group::Lambda1 => a.lambda1 *= 1.0 + f,
@@ -90,7 +83,7 @@ pub fn sensitivity(s: &Scenario) -> anyhow::Result<Sensitivity> {
     for &dth in &HEADING_OFFSETS_RAD {
         for &dx in &POS_OFFSETS_M {
             for &dy in &POS_OFFSETS_M {
-                let sc = variant(raw, |r| {
+                let sc = s.with(|r| {
                     r.initial.pose = None;
                     r.initial.offset = [
                         r.initial.offset[0] + dx,
@@ -110,7 +103,7 @@ pub fn sensitivity(s: &Scenario) -> anyhow::Result<Sensitivity> {
     let cases = specs
         .into_par_iter()
         .map(|(group, label, dtheta_rad, sc)| {
-            let run = sc.and_then(|sc| {
+            let run = sc.map_err(|e| e.to_string()).and_then(|sc| {
                 exec::run(&sc, Which::Asmc, RunOptions::default()).map_err(|e| format!("{e:#}"))
             });
             Case {
@@ -224,8 +217,8 @@ fn err_norm(r: &StudyRun) -> Vec<(f64, f64)> {
 /// Figs. 18 and 19: paths (left) and the position-error norm (right).
 pub fn write_figures(st: &Sensitivity, dir: &Path) -> anyhow::Result<Vec<(String, PathBuf)>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let n = &st.scenario.name;
-    let obstacles = &st.scenario.obstacles;
+    let n = &st.scenario.name();
+    let obstacles = &st.scenario.obstacles();
     let mut out = Vec::new();
     let nominal = st.cases.iter().find(|c| c.group == Group::Nominal);
     let reference: Vec<(f64, f64)> = nominal

@@ -62,17 +62,17 @@ pub fn cost_of_rows(rows: &[LogRow], dt_s: f64, t: &TuneConfig, collision: bool)
 
 /// The particle position of the scenario's own parameters.
 pub fn position_of(s: &Scenario) -> [f64; 9] {
-    let a = &s.controllers.asmc;
+    let a = &s.controllers().asmc;
     [
         a.lambda1,
         a.lambda2,
         a.c,
         a.gamma1,
         a.gamma2,
-        s.cbf.alpha,
-        s.cbf.weights[0] / s.cbf.weights[1],
-        s.cbf.lookahead_m,
-        s.cbf.shaping.width_m,
+        s.cbf().alpha,
+        s.cbf().weights[0] / s.cbf().weights[1],
+        s.cbf().lookahead_m,
+        s.cbf().shaping.width_m,
     ]
 }
 
@@ -89,40 +89,12 @@ fn set_raw(raw: &mut RawScenario, x: &[f64]) {
     raw.cbf.shaping.width_m = x[8];
 }
 
-/// `s` with the parameters `x` (order [`NAMES`]). The fields are set on the validated
-/// scenario directly (the bounds were validated against the same ranges), so an
-/// evaluation does not pay for a full validation.
-///
-/// The safety layer's look-ahead and shaping width change what validation derives
-/// (the shaped reference, the sensor margin, the rejectability check), so when they
-/// move the scenario is validated again; [`try_apply`] says `None` if it is refused.
-pub fn apply(s: &Scenario, x: &[f64]) -> Scenario {
-    try_apply(s, x).unwrap_or_else(|| apply_fields(s, x))
-}
-
-/// [`apply`], or `None` when the new layer parameters make the scenario invalid.
+/// `s` with the parameters `x` (order [`NAMES`]), validated again (the safety layer's
+/// look-ahead and shaping width change what validation derives: the shaped
+/// reference, the sensor margin, the rejectability check); `None` when the scenario
+/// is refused.
 pub fn try_apply(s: &Scenario, x: &[f64]) -> Option<Scenario> {
-    let s2 = apply_fields(s, x);
-    if s2.cbf.lookahead_m == s.cbf.lookahead_m && s2.cbf.shaping.width_m == s.cbf.shaping.width_m {
-        return Some(s2);
-    }
-    s2.raw.validate().ok()
-}
-
-fn apply_fields(s: &Scenario, x: &[f64]) -> Scenario {
-    let mut s = s.clone();
-    let a = &mut s.controllers.asmc;
-    a.lambda1 = x[0];
-    a.lambda2 = x[1];
-    a.c = x[2];
-    a.gamma1 = x[3];
-    a.gamma2 = x[4];
-    s.cbf.alpha = x[5];
-    s.cbf.weights = [x[6], 1.0];
-    s.cbf.lookahead_m = x[7];
-    s.cbf.shaping.width_m = x[8];
-    set_raw(&mut s.raw, x);
-    s
+    s.with(|raw| set_raw(raw, x)).ok()
 }
 
 /// Simulate `s` with parameters `x` and score it; an error scores `+inf`.
@@ -134,7 +106,7 @@ pub fn evaluate(s: &Scenario, x: &[f64]) -> CostParts {
         };
     };
     match crate::simulate(&s2) {
-        Ok(r) => cost_of_rows(&r.rows, s2.dt_s, &s2.tune, r.metrics.collision),
+        Ok(r) => cost_of_rows(&r.rows, s2.dt_s(), s2.tune(), r.metrics.collision),
         Err(_) => CostParts {
             total: f64::INFINITY,
             ..CostParts::default()
@@ -150,9 +122,9 @@ pub fn settings(
     seed: Option<u64>,
 ) -> PsoSettings {
     PsoSettings {
-        particles: particles.unwrap_or(s.tune.particles),
-        iterations: iterations.unwrap_or(s.tune.iterations),
-        seed: seed.unwrap_or(s.tune.seed),
+        particles: particles.unwrap_or(s.tune().particles),
+        iterations: iterations.unwrap_or(s.tune().iterations),
+        seed: seed.unwrap_or(s.tune().seed),
     }
 }
 
@@ -176,7 +148,7 @@ pub struct TuneOutcome {
 
 /// Run the PSO on `s` (see the module docs). `progress` shows a bar on stderr.
 pub fn tune(s: &Scenario, settings: PsoSettings, progress: bool) -> anyhow::Result<TuneOutcome> {
-    let bounds = s.tune.bounds.as_array();
+    let bounds = s.tune().bounds.as_array();
     let lower: Vec<f64> = bounds.iter().map(|b| b[0]).collect();
     let upper: Vec<f64> = bounds.iter().map(|b| b[1]).collect();
     let bar = progress.then(|| {
@@ -205,12 +177,12 @@ pub fn tune(s: &Scenario, settings: PsoSettings, progress: bool) -> anyhow::Resu
     let initial_position = position_of(s);
     let initial = evaluate(s, &initial_position);
     let best = evaluate(s, &result.best);
-    let mut raw = s.raw.clone();
-    set_raw(&mut raw, &result.best);
-    raw.run.name = format!("{}-tuned", s.name);
-    let tuned = raw
-        .validate()
-        .map_err(|e| anyhow::anyhow!("the tuned parameters do not validate (a bug): {e}"))?;
+    let tuned = s
+        .with(|raw| {
+            set_raw(raw, &result.best);
+            raw.run.name = format!("{}-tuned", raw.run.name);
+        })
+        .context("the tuned parameters do not validate (a bug)")?;
     Ok(TuneOutcome {
         settings,
         pso: result,
@@ -251,7 +223,7 @@ pub fn tuned_toml(o: &TuneOutcome, source: &str) -> String {
 /// Names of the tuned parameters that ended on a bound of the search box (within
 /// 0.1 % of its width): the optimum may lie beyond it.
 pub fn at_bounds(o: &TuneOutcome) -> Vec<&'static str> {
-    let b = o.tuned.tune.bounds.as_array();
+    let b = o.tuned.tune().bounds.as_array();
     NAMES
         .iter()
         .zip(b)
@@ -271,7 +243,7 @@ pub fn table(o: &TuneOutcome) -> String {
         "{:<14} {:>12} {:>12} {:>18}\n",
         "parameter", "source", "tuned", "bounds"
     ));
-    let bounds = o.tuned.tune.bounds.as_array();
+    let bounds = o.tuned.tune().bounds.as_array();
     for (i, n) in NAMES.iter().enumerate() {
         t.push_str(&format!(
             "{n:<14} {:>12.5} {:>12.5} {:>18}\n",

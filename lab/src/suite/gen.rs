@@ -189,7 +189,12 @@ pub fn kind_of(r: &RawReference) -> &'static str {
 
 /// `s`'s blockedness ([`corridor::blocked`] with the filter's margin).
 pub fn is_blocked(s: &Scenario) -> bool {
-    corridor::blocked(&s.reference, s.duration_s, &s.obstacles, s.cbf.margin_m)
+    corridor::blocked(
+        s.reference(),
+        s.duration_s(),
+        s.obstacles(),
+        s.cbf().margin_m,
+    )
 }
 
 /// The whole suite: the shipped configs of `configs` (if given), the fixed cases, then
@@ -219,20 +224,18 @@ pub fn shipped(dir: &Path) -> anyhow::Result<Vec<Case>> {
     paths.sort();
     let mut cases = Vec::with_capacity(paths.len());
     for p in paths {
-        let loaded = Scenario::load(&p)?;
-        let mut raw = loaded.raw.clone();
-        raw.hil = None;
-        let s = raw
-            .validate()
-            .map_err(|e| anyhow::anyhow!("{} without [hil]: {e}", p.display()))?;
-        let name = p
-            .file_stem()
-            .map_or_else(|| s.name.clone(), |x| x.to_string_lossy().into_owned());
+        let s = Scenario::load(&p)?
+            .with(|raw| raw.hil = None)
+            .with_context(|| format!("{} without [hil]", p.display()))?;
+        let name = p.file_stem().map_or_else(
+            || s.name().to_string(),
+            |x| x.to_string_lossy().into_owned(),
+        );
         cases.push(Case {
             name,
             category: Category::Shipped,
             origin: Origin::Shipped(p.display().to_string()),
-            kind: kind_of(&raw.reference),
+            kind: kind_of(&s.raw().reference),
             blocked: is_blocked(&s),
             scenario: s,
         });
@@ -412,9 +415,9 @@ fn draw_reference(rng: &mut ChaCha8Rng, kind: &str) -> RawReference {
 
 /// The reference sampled every 0.02 s over the run.
 fn samples(s: &Scenario) -> Vec<RefSample> {
-    let n = (s.duration_s / 0.02).round() as usize;
+    let n = (s.duration_s() / 0.02).round() as usize;
     (0..=n)
-        .map(|k| s.reference.sample(k as f64 * 0.02))
+        .map(|k| s.reference().sample(k as f64 * 0.02))
         .collect()
 }
 
@@ -459,9 +462,9 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     let mut raw = base(name, draw_reference(rng, kind));
     let s0 = raw.validate().ok()?;
     let p = samples(&s0);
-    let margin = s0.cbf.margin_m;
-    let look = s0.cbf.lookahead_m;
-    let t_end = s0.duration_s;
+    let margin = s0.cbf().margin_m;
+    let look = s0.cbf().lookahead_m;
+    let t_end = s0.duration_s();
     let mut obs = Vec::new();
     let mut want_blocked = None;
     let mut initial = InitialConfig::default();
@@ -606,9 +609,9 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     raw.initial = initial;
     let s = raw.validate().ok()?;
     let safe_start = s
-        .obstacles
+        .obstacles()
         .iter()
-        .all(|o| o.clearance_m(s.initial.x_m, s.initial.y_m) >= margin + 2.0 * look);
+        .all(|o| o.clearance_m(s.initial().x_m, s.initial().y_m) >= margin + 2.0 * look);
     if !safe_start {
         return None;
     }
@@ -627,7 +630,7 @@ mod tests {
     fn a_case_does_not_depend_on_the_others() {
         let a = generate(7, 13).unwrap();
         let b = generate(7, 13).unwrap();
-        assert_eq!(a.scenario.raw, b.scenario.raw);
-        assert_ne!(generate(8, 13).unwrap().scenario.raw, a.scenario.raw);
+        assert_eq!(a.scenario.raw(), b.scenario.raw());
+        assert_ne!(generate(8, 13).unwrap().scenario.raw(), a.scenario.raw());
     }
 }

@@ -118,14 +118,15 @@ impl LayerOverride {
 
     /// `case` with these settings, validated again.
     pub fn apply(&self, case: &mut gen::Case) -> anyhow::Result<()> {
-        let mut raw = case.scenario.raw.clone();
-        raw.cbf = self.cbf.clone();
-        if let Some(c) = &self.controller {
-            raw.controller.asmc = c.asmc.clone();
-        }
-        case.scenario = raw
-            .validate()
-            .map_err(|e| anyhow::anyhow!("{} with the --layer settings: {e}", case.name))?;
+        case.scenario = case
+            .scenario
+            .with(|raw| {
+                raw.cbf = self.cbf.clone();
+                if let Some(c) = &self.controller {
+                    raw.controller.asmc = c.asmc.clone();
+                }
+            })
+            .with_context(|| format!("{} with the --layer settings", case.name))?;
         Ok(())
     }
 }
@@ -306,7 +307,7 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
     if let Some(d) = &a.dump_configs {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
         for c in &suite.cases {
-            let text = toml::to_string(&c.scenario.raw)
+            let text = toml::to_string(&c.scenario.raw())
                 .with_context(|| format!("writing the config of {}", c.name))?;
             std::fs::write(d.join(format!("{}.toml", c.name)), text)?;
         }

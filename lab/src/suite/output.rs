@@ -217,7 +217,7 @@ pub fn to_json(suite: &Suite) -> Value {
                 "category": case.category.name(),
                 "kind": case.kind,
                 "origin": case.origin.to_string(),
-                "obstacles": case.scenario.obstacles.len(),
+                "obstacles": case.scenario.obstacles().len(),
                 "blocked": case.blocked,
                 "controller": r.controller.to_string(),
             });
@@ -300,7 +300,7 @@ pub fn to_csv(suite: &Suite) -> String {
             case.category,
             case.kind,
             case.origin,
-            case.scenario.obstacles.len(),
+            case.scenario.obstacles().len(),
             case.blocked,
             r.controller,
             sc.collision,
@@ -521,7 +521,7 @@ pub fn figure(suite: &Suite, path: &Path) -> anyhow::Result<()> {
         lines.push(Line::new("", path, PALETTE[0]));
         let obstacles = case
             .scenario
-            .obstacles
+            .obstacles()
             .iter()
             .copied()
             .filter(|o| near(o.center_x_m, o.center_y_m, o.radius_m))

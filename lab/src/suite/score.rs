@@ -91,8 +91,8 @@ fn rank(n: usize, q: f64) -> usize {
 /// Score a run of `s` (blocked or not).
 pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
     let m = &r.metrics;
-    let dt = s.dt_s;
-    let margin = s.cbf.margin_m;
+    let dt = s.dt_s();
+    let margin = s.cbf().margin_m;
     let (lag_end_m, error_end_m) = r.rows.last().map_or((0.0, 0.0), |row| {
         let (sn, cs) = row.thd_rad.sin_cos();
         (
@@ -117,7 +117,7 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
         (true, true) => Stall::LagAndStopped,
     };
     let excess_clearance_m = s
-        .obstacles
+        .obstacles()
         .iter()
         .enumerate()
         .filter(|(_, o)| {

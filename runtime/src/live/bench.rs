@@ -244,11 +244,12 @@ fn summary_from_report(m: &Map<String, Value>, prefix: &str) -> Result<Summary> 
 
 /// Run the three measurements and write `bench.json`.
 pub fn run(a: &BenchArgs) -> Result<()> {
-    if !(a.rate_hz >= 1.0 && a.rate_hz <= 10_000.0) {
-        bail!("--rate-hz must be in [1, 10000], got {}", a.rate_hz);
+    use asmc_cbf::config::run::{DURATION_S, RATE_HZ};
+    if !RATE_HZ.contains(a.rate_hz) {
+        bail!("--rate-hz must be in {RATE_HZ}, got {}", a.rate_hz);
     }
-    if !(a.duration > 0.0 && a.duration <= 3600.0) {
-        bail!("--duration must be in (0, 3600] s, got {}", a.duration);
+    if !DURATION_S.contains(a.duration) {
+        bail!("--duration must be in {DURATION_S} s, got {}", a.duration);
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let config = match &a.config {

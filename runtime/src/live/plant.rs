@@ -226,7 +226,7 @@ impl<'a> Ring<'a> {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("creating the plant's watch of {}: {e:?}", nominal_ch.name))?;
-        let n_obst = s.obstacles.len().min(MAX_OBSTACLES);
+        let n_obst = s.obstacles().len().min(MAX_OBSTACLES);
         let rows = rows_dir.map(|d| RowWriter::create(d, n_obst)).transpose()?;
         Ok(Ring {
             state_tx: state_ch.sender()?,
@@ -238,13 +238,13 @@ impl<'a> Ring<'a> {
             record_ch,
             nominal_seen,
             rows,
-            failsafe: Failsafe::new(s.live.failsafe_hold_periods),
+            failsafe: Failsafe::new(s.live().failsafe_hold_periods),
             last_good: None,
             inbox: Vec::with_capacity(services::RING_BUFFER),
-            realtime: s.live.clock == ClockMode::Realtime,
-            paced: s.live.clock == ClockMode::Realtime || s.live.paced,
-            period_ns: (s.dt_s * 1e9).round() as u64,
-            steps: s.steps as u64,
+            realtime: s.live().clock == ClockMode::Realtime,
+            paced: s.live().clock == ClockMode::Realtime || s.live().paced,
+            period_ns: (s.dt_s() * 1e9).round() as u64,
+            steps: s.steps() as u64,
             n_obst,
             // SAFETY: getppid has no preconditions.
             parent: unsafe { libc::getppid() },
@@ -260,7 +260,7 @@ impl<'a> Ring<'a> {
             &self.nominal_ch,
             &self.safe_ch,
             &self.record_ch,
-            self.s.live.connect_timeout_s,
+            self.s.live().connect_timeout_s,
         )?;
         self.record_tx.send(Record {
             kind: RecordKind::Started as u8,
@@ -338,7 +338,7 @@ impl<'a> Ring<'a> {
         let mut stale = false;
         let mut last_send = tick.state_stamp;
         let wait_start = now_ns();
-        let lockstep_timeout_ns = (self.s.live.lockstep_timeout_s * 1e9) as u64;
+        let lockstep_timeout_ns = (self.s.live().lockstep_timeout_s * 1e9) as u64;
         loop {
             self.inbox.clear();
             self.safe_rx.drain(&mut self.inbox)?;
@@ -425,7 +425,7 @@ impl<'a> Ring<'a> {
         overshoot: u64,
     ) -> Record {
         let work_start = now_ns();
-        let limits = &self.s.limits;
+        let limits = &self.s.limits();
         let (checked, got) = match got {
             Collected::Got(m, recv) => (
                 check(&m, tick.k, self.realtime.then_some(deadline), limits),
@@ -504,7 +504,7 @@ impl<'a> Ring<'a> {
                 // No usable command this period: the log shows the failsafe's (or the
                 // stop's) command as nominal and safe, and the last good period's gains
                 // and barriers.
-                let r = s.reference.sample(rec.t_s);
+                let r = s.reference().sample(rec.t_s);
                 rec.reference = RefWire::from(&r);
                 rec.u_nom = [u.v_mps, u.w_radps];
                 rec.u_safe = [u.v_mps, u.w_radps];
@@ -601,7 +601,7 @@ impl<'a> Ring<'a> {
                 "lockstep: no command for period {} within live.lockstep_timeout_s = {} s (the {} \
                  is hung or stopped)",
                 tick.k,
-                self.s.live.lockstep_timeout_s,
+                self.s.live().lockstep_timeout_s,
                 match stage {
                     HungStage::Controller => "controller",
                     HungStage::Filter => "filter",

@@ -65,10 +65,10 @@ pub fn run(args: &RecoverArgs) -> Result<usize> {
     crate::report::write_report_json(&report_path, &report)?;
     let steps: Vec<_> = all_rows
         .iter()
-        .filter(|r| (r.seq as usize) < s.steps)
+        .filter(|r| (r.seq as usize) < s.steps())
         .cloned()
         .collect();
-    print!("{}", Metrics::from_rows(&steps, s.dt_s, &[]).table());
+    print!("{}", Metrics::from_rows(&steps, s.dt_s(), &[]).table());
     println!(
         "recovered {} rows ({} lost), last command {} applied ({}, {}); wrote {}",
         all_rows.len(),
@@ -89,11 +89,11 @@ pub fn rebuild(
 ) -> Map<String, Value> {
     let steps: Vec<_> = all_rows
         .iter()
-        .filter(|r| (r.seq as usize) < s.steps)
+        .filter(|r| (r.seq as usize) < s.steps())
         .cloned()
         .collect();
-    let metrics = Metrics::from_rows(&steps, s.dt_s, &[]);
-    let mut m = metrics.to_json(&s.name, &s.controller.to_string(), s.seed);
+    let metrics = Metrics::from_rows(&steps, s.dt_s(), &[]);
+    let mut m = metrics.to_json(s.name(), &s.controller().to_string(), s.seed());
     m.insert("executor".into(), json!("live"));
     m.insert("live.outcome".into(), json!("recovered"));
     m.insert("live.completed".into(), json!(false));

@@ -47,7 +47,7 @@ use super::stages::{spawn, stop_stages, Stage};
 use super::{clock, rows, stop_flag};
 use crate::services::{self, Ipc, RunId};
 use anyhow::{anyhow, bail, Context, Result};
-use asmc_cbf::config::{ClockMode, RawScenario, StageFailure};
+use asmc_cbf::config::{ClockMode, StageFailure};
 use asmc_cbf::metrics::Metrics;
 use asmc_cbf::msg::{now_ns, CommandSource, HungStage, Record, RecordKind};
 use asmc_cbf::Scenario;
@@ -166,7 +166,7 @@ pub fn stages_of(s: &Scenario) -> Vec<&'static str> {
     STAGES
         .iter()
         .map(|&n| {
-            if n == "controller-proc" && s.hil.is_some() {
+            if n == "controller-proc" && s.hil().is_some() {
                 "hil-gateway"
             } else {
                 n
@@ -185,40 +185,40 @@ pub const LIVE_RATE_MAX_HZ: f64 = 1000.0;
 /// Apply the command-line overrides and validate.
 pub fn load_scenario(args: &RunArgs) -> Result<Scenario> {
     let s = Scenario::load(&args.config)?;
-    let mut raw: RawScenario = s.raw.clone();
-    if let Some(c) = args.clock {
-        raw.live.clock = c;
+    let clock = args.clock.unwrap_or(s.live().clock);
+    if args.rate_hz == Some(0.0) && clock != ClockMode::Lockstep {
+        bail!(
+            "--rate-hz 0 (as fast as possible) needs the lockstep clock: add \
+             --clock lockstep"
+        );
     }
-    if let Some(d) = args.duration {
-        raw.run.duration_s = d;
-    }
-    if let Some(f) = args.on_stage_failure {
-        raw.live.on_stage_failure = f;
-    }
-    if let Some(r) = args.rate_hz {
-        if r == 0.0 {
-            if raw.live.clock != ClockMode::Lockstep {
-                bail!(
-                    "--rate-hz 0 (as fast as possible) needs the lockstep clock: add \
-                     --clock lockstep"
-                );
+    let s = s
+        .with(|raw| {
+            raw.live.clock = clock;
+            if let Some(d) = args.duration {
+                raw.run.duration_s = d;
             }
-            raw.live.paced = false;
-        } else {
-            raw.run.rate_hz = r;
-        }
-    }
-    let s = raw.validate().map_err(|errors| {
-        anyhow!(
-            "invalid config {} (after command-line overrides): {errors}",
-            args.config.display()
-        )
-    })?;
-    if s.rate_hz > LIVE_RATE_MAX_HZ {
+            if let Some(f) = args.on_stage_failure {
+                raw.live.on_stage_failure = f;
+            }
+            match args.rate_hz {
+                Some(0.0) => raw.live.paced = false,
+                Some(r) => raw.run.rate_hz = r,
+                None => {}
+            }
+        })
+        .map_err(|e| match e.invalid() {
+            Some(errors) => anyhow!(
+                "invalid config {} (after command-line overrides): {errors}",
+                args.config.display()
+            ),
+            None => e.into(),
+        })?;
+    if s.rate_hz() > LIVE_RATE_MAX_HZ {
         bail!(
             "invalid config {} (after command-line overrides): run.rate_hz: a live run must be at most {LIVE_RATE_MAX_HZ} Hz (the runtime is designed for 50 Hz), got {}",
             args.config.display(),
-            s.rate_hz
+            s.rate_hz()
         );
     }
     Ok(s)
@@ -299,7 +299,7 @@ pub const RUN_ID_FILE: &str = "run-id.txt";
 
 /// The controller slot's stage name (`hil-gateway` with `[hil]`).
 fn controller_stage(s: &Scenario) -> &'static str {
-    if s.hil.is_some() {
+    if s.hil().is_some() {
         "hil-gateway"
     } else {
         "controller-proc"
@@ -495,10 +495,10 @@ impl Supervisor {
         }
         let record_ch = services::record(&node, &run)?;
         let record_rx = record_ch.receiver()?;
-        let period_ns = (s.dt_s * 1e9).round() as u64;
-        let bar = progress_bar(args.quiet, s.steps as u64);
+        let period_ns = (s.dt_s() * 1e9).round() as u64;
+        let bar = progress_bar(args.quiet, s.steps() as u64);
         let mut latency = Latency::new(period_ns);
-        if s.hil.is_some() {
+        if s.hil().is_some() {
             latency.label_hil();
         }
         let mut sup = Supervisor {
@@ -538,10 +538,10 @@ impl Supervisor {
         }
         eprintln!(
             "live run {} ({} clock, {} Hz, {} periods), run id {}, folder {}",
-            sup.s.name,
-            clock_name(sup.s.live.clock),
-            sup.s.rate_hz,
-            sup.s.steps,
+            sup.s.name(),
+            clock_name(sup.s.live().clock),
+            sup.s.rate_hz(),
+            sup.s.steps(),
             sup.run,
             sup.dir.display()
         );
@@ -610,7 +610,7 @@ impl Supervisor {
         if let Some(e) = self.spawn_error.take() {
             return Ending::Error(e);
         }
-        let connect_deadline = now_ns() + ((self.s.live.connect_timeout_s + 10.0) * 1e9) as u64;
+        let connect_deadline = now_ns() + ((self.s.live().connect_timeout_s + 10.0) * 1e9) as u64;
         let mut next_ui = 0u64;
         loop {
             if let Err(e) = self.wait_records(10_000_000) {
@@ -629,7 +629,7 @@ impl Supervisor {
                 return Ending::Error(anyhow!(
                     "the stages did not connect within live.connect_timeout_s + 10 s ({} s); \
                      see the stage logs in {}",
-                    self.s.live.connect_timeout_s + 10.0,
+                    self.s.live().connect_timeout_s + 10.0,
                     self.dir.display()
                 ));
             }
@@ -670,7 +670,7 @@ impl Supervisor {
         let detail = format!(
             "{stage} did not answer for live.lockstep_timeout_s = {} s (hung or stopped); the \
              plant braked and ended the run",
-            self.s.live.lockstep_timeout_s
+            self.s.live().lockstep_timeout_s
         );
         self.bar.suspend(|| eprintln!("stage failed: {detail}"));
         Ending::StageFailed {
@@ -705,7 +705,7 @@ impl Supervisor {
             ))));
         }
         let restartable = st.name != "plant-proc" && st.restarts < 5;
-        if self.s.live.on_stage_failure == StageFailure::Restart && restartable {
+        if self.s.live().on_stage_failure == StageFailure::Restart && restartable {
             self.bar.suspend(|| eprintln!("{detail}; restarting it"));
             self.restart(i)?;
             return Ok(None);
@@ -745,10 +745,11 @@ impl Supervisor {
     /// for three periods (at least 100 ms), then take the last row's. Bounded by
     /// `failsafe_hold_periods + 3` periods + 0.5 s.
     fn gains_at_death(&mut self) -> Result<[f64; 2]> {
-        let period_ns = (self.s.dt_s * 1e9) as u64;
+        let period_ns = (self.s.dt_s() * 1e9) as u64;
         let quiet_ns = (3 * period_ns).max(100_000_000);
-        let until =
-            now_ns() + (u64::from(self.s.live.failsafe_hold_periods) + 3) * period_ns + 500_000_000;
+        let until = now_ns()
+            + (u64::from(self.s.live().failsafe_hold_periods) + 3) * period_ns
+            + 500_000_000;
         let mut last_len = self.col.records.len();
         let mut last_change = now_ns();
         while now_ns() < until {
@@ -786,9 +787,9 @@ impl Supervisor {
     /// Realtime, after a stage failure: let the plant's failsafe run its course (hold,
     /// then brake) before the plant is stopped, bounded.
     fn wait_for_brake(&mut self) {
-        let period_ns = (self.s.dt_s * 1e9) as u64;
+        let period_ns = (self.s.dt_s() * 1e9) as u64;
         let seen = self.col.records.keys().next_back().copied().unwrap_or(0);
-        let budget = (u64::from(self.s.live.failsafe_hold_periods) + 3) * period_ns + 500_000_000;
+        let budget = (u64::from(self.s.live().failsafe_hold_periods) + 3) * period_ns + 500_000_000;
         let until = now_ns() + budget;
         while now_ns() < until {
             if self.wait_records(10_000_000).is_err() {
@@ -810,7 +811,7 @@ impl Supervisor {
     pub fn shutdown(&mut self, ending: &Ending) {
         self.bar.finish_and_clear();
         if matches!(ending, Ending::StageFailed { .. })
-            && self.s.live.clock == ClockMode::Realtime
+            && self.s.live().clock == ClockMode::Realtime
             && self.plant_running()
         {
             self.wait_for_brake();
@@ -868,7 +869,7 @@ impl Supervisor {
             Ending::Finished => {
                 let l = &self.latency;
                 let fraction = (l.holds + l.brakes) as f64 / l.periods.max(1) as f64;
-                if fraction > self.s.live.degraded_fraction {
+                if fraction > self.s.live().degraded_fraction {
                     Outcome::Degraded { fraction }
                 } else {
                     Outcome::Completed
@@ -892,7 +893,7 @@ impl Supervisor {
         let s = &self.s;
         let dir = &self.dir;
         let records: Vec<Record> = self.col.records.values().copied().collect();
-        let n_obst = s.obstacles.len().min(asmc_cbf::config::MAX_OBSTACLES);
+        let n_obst = s.obstacles().len().min(asmc_cbf::config::MAX_OBSTACLES);
         let appended = rows::append_missing(dir, n_obst, &records)?;
         if appended > 0 {
             eprintln!(
@@ -906,11 +907,11 @@ impl Supervisor {
         // one of them), so a completed run's equal those of `lab sim`.
         let rows: Vec<_> = all_rows
             .iter()
-            .filter(|r| (r.seq as usize) < s.steps)
+            .filter(|r| (r.seq as usize) < s.steps())
             .cloned()
             .collect();
-        let metrics = Metrics::from_rows(&rows, s.dt_s, &[]);
-        let mut report = metrics.to_json(&s.name, &s.controller.to_string(), s.seed);
+        let metrics = Metrics::from_rows(&rows, s.dt_s(), &[]);
+        let mut report = metrics.to_json(s.name(), &s.controller().to_string(), s.seed());
         report.extend(self.latency.to_json());
         // The HIL gateway's counters (`hil.*`), when it ran.
         if let Ok(hil) = crate::report::read_report_json(&dir.join("hil.json")) {
@@ -945,7 +946,7 @@ impl Supervisor {
                 "run DEGRADED: {n} periods, {:.1} % of them held or braked by the failsafe \
                  (more than live.degraded_fraction = {} %)\n",
                 fraction * 100.0,
-                self.s.live.degraded_fraction * 100.0
+                self.s.live().degraded_fraction * 100.0
             ),
             Outcome::StageFailed { stage, detail } => {
                 let how = if detail.starts_with(&format!("{stage} did not answer")) {
@@ -981,8 +982,8 @@ impl Supervisor {
         let mut m = Map::new();
         m.insert("executor".into(), json!("live"));
         m.insert("live.run_id".into(), json!(self.run.as_str()));
-        m.insert("live.clock".into(), json!(clock_name(s.live.clock)));
-        m.insert("live.paced".into(), json!(s.live.paced));
+        m.insert("live.clock".into(), json!(clock_name(s.live().clock)));
+        m.insert("live.paced".into(), json!(s.live().paced));
         m.insert("live.outcome".into(), json!(outcome.as_str()));
         m.insert(
             "live.completed".into(),

@@ -1,0 +1,368 @@
+//! `[cbf]`: the safety filter, with `[cbf.robust]` (tightening against the
+//! disturbance bound and sensor noise) and `[cbf.shaping]` (preview shaping of the
+//! reference). [`crate::layer`] explains what the robust and shaping numbers mean.
+
+use super::check::{Checker, Invalid, Range};
+use super::plant::PlantConfig;
+use super::yes;
+use crate::geometry::{InputLimits, Obstacle};
+use crate::layer::{Robustness, EQ83_PEAKS};
+use serde::{Deserialize, Serialize};
+
+/// `cbf.alpha`, the class-K gain, 1/s.
+pub const ALPHA: Range = Range::open_lo(0.0, 1000.0);
+/// `cbf.lookahead_m`, m.
+pub const LOOKAHEAD_M: Range = Range::open_lo(0.0, 5.0);
+/// `cbf.margin_m`, m.
+pub const MARGIN_M: Range = Range::closed(0.0, 5.0);
+/// `cbf.weights`, each.
+pub const WEIGHT: Range = Range::open_lo(0.0, 1e6);
+/// `cbf.slack_weight`.
+pub const SLACK_WEIGHT: Range = Range::closed(1.0, 1e12);
+/// `cbf.robust.disturbance_bound`, each (m/s, m/s, rad/s).
+pub const DISTURBANCE_BOUND: Range = Range::closed(0.0, 100.0);
+/// `cbf.robust.error_bound_m`, m.
+pub const ERROR_BOUND_M: Range = Range::closed(0.0, 100.0);
+/// `cbf.robust.noise_sigmas`.
+pub const NOISE_SIGMAS: Range = Range::closed(0.0, 10.0);
+/// `cbf.shaping.clearance_m`, m.
+pub const SHAPING_CLEARANCE_M: Range = Range::closed(0.0, 5.0);
+/// `cbf.shaping.width_m`, m.
+pub const SHAPING_WIDTH_M: Range = Range::open_lo(0.0, 100.0);
+/// `cbf.shaping.max_offset_m`, m.
+pub const SHAPING_MAX_OFFSET_M: Range = Range::closed(0.0, 100.0);
+
+/// Which barrier condition the filter enforces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CbfFormulation {
+    /// Convex look-ahead barrier (PAPER-NOTES section 5): a true QP in (v, w).
+    #[default]
+    Lookahead,
+    /// The paper's literal eq. 77/80 condition (bilinear; solved locally from u_nom).
+    Paper,
+    /// A hard row on the robot centre (`h = |q - c|^2 - (R + margin)^2`, brakes only)
+    /// plus the look-ahead row as a soft steering row: dropped when both cannot be met.
+    Centre,
+}
+
+/// `[cbf]`: the safety filter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CbfConfig {
+    /// Filter the nominal command. Default true.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    #[serde(default)]
+    pub formulation: CbfFormulation,
+    /// Class-K gain alpha, 1/s. Paper: 2.25 (`configs/paper/`). Product default 10:
+    /// a first-order row lets the robot close on an obstacle at `alpha` times its gap
+    /// at most, and at 2.25 a straight pass at 2.5-3 m/s then needs 0.4-0.5 m of extra
+    /// berth (README "Safety layer"). Range [`ALPHA`].
+    #[serde(default = "d_alpha")]
+    pub alpha: f64,
+    /// Look-ahead distance l of the barrier point, m. Default 0.07 (product; the paper
+    /// configs use 0.3, the filter before the shaping layer), range [`LOOKAHEAD_M`].
+    #[serde(default = "d_lookahead")]
+    pub lookahead_m: f64,
+    /// Extra safety margin added to every radius, m. Default 0.05, range [`MARGIN_M`].
+    #[serde(default = "d_margin")]
+    pub margin_m: f64,
+    /// Diagonal weights `[W_v, W_w]` of the cost `(u - u_nom)' W (u - u_nom)`.
+    /// Default `[10, 1]`: a change of v costs ten times a change of w, so the filter
+    /// steers around an obstacle instead of braking in front of it (equal weights,
+    /// the paper's cost, make it brake). Range [`WEIGHT`] each.
+    #[serde(default = "d_weights")]
+    pub weights: [f64; 2],
+    /// Weight of the slack that keeps the QP feasible when the barrier and the input
+    /// box conflict. The solver sees `min(slack_weight / max(weights), 1e3)`: larger
+    /// values stall clarabel (cbf-proc `qp.rs` explains). Default 1e4 (with the
+    /// default weights exactly the cap), range [`SLACK_WEIGHT`].
+    #[serde(default = "d_slack")]
+    pub slack_weight: f64,
+    /// Barrier rows in distance form `|p - c| - r` (product default true) instead of
+    /// the squared form `|p - c|^2 - r^2` (the paper's eq. 78 shape; `configs/paper/`).
+    /// Same safe set; the distance form brakes far less far away (cbf-proc
+    /// `barrier::lookahead_robust`).
+    #[serde(default = "yes")]
+    pub distance_barrier: bool,
+    /// `[cbf.robust]`: tightening against the disturbance bound and sensor noise.
+    #[serde(default)]
+    pub robust: RobustConfig,
+    /// `[cbf.shaping]`: preview shaping of the reference around the obstacles.
+    #[serde(default)]
+    pub shaping: ShapingConfig,
+}
+
+fn d_alpha() -> f64 {
+    10.0
+}
+fn d_lookahead() -> f64 {
+    0.07
+}
+fn d_margin() -> f64 {
+    0.05
+}
+fn d_weights() -> [f64; 2] {
+    [10.0, 1.0]
+}
+fn d_slack() -> f64 {
+    1e4
+}
+
+impl CbfConfig {
+    /// The filter as it was before the safety layer (issue 8/14): look-ahead 0.3 m, no
+    /// robust tightening, no shaping. `configs/paper/` runs it as the paper's baseline.
+    pub fn paper() -> Self {
+        Self {
+            alpha: 2.25,
+            lookahead_m: 0.3,
+            distance_barrier: false,
+            robust: RobustConfig {
+                enabled: false,
+                ..Default::default()
+            },
+            shaping: ShapingConfig {
+                enabled: false,
+                ..Default::default()
+            },
+            ..Self::default()
+        }
+    }
+}
+
+impl Default for CbfConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            formulation: CbfFormulation::Lookahead,
+            alpha: d_alpha(),
+            lookahead_m: d_lookahead(),
+            margin_m: d_margin(),
+            weights: d_weights(),
+            slack_weight: d_slack(),
+            distance_barrier: true,
+            robust: RobustConfig::default(),
+            shaping: ShapingConfig::default(),
+        }
+    }
+}
+
+/// `[cbf.robust]`: tightening of every barrier row ([`crate::layer`] explains it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobustConfig {
+    /// Tighten the rows. Product default true; `configs/paper/` false (the paper's
+    /// filter ignores the disturbance).
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Box bound `[dx m/s, dy m/s, dth rad/s]`; absent = derived from
+    /// `[plant.disturbance]` (eq. 83 peaks times scale). Each in [`DISTURBANCE_BOUND`].
+    #[serde(default)]
+    pub disturbance_bound: Option<[f64; 3]>,
+    /// Largest tracking error the guarantee covers, m ([`crate::layer`]). Default
+    /// 0.5, range [`ERROR_BOUND_M`].
+    #[serde(default = "half")]
+    pub error_bound_m: f64,
+    /// Standard deviations of sensor noise covered by the noise margin. Default 2,
+    /// range [`NOISE_SIGMAS`].
+    #[serde(default = "two")]
+    pub noise_sigmas: f64,
+    /// Run even when the input box cannot reject the bound (no guarantee). Default
+    /// false: such a config is refused.
+    #[serde(default)]
+    pub accept_unguaranteed: bool,
+}
+
+fn half() -> f64 {
+    0.5
+}
+fn two() -> f64 {
+    2.0
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            disturbance_bound: None,
+            error_bound_m: 0.5,
+            noise_sigmas: 2.0,
+            accept_unguaranteed: false,
+        }
+    }
+}
+
+impl RobustConfig {
+    /// The disturbance bound in effect: the override, else eq. 83 times scale (zeros
+    /// with the disturbance off or `enabled = false`).
+    pub fn bound(&self, plant: &PlantConfig) -> [f64; 3] {
+        if !self.enabled {
+            return [0.0; 3];
+        }
+        if let Some(b) = self.disturbance_bound {
+            return b;
+        }
+        if !plant.disturbance.enabled {
+            return [0.0; 3];
+        }
+        EQ83_PEAKS.map(|p| p * plant.disturbance.scale)
+    }
+
+    /// The sensor margin for look-ahead `l` ([`crate::layer`]); 0 when disabled.
+    pub fn sensor_margin_m(&self, plant: &PlantConfig, lookahead_m: f64) -> f64 {
+        if !self.enabled {
+            return 0.0;
+        }
+        let noise = if plant.noise.enabled {
+            self.noise_sigmas
+                * (std::f64::consts::SQRT_2 * plant.noise.position_variance_m2.sqrt()
+                    + lookahead_m * plant.noise.heading_variance_rad2.sqrt())
+        } else {
+            0.0
+        };
+        let delay = (plant.v_max_mps + lookahead_m * plant.w_max_radps) * plant.measurement_delay_s;
+        noise + delay
+    }
+
+    pub fn resolve(&self, plant: &PlantConfig, lookahead_m: f64) -> Robustness {
+        Robustness {
+            bound: self.bound(plant),
+            sensor_margin_m: self.sensor_margin_m(plant, lookahead_m),
+        }
+    }
+
+    /// Range checks, then the rejectability check of [`crate::layer`] for look-ahead
+    /// `l` (skipped when a field it reads failed, and without obstacles: then no row
+    /// exists to guarantee).
+    pub fn check(&self, c: &mut Checker, plant: &PlantConfig, lookahead_m: f64, obstacles: bool) {
+        if let Some(b) = self.disturbance_bound {
+            for (i, v) in b.iter().enumerate() {
+                c.within(
+                    &format!("cbf.robust.disturbance_bound[{i}]"),
+                    *v,
+                    DISTURBANCE_BOUND,
+                );
+            }
+        }
+        c.within(
+            "cbf.robust.error_bound_m",
+            self.error_bound_m,
+            ERROR_BOUND_M,
+        );
+        c.within("cbf.robust.noise_sigmas", self.noise_sigmas, NOISE_SIGMAS);
+        if !self.enabled
+            || !obstacles
+            || self.accept_unguaranteed
+            || c.failed("cbf")
+            || c.failed("plant")
+        {
+            return;
+        }
+        let [dx, dy, dth] = self.bound(plant);
+        let (e, l) = (self.error_bound_m, lookahead_m);
+        let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
+        let along = dx + dth * e;
+        let across = dy + dth * (e + l);
+        if !(along <= vmax && across <= l * wmax) {
+            c.fail(
+                "cbf.robust.disturbance_bound",
+                format!(
+                    "the bound [dx, dy, dth] = [{dx}, {dy}, {dth}] cannot be rejected by the input \
+                     box |v| <= {vmax} m/s, |w| <= {wmax} rad/s with lookahead_m = {l} and \
+                     error_bound_m = {e}: it needs dx + dth E = {along:.4} <= v_max = {vmax} and \
+                     dy + dth (E + l) = {across:.4} <= l w_max = {:.4}; lower the bound or \
+                     error_bound_m, raise lookahead_m, or set accept_unguaranteed = true to run \
+                     without the guarantee",
+                    l * wmax
+                ),
+            );
+        }
+    }
+}
+
+/// `[cbf.shaping]`: preview deformation of the reference around the obstacles
+/// ([`crate::shaping`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapingConfig {
+    /// Shape the reference the controller tracks. Product default true; paper false.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Clearance the shaped path keeps beyond the radius at which the filter's
+    /// look-ahead row lets a tangential pass through, m. Default 0.03, range [`SHAPING_CLEARANCE_M`].
+    #[serde(default = "d_shape_clear")]
+    pub clearance_m: f64,
+    /// Smoothing length along the path (Gaussian standard deviation), m. Longer is
+    /// gentler (lower heading error) but deforms more of the path. Default 0.6,
+    /// range [`SHAPING_WIDTH_M`].
+    #[serde(default = "d_shape_width")]
+    pub width_m: f64,
+    /// Largest sideways deformation, m: an obstacle set that needs more is left to the
+    /// filter (which then stops the robot: `blocked`). Default 1.5, range
+    /// [`SHAPING_MAX_OFFSET_M`].
+    #[serde(default = "d_shape_max")]
+    pub max_offset_m: f64,
+}
+
+fn d_shape_clear() -> f64 {
+    0.03
+}
+fn d_shape_width() -> f64 {
+    0.6
+}
+fn d_shape_max() -> f64 {
+    1.5
+}
+
+impl Default for ShapingConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            clearance_m: d_shape_clear(),
+            width_m: d_shape_width(),
+            max_offset_m: d_shape_max(),
+        }
+    }
+}
+
+impl ShapingConfig {
+    pub fn check(&self, c: &mut Checker) {
+        c.within(
+            "cbf.shaping.clearance_m",
+            self.clearance_m,
+            SHAPING_CLEARANCE_M,
+        );
+        c.within("cbf.shaping.width_m", self.width_m, SHAPING_WIDTH_M);
+        c.within(
+            "cbf.shaping.max_offset_m",
+            self.max_offset_m,
+            SHAPING_MAX_OFFSET_M,
+        );
+    }
+}
+
+impl CbfConfig {
+    /// Range checks of `[cbf]` and `[cbf.shaping]` (`[cbf.robust]` reads the plant and
+    /// the obstacles too: [`RobustConfig::check`]).
+    pub fn check(&self, c: &mut Checker) {
+        c.within("cbf.alpha", self.alpha, ALPHA);
+        c.within("cbf.lookahead_m", self.lookahead_m, LOOKAHEAD_M);
+        c.within("cbf.margin_m", self.margin_m, MARGIN_M);
+        c.within("cbf.weights[0]", self.weights[0], WEIGHT);
+        c.within("cbf.weights[1]", self.weights[1], WEIGHT);
+        c.within("cbf.slack_weight", self.slack_weight, SLACK_WEIGHT);
+        self.shaping.check(c);
+    }
+
+    /// What a filter built from parts outside a validated scenario (tests, benchmarks)
+    /// needs: `[cbf]` in range, the input box in range, the obstacles valid and at most
+    /// [`super::MAX_OBSTACLES`]. A validated scenario has passed the same checks.
+    pub fn check_filter(&self, obstacles: &[Obstacle], limits: InputLimits) -> Result<(), Invalid> {
+        let mut c = Checker::default();
+        self.check(&mut c);
+        limits.check(&mut c);
+        super::obstacles::check_obstacles(&mut c, obstacles);
+        c.finish()
+    }
+}
