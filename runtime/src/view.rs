@@ -162,14 +162,14 @@ fn arrow(length: f64, c: Color) -> ArrowPrimitive {
 pub fn scene(s: &Scenario, t_ns: u64) -> SceneUpdate {
     use foxglove::schemas::line_primitive::Type;
     let mut obstacles = entity("obstacles", WORLD, t_ns);
-    for o in &s.obstacles {
+    for o in s.obstacles() {
         obstacles.lines.push(circle(
             o.center_x_m,
             o.center_y_m,
             o.radius_m,
             color(0.9, 0.1, 0.1, 1.0),
         ));
-        let inflated = o.radius_m + s.cbf.margin_m + s.robust.sensor_margin_m;
+        let inflated = o.radius_m + s.cbf().margin_m + s.robust().sensor_margin_m;
         obstacles.lines.push(circle(
             o.center_x_m,
             o.center_y_m,
@@ -178,9 +178,9 @@ pub fn scene(s: &Scenario, t_ns: u64) -> SceneUpdate {
         ));
     }
     let sample_path = |f: &dyn Fn(f64) -> (f64, f64)| -> Vec<Point3> {
-        (0..=s.steps)
+        (0..=s.steps())
             .map(|k| {
-                let (x, y) = f(k as f64 * s.dt_s);
+                let (x, y) = f(k as f64 * s.dt_s());
                 Point3 { x, y, z: 0.0 }
             })
             .collect()
@@ -189,12 +189,12 @@ pub fn scene(s: &Scenario, t_ns: u64) -> SceneUpdate {
     reference.lines.push(line(
         Type::LineStrip,
         sample_path(&|t| {
-            let r = s.reference.sample(t);
+            let r = s.reference().sample(t);
             (r.x_m, r.y_m)
         }),
         color(0.6, 0.6, 0.6, 1.0),
     ));
-    if s.shaped.is_some() {
+    if s.shaped().is_some() {
         reference.lines.push(line(
             Type::LineStrip,
             sample_path(&|t| {
@@ -340,13 +340,13 @@ impl Recorder {
         })
         .with_context(|| format!("attaching the config to {}", path.display()))?;
         let meta: BTreeMap<String, String> = [
-            ("name", s.name.clone()),
-            ("controller", s.controller.to_string()),
-            ("seed", s.seed.to_string()),
-            ("rate_hz", s.rate_hz.to_string()),
-            ("steps", s.steps.to_string()),
+            ("name", s.name().to_string()),
+            ("controller", s.controller().to_string()),
+            ("seed", s.seed().to_string()),
+            ("rate_hz", s.rate_hz().to_string()),
+            ("steps", s.steps().to_string()),
             ("executor", executor.to_string()),
-            ("clock", format!("{:?}", s.live.clock).to_lowercase()),
+            ("clock", format!("{:?}", s.live().clock).to_lowercase()),
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))

@@ -518,7 +518,7 @@ impl Supervisor {
         }
         let mut view = Recorder::create(&dir.join(MCAP_FILE), &s, "live")?;
         if let Some(addr) = args.foxglove {
-            let port = view.serve(addr, &s.name)?;
+            let port = view.serve(addr, s.name())?;
             eprintln!(
                 "foxglove: serving ws://{}:{port} (in Foxglove: Open connection > Foxglove WebSocket)",
                 addr.ip()
