@@ -246,7 +246,8 @@ pub fn assert_run_mcap(dir: &Path, live: bool) {
         );
     }
     let scenes = c.count(topic::SCENE);
-    assert!(scenes >= 1 + rows.len() / 50, "{scenes} /scene messages");
+    // One at the start, then one every 50 periods.
+    assert!(scenes > rows.len() / 50, "{scenes} /scene messages");
     assert!(
         c.all_log_ns.windows(2).all(|w| w[0] <= w[1]),
         "log times go back"

@@ -298,6 +298,35 @@ fn cmd(c: &asmc_cbf::geometry::Command) -> serde_json::Value {
     json!({"v_mps": c.v_mps, "w_radps": c.w_radps})
 }
 
+/// The `/commands` message of a row.
+pub fn commands_json(row: &LogRow) -> serde_json::Value {
+    json!({"nominal": cmd(&row.u_nom), "safe": cmd(&row.u_safe), "applied": cmd(&row.u_applied)})
+}
+
+/// The `/barriers` message of a row.
+pub fn barriers_json(row: &LogRow) -> serde_json::Value {
+    let h = row.h();
+    json!({
+        "h": h,
+        "clearance_m": row.clearance(),
+        "h_min": h.iter().copied().fold(f64::INFINITY, f64::min),
+        "active": row.filter_active,
+        "infeasible": row.filter_infeasible,
+        "path": row.filter_path.as_str(),
+    })
+}
+
+/// The `/controller` message of a row.
+pub fn controller_json(row: &LogRow) -> serde_json::Value {
+    json!({
+        "rho": row.rho,
+        "s": row.s,
+        "err_x_m": row.err_x_m,
+        "err_y_m": row.err_y_m,
+        "err_theta_rad": row.err_theta_rad,
+    })
+}
+
 fn log_json(ch: &RawChannel, v: &serde_json::Value, t_ns: u64) {
     // Serialising a `Value` cannot fail.
     let bytes = serde_json::to_vec(v).unwrap_or_default();
@@ -423,35 +452,9 @@ impl Recorder {
             .reference
             .log_with_time(&in_world(pose(row.xd_m, row.yd_m, row.thd_rad)), t);
         self.driven_path(row, t);
-        log_json(
-            &self.ch.commands,
-            &json!({"nominal": cmd(&row.u_nom), "safe": cmd(&row.u_safe), "applied": cmd(&row.u_applied)}),
-            t,
-        );
-        let h = row.h();
-        log_json(
-            &self.ch.barriers,
-            &json!({
-                "h": h,
-                "clearance_m": row.clearance(),
-                "h_min": h.iter().copied().fold(f64::INFINITY, f64::min),
-                "active": row.filter_active,
-                "infeasible": row.filter_infeasible,
-                "path": row.filter_path.as_str(),
-            }),
-            t,
-        );
-        log_json(
-            &self.ch.controller,
-            &json!({
-                "rho": row.rho,
-                "s": row.s,
-                "err_x_m": row.err_x_m,
-                "err_y_m": row.err_y_m,
-                "err_theta_rad": row.err_theta_rad,
-            }),
-            t,
-        );
+        log_json(&self.ch.commands, &commands_json(row), t);
+        log_json(&self.ch.barriers, &barriers_json(row), t);
+        log_json(&self.ch.controller, &controller_json(row), t);
         if let (Some(ch), Some((r, wall))) = (&self.ch.live, live) {
             log_json(ch, &live_json(r, wall), t);
         }
@@ -519,6 +522,84 @@ pub fn write_mcap(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<()> {
         rec.period(row, None);
     }
     rec.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::Value;
+
+    /// The committed layout (`docs/foxglove/layout.json`) names only topics this module
+    /// writes, and every plotted field exists in that topic's message.
+    #[test]
+    fn the_layout_plots_fields_the_messages_have() {
+        let layout: Value =
+            serde_json::from_str(include_str!("../../docs/foxglove/layout.json")).unwrap();
+        let p = asmc_cbf::geometry::Pose::default();
+        let mut row = LogRow::new(0, 0.0, p, p, &Default::default());
+        row.n_obstacles = 1;
+        // A fresh command: every stamp set, in order.
+        let rec = Record {
+            plant_recv_ns: 6,
+            stamps: asmc_cbf::msg::Stamps {
+                state_pub_ns: 1,
+                ctrl_recv_ns: 2,
+                ctrl_pub_ns: 3,
+                cbf_recv_ns: 4,
+                cbf_pub_ns: 5,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let samples: BTreeMap<&str, Value> = [
+            (topic::COMMANDS, commands_json(&row)),
+            (topic::BARRIERS, barriers_json(&row)),
+            (topic::CONTROLLER, controller_json(&row)),
+            (topic::LIVE, live_json(&rec, 1)),
+        ]
+        .into_iter()
+        .collect();
+        let mut plotted = 0;
+        let panels = layout["configById"].as_object().unwrap();
+        for (id, cfg) in panels {
+            for p in cfg["paths"].as_array().into_iter().flatten() {
+                let path = p["value"].as_str().unwrap();
+                let (topic, field) = path.split_once('.').unwrap();
+                let msg = samples
+                    .get(topic)
+                    .unwrap_or_else(|| panic!("{id}: {topic} is not a JSON topic"));
+                let mut v = msg;
+                for part in field.split('.') {
+                    let (name, index) = match part.split_once('[') {
+                        Some((n, i)) => {
+                            (n, Some(i.trim_end_matches(']').parse::<usize>().unwrap()))
+                        }
+                        None => (part, None),
+                    };
+                    v = &v[name];
+                    if let Some(i) = index {
+                        v = &v[i];
+                    }
+                }
+                assert!(v.is_number(), "{id}: {path} is not a number in {msg}");
+                plotted += 1;
+            }
+            for t in cfg["topics"]
+                .as_object()
+                .into_iter()
+                .flatten()
+                .map(|(t, _)| t)
+            {
+                assert!(
+                    [topic::SCENE, topic::DRIVEN, topic::ROBOT, topic::REFERENCE]
+                        .contains(&t.as_str()),
+                    "{id}: {t}"
+                );
+            }
+        }
+        assert!(plotted >= 8, "{plotted} plotted fields");
+        assert!(panels.keys().any(|k| k.starts_with("3D!")));
+    }
 }
 
 /// A minimal Foxglove WebSocket client (protocol `foxglove.sdk.v1`): it subscribes to
