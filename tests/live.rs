@@ -773,8 +773,7 @@ fn foxglove_websocket_advertises_every_channel_and_sends_each_period() {
         "realtime",
         "--duration",
         "60",
-        "--foxglove",
-        "127.0.0.1:0",
+        "--foxglove=127.0.0.1:0",
     ];
     let run = start(&d.join("live"), &args, &[]);
     let said = run.wait_for("foxglove: serving ws://127.0.0.1:");
@@ -843,7 +842,7 @@ fn a_foxglove_port_in_use_is_refused_before_anything_starts() {
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = busy.local_addr().unwrap().to_string();
     let (st, out) = run_to_end(
-        &[ellipse().to_str().unwrap(), "--foxglove", &addr],
+        &[ellipse().to_str().unwrap(), &format!("--foxglove={addr}")],
         &d.join("live"),
     );
     assert_eq!(st.code(), Some(1), "{out}");

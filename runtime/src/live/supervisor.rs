@@ -94,9 +94,10 @@ pub struct RunArgs {
     pub no_plots: bool,
     /// Serve the run live to Foxglove (Open connection > Foxglove WebSocket >
     /// ws://ADDR). Without ADDR: 127.0.0.1:8765, this machine only. Another address
-    /// (e.g. 0.0.0.0:8765, anyone on the network, no authentication) is your explicit
-    /// choice; a bare PORT means 127.0.0.1:PORT, and port 0 takes a free one (printed).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+    /// (e.g. --foxglove=0.0.0.0:8765: anyone on the network, no authentication) is your
+    /// explicit choice; a bare PORT means 127.0.0.1:PORT, and port 0 takes a free one
+    /// (printed).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
           default_missing_value = DEFAULT_FOXGLOVE, value_parser = parse_foxglove)]
     pub foxglove: Option<SocketAddr>,
     /// Print the metric, latency and CPU tables at the end (not a flag: `runtime
