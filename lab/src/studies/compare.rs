@@ -339,95 +339,12 @@ pub fn write_figures(c: &Comparison, dir: &Path) -> anyhow::Result<Vec<(String, 
         f,
     ));
 
-    let first = all[0];
-    let mut pv = vec![Line::reference("reference vd", series(first, |r| r.vd_mps))];
-    let mut pw = vec![Line::reference(
-        "reference wd",
-        series(first, |r| r.wd_radps),
-    )];
-    for r in &all {
-        pv.push(Line::new(
-            r.which.label(true),
-            series(r, |row| row.u_applied.v_mps),
-            color(r.which),
-        ));
-        pw.push(Line::new(
-            r.which.label(true),
-            series(r, |row| row.u_applied.w_radps),
-            color(r.which),
-        ));
-    }
     let f = p("fig6_controls");
-    plot::panels(
-        &f,
-        &[
-            Panel {
-                title: format!(
-                    "{n}: applied forward speed v (Fig. 6; |v| <= {} m/s)",
-                    c.scenario.limits().v_max_mps
-                ),
-                x_label: "time t [s]".into(),
-                y_label: "v [m/s]".into(),
-                lines: pv,
-            },
-            Panel {
-                title: format!(
-                    "{n}: applied yaw rate w (Fig. 6; |w| <= {} rad/s)",
-                    c.scenario.limits().w_max_radps
-                ),
-                x_label: "time t [s]".into(),
-                y_label: "w [rad/s]".into(),
-                lines: pw,
-            },
-        ],
-    )?;
+    plot::panels(&f, &control_panels(c, &all, &n))?;
     out.push(("Fig. 6: control inputs".to_string(), f));
 
-    let mut ex = Vec::new();
-    let mut ey = Vec::new();
-    let mut eth = Vec::new();
-    for r in &all {
-        let l = r.which.label(true);
-        ex.push(Line::new(
-            l.clone(),
-            series(r, |row| row.err_x_m),
-            color(r.which),
-        ));
-        ey.push(Line::new(
-            l.clone(),
-            series(r, |row| row.err_y_m),
-            color(r.which),
-        ));
-        eth.push(Line::new(
-            l,
-            series(r, |row| row.err_theta_rad),
-            color(r.which),
-        ));
-    }
     let f = p("fig7_errors");
-    plot::panels(
-        &f,
-        &[
-            Panel {
-                title: format!("{n}: error Xd - X (Fig. 7)"),
-                x_label: "time t [s]".into(),
-                y_label: "e_x [m]".into(),
-                lines: ex,
-            },
-            Panel {
-                title: format!("{n}: error Yd - Y (Fig. 7)"),
-                x_label: "time t [s]".into(),
-                y_label: "e_y [m]".into(),
-                lines: ey,
-            },
-            Panel {
-                title: format!("{n}: heading error wrap(thd - theta) (Fig. 7)"),
-                x_label: "time t [s]".into(),
-                y_label: "e_theta [rad]".into(),
-                lines: eth,
-            },
-        ],
-    )?;
+    plot::panels(&f, &error_panels(&all, &n))?;
     out.push(("Fig. 7: tracking errors".to_string(), f));
 
     for (other, figs, name) in [
@@ -463,4 +380,91 @@ pub fn write_figures(c: &Comparison, dir: &Path) -> anyhow::Result<Vec<(String, 
         ));
     }
     Ok(out)
+}
+
+/// Fig. 6: the applied v and w of every run, with the reference's feed-forward.
+fn control_panels(c: &Comparison, all: &[&StudyRun], n: &str) -> [Panel; 2] {
+    let first = all[0];
+    let mut pv = vec![Line::reference("reference vd", series(first, |r| r.vd_mps))];
+    let mut pw = vec![Line::reference(
+        "reference wd",
+        series(first, |r| r.wd_radps),
+    )];
+    for r in all {
+        pv.push(Line::new(
+            r.which.label(true),
+            series(r, |row| row.u_applied.v_mps),
+            color(r.which),
+        ));
+        pw.push(Line::new(
+            r.which.label(true),
+            series(r, |row| row.u_applied.w_radps),
+            color(r.which),
+        ));
+    }
+    [
+        Panel {
+            title: format!(
+                "{n}: applied forward speed v (Fig. 6; |v| <= {} m/s)",
+                c.scenario.limits().v_max_mps
+            ),
+            x_label: "time t [s]".into(),
+            y_label: "v [m/s]".into(),
+            lines: pv,
+        },
+        Panel {
+            title: format!(
+                "{n}: applied yaw rate w (Fig. 6; |w| <= {} rad/s)",
+                c.scenario.limits().w_max_radps
+            ),
+            x_label: "time t [s]".into(),
+            y_label: "w [rad/s]".into(),
+            lines: pw,
+        },
+    ]
+}
+
+/// Fig. 7: the tracking errors of every run.
+fn error_panels(all: &[&StudyRun], n: &str) -> [Panel; 3] {
+    let mut ex = Vec::new();
+    let mut ey = Vec::new();
+    let mut eth = Vec::new();
+    for r in all {
+        let l = r.which.label(true);
+        ex.push(Line::new(
+            l.clone(),
+            series(r, |row| row.err_x_m),
+            color(r.which),
+        ));
+        ey.push(Line::new(
+            l.clone(),
+            series(r, |row| row.err_y_m),
+            color(r.which),
+        ));
+        eth.push(Line::new(
+            l,
+            series(r, |row| row.err_theta_rad),
+            color(r.which),
+        ));
+    }
+    [
+        Panel {
+            title: format!("{n}: error Xd - X (Fig. 7)"),
+            x_label: "time t [s]".into(),
+            y_label: "e_x [m]".into(),
+            lines: ex,
+        },
+        Panel {
+            title: format!("{n}: error Yd - Y (Fig. 7)"),
+            x_label: "time t [s]".into(),
+            y_label: "e_y [m]".into(),
+            lines: ey,
+        },
+        Panel {
+            title: format!("{n}: heading error wrap(thd - theta) (Fig. 7)"),
+            x_label: "time t [s]".into(),
+            y_label: "e_theta [rad]".into(),
+            lines: eth,
+        },
+    ]
 }
