@@ -119,36 +119,6 @@ pub fn build(baud: u32) -> Result<Built, EmulatorError> {
     })
 }
 
-/// For tests: the built emulator, or `None` after a loud SKIP message when the
-/// toolchain is missing. Under CI (`CI=true`) or with `HIL_REQUIRE_EMULATOR=1` a
-/// missing toolchain is a failure instead.
-pub fn for_tests(test: &str) -> Option<Built> {
-    for_tests_at(test, crate::budget::DEFAULT_BAUD)
-}
-
-/// [`for_tests`] with the firmware built for `baud`.
-pub fn for_tests_at(test: &str, baud: u32) -> Option<Built> {
-    match build(baud) {
-        Ok(b) => Some(b),
-        Err(e @ EmulatorError::Missing(_)) => {
-            let required = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
-                || std::env::var("HIL_REQUIRE_EMULATOR").is_ok_and(|v| v == "1");
-            if required {
-                panic!("{test}: the emulator is required here (CI or HIL_REQUIRE_EMULATOR=1): {e}");
-            }
-            // Straight to fd 2, not eprintln!: the test harness captures that for
-            // passing tests, and a skip must be seen.
-            use std::io::Write as _;
-            let _ = writeln!(
-                std::io::stderr(),
-                "\n######## SKIP {test}: {e}\n######## (emulator tests did NOT run; under CI=true this fails)\n"
-            );
-            None
-        }
-        Err(e) => panic!("{test}: {e}"),
-    }
-}
-
 /// A running emulated board.
 pub struct Emulator {
     child: Option<Child>,

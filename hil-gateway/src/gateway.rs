@@ -105,6 +105,8 @@ pub struct Gateway {
     count_only: bool,
     taken_over: bool,
     last_try: Instant,
+    /// The last hand-back failure logged ([`Gateway::note_reconnect_failure`]).
+    last_reconnect_error: Option<String>,
     last_seq: Option<u64>,
     params_seq: u32,
     pub stats: HilStats,
@@ -165,6 +167,7 @@ impl Gateway {
             count_only: false,
             taken_over: false,
             last_try: Instant::now(),
+            last_reconnect_error: None,
             last_seq: None,
             params_seq: 1,
             stats: HilStats::default(),
@@ -328,7 +331,10 @@ impl Gateway {
                 self.lost()
             }
             Ok(Reply::Timeout) => self.lost(),
-            Err(_) => {
+            Err(e) => {
+                // The link is closed; this period counts as lost, and enough of them
+                // apply hil.on_link_loss (the plant's failsafe covers the gap).
+                eprintln!("hil-gateway: {e}; closing the link");
                 self.stats.port_errors += 1;
                 self.retire_link();
                 self.lost()
@@ -359,8 +365,14 @@ impl Gateway {
         let params = self.params(self.shadow.gains());
         let seq = self.next_params_seq();
         let timeout = Duration::from_secs_f64(self.cfg.reply_timeout_ms * 1e-3);
-        if let Some(l) = self.link.as_mut() {
-            let _ = l.handshake(&params, seq, timeout, timeout);
+        let Some(l) = self.link.as_mut() else { return };
+        if let Err(e) = l.handshake(&params, seq, timeout, timeout) {
+            // The caller counts this period lost; the next periods retry through the
+            // board's NO_PARAMS flag, and enough lost ones apply hil.on_link_loss.
+            eprintln!("hil-gateway: re-sending the parameters after a board reset: {e}");
+            if matches!(e, LinkError::Io { .. }) {
+                self.retire_link();
+            }
         }
     }
 
@@ -374,7 +386,11 @@ impl Gateway {
         if self.link.is_none() {
             match Link::open(&self.port, self.cfg.baud) {
                 Ok(l) => self.link = Some(l),
-                Err(_) => return,
+                Err(e) => {
+                    // The host keeps the robot under control meanwhile.
+                    self.note_reconnect_failure(&e);
+                    return;
+                }
             }
         }
         let params = self.params(self.shadow.gains());
@@ -388,8 +404,22 @@ impl Gateway {
                 self.board_gains = self.shadow.gains();
                 self.stats.reconnects += 1;
             }
-            Err(LinkError::Io { .. }) => self.retire_link(),
-            Err(_) => {}
+            Err(e) => {
+                self.note_reconnect_failure(&e);
+                if matches!(e, LinkError::Io { .. }) {
+                    self.retire_link();
+                }
+            }
+        }
+    }
+
+    /// Log a failed hand-back attempt when it fails differently from the last one (it
+    /// is retried every RECONNECT_EVERY while the host has taken over).
+    fn note_reconnect_failure(&mut self, e: &LinkError) {
+        let text = e.to_string();
+        if self.last_reconnect_error.as_deref() != Some(text.as_str()) {
+            eprintln!("hil-gateway: host in control; reconnecting to the board: {text}");
+            self.last_reconnect_error = Some(text);
         }
     }
 

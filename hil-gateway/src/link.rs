@@ -96,7 +96,15 @@ impl Link {
     pub fn open(port: &str, baud: u32) -> Result<Link, LinkError> {
         let meta = match std::fs::metadata(port) {
             Ok(m) => m,
-            Err(_) => return Err(LinkError::NoSuchPort { port: port.into() }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(LinkError::NoSuchPort { port: port.into() })
+            }
+            Err(e) => {
+                return Err(LinkError::Io {
+                    port: port.into(),
+                    source: e,
+                })
+            }
         };
         {
             use std::os::unix::fs::FileTypeExt;
@@ -210,7 +218,12 @@ impl Link {
             if now >= deadline {
                 return Ok(None);
             }
-            let _ = self.port.set_timeout(deadline - now);
+            self.port
+                .set_timeout(deadline - now)
+                .map_err(|e| LinkError::Io {
+                    port: self.name.clone(),
+                    source: e.into(),
+                })?;
             match self.port.read(&mut buf) {
                 Ok(0) => {}
                 Ok(n) => {

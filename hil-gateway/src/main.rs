@@ -30,8 +30,19 @@ fn write_report(path: Option<&Path>, g: &Gateway) {
     let text =
         serde_json::to_string_pretty(&serde_json::Value::Object(g.report())).unwrap_or_default();
     let tmp = path.with_extension("json.tmp");
-    if std::fs::write(&tmp, text).is_ok() {
-        let _ = std::fs::rename(&tmp, path);
+    // The report is for the run folder; failing to write it does not touch the loop.
+    let written = std::fs::write(&tmp, text)
+        .map_err(|e| format!("writing {}: {e}", tmp.display()))
+        .and_then(|()| {
+            std::fs::rename(&tmp, path)
+                .map_err(|e| format!("renaming {} to {}: {e}", tmp.display(), path.display()))
+        });
+    // Written every 50 periods: say it once.
+    static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if let Err(e) = written {
+        if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            eprintln!("hil-gateway: the HIL report (hil.json): {e}");
+        }
     }
 }
 

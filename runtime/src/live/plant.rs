@@ -570,27 +570,31 @@ impl<'a> Ring<'a> {
         let mut rec = self.row(plant, tick, u, applied, source, fault, None);
         rec.stamps.state_pub_ns = tick.state_stamp;
         rec.stamp_ns = now_ns();
-        // The ports may be what failed: the row files do not depend on them.
-        let _ = self.record_tx.send(rec);
+        // The ports may be what failed: the row files do not depend on them, so a send
+        // that fails is logged and the way out goes on (the robot is stopped above).
+        let mut sent = self.record_tx.send(rec);
         let logged = match &mut self.rows {
             Some(rows) => rows.push(&rec).and_then(|()| rows.flush()),
             None => Ok(()),
         };
         if let Ending::Hung(stage) = &ending {
-            let _ = self.record_tx.send(Record {
+            sent = sent.and(self.record_tx.send(Record {
                 kind: RecordKind::Hung as u8,
                 seq: *stage as u64,
                 stamp_ns: now_ns(),
                 ..Record::default()
-            });
+            }));
         }
-        let _ = self.record_tx.send(Record {
+        sent = sent.and(self.record_tx.send(Record {
             kind: RecordKind::Finished as u8,
             seq: tick.k + 1,
             stamp_ns: now_ns(),
             faults_total: self.failsafe.total(),
             ..Record::default()
-        });
+        }));
+        if let Err(e) = sent {
+            eprintln!("plant-proc: the last records did not reach the supervisor: {e:#}");
+        }
         let why = match &ending {
             Ending::Done => "run complete".to_string(),
             Ending::Stopped {

@@ -822,8 +822,16 @@ impl Supervisor {
             .map(|i| self.stages.remove(i))
             .into_iter()
             .collect();
+        // Keep reading the plant's records while it stops (it commands the robot to stop
+        // on its way out whatever happens here); a failed read is logged once.
+        let mut drain_failed = false;
         let mut killed = stop_stages(&mut plant, 2_000, || {
-            let _ = self.take();
+            if let Err(e) = self.take() {
+                if !drain_failed {
+                    eprintln!("warning: reading the plant's records while it stops: {e:#}");
+                }
+                drain_failed = true;
+            }
         });
         killed |= stop_stages(&mut self.stages, 2_000, || {});
         self.stages.extend(plant);
