@@ -4,9 +4,9 @@
 //! (the host controller). Collision-free, RMSE within 25 % of the host run, and the
 //! `hil.*` counters in the run's report. Skips loudly without avr-gcc/simavr.
 
-use hil_gateway::emulator;
 use std::path::Path;
 use std::process::Command;
+use system_tests::support;
 
 fn run(config: &Path, out: &Path) -> serde_json::Value {
     let bins = system_tests::bin_dir();
@@ -31,9 +31,10 @@ fn run(config: &Path, out: &Path) -> serde_json::Value {
 
 #[test]
 fn hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_controller() {
-    let Some(_) = emulator::for_tests(
+    let Some(_) = support::for_tests(
         "hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_controller",
-    ) else {
+    )
+    .unwrap() else {
         return;
     };
     let tmp = std::env::temp_dir().join(format!("hil-live-{}", std::process::id()));

@@ -1,7 +1,8 @@
 //! Boards that answer wrongly, and a port that goes away and comes back.
 
+mod support;
 use asmc_cbf::config::{HilConfig, LinkLoss};
-use hil_gateway::emulator::{self, Emulator};
+use hil_gateway::emulator::Emulator;
 use hil_gateway::gateway::{Gateway, Source, Step};
 use hil_gateway::link::{Link, LinkError};
 use hil_gateway::wire::{encode_vec, Ack, AsmcParams, Decoder, Message, FIRMWARE_VERSION};
@@ -162,9 +163,10 @@ fn a_silent_port_is_a_clear_no_ack_error_naming_the_baud() {
 
 #[test]
 fn the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_back() {
-    let Some(b) = emulator::for_tests(
+    let Some(b) = support::for_tests(
         "the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_back",
-    ) else {
+    )
+    .unwrap() else {
         return;
     };
     let dir = std::env::temp_dir().join(format!("hil-port-{}", std::process::id()));

@@ -17,8 +17,9 @@
 //! ~15-20 % slower than a real board's; the test pins 11 bits within 10 %, so a simavr
 //! that changes it shows up here.
 
+mod support;
 use hil_gateway::budget::{baud_error, BOARD_F_CPU};
-use hil_gateway::emulator::{self, Emulator};
+use hil_gateway::emulator::Emulator;
 use hil_gateway::vectors::asmc_vector_params;
 use hil_gateway::wire::{encode_vec, Decoder, Message, Params, StateFrame};
 use std::time::{Duration, Instant};
@@ -108,7 +109,7 @@ fn parse_trace(text: &str) -> Vec<Seen> {
 }
 
 fn measure(baud: u32) -> Option<(f64, f64)> {
-    let b = emulator::for_tests_at("emulated_uart_times_bytes_at_the_baud", baud)?;
+    let b = support::for_tests_at("emulated_uart_times_bytes_at_the_baud", baud).unwrap()?;
     let trace = std::env::temp_dir().join(format!(
         "hil-byte-timing-{}-{baud}.trace",
         std::process::id()

@@ -1,6 +1,7 @@
 //! The real firmware on the emulated board, over a real pty with the real codec.
 //! Without avr-gcc/simavr these tests print a loud SKIP (and fail under CI=true).
 
+mod support;
 use hil_gateway::emulator::{self, Emulator};
 use hil_gateway::link::{Link, LinkError, Reply};
 use hil_gateway::vectors::{asmc_vector_params, parse_asmc_csv};
@@ -43,7 +44,8 @@ fn exchange(link: &mut Link, s: &StateFrame) -> hil_gateway::wire::CommandFrame 
 
 #[test]
 fn firmware_codec_matches_the_rust_byte_vectors_on_the_avr() {
-    let Some(b) = emulator::for_tests("firmware_codec_matches_the_rust_byte_vectors_on_the_avr")
+    let Some(b) =
+        support::for_tests("firmware_codec_matches_the_rust_byte_vectors_on_the_avr").unwrap()
     else {
         return;
     };
@@ -75,7 +77,8 @@ fn firmware_codec_matches_the_rust_byte_vectors_on_the_avr() {
 
 #[test]
 fn firmware_reproduces_the_rust_asmc_on_the_shared_vectors() {
-    let Some(b) = emulator::for_tests("firmware_reproduces_the_rust_asmc_on_the_shared_vectors")
+    let Some(b) =
+        support::for_tests("firmware_reproduces_the_rust_asmc_on_the_shared_vectors").unwrap()
     else {
         return;
     };
@@ -141,7 +144,8 @@ fn firmware_reproduces_the_rust_asmc_on_the_shared_vectors() {
 
 #[test]
 fn board_watchdog_zeroes_output_and_says_so_in_the_next_reply() {
-    let Some(b) = emulator::for_tests("board_watchdog_zeroes_output_and_says_so_in_the_next_reply")
+    let Some(b) =
+        support::for_tests("board_watchdog_zeroes_output_and_says_so_in_the_next_reply").unwrap()
     else {
         return;
     };
@@ -165,7 +169,8 @@ fn board_watchdog_zeroes_output_and_says_so_in_the_next_reply() {
 
 #[test]
 fn state_before_params_gets_a_zero_command_flagged_no_params() {
-    let Some(b) = emulator::for_tests("state_before_params_gets_a_zero_command_flagged_no_params")
+    let Some(b) =
+        support::for_tests("state_before_params_gets_a_zero_command_flagged_no_params").unwrap()
     else {
         return;
     };
@@ -182,7 +187,7 @@ fn state_before_params_gets_a_zero_command_flagged_no_params() {
 
 #[test]
 fn a_busy_or_missing_port_is_a_clear_error() {
-    let Some(b) = emulator::for_tests("a_busy_or_missing_port_is_a_clear_error") else {
+    let Some(b) = support::for_tests("a_busy_or_missing_port_is_a_clear_error").unwrap() else {
         return;
     };
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
@@ -201,7 +206,8 @@ fn a_busy_or_missing_port_is_a_clear_error() {
 
 #[test]
 fn several_emulated_boards_run_at_once_each_on_its_own_pty() {
-    let Some(b) = emulator::for_tests("several_emulated_boards_run_at_once_each_on_its_own_pty")
+    let Some(b) =
+        support::for_tests("several_emulated_boards_run_at_once_each_on_its_own_pty").unwrap()
     else {
         return;
     };

@@ -5,10 +5,11 @@
 //! panics, and the run continues, takes over or stops as configured within
 //! `link_loss_periods` (3) periods. Skips loudly without avr-gcc/simavr.
 
+mod support;
 use asmc_cbf::config::{HilConfig, LinkLoss};
 use asmc_cbf::{Command, Pose, Scenario};
 use controller_proc::Asmc;
-use hil_gateway::emulator::{self, Emulator};
+use hil_gateway::emulator::Emulator;
 use hil_gateway::gateway::{Gateway, Source, Step};
 use hil_gateway::link::{Link, Reply};
 use hil_gateway::proxy::{Fault, FaultProxy};
@@ -124,7 +125,7 @@ fn setup_with(
     n: u32,
     hil: impl FnOnce(&mut HilConfig),
 ) -> Option<(Emulator, FaultProxy, Gateway, Loop)> {
-    let b = emulator::for_tests(test)?;
+    let b = support::for_tests(test).unwrap()?;
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();
     let proxy = FaultProxy::start(em.pty().to_str().unwrap()).unwrap();
     let s = scenario_with(mode, n, hil);
@@ -332,9 +333,10 @@ fn from_board(out: &Step) -> bool {
 
 #[test]
 fn a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once() {
-    let Some(b) = emulator::for_tests(
+    let Some(b) = support::for_tests(
         "a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once",
-    ) else {
+    )
+    .unwrap() else {
         return;
     };
     let em = Emulator::start(&b.hilsim, &b.firmware_elf).unwrap();

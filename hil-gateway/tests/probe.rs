@@ -6,7 +6,7 @@
 //! The verdict line depends on this VM's scheduling (it judges the measured p99), so
 //! the test checks that it is printed and agrees with the exit status, not which it is.
 
-use hil_gateway::emulator;
+mod support;
 use std::io::{Read, Write};
 use std::process::{Command, Output};
 
@@ -28,7 +28,10 @@ fn text(o: &Output) -> (String, String) {
 
 #[test]
 fn probe_on_the_emulated_board_reports_firmware_checksum_baud_histogram_and_verdict() {
-    if emulator::for_tests("probe_on_the_emulated_board").is_none() {
+    if support::for_tests("probe_on_the_emulated_board")
+        .unwrap()
+        .is_none()
+    {
         return;
     }
     let o = probe(&["--emulator", "--periods", "100"]);
