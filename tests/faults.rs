@@ -14,14 +14,11 @@
 //! kills it and fails the case.
 
 use std::fmt::Write as _;
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
+use std::process::Command;
 use std::time::{Duration, Instant};
-use system_tests::signal;
+use system_tests::{signal, Run, WATCHDOG};
 
-const WATCHDOG: Duration = Duration::from_secs(120);
 /// Cases running at once.
 const PARALLEL: usize = 3;
 /// Same-folder pairs started at the same instant.
@@ -63,119 +60,10 @@ fn config(d: &Path, duration: f64) -> PathBuf {
     p
 }
 
-/// A supervisor in the background, its output lines on a channel.
-struct Run {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    seen: String,
-    started: Instant,
-}
-
 fn start(cfg: &Path, out: &Path, args: &[&str]) -> Run {
-    let mut child = Command::new(runtime_exe())
-        .arg("run")
-        .arg(cfg)
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .args(["--quiet", "--no-plots", "--bin-dir"])
-        .arg(bin_dir())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (tx, rx) = mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    let out = child.stdout.take().unwrap();
-    let tx2 = tx.clone();
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            let _ = tx2.send(l);
-        }
-    });
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
-            let _ = tx.send(l);
-        }
-    });
-    Run {
-        child,
-        lines: rx,
-        seen: String::new(),
-        started: Instant::now(),
-    }
-}
-
-impl Run {
-    fn wait_for(&mut self, needle: &str) {
-        while !self.seen.contains(needle) {
-            let left = WATCHDOG.saturating_sub(self.started.elapsed());
-            match self.lines.recv_timeout(left) {
-                Ok(l) => {
-                    self.seen += &l;
-                    self.seen.push('\n');
-                }
-                Err(_) => panic!("no `{needle}`; the supervisor said:\n{}", self.seen),
-            }
-        }
-    }
-
-    fn finish(mut self) -> (ExitStatus, String) {
-        let st = wait_child(&mut self.child, self.started);
-        std::thread::sleep(Duration::from_millis(50));
-        self.seen.extend(self.lines.try_iter().map(|l| l + "\n"));
-        (st, self.seen)
-    }
-
-    /// Pid of the supervisor's child running `stage`.
-    fn stage_pid(&self, stage: &str) -> i32 {
-        system_tests::child_pid(self.child.id(), stage)
-    }
-}
-
-fn wait_child(child: &mut Child, started: Instant) -> ExitStatus {
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        if started.elapsed() > WATCHDOG {
-            let stuck = describe_tree(child.id());
-            let _ = child.kill();
-            panic!("did not finish within {WATCHDOG:?}; processes: {stuck}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// The process and its children with their states and kernel wait channels, for a
-/// watchdog's message.
-fn describe_tree(pid: u32) -> String {
-    let one = |p: &str| {
-        let stat = std::fs::read_to_string(format!("/proc/{p}/stat")).unwrap_or_default();
-        let wchan = std::fs::read_to_string(format!("/proc/{p}/wchan")).unwrap_or_default();
-        format!(
-            "[{p} {} wchan {wchan}]",
-            stat.split(") ")
-                .nth(1)
-                .unwrap_or("?")
-                .chars()
-                .take(1)
-                .collect::<String>()
-                + " "
-                + stat
-                    .split(" (")
-                    .nth(1)
-                    .and_then(|s| s.split(')').next())
-                    .unwrap_or("?")
-        )
-    };
-    let kids =
-        std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
-    std::iter::once(pid.to_string())
-        .chain(kids.split_whitespace().map(str::to_string))
-        .map(|p| one(&p))
-        .collect::<Vec<_>>()
-        .join(" ")
+    let cfg = cfg.to_str().expect("a UTF-8 path");
+    let all: Vec<&str> = std::iter::once(cfg).chain(args.iter().copied()).collect();
+    Run::start(out, &all, &[])
 }
 
 /// A process gone or a zombie (an orphan nobody reaps yet).

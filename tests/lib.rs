@@ -11,10 +11,16 @@
 //! for bit). Under `cargo test --workspace --release` they are already fresh and nothing
 //! is built.
 
+/// The emulated board for the HIL tests (the same file hil-gateway's own tests use).
+#[path = "../hil-gateway/tests/support/mod.rs"]
+pub mod support;
+
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
 use std::sync::OnceLock;
-use std::time::SystemTime;
+use std::time::{Duration, Instant, SystemTime};
 
 /// The binaries the system tests start.
 pub const BINARIES: [&str; 6] = [
@@ -139,4 +145,128 @@ pub fn child_pid(parent: u32, comm: &str) -> i32 {
 pub fn signal(pid: i32, sig: i32) {
     // SAFETY: kill(2) with a pid and a signal number; no memory is shared.
     assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
+}
+
+/// Longest a system test waits for a supervisor run (then it kills it and fails).
+pub const WATCHDOG: Duration = Duration::from_secs(120);
+
+/// A supervisor (`runtime run`) in the background, its stdout and stderr lines on a
+/// channel: the one way the fault matrix and the live tests start a run.
+pub struct Run {
+    pub child: Child,
+    lines: mpsc::Receiver<String>,
+    /// Everything read so far.
+    seen: String,
+    started: Instant,
+}
+
+impl Run {
+    /// `runtime run ARGS --out OUT --quiet --no-plots --bin-dir BIN` (`ARGS` start with
+    /// the config), with `env` added to the environment.
+    pub fn start(out: &Path, args: &[&str], env: &[(&str, &str)]) -> Run {
+        let mut cmd = Command::new(bin("runtime"));
+        cmd.arg("run")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .args(["--quiet", "--no-plots", "--bin-dir"])
+            .arg(bin_dir())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let mut child = cmd.spawn().expect("starting runtime run");
+        let (tx, rx) = mpsc::channel();
+        let err = child.stderr.take().expect("piped stderr");
+        let so = child.stdout.take().expect("piped stdout");
+        let tx2 = tx.clone();
+        std::thread::spawn(move || {
+            for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+                let _ = tx2.send(l);
+            }
+        });
+        std::thread::spawn(move || {
+            for l in std::io::BufReader::new(so).lines().map_while(Result::ok) {
+                let _ = tx.send(l);
+            }
+        });
+        Run {
+            child,
+            lines: rx,
+            seen: String::new(),
+            started: Instant::now(),
+        }
+    }
+
+    /// Wait until the output so far contains `needle` (panics after [`WATCHDOG`]);
+    /// returns the output so far.
+    pub fn wait_for(&mut self, needle: &str) -> String {
+        while !self.seen.contains(needle) {
+            let left = WATCHDOG.saturating_sub(self.started.elapsed());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    self.seen += &l;
+                    self.seen.push('\n');
+                }
+                Err(_) => panic!("no `{needle}`; the supervisor said:\n{}", self.seen),
+            }
+        }
+        self.seen.clone()
+    }
+
+    /// Wait for the exit (after [`WATCHDOG`]: kill it and fail, naming the process
+    /// tree's states). Returns the status and all output.
+    pub fn finish(mut self) -> (ExitStatus, String) {
+        let status = loop {
+            if let Some(s) = self.child.try_wait().expect("waiting for runtime run") {
+                break s;
+            }
+            if self.started.elapsed() > WATCHDOG {
+                let stuck = describe_tree(self.child.id());
+                let _ = self.child.kill();
+                panic!("runtime run did not finish within {WATCHDOG:?}; processes: {stuck}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        std::thread::sleep(Duration::from_millis(50));
+        self.seen.extend(self.lines.try_iter().map(|l| l + "\n"));
+        (status, self.seen)
+    }
+
+    /// Pid of the supervisor's child running `stage`.
+    pub fn stage_pid(&self, stage: &str) -> i32 {
+        child_pid(self.child.id(), stage)
+    }
+}
+
+/// The process and its children with their states and kernel wait channels, for a
+/// watchdog's message.
+pub fn describe_tree(pid: u32) -> String {
+    let one = |p: &str| {
+        let stat = std::fs::read_to_string(format!("/proc/{p}/stat")).unwrap_or_default();
+        let wchan = std::fs::read_to_string(format!("/proc/{p}/wchan")).unwrap_or_default();
+        format!(
+            "[{p} {} wchan {wchan}]",
+            stat.split(") ")
+                .nth(1)
+                .unwrap_or("?")
+                .chars()
+                .take(1)
+                .collect::<String>()
+                + " "
+                + stat
+                    .split(" (")
+                    .nth(1)
+                    .and_then(|s| s.split(')').next())
+                    .unwrap_or("?")
+        )
+    };
+    let kids =
+        std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
+    std::iter::once(pid.to_string())
+        .chain(kids.split_whitespace().map(str::to_string))
+        .map(|p| one(&p))
+        .collect::<Vec<_>>()
+        .join(" ")
 }

@@ -17,14 +17,10 @@ use asmc_cbf::log::read_csv;
 use asmc_cbf::msg::now_ns;
 use runtime::services::{leftovers, RunId};
 use serde_json::Value;
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
+use std::process::{Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-use system_tests::signal;
-
-const WATCHDOG: Duration = Duration::from_secs(120);
+use system_tests::{signal, Run, WATCHDOG};
 
 fn runtime_exe() -> PathBuf {
     system_tests::bin("runtime")
@@ -49,91 +45,8 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-/// A supervisor run in the background, its stderr lines forwarded to a channel.
-struct Run {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    started: Instant,
-}
-
 fn start(out: &Path, args: &[&str], env: &[(&str, &str)]) -> Run {
-    let mut cmd = Command::new(runtime_exe());
-    cmd.arg("run")
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .arg("--quiet")
-        .arg("--no-plots")
-        .arg("--bin-dir")
-        .arg(bin_dir())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    let mut child = cmd.spawn().expect("starting runtime run");
-    let (tx, rx) = mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    let tx2 = tx.clone();
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            let _ = tx2.send(l);
-        }
-    });
-    let so = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(so).lines().map_while(Result::ok) {
-            let _ = tx.send(l);
-        }
-    });
-    Run {
-        child,
-        lines: rx,
-        started: Instant::now(),
-    }
-}
-
-impl Run {
-    /// Wait for a line containing `needle`; returns everything read so far.
-    fn wait_for(&self, needle: &str) -> String {
-        let mut seen = String::new();
-        loop {
-            let left = WATCHDOG.saturating_sub(self.started.elapsed());
-            match self.lines.recv_timeout(left) {
-                Ok(l) => {
-                    seen += &l;
-                    seen.push('\n');
-                    if l.contains(needle) {
-                        return seen;
-                    }
-                }
-                Err(_) => panic!("no `{needle}` from the supervisor; it said:\n{seen}"),
-            }
-        }
-    }
-
-    /// Wait for the exit (watchdog: kill and fail after WATCHDOG). Returns the status
-    /// and all output.
-    fn finish(mut self) -> (ExitStatus, String) {
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if self.started.elapsed() > WATCHDOG {
-                let _ = self.child.kill();
-                panic!("runtime run did not finish within {WATCHDOG:?}");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        std::thread::sleep(Duration::from_millis(50));
-        let text: Vec<String> = self.lines.try_iter().collect();
-        (status, text.join("\n"))
-    }
-
-    /// Pid of the supervisor's child running `stage`.
-    fn stage_pid(&self, stage: &str) -> i32 {
-        system_tests::child_pid(self.child.id(), stage)
-    }
+    Run::start(out, args, env)
 }
 
 fn report(dir: &Path) -> serde_json::Map<String, Value> {
@@ -190,7 +103,7 @@ fn realtime_ellipse(d: &Path, duration: &str, extra: &[&str]) -> Run {
         duration,
     ];
     args.extend_from_slice(extra);
-    let run = start(&d.join("live"), &args, &[]);
+    let mut run = start(&d.join("live"), &args, &[]);
     run.wait_for("all ports connected");
     run
 }
@@ -514,7 +427,7 @@ fn a_hung_stage_in_lockstep_ends_the_run_with_the_robot_stopped() {
     let cfg = d.join("ellipse-timeout.toml");
     let text = std::fs::read_to_string(ellipse()).unwrap();
     std::fs::write(&cfg, format!("{text}\n[live]\nlockstep_timeout_s = 1.0\n")).unwrap();
-    let run = start(
+    let mut run = start(
         &d.join("live"),
         &[cfg.to_str().unwrap(), "--clock", "lockstep"],
         &[],
@@ -546,7 +459,7 @@ fn a_hung_stage_in_lockstep_ends_the_run_with_the_robot_stopped() {
 #[test]
 fn ctrl_c_stops_every_stage_and_keeps_every_row() {
     let d = scratch("ctrlc");
-    let run = start(
+    let mut run = start(
         &d.join("live"),
         &[ellipse().to_str().unwrap(), "--clock", "lockstep"],
         &[],
@@ -614,7 +527,7 @@ fn missing_stage_binaries_are_named_with_how_to_build_them() {
 #[test]
 fn a_second_run_into_the_same_folder_is_refused_and_a_parallel_one_works() {
     let d = scratch("parallel");
-    let first = start(
+    let mut first = start(
         &d.join("live"),
         &[
             ellipse().to_str().unwrap(),
