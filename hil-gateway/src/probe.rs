@@ -130,12 +130,9 @@ fn histogram(h: &Histogram<u64>) {
     }
 }
 
-/// The probe; prints as it goes. `Ok(false)`: the link-budget verdict failed.
-fn run(args: &Args) -> Result<bool> {
-    let s = load(&args.config)?;
-    let cfg = s.hil().cloned().unwrap_or_default();
-    let baud = args.baud.unwrap_or(cfg.baud);
-    let period = s.dt_s();
+/// The baud rate the board makes and the link budget of one period; an error when the
+/// gateway would refuse the configuration.
+fn print_budget(baud: u32, period: f64, cfg: &HilConfig) -> Result<()> {
     let rate = baud_error(baud);
     println!(
         "baud: {baud} requested; the board (16 MHz, U2X, UBRR {}) makes {:.0} ({:+.2} %)",
@@ -153,6 +150,16 @@ fn run(args: &Args) -> Result<bool> {
         period * 1e3,
         budget.wire_s / period * 100.0
     );
+    Ok(())
+}
+
+/// The probe; prints as it goes. `Ok(false)`: the link-budget verdict failed.
+fn run(args: &Args) -> Result<bool> {
+    let s = load(&args.config)?;
+    let cfg = s.hil().cloned().unwrap_or_default();
+    let baud = args.baud.unwrap_or(cfg.baud);
+    let period = s.dt_s();
+    print_budget(baud, period, &cfg)?;
 
     let em = if args.emulator {
         let built = emulator::build(baud)?;
