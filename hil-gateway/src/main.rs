@@ -61,7 +61,7 @@ fn main() -> std::process::ExitCode {
         eprintln!(
             "hil-gateway: board on {} acknowledged the parameters ({} baud)",
             g.port(),
-            s.hil().as_ref().map_or(0, |h| h.baud)
+            s.hil().map_or(0, |h| h.baud)
         );
         let mut periods = 0u64;
         let freeze = s.controllers().asmc.freeze_when_overridden;
@@ -103,7 +103,7 @@ fn main() -> std::process::ExitCode {
                             "link to the board on {} lost ({} consecutive replies missing) \
                              and hil.on_link_loss = \"stop\"",
                             g.port(),
-                            s.hil().as_ref().map_or(0, |h| h.link_loss_periods)
+                            s.hil().map_or(0, |h| h.link_loss_periods)
                         ),
                     }
                     .into())
