@@ -23,8 +23,9 @@ pub struct SensorNoise {
 }
 
 impl SensorNoise {
-    /// Noise per `cfg` (variances are validated in `[0, 1]`; anything else counts as
-    /// 0), seeded with `seed` on ChaCha stream `stream`.
+    /// Noise per `cfg` (variances are validated in
+    /// [`asmc_cbf::config::plant::VARIANCE`]; anything else counts as 0), seeded with
+    /// `seed` on ChaCha stream `stream`.
     pub fn new(cfg: &NoiseConfig, seed: u64, stream: u64) -> Self {
         let sd = |var: f64| {
             if var > 0.0 && var.is_finite() {

@@ -13,6 +13,11 @@
 //! [`Scenario::with`], which validates again.
 //!
 //! Every parameter documents its unit, default, valid range and source.
+//!
+//! A new section: its module here (struct with `#[serde(deny_unknown_fields)]`,
+//! defaults, `const` ranges, `check(&self, &mut Checker)`), a field of
+//! [`RawScenario`], one call in [`RawScenario::validate`], and a getter on
+//! [`Scenario`].
 
 // `!(x > lo)` is deliberate throughout: unlike `x <= lo` it is true for NaN, so a NaN
 // can never pass a range check.
