@@ -62,6 +62,11 @@ impl fmt::Display for Range {
     }
 }
 
+/// A position coordinate, m: inside the workspace ([`WORKSPACE_M`]).
+pub const POSITION: Range = Range::closed(-WORKSPACE_M, WORKSPACE_M);
+/// A heading, rad: at most [`HEADING_MAX_RAD`] in magnitude.
+pub const HEADING: Range = Range::closed(-HEADING_MAX_RAD, HEADING_MAX_RAD);
+
 /// One or more validation failures, each naming its field.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid(pub Vec<FieldError>);
@@ -132,16 +137,6 @@ impl Checker {
         }
     }
 
-    /// `lo <= value <= hi`; NaN fails.
-    pub fn range(&mut self, field: &str, value: f64, lo: f64, hi: f64) {
-        self.within(field, value, Range::closed(lo, hi));
-    }
-
-    /// `lo < value <= hi`; NaN fails.
-    pub fn range_open_lo(&mut self, field: &str, value: f64, lo: f64, hi: f64) {
-        self.within(field, value, Range::open_lo(lo, hi));
-    }
-
     /// Finite value; NaN and infinities fail.
     pub fn finite(&mut self, field: &str, value: f64) {
         if !value.is_finite() {
@@ -154,12 +149,12 @@ impl Checker {
 
     /// A position coordinate: within the workspace ([`WORKSPACE_M`]).
     pub fn position(&mut self, field: &str, value: f64) {
-        self.range(field, value, -WORKSPACE_M, WORKSPACE_M);
+        self.within(field, value, POSITION);
     }
 
     /// A heading: within [`HEADING_MAX_RAD`] in magnitude.
     pub fn heading(&mut self, field: &str, value: f64) {
-        self.range(field, value, -HEADING_MAX_RAD, HEADING_MAX_RAD);
+        self.within(field, value, HEADING);
     }
 
     /// `run.name`: it names the run's folder, so a plain file name.
