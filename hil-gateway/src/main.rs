@@ -30,8 +30,19 @@ fn write_report(path: Option<&Path>, g: &Gateway) {
     let text =
         serde_json::to_string_pretty(&serde_json::Value::Object(g.report())).unwrap_or_default();
     let tmp = path.with_extension("json.tmp");
-    if std::fs::write(&tmp, text).is_ok() {
-        let _ = std::fs::rename(&tmp, path);
+    // The report is for the run folder; failing to write it does not touch the loop.
+    let written = std::fs::write(&tmp, text)
+        .map_err(|e| format!("writing {}: {e}", tmp.display()))
+        .and_then(|()| {
+            std::fs::rename(&tmp, path)
+                .map_err(|e| format!("renaming {} to {}: {e}", tmp.display(), path.display()))
+        });
+    // Written every 50 periods: say it once.
+    static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if let Err(e) = written {
+        if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            eprintln!("hil-gateway: the HIL report (hil.json): {e}");
+        }
     }
 }
 
@@ -50,7 +61,7 @@ fn main() -> std::process::ExitCode {
         eprintln!(
             "hil-gateway: board on {} acknowledged the parameters ({} baud)",
             g.port(),
-            s.hil().as_ref().map_or(0, |h| h.baud)
+            s.hil().map_or(0, |h| h.baud)
         );
         let mut periods = 0u64;
         let freeze = s.controllers().asmc.freeze_when_overridden;
@@ -92,7 +103,7 @@ fn main() -> std::process::ExitCode {
                             "link to the board on {} lost ({} consecutive replies missing) \
                              and hil.on_link_loss = \"stop\"",
                             g.port(),
-                            s.hil().as_ref().map_or(0, |h| h.link_loss_periods)
+                            s.hil().map_or(0, |h| h.link_loss_periods)
                         ),
                     }
                     .into())
