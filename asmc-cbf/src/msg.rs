@@ -338,6 +338,10 @@ impl Fault {
             Fault::OutOfLimits => "out_of_limits",
         }
     }
+    /// The fault named `s` (as [`Fault::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<Fault> {
+        Self::ALL.into_iter().find(|f| f.as_str() == s)
+    }
     /// A deadline miss: no usable command k by tick k+1 because of timing.
     pub fn is_deadline_miss(self) -> bool {
         matches!(self, Fault::Missing | Fault::Late | Fault::Stale)
@@ -369,6 +373,12 @@ impl CommandSource {
             3 => Self::Stop,
             _ => Self::Brake,
         }
+    }
+    /// The source named `s` (as [`CommandSource::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<CommandSource> {
+        [Self::Fresh, Self::Hold, Self::Brake, Self::Stop]
+            .into_iter()
+            .find(|c| c.as_str() == s)
     }
     pub fn as_str(self) -> &'static str {
         match self {
@@ -470,6 +480,11 @@ pub struct Record {
     pub tick_overshoot_ns: u64,
     /// Faults counted so far (all kinds).
     pub faults_total: u64,
+    /// Commands of earlier ticks that reached the plant while it waited for this
+    /// period's: bit `i` set means `Safe` of tick `seq - 1 - i` arrived (the
+    /// controller computed it after its deadline, e.g. after a stall). `lab replay`
+    /// steps its controller on exactly these ticks, as the live one did.
+    pub stale_mask: u64,
 }
 
 impl Default for Record {
@@ -501,7 +516,25 @@ impl Default for Record {
             plant_compute_ns: 0,
             tick_overshoot_ns: 0,
             faults_total: 0,
+            stale_mask: 0,
         }
+    }
+}
+
+/// The ticks of `stale_mask` for the period of tick `seq`, oldest first.
+pub fn stale_seqs(seq: u64, stale_mask: u64) -> impl Iterator<Item = u64> {
+    (0..64u64)
+        .rev()
+        .filter(move |i| stale_mask & (1 << i) != 0 && *i < seq)
+        .map(move |i| seq - 1 - i)
+}
+
+/// The `stale_mask` bit of a command of tick `got` seen in the period of tick `seq`
+/// (0 for the period's own tick, a later one, or one more than 64 ticks old).
+pub fn stale_bit(seq: u64, got: u64) -> u64 {
+    match seq.checked_sub(got + 1) {
+        Some(i) if i < 64 => 1 << i,
+        _ => 0,
     }
 }
 
@@ -595,6 +628,21 @@ mod tests {
         for f in Fault::ALL {
             assert_eq!(Fault::from_u8(f as u8), f);
         }
+        for c in [
+            CommandSource::Fresh,
+            CommandSource::Hold,
+            CommandSource::Brake,
+            CommandSource::Stop,
+        ] {
+            assert_eq!(CommandSource::parse(c.as_str()), Some(c));
+        }
+        assert_eq!(Fault::parse("late"), Some(Fault::Late));
+        assert_eq!(Fault::parse("bogus"), None);
+        let seqs: Vec<u64> = stale_seqs(10, stale_bit(10, 7) | stale_bit(10, 9)).collect();
+        assert_eq!(seqs, [7, 9]);
+        assert_eq!(stale_bit(10, 10), 0);
+        assert_eq!(stale_bit(100, 20), 0, "more than 64 ticks old");
+        assert_eq!(stale_seqs(0, u64::MAX).count(), 0);
         assert_eq!(path_from_u8(200), FilterPath::Fallback);
         assert_eq!(CommandSource::from_u8(2), CommandSource::Brake);
     }

@@ -35,6 +35,7 @@ pub use mpc::Mpc;
 pub use pd::{Pd, PdMemory};
 
 use asmc_cbf::config::ControllerKind;
+use asmc_cbf::msg::{Nominal, State};
 use asmc_cbf::{Command, Pose, RefSample, Scenario};
 
 /// What a controller step produces.
@@ -93,6 +94,21 @@ impl Controller {
             Controller::Backstepping(c) => c.step(r, measured, dt_s),
             Controller::Mpc(c) => c.step(r, measured, dt_s),
         }
+    }
+
+    /// The live stage's answer to `state` (what `controller-proc` publishes, and what
+    /// `lab replay` recomputes): the controller learns whether its last command was
+    /// overridden (from tick 1 on), tracks the scenario's shaped reference, and the
+    /// answer carries the scenario's own reference for the filter and the log. The
+    /// stamps are the stage loop's to fill.
+    pub fn answer(&mut self, s: &Scenario, state: &State) -> Nominal {
+        let r = s.reference.sample(state.t_s);
+        let tracked = s.tracked_sample(state.t_s);
+        if state.seq > 0 {
+            self.observe_applied(state.applied());
+        }
+        let o = self.step(&tracked, &state.pose(), s.dt_s);
+        Nominal::reply(state, &r, o.u, o.gains, o.s)
     }
 
     /// Current adaptive gains `[rho1_hat, rho2_hat]` (the ones the next step uses);

@@ -3,7 +3,6 @@
 //! `runtime::live::stage` (State k -> Nominal k).
 
 use anyhow::bail;
-use asmc_cbf::msg::Nominal;
 use controller_proc::Controller;
 use runtime::live::stage::run_controller;
 use runtime::live::StageArgs;
@@ -31,16 +30,6 @@ fn main() -> std::process::ExitCode {
             c.set_gains([g[0], g[1]]);
             eprintln!("controller-proc: starting with gains {g:?}");
         }
-        run_controller(&run, |state| {
-            // The log and the filter get the scenario's reference; the controller tracks
-            // the shaped one, and learns whether its last command was overridden.
-            let r = s.reference.sample(state.t_s);
-            let tracked = s.tracked_sample(state.t_s);
-            if state.seq > 0 {
-                c.observe_applied(state.applied());
-            }
-            let o = c.step(&tracked, &state.pose(), s.dt_s);
-            Ok(Some(Nominal::reply(state, &r, o.u, o.gains, o.s)))
-        })
+        run_controller(&run, |state| Ok(Some(c.answer(&s, state))))
     })
 }

@@ -21,6 +21,7 @@
 //! The metrics are then computed from the rows and the plant's running minimum
 //! clearance ([`asmc_cbf::metrics::Metrics::from_rows`]).
 
+pub mod replay;
 pub mod studies;
 pub mod suite;
 
@@ -215,6 +216,10 @@ pub enum Command {
     /// parallel; collisions, stalls, RMSE, excess clearance, step-time p99 into
     /// suite.json, suite.csv and suite.png.
     Suite(suite::SuiteArgs),
+    /// Replay a live run (`runtime run`'s folder) period for period: each period's
+    /// command source from live.csv (fresh, hold, brake, with the faults) applied in the
+    /// same order. Prints the first period where replay and record differ (exit 1).
+    Replay(replay::ReplayArgs),
 }
 
 #[derive(Debug, Args)]
@@ -245,6 +250,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Complexity(a) => studies::run_complexity(a),
         Command::Report(a) => studies::run_report(a),
         Command::Suite(a) => suite::run(a),
+        Command::Replay(a) => replay::run(a),
     }
 }
 

@@ -49,7 +49,8 @@ use anyhow::{anyhow, bail, Result};
 use asmc_cbf::config::{ClockMode, MAX_OBSTACLES};
 use asmc_cbf::geometry::{Command, Pose};
 use asmc_cbf::msg::{
-    now_ns, CommandSource, Fault, HungStage, Nominal, Record, RecordKind, RefWire, Safe, State,
+    now_ns, stale_bit, CommandSource, Fault, HungStage, Nominal, Record, RecordKind, RefWire, Safe,
+    State,
 };
 use asmc_cbf::Scenario;
 use iceoryx2::port::subscriber::Subscriber;
@@ -167,17 +168,188 @@ enum Collected {
 }
 
 /// The loop's position: tick k and what was measured for it.
-struct Tick {
-    k: u64,
-    /// When tick k was due (lockstep: when it happened).
-    due_ns: u64,
-    pose: Pose,
-    meas: Pose,
-    state_stamp: u64,
-    plant_compute: u64,
+#[derive(Debug, Clone, Copy)]
+pub struct Tick {
+    pub k: u64,
+    /// When tick k was due (lockstep: when it happened; 0 outside the live loop).
+    pub due_ns: u64,
+    pub pose: Pose,
+    pub meas: Pose,
+    pub state_stamp: u64,
+    pub plant_compute: u64,
     /// The command applied over the period before tick k (0 at tick 0), carried in
     /// `State k` (the controller freezes its adaptation when it was overridden).
-    applied: Command,
+    pub applied: Command,
+}
+
+impl Tick {
+    /// Tick 0 of `plant`: its true pose, then its measurement (every tick reads them
+    /// in this order; the measurement draws the noise).
+    pub fn first<P: PlantModel>(plant: &mut P) -> Tick {
+        let pose = plant.true_pose();
+        let meas = plant.measure();
+        Tick {
+            k: 0,
+            due_ns: 0,
+            pose,
+            meas,
+            state_stamp: 0,
+            plant_compute: 0,
+            applied: Command::ZERO,
+        }
+    }
+
+    /// On to tick k+1, after the period's advance.
+    pub fn next<P: PlantModel>(&mut self, plant: &mut P) {
+        self.k += 1;
+        self.pose = plant.true_pose();
+        self.meas = plant.measure();
+    }
+
+    /// `State k` of this tick (the stamp is the sender's to set).
+    pub fn state(&self, s: &Scenario) -> State {
+        State {
+            seq: self.k,
+            stamp_ns: 0,
+            t_s: s.t_of(self.k as usize),
+            x_m: self.meas.x_m,
+            y_m: self.meas.y_m,
+            theta_rad: self.meas.theta_rad,
+            applied_v_mps: self.applied.v_mps,
+            applied_w_radps: self.applied.w_radps,
+        }
+    }
+}
+
+/// The plant's decisions of each period, without ports or clocks: the failsafe, the
+/// advance and the period's [`Record`]. The live loop and `lab replay` share it, so a
+/// replay applies commands exactly as the live plant did.
+#[derive(Debug, Clone)]
+pub struct Periods {
+    failsafe: Failsafe,
+    last_good: Option<Safe>,
+    n_obst: usize,
+}
+
+impl Periods {
+    pub fn new(s: &Scenario) -> Self {
+        Periods {
+            failsafe: Failsafe::new(s.live.failsafe_hold_periods),
+            last_good: None,
+            n_obst: s.obstacles.len().min(MAX_OBSTACLES),
+        }
+    }
+
+    /// Faults counted so far.
+    pub fn faults_total(&self) -> u64 {
+        self.failsafe.total()
+    }
+
+    /// Period `tick.k`: `checked` is the check of command k ([`check`]) or the fault
+    /// that stands for it, `got` the message when one arrived. The failsafe picks the
+    /// command, the plant advances one period with it, and the record is the row.
+    pub fn apply<P: PlantModel>(
+        &mut self,
+        s: &Scenario,
+        plant: &mut P,
+        tick: &mut Tick,
+        checked: Result<Command, Fault>,
+        got: Option<Safe>,
+    ) -> Record {
+        let (u, source, fault) = self.failsafe.apply(checked);
+        let fresh = got.filter(|_| fault == Fault::None);
+        if fresh.is_some() {
+            self.last_good = fresh;
+        }
+        let applied = plant.advance(u);
+        tick.applied = applied;
+        self.row(s, plant, tick, u, applied, source, fault, fresh)
+    }
+
+    /// The last period of every way out: zero for one more period, logged as `stop`
+    /// (`brake` with a `missing` fault when a stage hung).
+    pub fn stop<P: PlantModel>(
+        &mut self,
+        s: &Scenario,
+        plant: &mut P,
+        tick: &Tick,
+        hung: bool,
+    ) -> Record {
+        let (u, source, fault) = if hung {
+            self.failsafe.brake_now(Fault::Missing)
+        } else {
+            (Command::ZERO, CommandSource::Stop, Fault::None)
+        };
+        let applied = plant.advance(u);
+        self.row(s, plant, tick, u, applied, source, fault, None)
+    }
+
+    /// The record of period `tick.k` (true and measured pose at the tick, the command
+    /// `u` that was chosen and what the plant applied of it).
+    #[allow(clippy::too_many_arguments)]
+    fn row<P: PlantModel>(
+        &self,
+        s: &Scenario,
+        plant: &P,
+        tick: &Tick,
+        u: Command,
+        applied: Command,
+        source: CommandSource,
+        fault: Fault,
+        fresh: Option<Safe>,
+    ) -> Record {
+        let mut rec = Record {
+            seq: tick.k,
+            kind: RecordKind::Period as u8,
+            fault: fault as u8,
+            source: source as u8,
+            n_obstacles: self.n_obst as u32,
+            t_s: s.t_of(tick.k as usize),
+            pose: [tick.pose.x_m, tick.pose.y_m, tick.pose.theta_rad],
+            measured: [tick.meas.x_m, tick.meas.y_m, tick.meas.theta_rad],
+            u_applied: [applied.v_mps, applied.w_radps],
+            faults_total: self.failsafe.total(),
+            plant_compute_ns: tick.plant_compute,
+            ..Record::default()
+        };
+        for (i, c) in plant
+            .step_clearance_m()
+            .iter()
+            .take(self.n_obst)
+            .enumerate()
+        {
+            rec.clearance_m[i] = *c;
+        }
+        match fresh {
+            Some(m) => {
+                rec.reference = m.reference;
+                rec.u_nom = [m.nominal_v_mps, m.nominal_w_radps];
+                rec.u_safe = [m.v_mps, m.w_radps];
+                rec.rho = m.rho;
+                rec.s = m.s;
+                rec.h = m.h;
+                rec.path = m.path;
+                rec.active = m.active;
+                rec.infeasible = m.infeasible;
+            }
+            None => {
+                // No usable command this period: the log shows the failsafe's (or the
+                // stop's) command as nominal and safe, and the last good period's gains
+                // and barriers.
+                let r = s.reference.sample(rec.t_s);
+                rec.reference = RefWire::from(&r);
+                rec.u_nom = [u.v_mps, u.w_radps];
+                rec.u_safe = [u.v_mps, u.w_radps];
+                if let Some(m) = self.last_good {
+                    rec.rho = m.rho;
+                    rec.s = m.s;
+                    rec.h = m.h;
+                    rec.path = m.path;
+                }
+            }
+        }
+        rec
+    }
 }
 
 /// The plant's side of the ring: its ports, its row files, its failsafe.
@@ -193,14 +365,14 @@ struct Ring<'a> {
     /// The plant's watch of the controller's output (lockstep hang diagnosis).
     nominal_seen: Subscriber<Ipc, Nominal, ()>,
     rows: Option<RowWriter>,
-    failsafe: Failsafe,
-    last_good: Option<Safe>,
+    periods: Periods,
+    /// Commands of earlier ticks seen while waiting for this one ([`Record::stale_mask`]).
+    stale_mask: u64,
     inbox: Vec<Safe>,
     realtime: bool,
     paced: bool,
     period_ns: u64,
     steps: u64,
-    n_obst: usize,
     parent: i32,
     // Last: the node outlives its ports.
     _node: iceoryx2::node::Node<Ipc>,
@@ -238,14 +410,13 @@ impl<'a> Ring<'a> {
             record_ch,
             nominal_seen,
             rows,
-            failsafe: Failsafe::new(s.live.failsafe_hold_periods),
-            last_good: None,
+            periods: Periods::new(s),
+            stale_mask: 0,
             inbox: Vec::with_capacity(services::RING_BUFFER),
             realtime: s.live.clock == ClockMode::Realtime,
             paced: s.live.clock == ClockMode::Realtime || s.live.paced,
             period_ns: (s.dt_s * 1e9).round() as u64,
             steps: s.steps as u64,
-            n_obst,
             // SAFETY: getppid has no preconditions.
             parent: unsafe { libc::getppid() },
             s,
@@ -270,17 +441,11 @@ impl<'a> Ring<'a> {
         Ok(())
     }
 
-    fn publish_state(&self, k: u64, meas: &Pose, applied: Command) -> Result<u64> {
+    fn publish_state(&self, tick: &Tick) -> Result<u64> {
         let stamp = now_ns();
         self.state_tx.send(State {
-            seq: k,
             stamp_ns: stamp,
-            t_s: self.s.t_of(k as usize),
-            x_m: meas.x_m,
-            y_m: meas.y_m,
-            theta_rad: meas.theta_rad,
-            applied_v_mps: applied.v_mps,
-            applied_w_radps: applied.w_radps,
+            ..tick.state(self.s)
         })?;
         Ok(stamp)
     }
@@ -292,18 +457,11 @@ impl<'a> Ring<'a> {
             sleep_until(t0);
         }
         let work_start = now_ns();
-        let pose = plant.true_pose();
-        let meas = plant.measure();
-        let state_stamp = self.publish_state(0, &meas, Command::ZERO)?;
-        Ok(Tick {
-            k: 0,
-            due_ns: t0,
-            pose,
-            meas,
-            state_stamp,
-            plant_compute: now_ns() - work_start,
-            applied: Command::ZERO,
-        })
+        let mut tick = Tick::first(plant);
+        tick.due_ns = t0;
+        tick.state_stamp = self.publish_state(&tick)?;
+        tick.plant_compute = now_ns() - work_start;
+        Ok(tick)
     }
 
     fn stopping(&self) -> Option<Ending> {
@@ -339,6 +497,7 @@ impl<'a> Ring<'a> {
         let mut last_send = tick.state_stamp;
         let wait_start = now_ns();
         let lockstep_timeout_ns = (self.s.live.lockstep_timeout_s * 1e9) as u64;
+        self.stale_mask = 0;
         loop {
             self.inbox.clear();
             self.safe_rx.drain(&mut self.inbox)?;
@@ -348,6 +507,7 @@ impl<'a> Ring<'a> {
                     got = Some((*m, now_ns()));
                 } else if m.seq != k {
                     stale = true;
+                    self.stale_mask |= stale_bit(k, m.seq);
                 }
             }
             if let Some(e) = self.stopping() {
@@ -373,7 +533,7 @@ impl<'a> Ring<'a> {
                 }
                 if now - last_send >= RESEND_NS {
                     last_send = now;
-                    self.publish_state(k, &tick.meas, tick.applied)?;
+                    self.publish_state(tick)?;
                 }
                 wait_readable_until(self.safe_rx.fd(), now + STOP_POLL_NS);
             }
@@ -434,15 +594,11 @@ impl<'a> Ring<'a> {
             Collected::Stale => (Err(Fault::Stale), None),
             _ => (Err(Fault::Missing), None),
         };
-        let (u, source, fault) = self.failsafe.apply(checked);
-        let fresh = got.filter(|_| fault == Fault::None).map(|g| g.0);
-        if fresh.is_some() {
-            self.last_good = fresh;
-        }
-        let applied = plant.advance(u);
-        tick.applied = applied;
-        let mut rec = self.row(plant, tick, u, applied, source, fault, fresh);
+        let mut rec = self
+            .periods
+            .apply(self.s, plant, tick, checked, got.map(|g| g.0));
         rec.tick_overshoot_ns = overshoot;
+        rec.stale_mask = self.stale_mask;
         if let Some((m, recv)) = got {
             rec.stamps = m.stamps;
             rec.plant_recv_ns = recv;
@@ -452,81 +608,12 @@ impl<'a> Ring<'a> {
         rec
     }
 
-    /// The record of period `tick.k` (true and measured pose at the tick, the command
-    /// `u` that was chosen and what the plant applied of it).
-    #[allow(clippy::too_many_arguments)]
-    fn row<P: PlantModel>(
-        &self,
-        plant: &P,
-        tick: &Tick,
-        u: Command,
-        applied: Command,
-        source: CommandSource,
-        fault: Fault,
-        fresh: Option<Safe>,
-    ) -> Record {
-        let s = self.s;
-        let mut rec = Record {
-            seq: tick.k,
-            kind: RecordKind::Period as u8,
-            fault: fault as u8,
-            source: source as u8,
-            n_obstacles: self.n_obst as u32,
-            t_s: s.t_of(tick.k as usize),
-            pose: [tick.pose.x_m, tick.pose.y_m, tick.pose.theta_rad],
-            measured: [tick.meas.x_m, tick.meas.y_m, tick.meas.theta_rad],
-            u_applied: [applied.v_mps, applied.w_radps],
-            faults_total: self.failsafe.total(),
-            plant_compute_ns: tick.plant_compute,
-            ..Record::default()
-        };
-        for (i, c) in plant
-            .step_clearance_m()
-            .iter()
-            .take(self.n_obst)
-            .enumerate()
-        {
-            rec.clearance_m[i] = *c;
-        }
-        match fresh {
-            Some(m) => {
-                rec.reference = m.reference;
-                rec.u_nom = [m.nominal_v_mps, m.nominal_w_radps];
-                rec.u_safe = [m.v_mps, m.w_radps];
-                rec.rho = m.rho;
-                rec.s = m.s;
-                rec.h = m.h;
-                rec.path = m.path;
-                rec.active = m.active;
-                rec.infeasible = m.infeasible;
-            }
-            None => {
-                // No usable command this period: the log shows the failsafe's (or the
-                // stop's) command as nominal and safe, and the last good period's gains
-                // and barriers.
-                let r = s.reference.sample(rec.t_s);
-                rec.reference = RefWire::from(&r);
-                rec.u_nom = [u.v_mps, u.w_radps];
-                rec.u_safe = [u.v_mps, u.w_radps];
-                if let Some(m) = self.last_good {
-                    rec.rho = m.rho;
-                    rec.s = m.s;
-                    rec.h = m.h;
-                    rec.path = m.path;
-                }
-            }
-        }
-        rec
-    }
-
     /// Tick k+1: measure and (unless it was the last) publish `State k+1`.
     fn next_state<P: PlantModel>(&self, plant: &mut P, tick: &mut Tick) -> Result<()> {
         let work_start = now_ns();
-        tick.k += 1;
-        tick.pose = plant.true_pose();
-        tick.meas = plant.measure();
+        tick.next(plant);
         if tick.k < self.steps {
-            tick.state_stamp = self.publish_state(tick.k, &tick.meas, tick.applied)?;
+            tick.state_stamp = self.publish_state(tick)?;
         }
         tick.plant_compute += now_ns() - work_start;
         Ok(())
@@ -562,12 +649,11 @@ impl<'a> Ring<'a> {
         tick: &Tick,
         ending: Ending,
     ) -> Result<PlantSummary> {
-        let (u, source, fault) = match &ending {
-            Ending::Hung(_) => self.failsafe.brake_now(Fault::Missing),
-            _ => (Command::ZERO, CommandSource::Stop, Fault::None),
-        };
-        let applied = plant.advance(u);
-        let mut rec = self.row(plant, tick, u, applied, source, fault, None);
+        let hung = matches!(ending, Ending::Hung(_));
+        let mut rec = self.periods.stop(self.s, plant, tick, hung);
+        let applied = Command::new(rec.u_applied[0], rec.u_applied[1]);
+        let source = rec.source();
+        rec.stale_mask = 0;
         rec.stamps.state_pub_ns = tick.state_stamp;
         rec.stamp_ns = now_ns();
         // The ports may be what failed: the row files do not depend on them.
@@ -588,7 +674,7 @@ impl<'a> Ring<'a> {
             kind: RecordKind::Finished as u8,
             seq: tick.k + 1,
             stamp_ns: now_ns(),
-            faults_total: self.failsafe.total(),
+            faults_total: self.periods.faults_total(),
             ..Record::default()
         });
         let why = match &ending {
@@ -621,7 +707,7 @@ impl<'a> Ring<'a> {
         self.linger();
         let summary = PlantSummary {
             periods: tick.k,
-            faults: self.failsafe.total(),
+            faults: self.periods.faults_total(),
             stopped_early: !matches!(ending, Ending::Done),
         };
         match ending {

@@ -18,7 +18,7 @@
 
 use anyhow::{Context, Result};
 use asmc_cbf::log::{csv_header, csv_line, read_csv_from, LogRow};
-use asmc_cbf::msg::{now_ns, Record};
+use asmc_cbf::msg::{now_ns, CommandSource, Fault, Record};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -28,7 +28,7 @@ pub const FLUSH_NS: u64 = 250_000_000;
 /// `live.csv`'s header.
 pub const LIVE_HEADER: &str = "seq,t_s,fault,command,faults_total,e2e_ns,plant_to_controller_ns,\
      controller_to_cbf_ns,cbf_to_plant_ns,controller_compute_ns,cbf_compute_ns,\
-     plant_compute_ns,tick_overshoot_ns";
+     plant_compute_ns,tick_overshoot_ns,stale_seqs";
 
 /// One `live.csv` line (no newline) of record `r`.
 pub fn live_line(r: &Record, out: &mut String) {
@@ -60,6 +60,14 @@ pub fn live_line(r: &Record, out: &mut String) {
         r.plant_compute_ns,
         r.tick_overshoot_ns
     );
+    // The earlier ticks whose commands arrived in this period, `;`-separated.
+    out.push(',');
+    for (i, j) in asmc_cbf::msg::stale_seqs(r.seq, r.stale_mask).enumerate() {
+        if i > 0 {
+            out.push(';');
+        }
+        let _ = write!(out, "{j}");
+    }
 }
 
 fn push_record(r: &Record, n_obstacles: usize, log: &mut String, live: &mut String) {
@@ -147,6 +155,70 @@ pub struct LiveRow {
     pub seq: u64,
     pub fault: String,
     pub command: String,
+}
+
+/// One `live.csv` row as `lab replay` needs it: what the plant found and applied.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveEntry {
+    pub seq: u64,
+    pub t_s: f64,
+    pub fault: Fault,
+    pub source: CommandSource,
+    /// Earlier ticks whose commands arrived in this period (oldest first).
+    pub stale: Vec<u64>,
+}
+
+/// Every row of `live.csv` in `dir`, strictly: the header must be this version's and
+/// every row complete and well-formed (the error names the line and the field).
+pub fn read_live(dir: &Path) -> Result<Vec<LiveEntry>> {
+    let path = dir.join(LIVE_FILE);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or("");
+    if header != LIVE_HEADER {
+        anyhow::bail!(
+            "{}: the header is not this version's (a run folder from an older version, or not              a live run)
+  found:    {header}
+  expected: {LIVE_HEADER}",
+            path.display()
+        );
+    }
+    let columns = LIVE_HEADER.split(',').count();
+    let mut out = Vec::new();
+    for (i, l) in lines.enumerate() {
+        let line_no = i + 2;
+        let bad = |what: &str| anyhow::anyhow!("{} line {line_no}: {what}", path.display());
+        let f: Vec<&str> = l.split(',').collect();
+        if f.len() != columns {
+            return Err(bad(&format!(
+                "{} fields, expected {columns} (a torn or edited line)",
+                f.len()
+            )));
+        }
+        let seq = f[0].parse().map_err(|_| bad(&format!("seq `{}`", f[0])))?;
+        let t_s = f[1].parse().map_err(|_| bad(&format!("t_s `{}`", f[1])))?;
+        let fault = Fault::parse(f[2]).ok_or_else(|| bad(&format!("fault `{}`", f[2])))?;
+        let source =
+            CommandSource::parse(f[3]).ok_or_else(|| bad(&format!("command `{}`", f[3])))?;
+        let last = f[columns - 1];
+        let stale = if last.is_empty() {
+            Vec::new()
+        } else {
+            last.split(';')
+                .map(|x| x.parse::<u64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| bad(&format!("stale_seqs `{last}`")))?
+        };
+        out.push(LiveEntry {
+            seq,
+            t_s,
+            fault,
+            source,
+            stale,
+        });
+    }
+    Ok(out)
 }
 
 /// The rows on disk in `dir`: `log.csv` and `live.csv` up to their last complete line
