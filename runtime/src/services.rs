@@ -48,12 +48,29 @@ pub const RECORD_BUFFER: usize = 4096;
 /// stage while the dead one's ports are being cleaned, and for a HIL gateway.
 const MAX_PORTS: usize = 4;
 
+/// The iceoryx2 config of every node of the runtime: the host's (iceoryx2's lookup:
+/// `config/iceoryx2.toml` in the working folder, then the user's and the system's),
+/// without the dead-node cleanup that iceoryx2 runs inside node creation and
+/// destruction. That cleanup opens every service a dead node used, and a service
+/// half-created by a SIGKILLed process makes it wait forever; the runtime cleans dead
+/// nodes itself, bounded (`live::supervisor::clean_dead_nodes`).
+pub fn node_config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        let mut c = Config::global_config().clone();
+        c.global.node.cleanup_dead_nodes_on_creation = false;
+        c.global.node.cleanup_dead_nodes_on_destruction = false;
+        c
+    })
+}
+
 /// Create a node named `<run>/<stage>`. Signal handling is left to the process (the
 /// stages use `ctrlc`), so iceoryx2 installs no handlers of its own.
 pub fn node(run: &RunId, stage: &str) -> Result<Node<Ipc>> {
     let name = run.node(stage);
     let node_name = NodeName::new(&name).map_err(|e| anyhow!("node name `{name}`: {e:?}"))?;
     NodeBuilder::new()
+        .config(node_config())
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
@@ -235,36 +252,116 @@ pub fn cleanup_dead_nodes(node: &Node<Ipc>) -> (u64, u64) {
     (s.cleanups, s.failed_cleanups)
 }
 
+/// Longest wait for a listing of the host's iceoryx2 services and nodes. A listing
+/// takes milliseconds; iceoryx2 0.10's `Service::list` never returns when a service's
+/// dynamic segment is 0 bytes (a process killed between creating the segment and
+/// sizing it leaves one behind: it retries the mapping every 1 ms with no timeout).
+pub const LIST_TIMEOUT_S: f64 = 5.0;
+
+/// The shared-memory folder iceoryx2 uses on Linux (`shm_open`).
+const SHM_DIR: &str = "/dev/shm";
+
+/// The dynamic segments of iceoryx2 services on this host (files `<prefix>*.dynamic`
+/// of `config`) that are 0 bytes long: each makes `Service::list` wait forever.
+pub fn broken_segments(config: &Config) -> Vec<String> {
+    let prefix = config.global.prefix.to_string();
+    let Ok(dir) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    let mut found: Vec<String> = dir
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with(&prefix)
+                && name.ends_with(".dynamic")
+                && e.metadata().is_ok_and(|m| m.len() == 0)
+        })
+        .map(|e| e.path().display().to_string())
+        .collect();
+    found.sort();
+    found
+}
+
+/// Call `list` with `config` on a thread of its own and wait at most
+/// [`LIST_TIMEOUT_S`] for it. On a timeout the thread is left behind (it sleeps in
+/// iceoryx2's 1 ms retry until the process exits) and the error names the broken
+/// segments, if any are found.
+pub fn bounded_listing<T: Send + 'static>(
+    config: &Config,
+    what: &str,
+    list: impl FnOnce(&Config) -> Result<T> + Send + 'static,
+) -> Result<T> {
+    let cfg = config.clone();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("iox2-list".into())
+        .spawn(move || {
+            let _ = tx.send(list(&cfg));
+        })
+        .context("starting the listing thread")?;
+    match rx.recv_timeout(std::time::Duration::from_secs_f64(LIST_TIMEOUT_S)) {
+        Ok(r) => r,
+        Err(_) => {
+            let broken = broken_segments(config);
+            let why = if broken.is_empty() {
+                "no 0-byte segment was found; some iceoryx2 resource of the host is stuck"
+                    .to_string()
+            } else {
+                format!(
+                    "the dynamic segment of a service was left half-created (0 bytes) by a \
+                     process killed while creating it, and iceoryx2 waits for it forever: {}; \
+                     remove it (no iceoryx2 process needs it)",
+                    broken.join(", ")
+                )
+            };
+            Err(anyhow!(
+                "{what}: iceoryx2 did not finish within {LIST_TIMEOUT_S} s: {why}"
+            ))
+        }
+    }
+}
+
 /// Names of the services and nodes of `run` that still exist (a clean run leaves
-/// none). Dead nodes count: their resources are still there.
+/// none). Dead nodes count: their resources are still there. Bounded by
+/// [`LIST_TIMEOUT_S`] ([`bounded_listing`]).
 pub fn leftovers(run: &RunId) -> Result<Vec<String>> {
+    leftovers_in(Config::global_config(), run)
+}
+
+/// [`leftovers`] under another iceoryx2 config.
+pub fn leftovers_in(config: &Config, run: &RunId) -> Result<Vec<String>> {
     let prefix = format!("{}/", run.as_str());
-    let mut found = Vec::new();
-    let config = Config::global_config();
-    Ipc::list(config, |s| {
-        let name = s.static_details.name().to_string();
-        if name.starts_with(&prefix) {
-            found.push(format!("service {name}"));
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| anyhow!("listing iceoryx2 services: {e:?}"))?;
-    Node::<Ipc>::list(config, |n| {
-        let (state, details) = match &n {
-            NodeState::Alive(v) => ("alive", v.details().clone()),
-            NodeState::Dead(v) => ("dead", v.details().clone()),
-            _ => return CallbackProgression::Continue,
-        };
-        if let Some(d) = details {
-            let name = d.name().to_string();
-            if name.starts_with(&prefix) {
-                found.push(format!("{state} node {name}"));
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| anyhow!("listing iceoryx2 nodes: {e:?}"))?;
-    Ok(found)
+    bounded_listing(
+        config,
+        "listing the iceoryx2 services and nodes",
+        move |config| {
+            let mut found = Vec::new();
+            Ipc::list(config, |s| {
+                let name = s.static_details.name().to_string();
+                if name.starts_with(&prefix) {
+                    found.push(format!("service {name}"));
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| anyhow!("listing iceoryx2 services: {e:?}"))?;
+            Node::<Ipc>::list(config, |n| {
+                let (state, details) = match &n {
+                    NodeState::Alive(v) => ("alive", v.details().clone()),
+                    NodeState::Dead(v) => ("dead", v.details().clone()),
+                    _ => return CallbackProgression::Continue,
+                };
+                if let Some(d) = details {
+                    let name = d.name().to_string();
+                    if name.starts_with(&prefix) {
+                        found.push(format!("{state} node {name}"));
+                    }
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| anyhow!("listing iceoryx2 nodes: {e:?}"))?;
+            Ok(found)
+        },
+    )
 }
 
 #[cfg(test)]

@@ -311,7 +311,16 @@ fn controller_stage(s: &Scenario) -> &'static str {
 /// could not be, its id, its name (none: the node died while being created) and the
 /// exact command that removes its files.
 pub fn clean_dead_nodes() -> (u64, Vec<String>) {
+    // Bounded like every listing of the host's resources (a broken segment would
+    // otherwise hang the run; `services::bounded_listing`).
     let config = iceoryx2::config::Config::global_config();
+    services::bounded_listing(config, "cleaning dead iceoryx2 nodes", |config| {
+        Ok(clean_dead_nodes_in(config))
+    })
+    .unwrap_or_else(|e| (0, vec![format!("{e:#}")]))
+}
+
+fn clean_dead_nodes_in(config: &iceoryx2::config::Config) -> (u64, Vec<String>) {
     let mut cleaned = 0;
     let mut dead = Vec::new();
     let _ = Node::<Ipc>::list(config, |n| {
@@ -844,13 +853,21 @@ impl Supervisor {
     }
 
     fn check_leftovers(&self) -> Vec<String> {
-        let list = || services::leftovers(&self.run).unwrap_or_else(|e| vec![format!("{e:#}")]);
-        let mut left = list();
+        let list = || services::leftovers(&self.run);
+        let mut left = match list() {
+            Ok(l) => l,
+            // The listing itself failed (bounded: a broken segment on the host); a
+            // second try would only wait again.
+            Err(e) => {
+                eprintln!("warning: {e:#}");
+                return vec![format!("{e:#}")];
+            }
+        };
         if !left.is_empty() {
             // A last attempt (a node killed at the very end may only now be seen dead).
             std::thread::sleep(std::time::Duration::from_millis(50));
             clean_dead_nodes();
-            left = list();
+            left = list().unwrap_or_else(|e| vec![format!("{e:#}")]);
             if !left.is_empty() {
                 eprintln!(
                     "warning: iceoryx2 resources of run {} left behind: {}",
