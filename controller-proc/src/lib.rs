@@ -63,14 +63,14 @@ pub enum Controller {
 impl Controller {
     /// The controller `s.controller` names, with its parameters from `s.controllers`.
     pub fn from_scenario(s: &Scenario) -> Controller {
-        let p = &s.controllers;
-        match s.controller {
+        let p = &s.controllers();
+        match s.controller() {
             ControllerKind::Asmc => Controller::Asmc(Asmc::new(&p.asmc)),
             ControllerKind::Pd => Controller::Pd(Pd::new(&p.pd)),
             ControllerKind::Backstepping => {
                 Controller::Backstepping(Backstepping::new(&p.backstepping))
             }
-            ControllerKind::Mpc => Controller::Mpc(Box::new(Mpc::from_validated(s))),
+            ControllerKind::Mpc => Controller::Mpc(Box::new(Mpc::from_scenario(s))),
         }
     }
 
@@ -102,12 +102,12 @@ impl Controller {
     /// answer carries the scenario's own reference for the filter and the log. The
     /// stamps are the stage loop's to fill.
     pub fn answer(&mut self, s: &Scenario, state: &State) -> Nominal {
-        let r = s.reference.sample(state.t_s);
+        let r = s.reference().sample(state.t_s);
         let tracked = s.tracked_sample(state.t_s);
         if state.seq > 0 {
             self.observe_applied(state.applied());
         }
-        let o = self.step(&tracked, &state.pose(), s.dt_s);
+        let o = self.step(&tracked, &state.pose(), s.dt_s());
         Nominal::reply(state, &r, o.u, o.gains, o.s)
     }
 

@@ -131,12 +131,12 @@ fn check_live(s: &Scenario, live: &[LiveEntry], log_rows: usize) -> Result<()> {
             live.len()
         );
     }
-    if live.len() > s.steps + 1 {
+    if live.len() > s.steps() + 1 {
         bail!(
             "{LIVE_FILE} has {} rows, more than the {} periods (+ the stop row) of the run's \
              config: it is from another config",
             live.len(),
-            s.steps
+            s.steps()
         );
     }
     for (k, e) in live.iter().enumerate() {
@@ -152,7 +152,7 @@ fn check_live(s: &Scenario, live: &[LiveEntry], log_rows: usize) -> Result<()> {
                 "{LIVE_FILE} period {k} is at t = {} s, the run's config puts it at {t} s \
                  (period {} s): it is from another config",
                 e.t_s,
-                s.dt_s
+                s.dt_s()
             );
         }
         if e.source == CommandSource::Stop && k + 1 != live.len() {
@@ -166,13 +166,13 @@ fn check_live(s: &Scenario, live: &[LiveEntry], log_rows: usize) -> Result<()> {
 pub fn replay(dir: &Path) -> Result<Replay> {
     let cfg = dir.join(runtime::report::CONFIG_FILE);
     let s = Scenario::load(&cfg).with_context(|| format!("loading {}", cfg.display()))?;
-    let n_obst = s.obstacles.len().min(MAX_OBSTACLES);
+    let n_obst = s.obstacles().len().min(MAX_OBSTACLES);
     let live = read_live(dir)?;
     let log = recorded_log(dir, n_obst)?;
     check_live(&s, &live, log.len())?;
     let header = csv_header(n_obst);
 
-    let board = s.hil.is_some();
+    let board = s.hil().is_some();
     let mut nominals = if board {
         let rows = asmc_cbf::log::read_csv(dir.join(LOG_FILE))
             .with_context(|| format!("reading {}", dir.join(LOG_FILE).display()))?;
@@ -195,7 +195,7 @@ pub fn replay(dir: &Path) -> Result<Replay> {
         board,
         divergence: None,
     };
-    let lockstep = s.live.clock == ClockMode::Lockstep;
+    let lockstep = s.live().clock == ClockMode::Lockstep;
     let mut line = String::new();
     for (k, e) in live.iter().enumerate() {
         out.faults[e.fault as usize] += 1;
@@ -224,7 +224,7 @@ pub fn replay(dir: &Path) -> Result<Replay> {
                             // keeps no state, so skipping it changes nothing.
                             return None;
                         }
-                        let r = s.reference.sample(state.t_s);
+                        let r = s.reference().sample(state.t_s);
                         Nominal::reply(state, &r, row.u_nom, row.rho, row.s)
                     }
                 };
@@ -239,7 +239,7 @@ pub fn replay(dir: &Path) -> Result<Replay> {
             );
             let got = if answered { step(k as u64) } else { None };
             let checked = match (e.fault, &got) {
-                (Fault::None, Some(m)) => check(m, k as u64, None, &s.limits),
+                (Fault::None, Some(m)) => check(m, k as u64, None, &s.limits()),
                 (Fault::None, None) => Err(Fault::Missing),
                 (f, _) => Err(f),
             };
