@@ -9,6 +9,7 @@
 pub mod config;
 pub mod geometry;
 pub mod layer;
+pub mod layout;
 pub mod log;
 pub mod metrics;
 pub mod msg;

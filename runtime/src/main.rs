@@ -3,6 +3,8 @@
 //! - `runtime run CONFIG [--clock realtime|lockstep] [--duration S] [--rate-hz R] [--out DIR]`
 //!   starts plant-proc, controller-proc and cbf-proc (found beside this executable)
 //!   and writes a run folder like `lab sim`, plus the latency report.
+//! - `runtime ls`: the runs alive on this host (id, pid, age, config), for outside
+//!   iceoryx2 clients.
 //! - `runtime recover DIR`: rebuild `report.json` of a run whose supervisor was killed,
 //!   from the rows the plant streamed to disk.
 //! - `runtime bench [--duration S] [--rate-hz R] [--out DIR]`: floor, bare ring and
@@ -11,7 +13,7 @@
 //! Everything is in `runtime::live`; this file only parses arguments.
 
 use clap::{Parser, Subcommand};
-use runtime::live::{bench, recover, supervisor};
+use runtime::live::{bench, ls, recover, supervisor};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -28,6 +30,8 @@ struct Cli {
 enum Cmd {
     /// Run a scenario live: three stage processes over iceoryx2, under supervision.
     Run(supervisor::RunArgs),
+    /// List the runs alive on this host: run id, supervisor pid, age, config.
+    Ls,
     /// Rebuild report.json of a run whose supervisor was killed, from the rows on disk.
     Recover(recover::RecoverArgs),
     /// Measure the machine's floor, a bare iceoryx2 ring and the live loop.
@@ -42,6 +46,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.cmd {
         Cmd::Run(a) => supervisor::run(a).map(|o| o.exit_code()),
+        Cmd::Ls => ls::run().map(|()| 0),
         Cmd::Recover(a) => recover::run(a).map(|_| 0),
         Cmd::Bench(a) => bench::run(a).map(|()| 0),
         Cmd::BenchNode(a) => bench::run_node(a).map(|()| 0),

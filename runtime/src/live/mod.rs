@@ -17,6 +17,7 @@ pub mod clock;
 pub mod failsafe;
 pub mod latency;
 pub mod lock;
+pub mod ls;
 pub mod plant;
 pub mod recover;
 pub mod rows;
