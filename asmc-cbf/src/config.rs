@@ -719,6 +719,10 @@ pub enum CbfFormulation {
     /// A hard row on the robot centre (`h = |q - c|^2 - (R + margin)^2`, brakes only)
     /// plus the look-ahead row as a soft steering row: dropped when both cannot be met.
     Centre,
+    /// The heading-aware barrier `|q - c| - r - L Psi(heading)` on the robot centre
+    /// (`asmc_cbf::layer::heading`), `L = lookahead_m`: tight when passing, the
+    /// look-ahead's berth when heading at the obstacle.
+    Heading,
 }
 
 /// `[cbf]`: the safety filter.
@@ -1446,7 +1450,10 @@ impl Scenario {
     pub fn pass_radius_m(cbf: &CbfConfig, robust: &crate::layer::Robustness, r: f64) -> f64 {
         let rc = r + cbf.margin_m + robust.sensor_margin_m;
         let l = cbf.lookahead_m;
-        (rc * rc + 2.0 * l * rc).sqrt()
+        match cbf.formulation {
+            CbfFormulation::Heading => rc + crate::layer::heading_tangent_offset_m(l),
+            _ => (rc * rc + 2.0 * l * rc).sqrt(),
+        }
     }
 
     /// Read, parse and validate a TOML file.
@@ -1614,8 +1621,17 @@ impl RawScenario {
         c.range_open_lo("cbf.weights[1]", f.weights[1], 0.0, 1e6);
         c.range("cbf.slack_weight", f.slack_weight, 1.0, 1e12);
         f.shaping.check(&mut c);
+        let keep = (f.formulation == CbfFormulation::Heading).then(|| {
+            let sensor = f.robust.sensor_margin_m(p, f.lookahead_m);
+            let r_min = self
+                .obstacles
+                .iter()
+                .map(|o| o.radius_m)
+                .fold(f64::INFINITY, f64::min);
+            r_min + f.margin_m + sensor
+        });
         f.robust
-            .check(&mut c, p, f.lookahead_m, !self.obstacles.is_empty());
+            .check(&mut c, p, f.lookahead_m, !self.obstacles.is_empty(), keep);
 
         if self.obstacles.len() > MAX_OBSTACLES {
             c.fail(
@@ -1740,6 +1756,32 @@ impl RawScenario {
                     continue;
                 }
                 // The filter's barrier at the start: the robot must start inside its safe set.
+                let rc = o.radius_m + f.margin_m + robust.sensor_margin_m;
+                if f.formulation == CbfFormulation::Heading {
+                    let h = crate::layer::heading(
+                        &crate::Pose::new(initial.x_m, initial.y_m, initial.theta_rad),
+                        [o.center_x_m, o.center_y_m],
+                        rc,
+                        f.lookahead_m,
+                    )
+                    .h;
+                    if !(h >= 0.0) {
+                        c.fail(
+                            "initial",
+                            format!(
+                                "start pose ({:.3}, {:.3}, {:.3} rad) is inside the filter's \
+                                 heading barrier of obstacles[{i}] (centre ({}, {})): h = {h:.3} m \
+                                 < 0 (radius + margin = {rc:.3} m plus the heading offset)",
+                                initial.x_m,
+                                initial.y_m,
+                                initial.theta_rad,
+                                o.center_x_m,
+                                o.center_y_m
+                            ),
+                        );
+                    }
+                    continue;
+                }
                 let l = if f.formulation == CbfFormulation::Lookahead {
                     f.lookahead_m
                 } else {

@@ -154,7 +154,18 @@ impl RobustConfig {
     /// Range checks, then the rejectability check of the module docs for look-ahead
     /// `l` (skipped when a field it reads failed, and without obstacles: then no row
     /// exists to guarantee).
-    pub fn check(&self, c: &mut Checker, plant: &PlantConfig, lookahead_m: f64, obstacles: bool) {
+    ///
+    /// `heading_keep_m`: for the heading formulation, the smallest keep radius
+    /// `R + margin + sensor margin` among the obstacles; the check is then
+    /// [`heading_unrejectable`] instead of the two inequalities.
+    pub fn check(
+        &self,
+        c: &mut Checker,
+        plant: &PlantConfig,
+        lookahead_m: f64,
+        obstacles: bool,
+        heading_keep_m: Option<f64>,
+    ) {
         if let Some(b) = self.disturbance_bound {
             for (i, v) in b.iter().enumerate() {
                 c.range(
@@ -178,6 +189,22 @@ impl RobustConfig {
         let [dx, dy, dth] = self.bound(plant);
         let (e, l) = (self.error_bound_m, lookahead_m);
         let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
+        if let Some(rc) = heading_keep_m {
+            if let Some((cos, short)) = heading_unrejectable([dx, dy, dth], e, rc, l, vmax, wmax) {
+                c.fail(
+                    "cbf.robust.disturbance_bound",
+                    format!(
+                        "the bound [dx, dy, dth] = [{dx}, {dy}, {dth}] cannot be rejected by the \
+                         input box |v| <= {vmax} m/s, |w| <= {wmax} rad/s by the heading barrier \
+                         with lookahead_m = {l}, error_bound_m = {e} and keep radius {rc:.3} m: \
+                         at heading cos = {cos:.3} to the obstacle's normal it lacks {short:.4} \
+                         m/s; lower the bound or error_bound_m, raise lookahead_m, or set \
+                         accept_unguaranteed = true to run without the guarantee"
+                    ),
+                );
+            }
+            return;
+        }
         let along = dx + dth * e;
         let across = dy + dth * (e + l);
         if !(along <= vmax && across <= l * wmax) {
@@ -247,4 +274,127 @@ impl ShapingConfig {
         c.range_open_lo("cbf.shaping.width_m", self.width_m, 0.0, 100.0);
         c.range("cbf.shaping.max_offset_m", self.max_offset_m, 0.0, 100.0);
     }
+}
+
+/// Softness `sigma` of the heading barrier's offset `L Psi(c)` (module docs of
+/// [`heading`]): the offset falls from `L` (heading at the obstacle) to
+/// `L sigma ln 2` (passing tangentially) to about 0 (heading away) over a band of
+/// `|c| ~ 2 sigma`.
+pub const HEADING_SOFTNESS: f64 = 0.15;
+
+/// The heading-aware barrier of [`crate::config::CbfFormulation::Heading`] (issue 8):
+///
+/// ```text
+/// h = d - r_c - L Psi(c),  d = |q - c_o|,  n = (q - c_o) / d,  c = n . e1,
+/// Psi(c) = sigma ln(1 + exp(-c / sigma))   (a softplus of -c)
+/// ```
+///
+/// `q` the robot centre, `e1` its heading, `r_c` the radius it must keep
+/// (`R + margin + sensor margin`), `L` the lever (`cbf.lookahead_m`).
+///
+/// **Safe.** `Psi > 0`, so `h >= 0` implies `d >= r_c + L Psi(c) > r_c`: exact, no
+/// triangle inequality. **Why it is tighter than the look-ahead point.** The look-ahead
+/// barrier `|q + l e1 - c_o| - (r_c + l)` is, to first order in `l / d`,
+/// `d - r_c - l (1 - c)`: the same shape with `Psi = 1 - c`, so it keeps `l` of extra
+/// berth when passing tangentially (`c = 0`) and needs a gap of `2 (r_c - R + l)` to
+/// drive through. The softplus keeps the look-ahead's `L` heading at the obstacle
+/// (`c = -1`, where braking is due anyway) but only `L sigma ln 2` tangentially (0.015 m
+/// at `L = 0.14`, `sigma = 0.15`) and about 0 heading away.
+///
+/// **Relative degree 1 in both inputs, braking admissible.** With `q' = v e1`,
+/// `th' = w`: `n' = v (e1 - c n) / d` and `c' = v (1 - c^2) / d + w (n . e2)`, so
+/// `hdot = a_v v + a_w w` with `a_v = c - L Psi'(c) (1 - c^2) / d` and
+/// `a_w = -L Psi'(c) (n . e2)`; `Psi' = -1 / (1 + exp(c / sigma)) < 0`. At `u = 0`,
+/// `hdot = 0`: a stop is always admissible from a safe state (undisturbed). Where the
+/// robot passes tangentially, `|a_w| = L / 2`: the filter steers with the lever `L / 2`
+/// as the look-ahead row steers with `l`.
+///
+/// **Robust.** The disturbance enters as `q' += -dx e1 - dy e2 + dth (-ey e1 + ex e2)`,
+/// `th' += -dth` (module docs above), so with `g_q = dh/dq = n - L Psi' (e1 - c n) / d`
+/// and `g_th = a_w`: `dhdot/ddx = -a_v`, `dhdot/ddy = -g_q . e2`,
+/// `dhdot/ddth = g_q . (-ey e1 + ex e2) - g_th`, and the row is tightened by
+/// `kappa = sum_i |dhdot/dd_i| dbar_i` (cbf-proc `barrier::heading_robust`). The
+/// tightened row can be met in the box at `h = 0` iff
+/// `|a_v| v_max + |a_w| w_max >= kappa`; [`heading_unrejectable`] checks that over every
+/// heading at load time.
+pub fn heading(pose: &crate::Pose, center_m: [f64; 2], r_c: f64, lever_m: f64) -> HeadingBarrier {
+    let (s, co) = pose.theta_rad.sin_cos();
+    let w = [pose.x_m - center_m[0], pose.y_m - center_m[1]];
+    let d = w[0].hypot(w[1]).max(1e-9);
+    let n = [w[0] / d, w[1] / d];
+    let c = n[0] * co + n[1] * s;
+    let sp = -n[0] * s + n[1] * co;
+    let (psi, dpsi) = softplus_psi(c);
+    let l = lever_m;
+    let h = d - r_c - l * psi;
+    let a_v = c - l * dpsi * (1.0 - c * c) / d;
+    let a_w = -l * dpsi * sp;
+    let gq_e2 = sp * (1.0 + l * dpsi * c / d);
+    HeadingBarrier {
+        h,
+        dist_m: d,
+        a_v,
+        a_w,
+        gq_e2,
+    }
+}
+
+/// [`heading`]'s value and gradients at one pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadingBarrier {
+    /// `h = d - r_c - L Psi(c)`, m.
+    pub h: f64,
+    /// `d = |q - c_o|`, m.
+    pub dist_m: f64,
+    /// `dhdot/dv = g_q . e1`.
+    pub a_v: f64,
+    /// `dhdot/dw = dh/dth`, m/rad.
+    pub a_w: f64,
+    /// `g_q . e2`.
+    pub gq_e2: f64,
+}
+
+/// `(Psi(c), Psi'(c))` of [`heading`], numerically stable.
+pub fn softplus_psi(c: f64) -> (f64, f64) {
+    let s = HEADING_SOFTNESS;
+    let x = -c / s;
+    let sp = x.max(0.0) + (-x.abs()).exp().ln_1p();
+    let sig = 1.0 / (1.0 + (-x).exp());
+    (s * sp, -sig)
+}
+
+/// The offset `L Psi(0)` of [`heading`] when passing tangentially, m.
+pub fn heading_tangent_offset_m(lever_m: f64) -> f64 {
+    lever_m * HEADING_SOFTNESS * std::f64::consts::LN_2
+}
+
+/// The first heading (cos of the angle to the outward normal, and the shortfall, m/s)
+/// at which [`heading`]'s tightened row cannot be met in the box at `h = 0`, for an
+/// obstacle of keep radius `r_c`, the bound `[dx, dy, dth]` and tracking errors up to
+/// `e_max` in any direction; `None` when every heading is fine.
+pub fn heading_unrejectable(
+    bound: [f64; 3],
+    e_max: f64,
+    r_c: f64,
+    lever_m: f64,
+    v_max: f64,
+    w_max: f64,
+) -> Option<(f64, f64)> {
+    let [dxb, dyb, dthb] = bound;
+    for k in 0..=400 {
+        let c = -1.0 + k as f64 / 200.0;
+        let sp = (1.0 - c * c).max(0.0).sqrt();
+        let (psi, dpsi) = softplus_psi(c);
+        let d = r_c + lever_m * psi;
+        let a_v = c - lever_m * dpsi * (1.0 - c * c) / d;
+        let a_w = -lever_m * dpsi * sp;
+        let gq_e2 = sp * (1.0 + lever_m * dpsi * c / d);
+        let kappa =
+            a_v.abs() * dxb + gq_e2.abs() * dyb + (e_max * a_v.hypot(gq_e2) + a_w.abs()) * dthb;
+        let have = a_v.abs() * v_max + a_w.abs() * w_max;
+        if have < kappa {
+            return Some((c, kappa - have));
+        }
+    }
+    None
 }

@@ -153,6 +153,32 @@ pub fn lookahead_robust(
     (h, row)
 }
 
+/// The row of the heading-aware barrier ([`asmc_cbf::layer::heading`], where the
+/// argument is written out), tightened against `d`'s box:
+/// `a_v v + a_w w >= -alpha h + kappa`. The returned value is `h (|x| + r) ` with
+/// `x = d - L Psi`, `r` the keep radius: the sign and zero set of `h`, in m^2 like the
+/// other formulations' logged values.
+pub fn heading_robust(
+    pose: &Pose,
+    obstacle: &Obstacle,
+    alpha: f64,
+    lever_m: f64,
+    margin_m: f64,
+    d: &Disturbance,
+) -> (f64, Row) {
+    let r = obstacle.radius_m + margin_m;
+    let b = asmc_cbf::layer::heading(pose, [obstacle.center_x_m, obstacle.center_y_m], r, lever_m);
+    let [dxb, dyb, dthb] = d.bound;
+    let [ex, ey] = d.err_m;
+    let kappa =
+        b.a_v.abs() * dxb + b.gq_e2.abs() * dyb + (-ey * b.a_v + ex * b.gq_e2 - b.a_w).abs() * dthb;
+    let row = Row {
+        a: [b.a_v, b.a_w],
+        b: -alpha * b.h + kappa,
+    };
+    (b.h * ((b.h + r).abs() + r), row)
+}
+
 /// The hard centre row of [`asmc_cbf::config::CbfFormulation::Centre`]:
 /// `h_c = |q - c|^2 - (R + margin)^2` on the robot centre `q`, `hdot_c = 2 v dpar`
 /// (it can only brake: the yaw rate does not move the centre), tightened as
@@ -358,5 +384,26 @@ mod tests {
         );
         // At u = 0 the condition reduces to alpha^2 h.
         assert!((b.g(Command::ZERO) - 2.25 * 2.25 * 0.84).abs() < 1e-12);
+    }
+}
+
+/// The barrier value whose sign the filter keeps `>= 0` for `obstacle` at `pose` under
+/// `cfg`'s formulation (`margin_m` the full margin, sensor margin included): the
+/// look-ahead `h_l`, the heading barrier's `h`, the centre row's `h_c` (the hard one)
+/// or the paper's `h`. A start is inside the filter's safe set iff every value is
+/// `>= 0`.
+pub fn value(
+    cfg: &asmc_cbf::config::CbfConfig,
+    pose: &Pose,
+    obstacle: &Obstacle,
+    margin_m: f64,
+) -> f64 {
+    use asmc_cbf::config::CbfFormulation as F;
+    let none = Disturbance::default();
+    match cfg.formulation {
+        F::Lookahead => lookahead(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m).0,
+        F::Heading => heading_robust(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m, &none).0,
+        F::Centre => centre(pose, obstacle, cfg.alpha, margin_m, &none, false).0,
+        F::Paper => paper(pose, obstacle, cfg.alpha).h,
     }
 }

@@ -268,11 +268,10 @@ impl SafetyFilter {
         reference_xy: Option<[f64; 2]>,
         u_nom: Command,
     ) -> FilterOutput {
-        let n = self.obstacles.len();
         let mut out = FilterOutput {
             u: Command::ZERO,
             h: [0.0; MAX_OBSTACLES],
-            n_obstacles: n,
+            n_obstacles: self.obstacles.len(),
             active: false,
             infeasible: true,
             path: FilterPath::Fallback,
@@ -280,76 +279,7 @@ impl SafetyFilter {
         };
         self.solver_error = None;
         let target = self.nominal_target(u_nom);
-        if !pose.is_finite() {
-            out.active = differs(out.u, u_nom);
-            return out;
-        }
-        // Barrier values (and, for the look-ahead formulation, the rows).
-        let mut finite = true;
-        self.paper.clear();
-        let err_m = match reference_xy {
-            Some([xd, yd]) => {
-                let e = asmc_cbf::BodyError::between(xd, yd, 0.0, pose);
-                [e.ex_m, e.ey_m]
-            }
-            None => [0.0; 2],
-        };
-        let d = barrier::Disturbance {
-            bound: self.robust.bound,
-            err_m,
-        };
-        let margin = self.cfg.margin_m + self.robust.sensor_margin_m;
-        let n = self.obstacles.len();
-        for (i, o) in self.obstacles.iter().enumerate() {
-            match self.cfg.formulation {
-                CbfFormulation::Lookahead => {
-                    let (h, row) = barrier::lookahead_robust(
-                        pose,
-                        o,
-                        self.cfg.alpha,
-                        self.cfg.lookahead_m,
-                        margin,
-                        &d,
-                        self.cfg.distance_barrier,
-                    );
-                    finite &= h.is_finite() && row.is_finite();
-                    out.h[i] = h;
-                    self.rows[i] = row.normalized();
-                }
-                CbfFormulation::Centre => {
-                    let (h, row) = barrier::centre(
-                        pose,
-                        o,
-                        self.cfg.alpha,
-                        margin,
-                        &d,
-                        self.cfg.distance_barrier,
-                    );
-                    let (hl, soft) = barrier::lookahead_robust(
-                        pose,
-                        o,
-                        self.cfg.alpha,
-                        self.cfg.lookahead_m,
-                        margin,
-                        &d,
-                        self.cfg.distance_barrier,
-                    );
-                    finite &=
-                        h.is_finite() && row.is_finite() && hl.is_finite() && soft.is_finite();
-                    out.h[i] = h;
-                    self.rows[i] = row.normalized();
-                    self.both[i] = self.rows[i];
-                    self.both[n + i] = soft.normalized();
-                }
-                CbfFormulation::Paper => {
-                    let b = barrier::paper(pose, o, self.cfg.alpha);
-                    finite &= b.h.is_finite() && b.dpar_m.is_finite();
-                    out.h[i] = b.h;
-                    self.paper.push(b);
-                }
-            }
-        }
-        if !finite {
+        if !pose.is_finite() || !self.build_rows(pose, reference_xy, &mut out.h) {
             out.h = [0.0; MAX_OBSTACLES];
             out.active = differs(out.u, u_nom);
             return out;
@@ -362,7 +292,7 @@ impl SafetyFilter {
             return out;
         }
         let (u, path, infeasible) = match self.cfg.formulation {
-            CbfFormulation::Lookahead => self.solve_rows(target),
+            CbfFormulation::Lookahead | CbfFormulation::Heading => self.solve_rows(target),
             CbfFormulation::Paper => self.solve_paper(target),
             CbfFormulation::Centre => {
                 // Hard and soft rows together; when they cannot both be met, the hard
@@ -396,6 +326,64 @@ impl SafetyFilter {
         out.solver_error = self.solver_error;
         out.active = differs(u, u_nom);
         out
+    }
+
+    /// The barrier value of every obstacle into `h`, and the formulation's rows into
+    /// `self.rows` / `self.both` / `self.paper`; `false` when any is not finite.
+    fn build_rows(
+        &mut self,
+        pose: &Pose,
+        reference_xy: Option<[f64; 2]>,
+        h: &mut [f64; MAX_OBSTACLES],
+    ) -> bool {
+        let mut finite = true;
+        self.paper.clear();
+        let err_m = match reference_xy {
+            Some([xd, yd]) => {
+                let e = asmc_cbf::BodyError::between(xd, yd, 0.0, pose);
+                [e.ex_m, e.ey_m]
+            }
+            None => [0.0; 2],
+        };
+        let d = barrier::Disturbance {
+            bound: self.robust.bound,
+            err_m,
+        };
+        let (alpha, l) = (self.cfg.alpha, self.cfg.lookahead_m);
+        let margin = self.cfg.margin_m + self.robust.sensor_margin_m;
+        let n = self.obstacles.len();
+        for (i, o) in self.obstacles.iter().enumerate() {
+            if self.cfg.formulation == CbfFormulation::Paper {
+                let b = barrier::paper(pose, o, alpha);
+                finite &= b.h.is_finite() && b.dpar_m.is_finite();
+                h[i] = b.h;
+                self.paper.push(b);
+                continue;
+            }
+            if self.cfg.formulation == CbfFormulation::Heading {
+                let (hh, row) = barrier::heading_robust(pose, o, alpha, l, margin, &d);
+                finite &= hh.is_finite() && row.is_finite();
+                h[i] = hh;
+                self.rows[i] = row.normalized();
+                continue;
+            }
+            let distance = self.cfg.distance_barrier;
+            let (hl, look) = barrier::lookahead_robust(pose, o, alpha, l, margin, &d, distance);
+            finite &= hl.is_finite() && look.is_finite();
+            if self.cfg.formulation == CbfFormulation::Lookahead {
+                h[i] = hl;
+                self.rows[i] = look.normalized();
+            } else {
+                // Centre: the hard centre row, the look-ahead row as the soft one.
+                let (hc, row) = barrier::centre(pose, o, alpha, margin, &d, distance);
+                finite &= hc.is_finite() && row.is_finite();
+                h[i] = hc;
+                self.rows[i] = row.normalized();
+                self.both[i] = self.rows[i];
+                self.both[n + i] = look.normalized();
+            }
+        }
+        finite
     }
 
     /// `u_nom` as it enters the cost: NaN -> 0, clamped to `NOMINAL_CLAMP` x limits.

@@ -3,17 +3,15 @@
 //! unconstrained point, each line's projection, each pair's intersection) for the hard
 //! problem, and clarabel for the filter's slack problem.
 
+mod common;
+
 use asmc_cbf::config::{CbfConfig, MAX_OBSTACLES};
 use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::barrier::{self, Row};
 use cbf_proc::exact::permutation;
 use cbf_proc::{CbfQp, Exact, ExactQp, FilterPath, SafetyFilter};
+use common::LIM;
 use proptest::prelude::*;
-
-const LIM: InputLimits = InputLimits {
-    v_max_mps: 3.5,
-    w_max_radps: 2.0,
-};
 
 fn close(a: Command, b: Command, tol: f64) -> bool {
     (a.v_mps - b.v_mps).abs() <= tol && (a.w_radps - b.w_radps).abs() <= tol

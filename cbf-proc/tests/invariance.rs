@@ -6,16 +6,10 @@
 mod common;
 
 use asmc_cbf::config::CbfConfig;
-use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
-use cbf_proc::{barrier, SafetyFilter};
+use asmc_cbf::{Command, Obstacle, Pose};
+use cbf_proc::SafetyFilter;
+use common::{arb_obstacles, DT_S, LIM, SUBSTEPS};
 use proptest::prelude::*;
-
-const DT_S: f64 = 0.02;
-const SUBSTEPS: usize = 10;
-const LIM: InputLimits = InputLimits {
-    v_max_mps: 3.5,
-    w_max_radps: 2.0,
-};
 
 /// How the nominal command is generated each period.
 #[derive(Clone, Debug)]
@@ -48,17 +42,6 @@ fn arb_nominal() -> impl Strategy<Value = Nominal> {
             .prop_map(|((x, y), v)| Nominal::Goal([x, y], v)),
         (0.1..3.0f64, 0.1..3.0f64).prop_map(|(a, b)| Nominal::Sweep(a, b)),
     ]
-}
-
-fn arb_obstacles() -> impl Strategy<Value = Vec<Obstacle>> {
-    proptest::collection::vec(
-        (-2.0..2.0f64, -2.0..2.0f64, 0.1..0.8f64).prop_map(|(x, y, r)| Obstacle {
-            center_x_m: x,
-            center_y_m: y,
-            radius_m: r,
-        }),
-        1..4,
-    )
 }
 
 /// Run the loop for `steps` periods; the smallest robot-centre clearance seen, m.
@@ -95,14 +78,12 @@ proptest! {
         start in (-3.0..3.0f64, -3.0..3.0f64, -3.2..3.2f64),
         nominal in arb_nominal(),
         wv in prop_oneof![Just(10.0), Just(1.0), 0.5..100.0f64],
+        heading in any::<bool>(),
     ) {
-        let cfg = CbfConfig { weights: [wv, 1.0], ..CbfConfig::default() };
+        let cfg = CbfConfig { weights: [wv, 1.0], ..common::product_cfg(heading) };
         let start = Pose::new(start.0, start.1, start.2);
-        // a safe start: inside the safe set of every look-ahead barrier
-        let safe = obstacles.iter().all(|o| {
-            barrier::lookahead(&start, o, cfg.alpha, cfg.lookahead_m, cfg.margin_m).0 >= 0.0
-        });
-        prop_assume!(safe);
+        // a safe start: inside the filter's safe set of every obstacle
+        prop_assume!(common::safe_start(&cfg, &obstacles, &start));
         let min = min_clearance(&cfg, &obstacles, start, &nominal, 200);
         prop_assert!(min > 0.0, "entered an obstacle: min clearance {min} m");
     }
@@ -117,12 +98,17 @@ fn driving_at_a_goal_behind_the_obstacle_never_touches_it() {
         center_y_m: 0.05,
         radius_m: 0.5,
     }];
-    let min = min_clearance(
-        &CbfConfig::default(),
-        &o,
-        Pose::new(-3.0, 0.0, 0.0),
-        &Nominal::Goal([3.0, 0.0], 3.5),
-        300,
-    );
-    assert!(min > 0.0 && min < 1.0, "min clearance {min}");
+    for heading in [false, true] {
+        let min = min_clearance(
+            &common::product_cfg(heading),
+            &o,
+            Pose::new(-3.0, 0.0, 0.0),
+            &Nominal::Goal([3.0, 0.0], 3.5),
+            300,
+        );
+        assert!(
+            min > 0.0 && min < 1.0,
+            "heading {heading}: min clearance {min}"
+        );
+    }
 }

@@ -10,18 +10,15 @@
 //! guarantee covers). The robot centre never enters an obstacle, checked at every
 //! substep.
 
+mod common;
+
 use asmc_cbf::config::CbfConfig;
 use asmc_cbf::layer::Robustness;
-use asmc_cbf::{BodyError, Command, InputLimits, Obstacle, Pose};
-use cbf_proc::{barrier, SafetyFilter};
+use asmc_cbf::{BodyError, Command, Obstacle, Pose};
+use cbf_proc::SafetyFilter;
+use common::{arb_obstacles, DT_S, LIM, SUBSTEPS};
 use proptest::prelude::*;
 
-const DT_S: f64 = 0.02;
-const SUBSTEPS: usize = 10;
-const LIM: InputLimits = InputLimits {
-    v_max_mps: 3.5,
-    w_max_radps: 2.0,
-};
 const BOUND: [f64; 3] = [0.1, 0.05, 0.07];
 
 /// How the disturbance is chosen each period.
@@ -85,6 +82,7 @@ fn disturbance(push: Push, obstacles: &[Obstacle], x: &[f64; 3], r: [f64; 2]) ->
 
 /// The loop for `steps` periods; the smallest robot-centre clearance seen, m.
 fn min_clearance(
+    cfg: &CbfConfig,
     obstacles: &[Obstacle],
     start: Pose,
     nominal: impl Fn(usize, &Pose) -> Command,
@@ -92,8 +90,7 @@ fn min_clearance(
     ref_offset: [f64; 2],
     steps: usize,
 ) -> f64 {
-    let cfg = CbfConfig::default();
-    let mut f = SafetyFilter::new(&cfg, obstacles, LIM).unwrap();
+    let mut f = SafetyFilter::new(cfg, obstacles, LIM).unwrap();
     f.set_robustness(Robustness {
         bound: BOUND,
         sensor_margin_m: 0.0,
@@ -118,17 +115,6 @@ fn min_clearance(
     min
 }
 
-fn arb_obstacles() -> impl Strategy<Value = Vec<Obstacle>> {
-    proptest::collection::vec(
-        (-2.0..2.0f64, -2.0..2.0f64, 0.1..0.8f64).prop_map(|(x, y, r)| Obstacle {
-            center_x_m: x,
-            center_y_m: y,
-            radius_m: r,
-        }),
-        1..4,
-    )
-}
-
 fn arb_push() -> impl Strategy<Value = Push> {
     prop_oneof![
         Just(Push::Adversarial),
@@ -138,13 +124,6 @@ fn arb_push() -> impl Strategy<Value = Push> {
             c * BOUND[2]
         ])),
     ]
-}
-
-fn safe_start(obstacles: &[Obstacle], start: &Pose) -> bool {
-    let cfg = CbfConfig::default();
-    obstacles
-        .iter()
-        .all(|o| barrier::lookahead(start, o, cfg.alpha, cfg.lookahead_m, cfg.margin_m).0 >= 0.0)
 }
 
 proptest! {
@@ -159,9 +138,11 @@ proptest! {
         use_goal in any::<bool>(),
         push in arb_push(),
         offset in (0.0..0.5f64, -3.2..3.2f64),
+        heading in any::<bool>(),
     ) {
+        let cfg = common::product_cfg(heading);
         let start = Pose::new(start.0, start.1, start.2);
-        prop_assume!(safe_start(&obstacles, &start));
+        prop_assume!(common::safe_start(&cfg, &obstacles, &start));
         let r_off = [offset.0 * offset.1.cos(), offset.0 * offset.1.sin()];
         let nominal = |_k: usize, p: &Pose| {
             if use_goal {
@@ -174,7 +155,7 @@ proptest! {
                 Command::new(u.0, u.1)
             }
         };
-        let min = min_clearance(&obstacles, start, nominal, push, r_off, 200);
+        let min = min_clearance(&cfg, &obstacles, start, nominal, push, r_off, 200);
         prop_assert!(min > 0.0, "entered an obstacle: min clearance {min} m");
     }
 }
@@ -183,13 +164,15 @@ proptest! {
 fn ten_seconds_commanded_into_an_obstacle_with_adversarial_push_stays_outside() {
     // Long boundary contact: 3.5 m/s straight at the obstacle (1 cm off axis and dead
     // on) for 10 s, the disturbance at its bound towards the obstacle all the time.
-    for (y0, off) in [(0.0, [0.5, 0.0]), (0.01, [0.0, 0.5]), (-0.2, [-0.35, 0.35])] {
+    let cases = [(0.0, [0.5, 0.0]), (0.01, [0.0, 0.5]), (-0.2, [-0.35, 0.35])];
+    for ((y0, off), heading) in cases.iter().flat_map(|c| [(*c, false), (*c, true)]) {
         let o = [Obstacle {
             center_x_m: 2.0,
             center_y_m: 0.0,
             radius_m: 0.5,
         }];
         let min = min_clearance(
+            &common::product_cfg(heading),
             &o,
             Pose::new(0.0, y0, 0.0),
             |_, _| Command::new(3.5, 0.0),
@@ -199,7 +182,7 @@ fn ten_seconds_commanded_into_an_obstacle_with_adversarial_push_stays_outside() 
         );
         assert!(
             min > 0.0,
-            "start y {y0}, offset {off:?}: min clearance {min} m"
+            "heading {heading}, start y {y0}, offset {off:?}: min clearance {min} m"
         );
     }
 }

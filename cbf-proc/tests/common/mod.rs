@@ -4,7 +4,52 @@
 
 #![allow(dead_code)]
 
-use asmc_cbf::{BodyError, Command, Pose, RefSample};
+use asmc_cbf::config::CbfConfig;
+use asmc_cbf::{BodyError, Command, InputLimits, Obstacle, Pose, RefSample};
+use proptest::prelude::*;
+
+/// Control period of the closed-loop tests, s (50 Hz).
+pub const DT_S: f64 = 0.02;
+/// RK4 substeps per period; clearance is checked at each.
+pub const SUBSTEPS: usize = 10;
+/// The paper's input box.
+pub const LIM: InputLimits = InputLimits {
+    v_max_mps: 3.5,
+    w_max_radps: 2.0,
+};
+
+/// 1 to 3 circles, centres in [-2, 2]^2, radii 0.1 to 0.8 m.
+pub fn arb_obstacles() -> impl Strategy<Value = Vec<Obstacle>> {
+    proptest::collection::vec(
+        (-2.0..2.0f64, -2.0..2.0f64, 0.1..0.8f64).prop_map(|(x, y, r)| Obstacle {
+            center_x_m: x,
+            center_y_m: y,
+            radius_m: r,
+        }),
+        1..4,
+    )
+}
+
+/// `start` lies inside `cfg`'s safe set of every obstacle (the property's premise).
+pub fn safe_start(cfg: &CbfConfig, obstacles: &[Obstacle], start: &Pose) -> bool {
+    obstacles
+        .iter()
+        .all(|o| cbf_proc::barrier::value(cfg, start, o, cfg.margin_m) >= 0.0)
+}
+
+/// The two product barriers the closed-loop properties run on: the look-ahead row
+/// (`false`) and the heading barrier (`true`), every other key at its default.
+pub fn product_cfg(heading: bool) -> CbfConfig {
+    CbfConfig {
+        formulation: if heading {
+            asmc_cbf::config::CbfFormulation::Heading
+        } else {
+            asmc_cbf::config::CbfFormulation::Lookahead
+        },
+        lookahead_m: if heading { 0.14 } else { 0.07 },
+        ..CbfConfig::default()
+    }
+}
 
 /// Unicycle right-hand side, eq. 1.
 fn f(p: &Pose, u: Command) -> [f64; 3] {
