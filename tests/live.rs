@@ -293,8 +293,8 @@ fn lockstep_live_run_equals_lab_sim() {
 #[test]
 fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
     let d = scratch("realtime");
-    // One config for both executors: the preview shaping of the reference is computed
-    // over the run's duration, so a `--duration` override alone would change it.
+    // One config for both executors, with the run's length in the file (the preview
+    // shaping no longer depends on it, asmc-cbf `shaping::Shaped::build`).
     let cfg = d.join("ellipse-4s.toml");
     let text = std::fs::read_to_string(ellipse()).unwrap();
     assert!(

@@ -37,6 +37,20 @@ use serde::{Deserialize, Serialize};
 /// Grid step of the construction, s.
 pub const GRID_S: f64 = 0.01;
 
+/// Slowest reference speed the duration independence of [`Shaped::build`] covers, m/s.
+pub const PAD_SPEED_MPS: f64 = 0.1;
+
+/// Longest a hump may run on past the grid's end, in samples (a reference that stays
+/// inside a circle for longer is cut there).
+const MAX_EXTRA: usize = 100_000;
+
+/// How far past the run [`Shaped::build`] looks for humps, s: a hump starting later
+/// than `6 sigma` after the run cannot reach into it, and `sigma = width / vbar <=
+/// width / PAD_SPEED_MPS`.
+pub fn pad_s(width_m: f64) -> f64 {
+    6.0 * width_m / PAD_SPEED_MPS
+}
+
 /// One smoothed hump: `delta(t) = sum_j amp_j exp(-((t - t_j) / sigma)^2 / 2)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Bump {
@@ -105,8 +119,15 @@ fn offset(
 }
 
 impl Shaped {
-    /// Shape `base` over `[0, duration_s]` around `circles`; `None` when no sample of
-    /// the base path comes inside any circle (nothing to shape).
+    /// Shape `base` around `circles` for a run of `duration_s`; `None` when no sample
+    /// of the base path comes inside any circle (nothing to shape).
+    ///
+    /// The shaping does not depend on the run's length: the grid runs on past
+    /// `duration_s` by [`pad_s`] (and on to the end of a hump still open there), so no
+    /// hump is cut at the end and every bump that can reach back into the run is
+    /// built; each hump's bump depends on its own samples only. A `--duration`
+    /// override therefore tracks the same shaped reference over the common interval
+    /// (unless the reference moves slower than [`PAD_SPEED_MPS`] there).
     pub fn build(
         base: &Reference,
         circles: &[PassCircle],
@@ -117,13 +138,14 @@ impl Shaped {
         if circles.is_empty() {
             return None;
         }
-        let n = (duration_s / GRID_S).ceil() as usize + 1;
+        let n = ((duration_s + pad_s(width_m)) / GRID_S).ceil() as usize + 1;
         let samples: Vec<RefSample> = (0..n).map(|j| base.sample(j as f64 * GRID_S)).collect();
         let inside = |r: &RefSample| {
             circles
                 .iter()
                 .any(|c| (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1]) < c.radius_m)
         };
+        let mut samples = samples;
         let mut bumps = Vec::new();
         let mut j = 0;
         while j < n {
@@ -132,8 +154,11 @@ impl Shaped {
                 continue;
             }
             let j0 = j;
-            while j < n && inside(&samples[j]) {
+            while inside(&samples[j]) && samples.len() < n + MAX_EXTRA {
                 j += 1;
+                if j == samples.len() {
+                    samples.push(base.sample(j as f64 * GRID_S));
+                }
             }
             let hump = &samples[j0..j];
             let mut best: Option<(f64, Vec<f64>)> = None;
@@ -169,6 +194,9 @@ impl Shaped {
                 if dj.abs() > 1e-12 && s.abs() > 1e-12 {
                     beta = beta.max(dj / s);
                 }
+            }
+            if ts[0] - 6.0 * sigma > duration_s {
+                continue; // reaches nothing of the run
             }
             bumps.push(Bump {
                 sigma_s: sigma,
@@ -233,5 +261,45 @@ impl Shaped {
     pub fn position(&self, t_s: f64) -> [f64; 2] {
         let r = self.sample(t_s);
         [r.x_m, r.y_m]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shaping_does_not_depend_on_the_run_length() {
+        // The paper's ellipse with its obstacle: a run that ends where the path is
+        // closest to the obstacle (inside the first hump) and runs of 15 s and 40 s
+        // (which pass it again at + 4 pi s) track exactly the same shaped reference
+        // over the common interval.
+        let base = Reference::paper_ellipse();
+        let c = [PassCircle {
+            center_m: [-4.0, 2.0],
+            radius_m: 0.55,
+        }];
+        let dist = |t: f64| {
+            let p = base.position(t);
+            (p[0] + 4.0).hypot(p[1] - 2.0)
+        };
+        let t_close = (0..1200)
+            .map(|k| k as f64 * 0.01)
+            .min_by(|a, b| dist(*a).total_cmp(&dist(*b)))
+            .unwrap();
+        assert!(dist(t_close) < c[0].radius_m);
+        let runs: Vec<Shaped> = [t_close, 15.0, 40.0]
+            .iter()
+            .map(|d| Shaped::build(&base, &c, *d, 0.6, 1.5).expect("the path enters the circle"))
+            .collect();
+        let n = (t_close / 0.01) as usize;
+        for k in 0..=n {
+            let t = k as f64 * 0.01;
+            let a = runs[0].sample(t);
+            assert_eq!(a, runs[1].sample(t), "t = {t}");
+            assert_eq!(a, runs[2].sample(t), "t = {t}");
+        }
+        assert!(runs[0].delta(t_close)[0].abs() > 0.05);
+        assert!(runs[2].bumps.len() > runs[1].bumps.len());
     }
 }
