@@ -454,151 +454,216 @@ fn row(
         .collect()
 }
 
+/// What every placement of one draw reads: the reference sampled every 0.02 s, the
+/// filter's margin and look-ahead, the run's length.
+struct Draw {
+    p: Vec<RefSample>,
+    margin: f64,
+    look: f64,
+    t_end: f64,
+}
+
+impl Draw {
+    /// One circle centred on the path (within 5 cm), radius 0.2 to `r_hi`.
+    fn centred(&self, rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>, r_hi: f64) {
+        let at = pick(rng, &self.p, 2.0, self.t_end - 2.0);
+        let r = uniform(rng, 0.2, r_hi);
+        let c = offset(at, 0.0, uniform(rng, -0.05, 0.05));
+        obs.push(circle(c[0], c[1], r));
+    }
+
+    /// One circle the path passes at 0.5 to 1.1 times radius + margin, after `t0`.
+    fn grazing(&self, rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>, t0: f64) {
+        let at = pick(rng, &self.p, t0, self.t_end - 1.0);
+        let r = uniform(rng, 0.2, 0.6);
+        let c = offset(
+            at,
+            0.0,
+            sign(rng) * (r + self.margin) * uniform(rng, 0.5, 1.1),
+        );
+        obs.push(circle(c[0], c[1], r));
+    }
+
+    /// One circle beside the path, which the reference does not enter.
+    fn near(&self, rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>, t0: f64) {
+        let at = pick(rng, &self.p, t0, self.t_end - 1.0);
+        let r = uniform(rng, 0.2, 0.6);
+        let lateral = r + self.margin + uniform(rng, 0.05, 1.2);
+        let c = offset(at, 0.0, sign(rng) * lateral);
+        obs.push(circle(c[0], c[1], r));
+    }
+
+    /// `fastest`: one circle where the reference is fastest.
+    fn fastest(&self, rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>) {
+        let n = (2.0 / 0.02) as usize;
+        let window = &self.p[n..self.p.len() - n];
+        let v_max = window.iter().map(|r| r.v_mps).fold(0.0, f64::max);
+        // Every sample within 1e-9 of the peak speed is a candidate (a line is
+        // equally fast everywhere).
+        let fast: Vec<&RefSample> = window.iter().filter(|r| r.v_mps >= v_max - 1e-9).collect();
+        let at = fast[rng.random_range(0..fast.len())];
+        let r = uniform(rng, 0.2, 0.6);
+        let c = offset(at, 0.0, uniform(rng, -0.1, 0.1));
+        obs.push(circle(c[0], c[1], r));
+    }
+
+    /// `cluster`: 2 to 6 circles chained with gaps narrower than twice the margin.
+    fn cluster(&self, rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>) {
+        let at = pick(rng, &self.p, 2.0, self.t_end - 2.0);
+        let n = rng.random_range(2..=6usize);
+        let mut r = uniform(rng, 0.2, 0.5);
+        let mut c = offset(at, 0.0, uniform(rng, -0.5, 0.5));
+        obs.push(circle(c[0], c[1], r));
+        for _ in 1..n {
+            let r_next = uniform(rng, 0.2, 0.5);
+            let gap = uniform(rng, 0.0, 0.9 * 2.0 * self.margin);
+            let dir = uniform(rng, -PI, PI);
+            let d = r + r_next + gap;
+            c = [c[0] + d * dir.cos(), c[1] + d * dir.sin()];
+            r = r_next;
+            obs.push(circle(c[0], c[1], r));
+        }
+    }
+
+    /// `aimed_start`: the start heading points at a circle 1 to 2.5 m ahead.
+    fn aimed_start(&self, rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>) -> [f64; 3] {
+        let s = &self.p[0];
+        let start = [
+            s.x_m + uniform(rng, -0.5, 0.5),
+            s.y_m + uniform(rng, -0.5, 0.5),
+        ];
+        let aim = s.theta_rad + uniform(rng, -FRAC_PI_2, FRAC_PI_2);
+        let d = uniform(rng, 1.0, 2.5);
+        obs.push(circle(
+            start[0] + d * aim.cos(),
+            start[1] + d * aim.sin(),
+            uniform(rng, 0.2, 0.6),
+        ));
+        [start[0], start[1], aim]
+    }
+
+    /// `wall`: 5 to 9 overlapping circles across the path, reached after 2.5 to 5 s.
+    fn wall(&self, rng: &mut ChaCha8Rng) -> Vec<ObstacleConfig> {
+        let at = pick(rng, &self.p, 2.5, 5.0);
+        let n = rng.random_range(5..=9usize);
+        let r = uniform(rng, 0.3, 0.5);
+        let spacing = 2.0 * r * uniform(rng, 0.8, 1.0);
+        let shift = uniform(rng, -0.3, 0.3);
+        row(at, n, r, spacing, shift, uniform(rng, -0.35, 0.35))
+    }
+
+    /// `dead_end`: a pocket open towards the robot.
+    fn dead_end(&self, rng: &mut ChaCha8Rng) -> Vec<ObstacleConfig> {
+        let at = pick(rng, &self.p, 3.0, 5.0);
+        let r = uniform(rng, 0.35, 0.5);
+        let h = uniform(rng, 0.6, 0.9);
+        let depth = uniform(rng, 1.2, 2.0);
+        let back = (2.0 * h / (1.8 * r)).ceil() as usize + 1;
+        let mut obs = row(at, back, r, 2.0 * h / (back - 1) as f64, 0.0, 0.0);
+        let q = (depth / (1.8 * r)).ceil() as usize;
+        for j in 1..=q {
+            let along = -(j as f64) * depth / q as f64;
+            for side in [h, -h] {
+                let c = offset(at, along, side);
+                obs.push(circle(c[0], c[1], r));
+            }
+        }
+        obs
+    }
+
+    /// `narrow_gap`: a wall with a gap on the path, closed (narrower than twice the
+    /// margin) or open; the obstacles and whether it is closed.
+    fn narrow_gap(&self, rng: &mut ChaCha8Rng) -> (Vec<ObstacleConfig>, bool) {
+        let at = pick(rng, &self.p, 2.5, 5.0);
+        let r = uniform(rng, 0.3, 0.45);
+        let closed = rng.random_bool(0.5);
+        let margin = self.margin;
+        let gap = if closed {
+            uniform(rng, 0.2, 0.9) * 2.0 * margin
+        } else {
+            uniform(rng, 2.0 * margin + 0.06, 2.0 * (margin + self.look))
+        };
+        let per_side = rng.random_range(3..=4usize);
+        let shift = uniform(rng, -0.2, 0.2);
+        let mut obs = Vec::new();
+        for k in 0..per_side {
+            let y = gap / 2.0 + r + k as f64 * 2.0 * r * 0.95;
+            for side in [y, -y] {
+                let c = offset(at, 0.0, shift + side);
+                obs.push(circle(c[0], c[1], r));
+            }
+        }
+        (obs, closed)
+    }
+
+    /// The obstacles of category `cat`, the start, and the blockedness the category
+    /// requires (if any).
+    fn place(
+        &self,
+        rng: &mut ChaCha8Rng,
+        cat: Category,
+    ) -> (Vec<ObstacleConfig>, InitialConfig, Option<bool>) {
+        let mut obs = Vec::new();
+        let mut initial = InitialConfig::default();
+        let mut want_blocked = None;
+        match cat {
+            Category::Shipped => unreachable!("shipped cases are not generated"),
+            Category::HeadOn => self.centred(rng, &mut obs, 0.8),
+            Category::Grazing => self.grazing(rng, &mut obs, 2.0),
+            Category::Fastest => self.fastest(rng, &mut obs),
+            Category::Cluster => self.cluster(rng, &mut obs),
+            Category::Near => {
+                for _ in 0..rng.random_range(1..=4usize) {
+                    self.near(rng, &mut obs, 1.5);
+                }
+            }
+            Category::StartOffset => {
+                self.centred(rng, &mut obs, 0.6);
+                initial.offset = [
+                    uniform(rng, -1.0, 1.0),
+                    uniform(rng, -1.0, 1.0),
+                    uniform(rng, -FRAC_PI_2, FRAC_PI_2),
+                ];
+            }
+            Category::AimedStart => initial.pose = Some(self.aimed_start(rng, &mut obs)),
+            Category::Mixed => {
+                for _ in 0..rng.random_range(1..=MAX_GENERATED_OBSTACLES) {
+                    match rng.random_range(0..3) {
+                        0 => self.centred(rng, &mut obs, 0.5),
+                        1 => self.grazing(rng, &mut obs, 1.5),
+                        _ => self.near(rng, &mut obs, 1.5),
+                    }
+                }
+            }
+            Category::Wall => {
+                obs = self.wall(rng);
+                want_blocked = Some(true);
+            }
+            Category::DeadEnd => {
+                obs = self.dead_end(rng);
+                want_blocked = Some(true);
+            }
+            Category::NarrowGap => {
+                let (o, closed) = self.narrow_gap(rng);
+                obs = o;
+                want_blocked = Some(closed);
+            }
+        }
+        (obs, initial, want_blocked)
+    }
+}
+
 /// One draw: the scenario and its blockedness, or `None` to draw again.
 fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(Scenario, bool)> {
     let mut raw = base(name, draw_reference(rng, kind));
     let s0 = raw.validate().ok()?;
-    let p = samples(&s0);
-    let margin = s0.cbf.margin_m;
-    let look = s0.cbf.lookahead_m;
-    let t_end = s0.duration_s;
-    let mut obs = Vec::new();
-    let mut want_blocked = None;
-    let mut initial = InitialConfig::default();
-    let centred = |rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>, r_hi: f64| {
-        let at = pick(rng, &p, 2.0, t_end - 2.0);
-        let r = uniform(rng, 0.2, r_hi);
-        let c = offset(at, 0.0, uniform(rng, -0.05, 0.05));
-        obs.push(circle(c[0], c[1], r));
+    let d = Draw {
+        p: samples(&s0),
+        margin: s0.cbf.margin_m,
+        look: s0.cbf.lookahead_m,
+        t_end: s0.duration_s,
     };
-    let grazing = |rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>, t0: f64| {
-        let at = pick(rng, &p, t0, t_end - 1.0);
-        let r = uniform(rng, 0.2, 0.6);
-        let c = offset(at, 0.0, sign(rng) * (r + margin) * uniform(rng, 0.5, 1.1));
-        obs.push(circle(c[0], c[1], r));
-    };
-    let near = |rng: &mut ChaCha8Rng, obs: &mut Vec<ObstacleConfig>, t0: f64| {
-        let at = pick(rng, &p, t0, t_end - 1.0);
-        let r = uniform(rng, 0.2, 0.6);
-        let lateral = r + margin + uniform(rng, 0.05, 1.2);
-        let c = offset(at, 0.0, sign(rng) * lateral);
-        obs.push(circle(c[0], c[1], r));
-    };
-    match cat {
-        Category::Shipped => unreachable!("shipped cases are not generated"),
-        Category::HeadOn => centred(rng, &mut obs, 0.8),
-        Category::Grazing => grazing(rng, &mut obs, 2.0),
-        Category::Fastest => {
-            let window = &p[(2.0 / 0.02) as usize..p.len() - (2.0 / 0.02) as usize];
-            let v_max = window.iter().map(|r| r.v_mps).fold(0.0, f64::max);
-            // Every sample within 1e-9 of the peak speed is a candidate (a line is
-            // equally fast everywhere).
-            let fast: Vec<&RefSample> = window.iter().filter(|r| r.v_mps >= v_max - 1e-9).collect();
-            let at = fast[rng.random_range(0..fast.len())];
-            let r = uniform(rng, 0.2, 0.6);
-            let c = offset(at, 0.0, uniform(rng, -0.1, 0.1));
-            obs.push(circle(c[0], c[1], r));
-        }
-        Category::Cluster => {
-            let at = pick(rng, &p, 2.0, t_end - 2.0);
-            let n = rng.random_range(2..=6usize);
-            let mut r = uniform(rng, 0.2, 0.5);
-            let mut c = offset(at, 0.0, uniform(rng, -0.5, 0.5));
-            obs.push(circle(c[0], c[1], r));
-            for _ in 1..n {
-                let r_next = uniform(rng, 0.2, 0.5);
-                let gap = uniform(rng, 0.0, 0.9 * 2.0 * margin);
-                let dir = uniform(rng, -PI, PI);
-                let d = r + r_next + gap;
-                c = [c[0] + d * dir.cos(), c[1] + d * dir.sin()];
-                r = r_next;
-                obs.push(circle(c[0], c[1], r));
-            }
-        }
-        Category::Near => {
-            for _ in 0..rng.random_range(1..=4usize) {
-                near(rng, &mut obs, 1.5);
-            }
-        }
-        Category::StartOffset => {
-            centred(rng, &mut obs, 0.6);
-            initial.offset = [
-                uniform(rng, -1.0, 1.0),
-                uniform(rng, -1.0, 1.0),
-                uniform(rng, -FRAC_PI_2, FRAC_PI_2),
-            ];
-        }
-        Category::AimedStart => {
-            let s = &p[0];
-            let start = [
-                s.x_m + uniform(rng, -0.5, 0.5),
-                s.y_m + uniform(rng, -0.5, 0.5),
-            ];
-            let aim = s.theta_rad + uniform(rng, -FRAC_PI_2, FRAC_PI_2);
-            let d = uniform(rng, 1.0, 2.5);
-            obs.push(circle(
-                start[0] + d * aim.cos(),
-                start[1] + d * aim.sin(),
-                uniform(rng, 0.2, 0.6),
-            ));
-            initial.pose = Some([start[0], start[1], aim]);
-        }
-        Category::Mixed => {
-            for _ in 0..rng.random_range(1..=MAX_GENERATED_OBSTACLES) {
-                match rng.random_range(0..3) {
-                    0 => centred(rng, &mut obs, 0.5),
-                    1 => grazing(rng, &mut obs, 1.5),
-                    _ => near(rng, &mut obs, 1.5),
-                }
-            }
-        }
-        Category::Wall => {
-            let at = pick(rng, &p, 2.5, 5.0);
-            let n = rng.random_range(5..=9usize);
-            let r = uniform(rng, 0.3, 0.5);
-            let spacing = 2.0 * r * uniform(rng, 0.8, 1.0);
-            let shift = uniform(rng, -0.3, 0.3);
-            obs = row(at, n, r, spacing, shift, uniform(rng, -0.35, 0.35));
-            want_blocked = Some(true);
-        }
-        Category::DeadEnd => {
-            let at = pick(rng, &p, 3.0, 5.0);
-            let r = uniform(rng, 0.35, 0.5);
-            let h = uniform(rng, 0.6, 0.9);
-            let depth = uniform(rng, 1.2, 2.0);
-            let back = (2.0 * h / (1.8 * r)).ceil() as usize + 1;
-            obs = row(at, back, r, 2.0 * h / (back - 1) as f64, 0.0, 0.0);
-            let q = (depth / (1.8 * r)).ceil() as usize;
-            for j in 1..=q {
-                let along = -(j as f64) * depth / q as f64;
-                for side in [h, -h] {
-                    let c = offset(at, along, side);
-                    obs.push(circle(c[0], c[1], r));
-                }
-            }
-            want_blocked = Some(true);
-        }
-        Category::NarrowGap => {
-            let at = pick(rng, &p, 2.5, 5.0);
-            let r = uniform(rng, 0.3, 0.45);
-            let closed = rng.random_bool(0.5);
-            let gap = if closed {
-                uniform(rng, 0.2, 0.9) * 2.0 * margin
-            } else {
-                uniform(rng, 2.0 * margin + 0.06, 2.0 * (margin + look))
-            };
-            let per_side = rng.random_range(3..=4usize);
-            let shift = uniform(rng, -0.2, 0.2);
-            for k in 0..per_side {
-                let y = gap / 2.0 + r + k as f64 * 2.0 * r * 0.95;
-                for side in [y, -y] {
-                    let c = offset(at, 0.0, shift + side);
-                    obs.push(circle(c[0], c[1], r));
-                }
-            }
-            want_blocked = Some(closed);
-        }
-    }
+    let (obs, initial, want_blocked) = d.place(rng, cat);
     if obs.is_empty() || obs.len() > MAX_GENERATED_OBSTACLES {
         return None;
     }
@@ -608,7 +673,7 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     let safe_start = s
         .obstacles
         .iter()
-        .all(|o| o.clearance_m(s.initial.x_m, s.initial.y_m) >= margin + 2.0 * look);
+        .all(|o| o.clearance_m(s.initial.x_m, s.initial.y_m) >= d.margin + 2.0 * d.look);
     if !safe_start {
         return None;
     }
