@@ -295,6 +295,27 @@ pub fn project(u: Command, row: &Row, weights: [f64; 2]) -> Command {
     Command::new(u.v_mps + lambda * wa[0], u.w_radps + lambda * wa[1])
 }
 
+/// The barrier value whose sign the filter keeps `>= 0` for `obstacle` at `pose` under
+/// `cfg`'s formulation (`margin_m` the full margin, sensor margin included): the
+/// look-ahead `h_l`, the heading barrier's `h`, the centre row's `h_c` (the hard one)
+/// or the paper's `h`. A start is inside the filter's safe set iff every value is
+/// `>= 0`.
+pub fn value(
+    cfg: &asmc_cbf::config::CbfConfig,
+    pose: &Pose,
+    obstacle: &Obstacle,
+    margin_m: f64,
+) -> f64 {
+    use asmc_cbf::config::CbfFormulation as F;
+    let none = Disturbance::default();
+    match cfg.formulation {
+        F::Lookahead => lookahead(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m).0,
+        F::Heading => heading_robust(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m, &none).0,
+        F::Centre => centre(pose, obstacle, cfg.alpha, margin_m, &none, false).0,
+        F::Paper => paper(pose, obstacle, cfg.alpha).h,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -384,26 +405,5 @@ mod tests {
         );
         // At u = 0 the condition reduces to alpha^2 h.
         assert!((b.g(Command::ZERO) - 2.25 * 2.25 * 0.84).abs() < 1e-12);
-    }
-}
-
-/// The barrier value whose sign the filter keeps `>= 0` for `obstacle` at `pose` under
-/// `cfg`'s formulation (`margin_m` the full margin, sensor margin included): the
-/// look-ahead `h_l`, the heading barrier's `h`, the centre row's `h_c` (the hard one)
-/// or the paper's `h`. A start is inside the filter's safe set iff every value is
-/// `>= 0`.
-pub fn value(
-    cfg: &asmc_cbf::config::CbfConfig,
-    pose: &Pose,
-    obstacle: &Obstacle,
-    margin_m: f64,
-) -> f64 {
-    use asmc_cbf::config::CbfFormulation as F;
-    let none = Disturbance::default();
-    match cfg.formulation {
-        F::Lookahead => lookahead(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m).0,
-        F::Heading => heading_robust(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m, &none).0,
-        F::Centre => centre(pose, obstacle, cfg.alpha, margin_m, &none, false).0,
-        F::Paper => paper(pose, obstacle, cfg.alpha).h,
     }
 }
