@@ -185,3 +185,73 @@ pub fn heading_unrejectable(
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Pose;
+
+    /// `h` along the disturbed unicycle's flow for a short time `dt`, from `pose`.
+    fn h_after(pose: &Pose, u: [f64; 2], d: [f64; 3], e: [f64; 2], dt: f64) -> f64 {
+        let (s, c) = pose.theta_rad.sin_cos();
+        // q' = v e1 - dx e1 - dy e2 + dth (-ey e1 + ex e2), th' = w - dth
+        let along = u[0] - d[0] - d[2] * e[1];
+        let across = -d[1] + d[2] * e[0];
+        let q = Pose::new(
+            pose.x_m + dt * (along * c - across * s),
+            pose.y_m + dt * (along * s + across * c),
+            pose.theta_rad + dt * (u[1] - d[2]),
+        );
+        heading(&q, [0.0, 0.0], 0.5, 0.14).h
+    }
+
+    #[test]
+    fn the_heading_rows_gradients_are_the_derivative_along_the_flow() {
+        // Central differences of h along the flow against a_v v + a_w w and the
+        // disturbance terms the robust row is tightened by, over poses around the circle.
+        let dt = 1e-6;
+        for k in 0..24 {
+            let a = k as f64 * 0.26;
+            let pose = Pose::new(0.6 * a.cos(), 0.6 * a.sin(), 0.7 * a + 0.3);
+            let b = heading(&pose, [0.0, 0.0], 0.5, 0.14);
+            let e = [0.3, -0.2];
+            let rate = |u: [f64; 2], d: [f64; 3]| {
+                (h_after(&pose, u, d, e, dt) - h_after(&pose, u, d, e, -dt)) / (2.0 * dt)
+            };
+            let tol = 1e-6;
+            assert!(
+                (rate([1.0, 0.0], [0.0; 3]) - b.a_v).abs() < tol,
+                "a_v at {k}"
+            );
+            assert!(
+                (rate([0.0, 1.0], [0.0; 3]) - b.a_w).abs() < tol,
+                "a_w at {k}"
+            );
+            assert!(
+                (rate([0.0, 0.0], [1.0, 0.0, 0.0]) + b.a_v).abs() < tol,
+                "dx at {k}"
+            );
+            assert!(
+                (rate([0.0, 0.0], [0.0, 1.0, 0.0]) + b.gq_e2).abs() < tol,
+                "dy at {k}"
+            );
+            let dth = -e[1] * b.a_v + e[0] * b.gq_e2 - b.a_w;
+            assert!(
+                (rate([0.0, 0.0], [0.0, 0.0, 1.0]) - dth).abs() < tol,
+                "dth at {k}"
+            );
+            // the safe set: h >= 0 only outside the keep radius
+            assert!(b.h < 0.0 || b.dist_m > 0.5);
+        }
+    }
+
+    #[test]
+    fn the_default_bound_is_rejectable_and_a_large_one_is_not() {
+        let (v, w) = (3.5, 2.0);
+        assert_eq!(
+            heading_unrejectable(EQ83_PEAKS, 0.5, 0.25, 0.14, v, w),
+            None
+        );
+        assert!(heading_unrejectable([0.1, 0.5, 0.07], 0.5, 0.25, 0.14, v, w).is_some());
+    }
+}

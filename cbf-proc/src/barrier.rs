@@ -1,7 +1,7 @@
 //! Barrier functions and their constraint rows (paper eq. 64-80, PAPER-NOTES section 5).
 //!
-//! A *row* is a linear condition `a . u >= b` on the command `u = [v, w]`. Both
-//! formulations build one per obstacle:
+//! A *row* is a linear condition `a . u >= b` on the command `u = [v, w]`. Every
+//! formulation builds one per obstacle (the centre formulation two):
 //!
 //! * [`lookahead`]: the convex default. The barrier point sits `l` ahead of the robot
 //!   centre, `p = (X + l cos th, Y + l sin th)`, and
@@ -22,6 +22,13 @@
 //!   feasible whenever every `h_l >= 0`. It can only be infeasible after the state has
 //!   already left the safe set (a disturbance, noise, a start inside the inflated
 //!   circle), which the slack of the QP then handles.
+//!
+//! * [`heading_robust`]: `h = |q - c| - r - L Psi(cos phi)` on the robot centre, with
+//!   `Psi` a softplus of the heading's component along the outward normal: exact
+//!   (`h >= 0` gives `|q - c| >= r`), tight when passing tangentially, the look-ahead's
+//!   berth when heading at the obstacle. Its argument (safe set, relative degree 1 in
+//!   both inputs, braking admissible, robust tightening, rejectability) is in
+//!   `asmc_cbf::layer::heading`.
 //!
 //! * [`paper`]: the paper's literal second-order condition, eq. 77 with eq. 78-80:
 //!   `h = (X-Xc)^2 + (Y-Yc)^2 - R^2`, `hdot = 2 v dpar` (eq. 79) with

@@ -8,7 +8,9 @@
 //!
 //! * [`barrier`]: the convex look-ahead barrier (default; squared or distance form,
 //!   robustly tightened against the disturbance box, `asmc_cbf::layer`), the hard
-//!   centre row of the `centre` formulation, and the paper's literal eq. 77/80
+//!   centre row of the `centre` formulation, the heading-aware barrier of the
+//!   `heading` formulation (candidate G, `asmc_cbf::layer::heading` holds its
+//!   argument), and the paper's literal eq. 77/80
 //!   condition, with the proof that `h_l >= 0` keeps the robot centre at least
 //!   `R + margin` from the obstacle centre.
 //! * [`filter`]: the filter, its fast path (unconstrained, closed-form projection,
