@@ -3,17 +3,15 @@
 //! unconstrained point, each line's projection, each pair's intersection) for the hard
 //! problem, and clarabel for the filter's slack problem.
 
+mod common;
+
 use asmc_cbf::config::{CbfConfig, MAX_OBSTACLES};
 use asmc_cbf::{Command, InputLimits, Obstacle, Pose};
 use cbf_proc::barrier::{self, Row};
 use cbf_proc::exact::permutation;
 use cbf_proc::{CbfQp, Exact, ExactQp, FilterPath, SafetyFilter};
+use common::LIM;
 use proptest::prelude::*;
-
-const LIM: InputLimits = InputLimits {
-    v_max_mps: 3.5,
-    w_max_radps: 2.0,
-};
 
 fn close(a: Command, b: Command, tol: f64) -> bool {
     (a.v_mps - b.v_mps).abs() <= tol && (a.w_radps - b.w_radps).abs() <= tol
@@ -141,10 +139,20 @@ proptest! {
         let ex = ExactQp::new(rows.len(), w, slack, LIM);
         let q = CbfQp::solve_fresh(w, slack, LIM, u_nom, &rows).unwrap();
         match ex.solve(u_nom, &rows) {
-            Exact::Optimal(u) => {
-                prop_assert!(close(u, q.u, 1e-6), "exact {:?} clarabel {:?}", u, q);
-                prop_assert!(q.max_violation < 1e-6, "{:?}", q);
+            Exact::Optimal(u) if !(close(u, q.u, 1e-6) && q.max_violation < 1e-6) => {
+                // A multiplier within ~1e-4 of rho (found by proptest: weights [9.67, 1],
+                // slack weight 4.25): clarabel's interior point stops off the optimum by
+                // its tolerance, using a little slack. The exact answer must still be the
+                // optimum of the slack problem: no dearer than clarabel's, and near it.
+                let rho = (slack / w[0].max(w[1])).min(1e3) * w[0].max(w[1]);
+                let total = |x: Command| {
+                    cost(x, u_nom, w)
+                        + rho * rows.iter().map(|r| (-r.residual(x)).max(0.0)).sum::<f64>()
+                };
+                prop_assert!(total(u) <= total(q.u) * (1.0 + 1e-6) + 1e-12, "exact {:?} clarabel {:?}", u, q);
+                prop_assert!(close(u, q.u, 1e-4) && q.max_violation < 1e-4, "exact {:?} clarabel {:?}", u, q);
             }
+            Exact::Optimal(_) => {}
             Exact::Infeasible => {
                 prop_assert!(!q.polished);
                 prop_assert!(q.max_violation > 0.0, "{:?}", q);
