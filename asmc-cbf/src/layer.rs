@@ -111,12 +111,9 @@ pub fn heading(pose: &crate::Pose, center_m: [f64; 2], r_c: f64, lever_m: f64) -
     let n = [w[0] / d, w[1] / d];
     let c = n[0] * co + n[1] * s;
     let sp = -n[0] * s + n[1] * co;
-    let (psi, dpsi) = softplus_psi(c);
-    let l = lever_m;
-    let h = d - r_c - l * psi;
-    let a_v = c - l * dpsi * (1.0 - c * c) / d;
-    let a_w = -l * dpsi * sp;
-    let gq_e2 = sp * (1.0 + l * dpsi * c / d);
+    let (psi, _) = softplus_psi(c);
+    let h = d - r_c - lever_m * psi;
+    let [a_v, a_w, gq_e2] = heading_gradients(c, sp, d, lever_m);
     HeadingBarrier {
         h,
         dist_m: d,
@@ -139,6 +136,16 @@ pub struct HeadingBarrier {
     pub a_w: f64,
     /// `g_q . e2`.
     pub gq_e2: f64,
+}
+
+/// `[a_v, a_w, g_q . e2]` of [`heading`] at `c = n . e1`, `sp = n . e2`, distance `d`.
+fn heading_gradients(c: f64, sp: f64, d: f64, lever_m: f64) -> [f64; 3] {
+    let dpsi = softplus_psi(c).1;
+    [
+        c - lever_m * dpsi * (1.0 - c * c) / d,
+        -lever_m * dpsi * sp,
+        sp * (1.0 + lever_m * dpsi * c / d),
+    ]
 }
 
 /// `(Psi(c), Psi'(c))` of [`heading`], numerically stable.
@@ -171,11 +178,8 @@ pub fn heading_unrejectable(
     for k in 0..=400 {
         let c = -1.0 + k as f64 / 200.0;
         let sp = (1.0 - c * c).max(0.0).sqrt();
-        let (psi, dpsi) = softplus_psi(c);
-        let d = r_c + lever_m * psi;
-        let a_v = c - lever_m * dpsi * (1.0 - c * c) / d;
-        let a_w = -lever_m * dpsi * sp;
-        let gq_e2 = sp * (1.0 + lever_m * dpsi * c / d);
+        let d = r_c + lever_m * softplus_psi(c).0;
+        let [a_v, a_w, gq_e2] = heading_gradients(c, sp, d, lever_m);
         let kappa =
             a_v.abs() * dxb + gq_e2.abs() * dyb + (e_max * a_v.hypot(gq_e2) + a_w.abs()) * dthb;
         let have = a_v.abs() * v_max + a_w.abs() * w_max;
