@@ -2,14 +2,15 @@
 //! binaries are, and scratch folders.
 //!
 //! **The binaries.** Every system test runs the workspace's real binaries (`runtime`,
-//! `plant-proc`, `controller-proc`, `cbf-proc`, `hil-gateway`, `lab`) from the target
+//! `plant-proc`, `controller-proc`, `cbf-proc`, `hil-gateway`, `lab`, `zenoh-bridge`) from the target
 //! folder this test executable was built into. [`bin_dir`] is the one way they are found:
 //! it checks that each exists and is not older than any source file it was built from
 //! (cargo's dep-info file beside it lists them). A missing or stale binary is rebuilt with
 //! one `cargo build --workspace --bins` (one invocation, so the stage binaries and `lab`
 //! share one feature resolution: the lockstep equality test compares their numerics bit
 //! for bit). Under `cargo test --workspace --release` they are already fresh and nothing
-//! is built.
+//! is built, except `zenoh-bridge`: the bridge (`bridge/`) is a workspace of its own,
+//! built here into the same target folder when it is missing or stale.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -17,13 +18,14 @@ use std::sync::OnceLock;
 use std::time::SystemTime;
 
 /// The binaries the system tests start.
-pub const BINARIES: [&str; 6] = [
+pub const BINARIES: [&str; 7] = [
     "runtime",
     "plant-proc",
     "controller-proc",
     "cbf-proc",
     "hil-gateway",
     "lab",
+    "zenoh-bridge",
 ];
 
 /// The repository's root folder.
@@ -109,6 +111,22 @@ pub fn bin_dir() -> &'static Path {
             "`cargo build --workspace --bins{}` failed",
             if release { " --release" } else { "" }
         );
+        // The Zenoh bridge is a workspace of its own (Zenoh stays out of this one's
+        // feature resolution): built into the same target folder, as `runtime run
+        // --split` does under cargo.
+        if stale(&dir, "zenoh-bridge").is_some() {
+            let target = dir.parent().expect("target/<profile> has a parent");
+            let mut cmd = Command::new(env!("CARGO"));
+            cmd.args(["build", "--bins", "--manifest-path"])
+                .arg(repo().join("bridge/Cargo.toml"))
+                .arg("--target-dir")
+                .arg(target);
+            if release {
+                cmd.arg("--release");
+            }
+            let st = cmd.status().expect("running cargo build");
+            assert!(st.success(), "building the Zenoh bridge (bridge/) failed");
+        }
         let left: Vec<String> = BINARIES.iter().filter_map(|b| stale(&dir, b)).collect();
         assert!(left.is_empty(), "still not fresh after the build: {left:?}");
         dir

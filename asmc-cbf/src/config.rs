@@ -283,6 +283,10 @@ pub struct RawScenario {
     /// `[hil]`: present = hardware in the loop (hil-gateway replaces controller-proc).
     #[serde(default)]
     pub hil: Option<HilConfig>,
+    /// `[bridge]`: the Zenoh link of a split run (`runtime run --split`); see
+    /// [`crate::bridge`]. Absent: the loopback-only defaults.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<crate::bridge::BridgeConfig>,
 }
 
 /// `[run]`: what to run and for how long.
@@ -1642,6 +1646,11 @@ impl RawScenario {
         c.range_open_lo("live.connect_timeout_s", l.connect_timeout_s, 0.0, 600.0);
         c.range_open_lo("live.lockstep_timeout_s", l.lockstep_timeout_s, 0.0, 3600.0);
         c.range("live.degraded_fraction", l.degraded_fraction, 0.0, 1.0);
+        if let Some(b) = &self.bridge {
+            for (field, message) in b.problems() {
+                c.fail(field, message);
+            }
+        }
         if let Some(h) = &self.hil {
             h.check(&mut c, period);
             if r.controller != ControllerKind::Asmc {

@@ -6,6 +6,7 @@
 //! `controller-proc`, `cbf-proc`) depend on this crate alone, and the two executors
 //! (`lab`, and the live executor and supervisor in `runtime`) wire them together.
 
+pub mod bridge;
 pub mod config;
 pub mod geometry;
 pub mod layer;

@@ -26,6 +26,7 @@ use crate::log::{FilterPath, LogRow};
 use crate::reference::RefSample;
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// CLOCK_MONOTONIC now, ns. System-wide: stamps of different processes compare.
 pub fn now_ns() -> u64 {
@@ -39,7 +40,7 @@ pub fn now_ns() -> u64 {
 }
 
 /// The pose the plant measured at tick `seq`, published at the start of the period.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("asmc_cbf::State")]
 pub struct State {
@@ -72,7 +73,7 @@ impl State {
 }
 
 /// The reference sample the controller used (eq. 9), carried to the log.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct RefWire {
     pub x_m: f64,
@@ -95,7 +96,7 @@ impl From<&RefSample> for RefWire {
 }
 
 /// Stamps gathered along the ring, CLOCK_MONOTONIC ns (0 = not reached).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Stamps {
     /// Plant published `State`.
@@ -112,10 +113,34 @@ pub struct Stamps {
     pub ctrl_compute_ns: u64,
     /// Filter step time, ns.
     pub cbf_compute_ns: u64,
+    /// Split runs only (0 otherwise): the host's Zenoh bridge sent this tick's input
+    /// to the remote stage, and published the remote stage's answer into the host's
+    /// iceoryx2. Both on the host's clock, so their difference is valid across hosts.
+    pub bridge_out_ns: u64,
+    pub bridge_in_ns: u64,
+}
+
+/// Serde for the `[f64; MAX_OBSTACLES]` arrays (serde derives arrays up to 32): a
+/// sequence of exactly `MAX_OBSTACLES` numbers.
+mod obstacle_array {
+    use super::MAX_OBSTACLES;
+    use serde::de::Error;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(a: &[f64; MAX_OBSTACLES], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(a.iter())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; MAX_OBSTACLES], D::Error> {
+        let v = Vec::<f64>::deserialize(d)?;
+        let n = v.len();
+        v.try_into()
+            .map_err(|_| D::Error::custom(format!("expected {MAX_OBSTACLES} numbers, got {n}")))
+    }
 }
 
 /// The controller's nominal command for tick `seq`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("asmc_cbf::Nominal")]
 pub struct Nominal {
@@ -199,7 +224,7 @@ pub fn path_from_u8(v: u8) -> FilterPath {
 }
 
 /// The filter's safe command for tick `seq`, with everything the log needs.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("asmc_cbf::Safe")]
 pub struct Safe {
@@ -221,6 +246,7 @@ pub struct Safe {
     pub y_m: f64,
     pub theta_rad: f64,
     /// Barrier value per obstacle, m^2; 0 beyond `n_obstacles`.
+    #[serde(with = "obstacle_array")]
     pub h: [f64; MAX_OBSTACLES],
     pub n_obstacles: u32,
     /// [`SafeStatus`] code.

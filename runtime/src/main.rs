@@ -11,7 +11,7 @@
 //! Everything is in `runtime::live`; this file only parses arguments.
 
 use clap::{Parser, Subcommand};
-use runtime::live::{bench, recover, supervisor};
+use runtime::live::{bench, recover, remote, supervisor};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -30,6 +30,9 @@ enum Cmd {
     Run(supervisor::RunArgs),
     /// Rebuild report.json of a run whose supervisor was killed, from the rows on disk.
     Recover(recover::RecoverArgs),
+    /// The remote side of a split run: `runtime stage controller --connect
+    /// tcp/HOST:PORT --run-id ID` (see `runtime run --split`).
+    Stage(remote::RemoteArgs),
     /// Measure the machine's floor, a bare iceoryx2 ring and the live loop.
     Bench(bench::BenchArgs),
     /// Internal: one hop of the bench's bare ring.
@@ -40,9 +43,14 @@ enum Cmd {
 fn main() -> ExitCode {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
+    if let Err(e) = runtime::services::use_iceoryx2_config_from_env() {
+        eprintln!("error: {e:#}");
+        return ExitCode::FAILURE;
+    }
     let result = match &cli.cmd {
         Cmd::Run(a) => supervisor::run(a).map(|o| o.exit_code()),
         Cmd::Recover(a) => recover::run(a).map(|_| 0),
+        Cmd::Stage(a) => remote::run(a),
         Cmd::Bench(a) => bench::run(a).map(|()| 0),
         Cmd::BenchNode(a) => bench::run_node(a).map(|()| 0),
     };

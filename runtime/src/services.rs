@@ -20,7 +20,7 @@
 //! Nodes are named `<id>/<stage>` (`plant`, `controller`, `cbf`, `supervisor`,
 //! `bench-a`, ...), so leftovers of a run can be found by name ([`leftovers`]).
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use asmc_cbf::msg::{Nominal, Ping, Record, Safe, State};
 pub use asmc_cbf::names::{suffix, RunId};
 use iceoryx2::node::NodeView;
@@ -197,6 +197,39 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         }
         Ok(())
     }
+}
+
+/// Environment variable naming an iceoryx2 config file this process (and every stage
+/// it starts) uses instead of iceoryx2's default lookup. A split run
+/// (`runtime run --split`) gives the remote side its own [`write_domain_config`]: an own
+/// root folder and file prefix, so it cannot see the host domain's shared memory.
+pub const IOX2_CONFIG_ENV: &str = "ASMC_CBF_IOX2_CONFIG";
+
+/// Load the iceoryx2 config named by [`IOX2_CONFIG_ENV`], when set. Call it first, before
+/// any node is created (iceoryx2's global config is set once per process).
+pub fn use_iceoryx2_config_from_env() -> Result<()> {
+    let Ok(path) = std::env::var(IOX2_CONFIG_ENV) else {
+        return Ok(());
+    };
+    let fp = iceoryx2::prelude::FilePath::new(path.as_bytes())
+        .map_err(|e| anyhow!("{IOX2_CONFIG_ENV}={path}: not a file path ({e:?})"))?;
+    Config::setup_global_config_from_file(&fp)
+        .map_err(|e| anyhow!("{IOX2_CONFIG_ENV}={path}: loading the iceoryx2 config: {e:?}"))?;
+    Ok(())
+}
+
+/// Write an iceoryx2 config file for an own domain named `domain` (`[A-Za-z0-9]`):
+/// root folder `<tmp>/iceoryx2-<domain>/`, file prefix `iox2<domain>_`.
+pub fn write_domain_config(path: &std::path::Path, domain: &str) -> Result<()> {
+    if domain.is_empty() || !domain.bytes().all(|b| b.is_ascii_alphanumeric()) {
+        bail!("iceoryx2 domain `{domain}` must be [A-Za-z0-9]+");
+    }
+    let root = std::env::temp_dir().join(format!("iceoryx2-{domain}/"));
+    let text = format!(
+        "# iceoryx2 config of an own domain (runtime run --split)\n[global]\nroot-path = \"{}/\"\nprefix = \"iox2{domain}_\"\n",
+        root.display().to_string().trim_end_matches('/')
+    );
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// `<run>/state`: plant -> controller.

@@ -269,6 +269,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         out: Some(a.out.join("live-run")),
         on_stage_failure: None,
         bin_dir: a.bin_dir.clone(),
+        split: None,
         quiet: true,
         no_plots: true,
         print_summary: false,

@@ -92,6 +92,15 @@ pub struct Latency {
     pub periods: u64,
     pub holds: u64,
     pub brakes: u64,
+    /// Which remote stage's span the bridge series subtracts (split runs).
+    pub split: Option<SplitSpan>,
+}
+
+/// The stage behind the bridge in a split run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SplitSpan {
+    Controller,
+    Filter,
 }
 
 /// Index of each series in [`Latency::series`].
@@ -103,6 +112,8 @@ const C_CTRL: usize = 4;
 const C_CBF: usize = 5;
 const C_PLANT: usize = 6;
 const OVERSHOOT: usize = 7;
+/// Split runs only ([`Latency::label_split`]).
+const BRIDGE: usize = 8;
 
 impl Latency {
     pub fn new(period_ns: u64) -> Self {
@@ -127,6 +138,24 @@ impl Latency {
             periods: 0,
             holds: 0,
             brakes: 0,
+            split: None,
+        }
+    }
+
+    /// A split run (`runtime run --split`): `stage` runs behind the Zenoh bridge. Adds
+    /// the series `latency.bridge`: the host bridge's round trip (input sent to Zenoh
+    /// -> answer published into iceoryx2, both on the host's clock) minus the remote
+    /// stage's own span (input received -> answer published, on the remote's clock):
+    /// the time the two bridges, Zenoh and the remote's iceoryx2 hops took, both ways.
+    /// Valid across hosts (each term is a difference of one clock's stamps).
+    pub fn label_split(&mut self, stage: SplitSpan) {
+        self.split = Some(stage);
+        if self.series.len() == BRIDGE {
+            self.series.push(Series {
+                key: "latency.bridge",
+                label: "hop bridge (Zenoh, both ways)",
+                hist: histogram(),
+            });
         }
     }
 
@@ -168,6 +197,19 @@ impl Latency {
                 self.series[C_CBF]
                     .hist
                     .saturating_record(s.cbf_compute_ns.max(1));
+            }
+            if let Some(split) = self.split {
+                let (recv, publ) = match split {
+                    SplitSpan::Controller => (s.ctrl_recv_ns, s.ctrl_pub_ns),
+                    SplitSpan::Filter => (s.cbf_recv_ns, s.cbf_pub_ns),
+                };
+                if s.bridge_out_ns != 0 && s.bridge_in_ns >= s.bridge_out_ns && publ >= recv {
+                    let round = s.bridge_in_ns - s.bridge_out_ns;
+                    let span = publ - recv;
+                    self.series[BRIDGE]
+                        .hist
+                        .saturating_record(round.saturating_sub(span).max(1));
+                }
             }
         }
         if r.plant_compute_ns != 0 {
@@ -424,6 +466,7 @@ mod tests {
                 cbf_pub_ns: 410,
                 ctrl_compute_ns: 300,
                 cbf_compute_ns: 50,
+                ..Stamps::default()
             },
             plant_recv_ns: 500,
             tick_overshoot_ns: 70_000,
@@ -446,6 +489,29 @@ mod tests {
         assert_eq!(l.deadline_misses(), 1);
         assert_eq!(l.e2e().count, 1, "a missing command has no latency");
         assert!(l.table().contains("deadline misses: 1 of 2"));
+    }
+
+    #[test]
+    fn a_split_run_adds_the_bridge_hop_without_the_remote_stage() {
+        let mut l = Latency::new(20_000_000);
+        assert!(!l.to_json().contains_key("latency.bridge.p50"));
+        l.label_split(SplitSpan::Controller);
+        let r = Record {
+            stamps: Stamps {
+                state_pub_ns: 100,
+                bridge_out_ns: 150,
+                // The remote's clock: only the span 5_000 -> 5_300 counts.
+                ctrl_recv_ns: 5_000,
+                ctrl_pub_ns: 5_300,
+                bridge_in_ns: 1_150,
+                ..Stamps::default()
+            },
+            plant_recv_ns: 1_200,
+            ..Record::default()
+        };
+        l.add(&r);
+        assert_eq!(l.to_json()["latency.bridge.p50"], json!(700));
+        assert!(l.table().contains("hop bridge (Zenoh, both ways)"));
     }
 
     #[test]

@@ -19,6 +19,7 @@ pub mod latency;
 pub mod lock;
 pub mod plant;
 pub mod recover;
+pub mod remote;
 pub mod rows;
 pub mod stage;
 mod stages;
@@ -118,7 +119,8 @@ pub fn stage_main<A: clap::Parser>(
     // Before anything else: a stop or the supervisor's death must find the handlers.
     let _ = stop_flag();
     let args = A::parse();
-    match body(args).with_context(|| format!("{name} failed")) {
+    let result = crate::services::use_iceoryx2_config_from_env().and_then(|()| body(args));
+    match result.with_context(|| format!("{name} failed")) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

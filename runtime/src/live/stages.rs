@@ -11,19 +11,19 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 
 /// One running stage process.
-pub(super) struct Stage {
-    pub(super) name: &'static str,
-    pub(super) bin: PathBuf,
-    pub(super) child: Child,
-    pub(super) log: PathBuf,
-    pub(super) spawned_ns: u64,
+pub(crate) struct Stage {
+    pub(crate) name: &'static str,
+    pub(crate) bin: PathBuf,
+    pub(crate) child: Child,
+    pub(crate) log: PathBuf,
+    pub(crate) spawned_ns: u64,
     /// Last CPU sample: (cpu ns, wall ns since spawn).
-    pub(super) cpu: (u64, u64),
+    pub(crate) cpu: (u64, u64),
     /// Last CPU sample of the stage's own children (e.g. the gateway's board
     /// emulator): (name, cpu ns), same wall time as `cpu`.
-    pub(super) children_cpu: Vec<(String, u64)>,
-    pub(super) restarts: u32,
-    pub(super) exited: Option<ExitStatus>,
+    pub(crate) children_cpu: Vec<(String, u64)>,
+    pub(crate) restarts: u32,
+    pub(crate) exited: Option<ExitStatus>,
 }
 
 fn clk_tck() -> u64 {
@@ -47,7 +47,7 @@ fn proc_cpu_ns(pid: u32) -> Option<u64> {
     Some((ut + st) * 1_000_000_000 / clk_tck())
 }
 
-pub(super) fn spawn(
+pub(crate) fn spawn(
     name: &'static str,
     bin: &Path,
     cfg: &Path,
@@ -55,6 +55,26 @@ pub(super) fn spawn(
     dir: &Path,
     n: u32,
     extra: &[String],
+) -> Result<Stage> {
+    let mut args = vec![
+        "--config".to_string(),
+        cfg.display().to_string(),
+        "--run-id".to_string(),
+        run.as_str().to_string(),
+    ];
+    args.extend_from_slice(extra);
+    spawn_with(name, bin, &args, &[], dir, n)
+}
+
+/// Spawn `bin args` with `env` added, as a stage (own process group,
+/// `PR_SET_PDEATHSIG`, output into `<dir>/<name>[.<n>].log`).
+pub(crate) fn spawn_with(
+    name: &'static str,
+    bin: &Path,
+    args: &[String],
+    env: &[(String, String)],
+    dir: &Path,
+    n: u32,
 ) -> Result<Stage> {
     let log = dir.join(if n == 0 {
         format!("{name}.log")
@@ -64,11 +84,8 @@ pub(super) fn spawn(
     let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
     let err = out.try_clone().context("duplicating a log handle")?;
     let mut cmd = Command::new(bin);
-    cmd.arg("--config")
-        .arg(cfg)
-        .arg("--run-id")
-        .arg(run.as_str())
-        .args(extra)
+    cmd.args(args)
+        .envs(env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
         .stdin(Stdio::null())
         .stdout(out)
         .stderr(err)
@@ -105,7 +122,7 @@ pub(super) fn spawn(
 }
 
 impl Stage {
-    pub(super) fn running(&mut self) -> bool {
+    pub(crate) fn running(&mut self) -> bool {
         if self.exited.is_some() {
             return false;
         }
@@ -118,7 +135,7 @@ impl Stage {
         }
     }
 
-    pub(super) fn sample_cpu(&mut self) {
+    pub(crate) fn sample_cpu(&mut self) {
         if self.exited.is_none() {
             let pid = self.child.id();
             if let Some(c) = proc_cpu_ns(pid) {
@@ -143,13 +160,13 @@ impl Stage {
 
     /// `cpu_ns` as a percentage of one core over the stage's sampled wall time
     /// (`None` before the first sample).
-    pub(super) fn pct(&self, cpu_ns: u64) -> Option<f64> {
+    pub(crate) fn pct(&self, cpu_ns: u64) -> Option<f64> {
         let wall = self.cpu.1;
         (wall > 0).then(|| cpu_ns as f64 / wall as f64 * 100.0)
     }
 
     /// `(label, % of one core)` for the stage and each child it started.
-    pub(super) fn cpu_rows(&self) -> Vec<(String, f64)> {
+    pub(crate) fn cpu_rows(&self) -> Vec<(String, f64)> {
         let Some(own) = self.pct(self.cpu.0) else {
             return vec![];
         };
@@ -162,7 +179,7 @@ impl Stage {
             .collect()
     }
 
-    pub(super) fn signal(&self, sig: i32) {
+    pub(crate) fn signal(&self, sig: i32) {
         if self.exited.is_none() {
             // SAFETY: sending a signal to our own child.
             unsafe { libc::kill(self.child.id() as i32, sig) };
@@ -170,13 +187,13 @@ impl Stage {
     }
 
     /// Tail of the stage's own output, for error messages.
-    pub(super) fn log_tail(&self) -> String {
+    pub(crate) fn log_tail(&self) -> String {
         let text = std::fs::read_to_string(&self.log).unwrap_or_default();
         let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
         lines[lines.len().saturating_sub(5)..].join(" | ")
     }
 
-    pub(super) fn describe_exit(&self) -> String {
+    pub(crate) fn describe_exit(&self) -> String {
         match self.exited {
             Some(st) => {
                 use std::os::unix::process::ExitStatusExt;
@@ -193,7 +210,7 @@ impl Stage {
 
 /// Stop stages: SIGTERM, wait up to `grace_ms`, then SIGKILL. Returns whether any had
 /// to be killed.
-pub(super) fn stop_stages(stages: &mut [Stage], grace_ms: u64, mut pump: impl FnMut()) -> bool {
+pub(crate) fn stop_stages(stages: &mut [Stage], grace_ms: u64, mut pump: impl FnMut()) -> bool {
     for st in stages.iter_mut() {
         st.sample_cpu();
         st.signal(libc::SIGTERM);

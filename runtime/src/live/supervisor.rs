@@ -43,7 +43,7 @@
 
 use super::latency::Latency;
 use super::lock::FolderLock;
-use super::stages::{spawn, stop_stages, Stage};
+use super::stages::{spawn, spawn_with, stop_stages, Stage};
 use super::{clock, rows, stop_flag};
 use crate::services::{self, Ipc, RunId};
 use anyhow::{anyhow, bail, Context, Result};
@@ -90,6 +90,11 @@ pub struct RunArgs {
     /// Skip the PNG plots (faster; tests).
     #[arg(long)]
     pub no_plots: bool,
+    /// Run this stage (controller or cbf) in a second iceoryx2 domain, joined to the
+    /// ring only by two Zenoh peers (`zenoh-bridge`, built on demand under `cargo
+    /// run`): the one-machine demo of a remote stage. `[bridge]` sets the endpoint.
+    #[arg(long, value_name = "controller|cbf")]
+    pub split: Option<String>,
     /// Print the metric, latency and CPU tables at the end (not a flag: `runtime
     /// bench` turns it off so that its own table is the only one it prints).
     #[arg(skip = true)]
@@ -254,7 +259,11 @@ pub fn find_stage_binaries(dir: &Path, names: &[&str]) -> Result<Vec<PathBuf>> {
 /// binaries built by separate `cargo build -p` calls may resolve the shared
 /// dependencies' features differently and then differ in the last bits of the QP
 /// solver's results. Not done when `--bin-dir` is given (tests, installed binaries).
-fn build_under_cargo_run(bin_dir: &Path) -> Result<()> {
+///
+/// The Zenoh bridge (`bridge/`, binary `zenoh-bridge`) is a workspace of its own, so
+/// that build never includes Zenoh and its feature resolution is the one without it;
+/// `with_bridge` (a split run) builds it after, into the same target folder.
+pub(crate) fn build_under_cargo_run(bin_dir: &Path, with_bridge: bool) -> Result<()> {
     let (Ok(cargo), Ok(manifest_dir)) =
         (std::env::var("CARGO"), std::env::var("CARGO_MANIFEST_DIR"))
     else {
@@ -264,29 +273,49 @@ fn build_under_cargo_run(bin_dir: &Path) -> Result<()> {
         .parent()
         .ok_or_else(|| anyhow!("CARGO_MANIFEST_DIR {manifest_dir} has no parent"))?;
     let release = bin_dir.file_name().is_some_and(|n| n == "release");
-    let mut cmd = Command::new(&cargo);
-    cmd.arg("build")
-        .arg("--workspace")
-        .arg("--bins")
-        .arg("--manifest-path")
-        .arg(root.join("Cargo.toml"));
-    if release {
-        cmd.arg("--release");
+    let target = bin_dir
+        .parent()
+        .ok_or_else(|| anyhow!("{} has no parent", bin_dir.display()))?;
+    let mut builds = vec![(
+        vec![
+            "build".to_string(),
+            "--workspace".into(),
+            "--bins".into(),
+            "--manifest-path".into(),
+            root.join("Cargo.toml").display().to_string(),
+        ],
+        "the stage binaries",
+    )];
+    if with_bridge {
+        builds.push((
+            vec![
+                "build".to_string(),
+                "--bins".into(),
+                "--manifest-path".into(),
+                root.join("bridge/Cargo.toml").display().to_string(),
+                "--target-dir".into(),
+                target.display().to_string(),
+            ],
+            "the Zenoh bridge",
+        ));
     }
-    eprintln!(
-        "building the stage binaries: cargo build --workspace --bins{}",
-        if release { " --release" } else { "" }
-    );
-    let st = cmd
-        .status()
-        .with_context(|| format!("running {cargo} to build the stage binaries"))?;
-    if !st.success() {
-        bail!("building the stage binaries failed ({st})");
+    for (mut args, what) in builds {
+        if release {
+            args.push("--release".into());
+        }
+        eprintln!("building {what}: cargo {}", args.join(" "));
+        let st = Command::new(&cargo)
+            .args(&args)
+            .status()
+            .with_context(|| format!("running {cargo} to build {what}"))?;
+        if !st.success() {
+            bail!("building {what} failed ({st})");
+        }
     }
     Ok(())
 }
 
-fn default_bin_dir() -> Result<PathBuf> {
+pub(crate) fn default_bin_dir() -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the runtime executable")?;
     Ok(exe
         .parent()
@@ -297,13 +326,98 @@ fn default_bin_dir() -> Result<PathBuf> {
 /// File in the run folder holding the run id.
 pub const RUN_ID_FILE: &str = "run-id.txt";
 
-/// The controller slot's stage name (`hil-gateway` with `[hil]`).
-fn controller_stage(s: &Scenario) -> &'static str {
-    if s.hil.is_some() {
-        "hil-gateway"
-    } else {
-        "controller-proc"
+/// The controller slot's stage name (`hil-gateway` with `[hil]`, the remote side
+/// with `--split controller`).
+fn controller_stage(s: &Scenario, split: Option<Split>) -> &'static str {
+    match (split, s.hil.is_some()) {
+        (Some(Split::Controller), _) => Split::Controller.remote_name(),
+        (_, true) => "hil-gateway",
+        _ => "controller-proc",
     }
+}
+
+/// The filter slot's stage name.
+fn filter_stage(split: Option<Split>) -> &'static str {
+    match split {
+        Some(Split::Filter) => Split::Filter.remote_name(),
+        _ => "cbf-proc",
+    }
+}
+
+/// The stage a split run puts behind the Zenoh bridge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Split {
+    Controller,
+    Filter,
+}
+
+/// Name of the host's bridge stage.
+pub const BRIDGE_STAGE: &str = "zenoh-bridge";
+/// Exit status of a bridge that lost its peer (`bridge::LINK_LOST_EXIT`).
+pub const LINK_LOST_EXIT: i32 = 4;
+
+impl Split {
+    pub fn parse(s: &str) -> Result<Split> {
+        match s {
+            "controller" => Ok(Split::Controller),
+            "cbf" => Ok(Split::Filter),
+            "plant" => bail!(
+                "--split plant: the plant cannot run remotely: it owns the clock and the robot \
+                 (split the controller or the cbf filter)"
+            ),
+            other => bail!("--split `{other}`: expected controller or cbf"),
+        }
+    }
+    pub fn stage(self) -> &'static str {
+        match self {
+            Split::Controller => "controller",
+            Split::Filter => "cbf",
+        }
+    }
+    /// The local stage it replaces.
+    fn local_name(self) -> &'static str {
+        match self {
+            Split::Controller => "controller-proc",
+            Split::Filter => "cbf-proc",
+        }
+    }
+    /// The supervisor's name of the remote side (`runtime stage STAGE` in an own
+    /// iceoryx2 domain).
+    fn remote_name(self) -> &'static str {
+        match self {
+            Split::Controller => "remote-controller",
+            Split::Filter => "remote-cbf",
+        }
+    }
+}
+
+/// The split run's link: where the host bridge listens and the remote side's own
+/// iceoryx2 config.
+#[derive(Debug, Clone)]
+struct SplitLink {
+    split: Split,
+    endpoint: String,
+    iox2_config: PathBuf,
+    iox2_root: PathBuf,
+}
+
+/// The host bridge's endpoint: `bridge.listen`, with port 0 replaced by a free port
+/// of this host.
+fn resolve_listen(listen: &str) -> Result<String> {
+    let ep =
+        asmc_cbf::bridge::Endpoint::parse(listen).map_err(|m| anyhow!("bridge.listen: {m}"))?;
+    if ep.port != 0 {
+        return Ok(listen.to_string());
+    }
+    let host = if ep.host == "localhost" {
+        "127.0.0.1"
+    } else {
+        ep.host.as_str()
+    };
+    let l = std::net::TcpListener::bind((host, 0))
+        .with_context(|| format!("finding a free port on {host} for the Zenoh bridge"))?;
+    let port = l.local_addr().context("the free port")?.port();
+    Ok(asmc_cbf::bridge::Endpoint { port, ..ep }.locator())
 }
 
 /// Remove the resources of every dead iceoryx2 node on this host (stages that were
@@ -429,6 +543,11 @@ pub struct Supervisor {
     leftovers: Vec<String>,
     /// A stage that could not be spawned: `watch` ends at once with it.
     spawn_error: Option<anyhow::Error>,
+    /// `--split`: the link of the stage behind the Zenoh bridge.
+    split: Option<SplitLink>,
+    bin_dir: PathBuf,
+    /// Times the host bridge ended because its peer went away.
+    link_losses: u32,
     record_rx: Option<services::Receiver<Record>>,
     record_ch: Option<services::Channel<Record>>,
     node: Option<Node<Ipc>>,
@@ -449,16 +568,39 @@ impl Supervisor {
     /// Everything up to the started stages. `Err` only when nothing was started.
     pub fn start(args: &RunArgs) -> Result<Supervisor> {
         let s = load_scenario(args)?;
+        let split = args.split.as_deref().map(Split::parse).transpose()?;
+        if split.is_some() && s.hil.is_some() {
+            bail!("--split and [hil] do not go together: the HIL gateway is the controller's link");
+        }
         let bin_dir = match &args.bin_dir {
             Some(d) => d.clone(),
             None => {
                 let d = default_bin_dir()?;
-                build_under_cargo_run(&d)?;
+                build_under_cargo_run(&d, split.is_some())?;
                 d
             }
         };
-        let names = stages_of(&s);
-        let bins = find_stage_binaries(&bin_dir, &names)?;
+        let mut names = stages_of(&s);
+        if let Some(sp) = split {
+            // The host's bridge takes the stage's place; the remote side starts last.
+            for n in names.iter_mut() {
+                if *n == sp.local_name() {
+                    *n = BRIDGE_STAGE;
+                }
+            }
+            names.push(sp.remote_name());
+        }
+        let files: Vec<&str> = names
+            .iter()
+            .map(|n| {
+                if n.starts_with("remote-") {
+                    "runtime"
+                } else {
+                    n
+                }
+            })
+            .collect();
+        let bins = find_stage_binaries(&bin_dir, &files)?;
         let dir = args.out.clone().unwrap_or_else(|| {
             let mut d = crate::report::default_run_dir(&s);
             d.set_file_name(format!(
@@ -493,6 +635,21 @@ impl Supervisor {
         ] {
             let _ = std::fs::remove_file(dir.join(f));
         }
+        let split = match split {
+            None => None,
+            Some(sp) => {
+                let listen = s.raw.bridge.clone().unwrap_or_default().listen;
+                let domain = format!("r{}", run.as_str().replace(['-', '_'], ""));
+                let iox2_config = dir.join("iceoryx2-remote.toml");
+                services::write_domain_config(&iox2_config, &domain)?;
+                Some(SplitLink {
+                    split: sp,
+                    endpoint: resolve_listen(&listen)?,
+                    iox2_config,
+                    iox2_root: std::env::temp_dir().join(format!("iceoryx2-{domain}")),
+                })
+            }
+        };
         let record_ch = services::record(&node, &run)?;
         let record_rx = record_ch.receiver()?;
         let period_ns = (s.dt_s * 1e9).round() as u64;
@@ -500,6 +657,12 @@ impl Supervisor {
         let mut latency = Latency::new(period_ns);
         if s.hil.is_some() {
             latency.label_hil();
+        }
+        if let Some(l) = &split {
+            latency.label_split(match l.split {
+                Split::Controller => super::latency::SplitSpan::Controller,
+                Split::Filter => super::latency::SplitSpan::Filter,
+            });
         }
         let mut sup = Supervisor {
             latency,
@@ -516,6 +679,9 @@ impl Supervisor {
             wall_ns: 0,
             leftovers: Vec::new(),
             spawn_error: None,
+            split,
+            bin_dir: bin_dir.clone(),
+            link_losses: 0,
             record_rx: Some(record_rx),
             record_ch: Some(record_ch),
             node: Some(node),
@@ -545,6 +711,14 @@ impl Supervisor {
             sup.run,
             sup.dir.display()
         );
+        if let Some(l) = &sup.split {
+            eprintln!(
+                "split: the {} runs in its own iceoryx2 domain ({}), joined over Zenoh at {}",
+                l.split.stage(),
+                l.iox2_config.display(),
+                l.endpoint
+            );
+        }
         Ok(sup)
     }
 
@@ -559,6 +733,43 @@ impl Supervisor {
         if name == "plant-proc" {
             extra.push("--rows".into());
             extra.push(self.dir.display().to_string());
+        }
+        if let Some(l) = &self.split {
+            if name == BRIDGE_STAGE {
+                extra.extend([
+                    "--role".into(),
+                    "host".into(),
+                    "--stage".into(),
+                    l.split.stage().into(),
+                    "--listen".into(),
+                    l.endpoint.clone(),
+                ]);
+            } else if name == l.split.remote_name() {
+                // `runtime stage STAGE ...` in the remote domain: the env var reaches
+                // it and every process it starts.
+                let mut args = vec![
+                    "stage".to_string(),
+                    l.split.stage().into(),
+                    "--connect".into(),
+                    l.endpoint.clone(),
+                    "--run-id".into(),
+                    self.run.to_string(),
+                    "--config".into(),
+                    self.cfg_path.display().to_string(),
+                    "--out".into(),
+                    self.dir.join("remote").display().to_string(),
+                    "--bin-dir".into(),
+                    self.bin_dir.display().to_string(),
+                    "--connect-timeout-s".into(),
+                    self.s.live.connect_timeout_s.to_string(),
+                ];
+                args.extend(extra);
+                let env = [(
+                    services::IOX2_CONFIG_ENV.to_string(),
+                    l.iox2_config.display().to_string(),
+                )];
+                return spawn_with(name, bin, &args, &env, &self.dir, n);
+            }
         }
         spawn(name, bin, &self.cfg_path, &self.run, &self.dir, n, &extra)
     }
@@ -664,8 +875,10 @@ impl Supervisor {
     /// answer.
     fn hung(&mut self, h: HungStage) -> Ending {
         let stage = match h {
-            HungStage::Controller => controller_stage(&self.s),
-            HungStage::Filter => "cbf-proc",
+            HungStage::Controller => {
+                controller_stage(&self.s, self.split.as_ref().map(|l| l.split))
+            }
+            HungStage::Filter => filter_stage(self.split.as_ref().map(|l| l.split)),
         };
         let detail = format!(
             "{stage} did not answer for live.lockstep_timeout_s = {} s (hung or stopped); the \
@@ -691,13 +904,26 @@ impl Supervisor {
         if self.col.finished {
             return Ok(Some(Ending::Finished));
         }
+        // The remote side of a split run died: the host bridge sees its peer go (the
+        // link loss a real remote host would show) within the lease.
+        let bridge_note = match self.is_remote(i) {
+            true => self.bridge_link_loss(),
+            false => None,
+        };
         let st = &self.stages[i];
-        let detail = format!(
+        if st.name == BRIDGE_STAGE && st.exited.and_then(|e| e.code()) == Some(LINK_LOST_EXIT) {
+            self.link_losses += 1;
+        }
+        let st = &self.stages[i];
+        let mut detail = format!(
             "{} {}; its last output: {}",
             st.name,
             st.describe_exit(),
             st.log_tail()
         );
+        if let Some((_, note)) = &bridge_note {
+            detail.push_str(&format!("; {BRIDGE_STAGE}: {note}"));
+        }
         if !self.col.started {
             return Ok(Some(Ending::Error(anyhow!(
                 "{} failed during start-up: {detail}",
@@ -707,6 +933,10 @@ impl Supervisor {
         let restartable = st.name != "plant-proc" && st.restarts < 5;
         if self.s.live.on_stage_failure == StageFailure::Restart && restartable {
             self.bar.suspend(|| eprintln!("{detail}; restarting it"));
+            if let Some((b, _)) = bridge_note {
+                // The host bridge first: the remote connects to it.
+                self.restart(b)?;
+            }
             self.restart(i)?;
             return Ok(None);
         }
@@ -718,10 +948,39 @@ impl Supervisor {
         }))
     }
 
+    fn is_remote(&self, i: usize) -> bool {
+        self.split
+            .as_ref()
+            .is_some_and(|l| self.stages[i].name == l.split.remote_name())
+    }
+
+    /// After the remote side died: wait (bounded by the link lease + 1 s) for the host
+    /// bridge to report the lost link; count it. `Some((index, its last output))` when
+    /// the bridge ended.
+    fn bridge_link_loss(&mut self) -> Option<(usize, String)> {
+        let lease_ms = self.s.raw.bridge.as_ref().map_or(1000, |b| b.lease_ms);
+        let until = now_ns() + (lease_ms + 1000) * 1_000_000;
+        let b = self.stages.iter().position(|s| s.name == BRIDGE_STAGE)?;
+        while self.stages[b].running() && now_ns() < until {
+            let _ = self.wait_records(5_000_000);
+        }
+        if self.stages[b].running() {
+            return None;
+        }
+        let st = &self.stages[b];
+        if st.exited.and_then(|e| e.code()) == Some(LINK_LOST_EXIT) {
+            self.link_losses += 1;
+        }
+        let st = &self.stages[b];
+        Some((b, format!("{}; {}", st.describe_exit(), st.log_tail())))
+    }
+
     /// Respawn stage `i`; a controller resumes with the gains of the last period logged
     /// before its death, not from 0.
     fn restart(&mut self, i: usize) -> Result<()> {
-        let extra = if self.stages[i].name == controller_stage(&self.s) {
+        let extra = if self.stages[i].name
+            == controller_stage(&self.s, self.split.as_ref().map(|l| l.split))
+        {
             let rho = self.gains_at_death()?;
             vec![
                 "--initial-gains".to_string(),
@@ -841,6 +1100,10 @@ impl Supervisor {
         self.record_ch = None;
         self.node = None;
         self.leftovers = self.check_leftovers();
+        if let Some(l) = &self.split {
+            // The remote domain's folder (its processes have stopped).
+            let _ = std::fs::remove_dir_all(&l.iox2_root);
+        }
     }
 
     fn check_leftovers(&self) -> Vec<String> {
@@ -939,6 +1202,13 @@ impl Supervisor {
         for (name, pct) in self.stages.iter().flat_map(Stage::cpu_rows) {
             summary.push_str(&format!("cpu {name:<16} {pct:>6.2} % of one core\n"));
         }
+        if let (Some(l), true) = (&self.split, self.link_losses > 0) {
+            summary.push_str(&format!(
+                "link to the remote {} lost {} time(s) (the plant's failsafe covered it)\n",
+                l.split.stage(),
+                self.link_losses
+            ));
+        }
         summary.push_str(&match outcome {
             Outcome::Completed => format!("run completed: {n} periods\n"),
             Outcome::Degraded { fraction } => format!(
@@ -1008,6 +1278,11 @@ impl Supervisor {
         m.insert("live.lost_rows".into(), json!(lost));
         m.insert("live.duplicate_rows".into(), json!(self.col.duplicates));
         m.insert("live.leftover_resources".into(), json!(self.leftovers));
+        if let Some(l) = &self.split {
+            m.insert("live.split".into(), json!(l.split.stage()));
+            m.insert("live.bridge_endpoint".into(), json!(l.endpoint));
+            m.insert("live.link_losses".into(), json!(self.link_losses));
+        }
         for st in &self.stages {
             let key = st.name.trim_end_matches("-proc");
             m.insert(
