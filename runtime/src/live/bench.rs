@@ -46,6 +46,11 @@ pub struct BenchArgs {
     /// Folder of the stage binaries (default: beside this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Also (d): the live loop again with this stage (controller or cbf) behind the
+    /// Zenoh bridge over loopback (`runtime run --split`), against (c)'s local
+    /// iceoryx2 hops.
+    #[arg(long, value_name = "controller|cbf")]
+    pub split: Option<String>,
 }
 
 /// `runtime bench-node` (internal): one forwarding hop of the bare ring.
@@ -270,11 +275,15 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         on_stage_failure: None,
         bin_dir: a.bin_dir.clone(),
         split: None,
+        external_remote: false,
         quiet: true,
         no_plots: true,
         print_summary: false,
     };
     supervisor::load_scenario(&run_args)?;
+    if let Some(sp) = &a.split {
+        supervisor::Split::parse(sp)?;
+    }
 
     eprintln!(
         "(a) floor: sleeping to absolute deadlines at {} Hz for {} s",
@@ -302,6 +311,29 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         .and_then(|v| v.as_u64())
         .unwrap_or(0);
 
+    let split = match &a.split {
+        None => None,
+        Some(sp) => {
+            eprintln!(
+                "(d) live loop with the {sp} behind the Zenoh bridge (runtime run --split {sp}, \
+                 realtime) at {} Hz for {} s",
+                a.rate_hz, a.duration
+            );
+            let args = RunArgs {
+                out: Some(a.out.join("split-run")),
+                split: Some(sp.clone()),
+                ..run_args.clone()
+            };
+            let outcome = supervisor::run(&args)?;
+            if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
+                bail!("the split run did not complete: {outcome:?}");
+            }
+            Some(crate::report::read_report_json(
+                &a.out.join("split-run").join("report.json"),
+            )?)
+        }
+    };
+
     let ratio = |x: u64, y: u64| if y > 0 { x as f64 / y as f64 } else { f64::NAN };
     let mut m = Map::new();
     m.insert("rate_hz".into(), json!(a.rate_hz));
@@ -318,6 +350,43 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             format!("live.{k}"),
             live_report.get(k).cloned().unwrap_or(Value::Null),
         );
+    }
+    // (d): the hops the split replaces, local (c) against Zenoh (d).
+    let (hop_a, hop_b) = match a.split.as_deref() {
+        Some("cbf") => ("latency.controller_to_cbf", "latency.cbf_to_plant"),
+        _ => ("latency.plant_to_controller", "latency.controller_to_cbf"),
+    };
+    let mut split_rows = Vec::new();
+    if let Some(r) = &split {
+        let misses = r
+            .get("deadline_misses")
+            .and_then(|v| v.as_u64())
+            .unwrap_or(0);
+        for (key, label, rep, mi) in [
+            (hop_a, "(c) local hop in", &live_report, live_m),
+            (hop_b, "(c) local hop out", &live_report, live_m),
+            ("latency.bridge", "(d) Zenoh hop, both ways", r, misses),
+            ("latency.e2e", "(d) split loop e2e", r, misses),
+        ] {
+            let s = summary_from_report(rep, key)?;
+            let name = if label.starts_with("(c)") {
+                "local"
+            } else {
+                "split"
+            };
+            insert(&mut m, &format!("{name}.{key}"), &s, mi);
+            split_rows.push(line(label, &s, mi));
+        }
+        for k in ["zenoh-bridge", "remote-controller", "remote-cbf"] {
+            let key = format!("cpu.{k}_pct");
+            if let Some(v) = r.get(&key) {
+                m.insert(format!("split.{key}"), v.clone());
+            }
+            let kids = format!("cpu.{k}_children_pct");
+            if let Some(v) = r.get(&kids) {
+                m.insert(format!("split.{kids}"), v.clone());
+            }
+        }
     }
     let path = a.out.join("bench.json");
     crate::report::write_report_json(&path, &m)?;
@@ -340,6 +409,26 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         ratio(live_s.p50, bare_s.p50),
         ratio(live_s.p99, bare_s.p99)
     );
+    for l in &split_rows {
+        println!("{l}");
+    }
+    if let Some(r) = &split {
+        for (k, what) in [
+            ("cpu.zenoh-bridge_pct", "host bridge"),
+            (
+                "cpu.remote-controller_children_pct",
+                "remote side (bridge + controller)",
+            ),
+            (
+                "cpu.remote-cbf_children_pct",
+                "remote side (bridge + filter)",
+            ),
+        ] {
+            if let Some(v) = r.get(k).and_then(|v| v.as_f64()) {
+                println!("cpu (d) {what:<34} {v:>6.2} % of one core");
+            }
+        }
+    }
     for k in ["plant", "controller", "cbf"] {
         if let Some(v) = live_report
             .get(&format!("cpu.{k}_pct"))

@@ -95,6 +95,11 @@ pub struct RunArgs {
     /// run`): the one-machine demo of a remote stage. `[bridge]` sets the endpoint.
     #[arg(long, value_name = "controller|cbf")]
     pub split: Option<String>,
+    /// With `--split`: do not start the remote side here; wait (up to `[live]
+    /// connect_timeout_s`) for `runtime stage STAGE --connect ... --run-id ID` on
+    /// another host (the command is printed).
+    #[arg(long, requires = "split")]
+    pub external_remote: bool,
     /// Print the metric, latency and CPU tables at the end (not a flag: `runtime
     /// bench` turns it off so that its own table is the only one it prints).
     #[arg(skip = true)]
@@ -588,7 +593,9 @@ impl Supervisor {
                     *n = BRIDGE_STAGE;
                 }
             }
-            names.push(sp.remote_name());
+            if !args.external_remote {
+                names.push(sp.remote_name());
+            }
         }
         let files: Vec<&str> = names
             .iter()
@@ -712,12 +719,24 @@ impl Supervisor {
             sup.dir.display()
         );
         if let Some(l) = &sup.split {
-            eprintln!(
-                "split: the {} runs in its own iceoryx2 domain ({}), joined over Zenoh at {}",
-                l.split.stage(),
-                l.iox2_config.display(),
-                l.endpoint
-            );
+            if sup.args.external_remote {
+                eprintln!(
+                    "split: waiting up to {} s for the remote {} stage; start it there with:\n  \
+                     runtime stage {} --connect {} --run-id {}",
+                    sup.s.live.connect_timeout_s,
+                    l.split.stage(),
+                    l.split.stage(),
+                    l.endpoint,
+                    sup.run
+                );
+            } else {
+                eprintln!(
+                    "split: the {} runs in its own iceoryx2 domain ({}), joined over Zenoh at {}",
+                    l.split.stage(),
+                    l.iox2_config.display(),
+                    l.endpoint
+                );
+            }
         }
         Ok(sup)
     }
