@@ -365,7 +365,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         for (key, label, rep, mi) in [
             (hop_a, "(c) local hop in", &live_report, live_m),
             (hop_b, "(c) local hop out", &live_report, live_m),
-            ("latency.bridge", "(d) Zenoh hop, both ways", r, misses),
+            ("latency.bridge", "(d) Zenoh hop, 2 ways", r, misses),
             ("latency.e2e", "(d) split loop e2e", r, misses),
         ] {
             let s = summary_from_report(rep, key)?;
