@@ -239,9 +239,9 @@ fn host<Out: Ring, In: Ring>(a: &Args, run: &RunId) -> Result<()> {
     let s = Scenario::load(cfg)?;
     let text = s.to_toml();
     let hash = config_hash(&text);
-    let b: BridgeConfig = s.raw.bridge.clone().unwrap_or_default();
+    let b: BridgeConfig = s.bridge();
     let endpoint = a.listen.clone().unwrap_or(b.listen.clone());
-    let timeout = Duration::from_secs_f64(s.live.connect_timeout_s);
+    let timeout = Duration::from_secs_f64(s.live().connect_timeout_s);
     let session = link::open(&LinkSpec {
         side: Side::Listen,
         endpoint: endpoint.clone(),
@@ -316,7 +316,7 @@ fn host<Out: Ring, In: Ring>(a: &Args, run: &RunId) -> Result<()> {
                 "no remote {} stage connected within live.connect_timeout_s = {} s on {endpoint} \
                  (start it there with `runtime stage {} --connect {endpoint} --run-id {run}`){}",
                 a.stage,
-                s.live.connect_timeout_s,
+                s.live().connect_timeout_s,
                 a.stage,
                 last.map_or(String::new(), |m| format!("; the last peer was {m}"))
             );

@@ -101,8 +101,12 @@ pub struct Gateway {
     shadow: Asmc,
     board_gains: [f64; 2],
     consecutive_lost: u32,
+    /// [`Gateway::count_losses_only`].
+    count_only: bool,
     taken_over: bool,
     last_try: Instant,
+    /// The last hand-back failure logged ([`Gateway::note_reconnect_failure`]).
+    last_reconnect_error: Option<String>,
     last_seq: Option<u64>,
     params_seq: u32,
     pub stats: HilStats,
@@ -119,8 +123,9 @@ impl Gateway {
     /// Check the link budget, start the emulator if configured, open the port and
     /// hand the board the controller parameters.
     pub fn connect(s: &Scenario) -> Result<Gateway, GatewayError> {
-        let cfg = s.hil.clone().ok_or(GatewayError::NoHil)?;
-        LinkBudget::new(cfg.baud, s.dt_s).check(cfg.max_link_load, cfg.reply_timeout_ms * 1e-3)?;
+        let cfg = s.hil().cloned().ok_or(GatewayError::NoHil)?;
+        LinkBudget::new(cfg.baud, s.dt_s())
+            .check(cfg.max_link_load, cfg.reply_timeout_ms * 1e-3)?;
         let (port, em) = if cfg.emulator {
             let built = emulator::build(cfg.baud)?;
             let em = Emulator::start(&built.hilsim, &built.firmware_elf)?;
@@ -134,9 +139,17 @@ impl Gateway {
 
     /// Use an already open link (tests: a fault proxy in between).
     pub fn with_link(s: &Scenario, link: Link) -> Result<Gateway, GatewayError> {
-        let cfg = s.hil.clone().ok_or(GatewayError::NoHil)?;
+        let cfg = s.hil().cloned().ok_or(GatewayError::NoHil)?;
         let port = link.port_name().to_string();
         Gateway::fresh(s, cfg, port, None).handshake(link)
+    }
+
+    /// For the measurement tools (`hil-gateway bench`, `hil-gateway probe`), never in a
+    /// run: count every lost reply, but never declare the link lost (no stop, no
+    /// takeover), so a measurement runs its full length whatever
+    /// `hil.link_loss_periods` says.
+    pub fn count_losses_only(&mut self) {
+        self.count_only = true;
     }
 
     /// A gateway with no link yet: zero gains, empty counters and histograms.
@@ -145,14 +158,16 @@ impl Gateway {
             port,
             link: None,
             _emulator: em,
-            asmc_cfg: s.controllers.asmc.clone(),
-            dt_s: s.dt_s,
+            asmc_cfg: s.controllers().asmc.clone(),
+            dt_s: s.dt_s(),
             state_flags: 0,
-            shadow: Asmc::new(&s.controllers.asmc),
+            shadow: Asmc::new(&s.controllers().asmc),
             board_gains: [0.0; 2],
             consecutive_lost: 0,
+            count_only: false,
             taken_over: false,
             last_try: Instant::now(),
+            last_reconnect_error: None,
             last_seq: None,
             params_seq: 1,
             stats: HilStats::default(),
@@ -316,7 +331,10 @@ impl Gateway {
                 self.lost()
             }
             Ok(Reply::Timeout) => self.lost(),
-            Err(_) => {
+            Err(e) => {
+                // The link is closed; this period counts as lost, and enough of them
+                // apply hil.on_link_loss (the plant's failsafe covers the gap).
+                eprintln!("hil-gateway: {e}; closing the link");
                 self.stats.port_errors += 1;
                 self.retire_link();
                 self.lost()
@@ -327,7 +345,7 @@ impl Gateway {
     fn lost(&mut self) -> Step {
         self.stats.lost_replies += 1;
         self.consecutive_lost += 1;
-        if self.consecutive_lost < self.cfg.link_loss_periods {
+        if self.count_only || self.consecutive_lost < self.cfg.link_loss_periods {
             return Step::Lost;
         }
         self.stats.link_losses += 1;
@@ -347,8 +365,14 @@ impl Gateway {
         let params = self.params(self.shadow.gains());
         let seq = self.next_params_seq();
         let timeout = Duration::from_secs_f64(self.cfg.reply_timeout_ms * 1e-3);
-        if let Some(l) = self.link.as_mut() {
-            let _ = l.handshake(&params, seq, timeout, timeout);
+        let Some(l) = self.link.as_mut() else { return };
+        if let Err(e) = l.handshake(&params, seq, timeout, timeout) {
+            // The caller counts this period lost; the next periods retry through the
+            // board's NO_PARAMS flag, and enough lost ones apply hil.on_link_loss.
+            eprintln!("hil-gateway: re-sending the parameters after a board reset: {e}");
+            if matches!(e, LinkError::Io { .. }) {
+                self.retire_link();
+            }
         }
     }
 
@@ -362,7 +386,11 @@ impl Gateway {
         if self.link.is_none() {
             match Link::open(&self.port, self.cfg.baud) {
                 Ok(l) => self.link = Some(l),
-                Err(_) => return,
+                Err(e) => {
+                    // The host keeps the robot under control meanwhile.
+                    self.note_reconnect_failure(&e);
+                    return;
+                }
             }
         }
         let params = self.params(self.shadow.gains());
@@ -376,8 +404,22 @@ impl Gateway {
                 self.board_gains = self.shadow.gains();
                 self.stats.reconnects += 1;
             }
-            Err(LinkError::Io { .. }) => self.retire_link(),
-            Err(_) => {}
+            Err(e) => {
+                self.note_reconnect_failure(&e);
+                if matches!(e, LinkError::Io { .. }) {
+                    self.retire_link();
+                }
+            }
+        }
+    }
+
+    /// Log a failed hand-back attempt when it fails differently from the last one (it
+    /// is retried every RECONNECT_EVERY while the host has taken over).
+    fn note_reconnect_failure(&mut self, e: &LinkError) {
+        let text = e.to_string();
+        if self.last_reconnect_error.as_deref() != Some(text.as_str()) {
+            eprintln!("hil-gateway: host in control; reconnecting to the board: {text}");
+            self.last_reconnect_error = Some(text);
         }
     }
 

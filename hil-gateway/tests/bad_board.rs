@@ -1,7 +1,8 @@
 //! Boards that answer wrongly, and a port that goes away and comes back.
 
+mod support;
 use asmc_cbf::config::{HilConfig, LinkLoss};
-use hil_gateway::emulator::{self, Emulator};
+use hil_gateway::emulator::Emulator;
 use hil_gateway::gateway::{Gateway, Source, Step};
 use hil_gateway::link::{Link, LinkError};
 use hil_gateway::wire::{encode_vec, Ack, AsmcParams, Decoder, Message, FIRMWARE_VERSION};
@@ -162,36 +163,40 @@ fn a_silent_port_is_a_clear_no_ack_error_naming_the_baud() {
 
 #[test]
 fn the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_back() {
-    let Some(b) = emulator::for_tests(
+    let Some(b) = support::for_tests(
         "the_gateway_takes_over_when_the_port_vanishes_and_reconnects_when_it_comes_back",
-    ) else {
+    )
+    .unwrap() else {
         return;
     };
     let dir = std::env::temp_dir().join(format!("hil-port-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let port = dir.join("board");
     let mut em = Emulator::start_linked(&b.hilsim, &b.firmware_elf, Some(&port)).unwrap();
-    let mut s = asmc_cbf::Scenario::load(concat!(
+    let s = asmc_cbf::Scenario::load(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../configs/hil-sim.toml"
     ))
+    .unwrap()
+    .with(|raw| {
+        raw.hil = Some(HilConfig {
+            emulator: false,
+            port: Some(port.display().to_string()),
+            reply_timeout_ms: 19.0,
+            link_loss_periods: 3,
+            on_link_loss: LinkLoss::Takeover,
+            ..HilConfig::default()
+        })
+    })
     .unwrap();
-    s.hil = Some(HilConfig {
-        emulator: false,
-        port: Some(port.display().to_string()),
-        reply_timeout_ms: 19.0,
-        link_loss_periods: 3,
-        on_link_loss: LinkLoss::Takeover,
-        ..HilConfig::default()
-    });
     let mut g = Gateway::connect(&s).unwrap();
-    let pose = s.initial;
+    let pose = s.initial();
     let mut k = 0u64;
     let mut step = |g: &mut Gateway| {
-        let r = s.reference.sample(k as f64 * s.dt_s);
+        let r = s.reference().sample(k as f64 * s.dt_s());
         k += 1;
         std::thread::sleep(Duration::from_millis(20));
-        g.step(k, &r, &pose, s.dt_s)
+        g.step(k, &r, &pose, s.dt_s())
     };
     let mut board = 0;
     for _ in 0..50 {

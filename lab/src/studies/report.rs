@@ -65,10 +65,10 @@ fn load(dir: &Path, name: &str, quick: bool) -> anyhow::Result<Scenario> {
     if !quick {
         return Ok(s);
     }
-    let mut raw = s.raw.clone();
-    raw.run.duration_s = raw.run.duration_s.min(4.0);
-    raw.validate()
-        .map_err(|e| anyhow::anyhow!("{name} shortened for --quick: {e}"))
+    let s = s
+        .with(|raw| raw.run.duration_s = raw.run.duration_s.min(4.0))
+        .with_context(|| format!("{name} shortened for --quick"))?;
+    Ok(s)
 }
 
 fn img(out: &mut String, dir: &Path, label: &str, p: &Path) {
@@ -105,7 +105,60 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
     let dir = &o.out;
     let mut figures = Vec::new();
     let mut md = String::new();
+    header(&mut md, o);
 
+    // --- Comparisons.
+    let c_ell = compare::compare(&ellipse, true)?;
+    let c_line = compare::compare(&line, false)?;
+    let c_obs = compare::compare(&line_obs, false)?;
+
+    // --- Tuning.
+    let settings = if o.quick {
+        PsoSettings {
+            particles: 6,
+            iterations: 3,
+            seed: ellipse.tune().seed,
+        }
+    } else {
+        tune::settings(&ellipse, None, None, None)
+    };
+    let t = tune::tune(&ellipse, settings, o.progress)?;
+    tune::write_outputs(
+        dir,
+        &t,
+        &format!("{}/{}", o.configs.display(), CONFIGS[0]),
+        true,
+    )?;
+    let tuned_cmp = compare::compare(&t.tuned, false)?;
+    table1(&mut md, &t, &tuned_cmp);
+
+    paper_vs_product(&mut md, o, &ellipse, &line_obs)?;
+    table2(&mut md, &ellipse, &c_ell);
+
+    // Chattering (not in the paper).
+    let (chatter_md, chatter_fig) = chattering(&ellipse, dir)?;
+    md.push_str(&chatter_md);
+    figures.push(chatter_fig);
+
+    table3(&mut md, &line, &c_line, &c_obs);
+    let fig_md = comparison_figures(dir, [&c_ell, &c_line, &c_obs], &mut figures)?;
+    pso_section(&mut md, dir, &t, &mut figures);
+    sensitivity_section(&mut md, dir, &ellipse, &mut figures)?;
+    complexity_section(&mut md, dir, o, &ellipse, &mut figures)?;
+
+    let _ = writeln!(md, "## Figures\n\nThe paper's Figs. 3-11, one PNG each, per scenario. Figs. 14-15 (HIL) come from the HIL runs (`runtime run configs/hil-sim.toml`), not from this report.\n");
+    md.push_str(&fig_md);
+
+    let path = dir.join("report.md");
+    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+    Ok(ReportOutput {
+        markdown: path,
+        figures,
+    })
+}
+
+/// The report's title and what it was generated from.
+fn header(md: &mut String, o: &ReportOptions) {
     let _ = writeln!(
         md,
         "# The paper's studies, regenerated\n\n\
@@ -121,32 +174,10 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             "full settings: 15 s runs, the config's swarm"
         }
     );
+}
 
-    // --- Comparisons.
-    let c_ell = compare::compare(&ellipse, true)?;
-    let c_line = compare::compare(&line, false)?;
-    let c_obs = compare::compare(&line_obs, false)?;
-
-    // --- Tuning.
-    let settings = if o.quick {
-        PsoSettings {
-            particles: 6,
-            iterations: 3,
-            seed: ellipse.tune.seed,
-        }
-    } else {
-        tune::settings(&ellipse, None, None, None)
-    };
-    let t = tune::tune(&ellipse, settings, o.progress)?;
-    tune::write_outputs(
-        dir,
-        &t,
-        &format!("{}/{}", o.configs.display(), CONFIGS[0]),
-        true,
-    )?;
-    let tuned_cmp = compare::compare(&t.tuned, false)?;
-
-    // Table 1.
+/// Table 1: the paper's parameters beside the PSO's, and the cost.
+fn table1(md: &mut String, t: &tune::TuneOutcome, tuned_cmp: &Comparison) {
     let _ = writeln!(
         md,
         "## Table 1: ASMC and CBF parameters, the paper's beside our PSO's\n\n\
@@ -162,7 +193,7 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         t.elapsed_s,
         t.threads
     );
-    md.push_str(&tune::table(&t).lines().fold(
+    md.push_str(&tune::table(t).lines().fold(
         String::from("| parameter | paper / config | PSO (ours) | bounds |\n|---|---|---|---|\n"),
         |mut acc, l| {
             let cols: Vec<&str> = l.split_whitespace().collect();
@@ -195,15 +226,15 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         t.best.effort,
         t.initial.penalty,
         t.best.penalty,
-        metric(&tuned_cmp, Which::Asmc).map_or(f64::NAN, |m| m.rmse.x),
-        metric(&tuned_cmp, Which::Asmc).map_or(f64::NAN, |m| m.rmse.y),
-        metric(&tuned_cmp, Which::Asmc).map_or(f64::NAN, |m| m.rmse.theta),
-        metric(&tuned_cmp, Which::Asmc)
+        metric(tuned_cmp, Which::Asmc).map_or(f64::NAN, |m| m.rmse.x),
+        metric(tuned_cmp, Which::Asmc).map_or(f64::NAN, |m| m.rmse.y),
+        metric(tuned_cmp, Which::Asmc).map_or(f64::NAN, |m| m.rmse.theta),
+        metric(tuned_cmp, Which::Asmc)
             .and_then(|m| m.min_clearance_m)
             .unwrap_or(f64::NAN),
     );
 
-    let edge = tune::at_bounds(&t);
+    let edge = tune::at_bounds(t);
     if !edge.is_empty() {
         let _ = writeln!(
             md,
@@ -218,15 +249,15 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             }
         );
     }
+}
 
-    // Paper vs product.
-    paper_vs_product(&mut md, o, &ellipse, &line_obs)?;
-
+/// Table 2: the ellipse, with the ranking and the filter's effect.
+fn table2(md: &mut String, ellipse: &Scenario, c_ell: &Comparison) {
     // Table 2.
     let _ = writeln!(md, "## Table 2: ellipse, RMSE (Figs. 3-9)\n");
-    md.push_str(&compare::paper_table(&c_ell).unwrap_or_default());
-    let a = metric(&c_ell, Which::Asmc);
-    let p = metric(&c_ell, Which::Pd);
+    md.push_str(&compare::paper_table(c_ell).unwrap_or_default());
+    let a = metric(c_ell, Which::Asmc);
+    let p = metric(c_ell, Which::Pd);
     if let (Some(a), Some(p)) = (a, p) {
         let _ = writeln!(
             md,
@@ -249,25 +280,25 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             p.rmse.y,
             a.rmse.theta,
             p.rmse.theta,
-            rank(&c_ell, Which::Asmc, |m| m.rmse.x),
-            rank(&c_ell, Which::Asmc, |m| m.rmse.y),
-            rank(&c_ell, Which::Asmc, |m| m.rmse.theta),
+            rank(c_ell, Which::Asmc, |m| m.rmse.x),
+            rank(c_ell, Which::Asmc, |m| m.rmse.y),
+            rank(c_ell, Which::Asmc, |m| m.rmse.theta),
             ranking_note([
                 a.rmse.x < p.rmse.x,
                 a.rmse.y < p.rmse.y,
                 a.rmse.theta < p.rmse.theta
             ]),
-            ellipse.cbf.margin_m,
-            ellipse.cbf.weights,
+            ellipse.cbf().margin_m,
+            ellipse.cbf().weights,
             a.tv_w,
             p.tv_w,
         );
     }
-    if let Some(txt) = passage_note(&c_ell) {
+    if let Some(txt) = passage_note(c_ell) {
         md.push_str(&txt);
     }
     let _ = writeln!(md, "\nAll metrics, with and without the filter:\n");
-    md.push_str(&compare::table(&c_ell));
+    md.push_str(&compare::table(c_ell));
     let unsafe_runs: Vec<String> = c_ell
         .runs
         .iter()
@@ -279,25 +310,22 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         "\nWithout the filter the reference runs through the obstacle (it passes {:.3} m \
          from the centre of a {} m circle): {} collide; with the filter none does.\n",
         ellipse
-            .obstacles
+            .obstacles()
             .first()
-            .map_or(f64::NAN, |o| closest_approach(&c_ell, o)),
-        ellipse.obstacles.first().map_or(f64::NAN, |o| o.radius_m),
+            .map_or(f64::NAN, |o| closest_approach(c_ell, o)),
+        ellipse.obstacles().first().map_or(f64::NAN, |o| o.radius_m),
         if unsafe_runs.is_empty() {
             "none".to_string()
         } else {
             unsafe_runs.join(", ")
         }
     );
+}
 
-    // Chattering (not in the paper).
-    let (chatter_md, chatter_fig) = chattering(&ellipse, dir)?;
-    md.push_str(&chatter_md);
-    figures.push(chatter_fig);
-
-    // Table 3.
+/// Table 3: the line, and the line with an obstacle on it.
+fn table3(md: &mut String, line: &Scenario, c_line: &Comparison, c_obs: &Comparison) {
     let _ = writeln!(md, "## Table 3: line, ISE (Figs. 10-11)\n");
-    md.push_str(&compare::paper_table(&c_line).unwrap_or_default());
+    md.push_str(&compare::paper_table(c_line).unwrap_or_default());
     let min_clear = c_line
         .runs
         .iter()
@@ -321,21 +349,27 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
          unsmoothed corner makes wd an impulse). The paper's MPC horizon and weights are \
          not given; ours are in `[controller.mpc]`.\n",
         100.0 * active,
-        match line.raw.reference {
+        match line.raw().reference {
             asmc_cbf::config::RawReference::PaperLine { corner_blend_s } => corner_blend_s,
             _ => f64::NAN,
         }
     );
-    md.push_str(&compare::table(&c_line));
+    md.push_str(&compare::table(c_line));
 
     let _ = writeln!(
         md,
         "\n## Obstacle on the line path (not in the paper)\n\n`line-obstacle.toml` puts an \
          obstacle on the path, so the line study exercises the filter:\n"
     );
-    md.push_str(&compare::table(&c_obs));
+    md.push_str(&compare::table(c_obs));
+}
 
-    // Figures of the comparisons.
+/// Every comparison's figures, as the Markdown of the "Figures" section.
+fn comparison_figures(
+    dir: &Path,
+    [c_ell, c_line, c_obs]: [&Comparison; 3],
+    figures: &mut Vec<PathBuf>,
+) -> anyhow::Result<String> {
     let mut fig_md = String::new();
     for (c, which) in [
         (&c_ell, "ellipse"),
@@ -349,8 +383,11 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
             figures.push(p);
         }
     }
+    Ok(fig_md)
+}
 
-    // PSO.
+/// Fig. 17: the PSO's convergence.
+fn pso_section(md: &mut String, dir: &Path, t: &tune::TuneOutcome, figures: &mut Vec<PathBuf>) {
     let _ = writeln!(
         md,
         "\n## PSO tuning (Fig. 17)\n\nBest cost per iteration (iteration 0 is the initial \
@@ -361,11 +398,18 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         t.best.total
     );
     let f17 = dir.join("fig17_pso_convergence.png");
-    img(&mut md, dir, "Fig. 17: PSO convergence", &f17);
+    img(md, dir, "Fig. 17: PSO convergence", &f17);
     figures.push(f17);
+}
 
-    // Sensitivity.
-    let st = sensitivity::sensitivity(&ellipse)?;
+/// Figs. 18-19: the sensitivity study.
+fn sensitivity_section(
+    md: &mut String,
+    dir: &Path,
+    ellipse: &Scenario,
+    figures: &mut Vec<PathBuf>,
+) -> anyhow::Result<()> {
+    let st = sensitivity::sensitivity(ellipse)?;
     let _ = writeln!(
         md,
         "## Sensitivity (Figs. 18-19)\n\nASMC+CBF on the ellipse with lambda1, lambda2 and \
@@ -391,15 +435,24 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
         md.push('\n');
     }
     for (label, p) in sensitivity::write_figures(&st, dir)? {
-        img(&mut md, dir, &label, &p);
+        img(md, dir, &label, &p);
         figures.push(p);
     }
     let _ = writeln!(md, "<details><summary>Every case</summary>\n");
     md.push_str(&sensitivity::cases_table(&st));
     let _ = writeln!(md, "\n</details>\n");
+    Ok(())
+}
 
-    // Complexity.
-    let cx = complexity::complexity(&ellipse, if o.quick { 1 } else { 5 })?;
+/// Figs. 12-13: the computational cost.
+fn complexity_section(
+    md: &mut String,
+    dir: &Path,
+    o: &ReportOptions,
+    ellipse: &Scenario,
+    figures: &mut Vec<PathBuf>,
+) -> anyhow::Result<()> {
+    let cx = complexity::complexity(ellipse, if o.quick { 1 } else { 5 })?;
     let _ = writeln!(
         md,
         "## Computational cost (Figs. 12-13)\n\nCompute time per 50 Hz step, measured \
@@ -410,19 +463,10 @@ pub fn generate(o: &ReportOptions) -> anyhow::Result<ReportOutput> {
     md.push_str(&complexity::table(&cx));
     md.push_str(&super::flops_section());
     for (label, p) in complexity::write_figures(&cx, dir)? {
-        img(&mut md, dir, &label, &p);
+        img(md, dir, &label, &p);
         figures.push(p);
     }
-
-    let _ = writeln!(md, "## Figures\n\nThe paper's Figs. 3-11, one PNG each, per scenario. Figs. 14-15 (HIL) come from the HIL runs (`runtime run configs/hil-sim.toml`), not from this report.\n");
-    md.push_str(&fig_md);
-
-    let path = dir.join("report.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
-    Ok(ReportOutput {
-        markdown: path,
-        figures,
-    })
+    Ok(())
 }
 
 /// Boundary layer of the chattering section, the README's value.
@@ -433,11 +477,10 @@ pub const CHATTER_PHI: f64 = 0.02;
 /// applied w over time.
 fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
     use super::plot::{self, Line, Panel, PALETTE};
-    let mut raw = s.raw.clone();
-    raw.run.controller = asmc_cbf::config::ControllerKind::Asmc;
-    let paper = crate::simulate(&raw.validate()?)?;
-    raw.controller.asmc.boundary_layer = CHATTER_PHI;
-    let smooth = crate::simulate(&raw.validate()?)?;
+    let paper = s.with(|raw| raw.run.controller = asmc_cbf::config::ControllerKind::Asmc)?;
+    let smooth = paper.with(|raw| raw.controller.asmc.boundary_layer = CHATTER_PHI)?;
+    let paper = crate::simulate(&paper)?;
+    let smooth = crate::simulate(&smooth)?;
     let (a, b) = (&paper.metrics, &smooth.metrics);
     let mut md = String::new();
     let _ = writeln!(
@@ -465,7 +508,7 @@ fn chattering(s: &Scenario, dir: &Path) -> anyhow::Result<(String, PathBuf)> {
     let w = |rows: &[asmc_cbf::log::LogRow]| -> Vec<(f64, f64)> {
         rows.iter().map(|r| (r.t_s, r.u_applied.w_radps)).collect()
     };
-    let path = dir.join(format!("{}-chattering.png", s.name));
+    let path = dir.join(format!("{}-chattering.png", s.name()));
     plot::panels(
         &path,
         &[
@@ -649,24 +692,21 @@ fn paper_vs_product(
     );
     for (paper, file) in [(ellipse, CONFIGS[0]), (line_obs, CONFIGS[2])] {
         let product = load(&o.product, file, o.quick)?;
-        let mut freeze = paper.raw.clone();
-        freeze.controller.asmc.freeze_when_overridden = true;
-        let freeze = freeze
-            .validate()
-            .map_err(|e| anyhow::anyhow!("paper config with the freeze: {e}"))?;
+        let freeze = paper
+            .with(|raw| raw.controller.asmc.freeze_when_overridden = true)
+            .context("paper config with the freeze")?;
         for (label, s) in [
             ("paper", paper),
             ("paper + freeze", &freeze),
             ("product", &product),
         ] {
-            let mut s = s.clone();
-            s.controller = asmc_cbf::config::ControllerKind::Asmc;
+            let s = s.with(|raw| raw.run.controller = asmc_cbf::config::ControllerKind::Asmc)?;
             let r = crate::simulate(&s)?;
             let m = &r.metrics;
             let _ = writeln!(
                 md,
                 "| {} | {label} | {:.4} | {:.4} | {:.4} | {} | {} | {} | {:.2} | {:.3}, {:.3} |",
-                s.name,
+                s.name(),
                 m.rmse.x,
                 m.rmse.y,
                 m.rmse.theta,
