@@ -700,11 +700,7 @@ fn foxglove_websocket_advertises_every_channel_and_sends_each_period() {
     let mut c = Client::connect(addr, Duration::from_millis(100)).unwrap();
     // At least 100 periods (2 s at 50 Hz) on /tf; the watchdog bounds the wait.
     while c.seen.count(topic::TF) < 100 {
-        assert!(
-            run.elapsed() < WATCHDOG,
-            "only {:?}",
-            c.seen.log_ns.keys()
-        );
+        assert!(run.elapsed() < WATCHDOG, "only {:?}", c.seen.log_ns.keys());
         assert!(c.poll().unwrap(), "the server closed the connection early");
     }
     signal(run.child.id() as i32, libc::SIGINT);

@@ -167,6 +167,10 @@ pub struct RawScenario {
     /// `[hil]`: present = hardware in the loop (hil-gateway replaces controller-proc).
     #[serde(default)]
     pub hil: Option<HilConfig>,
+    /// `[bridge]`: the Zenoh link of a split run (`runtime run --split`); see
+    /// [`crate::bridge`]. Absent: the loopback-only defaults.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<crate::bridge::BridgeConfig>,
 }
 
 // ---------------------------------------------------------------------------------
@@ -281,6 +285,11 @@ impl Scenario {
     /// `[hil]`: hardware in the loop, when configured.
     pub fn hil(&self) -> Option<&HilConfig> {
         self.raw.hil.as_ref()
+    }
+
+    /// `[bridge]` of a split run (the loopback-only defaults when absent).
+    pub fn bridge(&self) -> crate::bridge::BridgeConfig {
+        self.raw.bridge.clone().unwrap_or_default()
     }
 
     /// The reference shaped around the obstacles (`[cbf.shaping]`), when there is
@@ -401,6 +410,11 @@ impl RawScenario {
         let obstacles: Vec<Obstacle> = self.obstacles.iter().map(|o| o.obstacle()).collect();
         obstacles::check_obstacles(&mut c, &obstacles);
         self.live.check(&mut c);
+        if let Some(b) = &self.bridge {
+            for (field, message) in b.problems() {
+                c.fail(field, message);
+            }
+        }
         if let Some(h) = &self.hil {
             h.check(&mut c, period);
             if r.controller != ControllerKind::Asmc {

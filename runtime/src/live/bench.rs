@@ -46,10 +46,15 @@ pub struct BenchArgs {
     /// Folder of the stage binaries (default: beside this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// Also (d): the live loop again, serving `--foxglove` on 127.0.0.1 with a client
-    /// subscribed to every channel, right after (c); prints the ratio (d)/(c).
+    /// Also (e): the live loop again, serving `--foxglove` on 127.0.0.1 with a client
+    /// subscribed to every channel, right after (c); prints the ratio (e)/(c).
     #[arg(long)]
     pub foxglove: bool,
+    /// Also (d): the live loop again with this stage (controller or cbf) behind the
+    /// Zenoh bridge over loopback (`runtime run --split`), against (c)'s local
+    /// iceoryx2 hops.
+    #[arg(long, value_name = "controller|cbf")]
+    pub split: Option<String>,
 }
 
 /// `runtime bench-node` (internal): one forwarding hop of the bare ring.
@@ -274,12 +279,17 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         out: Some(a.out.join("live-run")),
         on_stage_failure: None,
         bin_dir: a.bin_dir.clone(),
+        split: None,
+        external_remote: false,
         quiet: true,
         no_plots: true,
         foxglove: None,
         print_summary: false,
     };
     supervisor::load_scenario(&run_args)?;
+    if let Some(sp) = &a.split {
+        supervisor::Split::parse(sp)?;
+    }
 
     eprintln!(
         "(a) floor: sleeping to absolute deadlines at {} Hz for {} s",
@@ -312,6 +322,28 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     } else {
         None
     };
+    let split = match &a.split {
+        None => None,
+        Some(sp) => {
+            eprintln!(
+                "(d) live loop with the {sp} behind the Zenoh bridge (runtime run --split {sp}, \
+                 realtime) at {} Hz for {} s",
+                a.rate_hz, a.duration
+            );
+            let args = RunArgs {
+                out: Some(a.out.join("split-run")),
+                split: Some(sp.clone()),
+                ..run_args.clone()
+            };
+            let outcome = supervisor::run(&args)?;
+            if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
+                bail!("the split run did not complete: {outcome:?}");
+            }
+            Some(crate::report::read_report_json(
+                &a.out.join("split-run").join("report.json"),
+            )?)
+        }
+    };
 
     let ratio = |x: u64, y: u64| if y > 0 { x as f64 / y as f64 } else { f64::NAN };
     let mut m = Map::new();
@@ -340,6 +372,43 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             live_report.get(k).cloned().unwrap_or(Value::Null),
         );
     }
+    // (d): the hops the split replaces, local (c) against Zenoh (d).
+    let (hop_a, hop_b) = match a.split.as_deref() {
+        Some("cbf") => ("latency.controller_to_cbf", "latency.cbf_to_plant"),
+        _ => ("latency.plant_to_controller", "latency.controller_to_cbf"),
+    };
+    let mut split_rows = Vec::new();
+    if let Some(r) = &split {
+        let misses = r
+            .get("deadline_misses")
+            .and_then(|v| v.as_u64())
+            .unwrap_or(0);
+        for (key, label, rep, mi) in [
+            (hop_a, "(c) local hop in", &live_report, live_m),
+            (hop_b, "(c) local hop out", &live_report, live_m),
+            ("latency.bridge", "(d) Zenoh hop, 2 ways", r, misses),
+            ("latency.e2e", "(d) split loop e2e", r, misses),
+        ] {
+            let s = summary_from_report(rep, key)?;
+            let name = if label.starts_with("(c)") {
+                "local"
+            } else {
+                "split"
+            };
+            insert(&mut m, &format!("{name}.{key}"), &s, mi);
+            split_rows.push(line(label, &s, mi));
+        }
+        for k in ["zenoh-bridge", "remote-controller", "remote-cbf"] {
+            let key = format!("cpu.{k}_pct");
+            if let Some(v) = r.get(&key) {
+                m.insert(format!("split.{key}"), v.clone());
+            }
+            let kids = format!("cpu.{k}_children_pct");
+            if let Some(v) = r.get(&kids) {
+                m.insert(format!("split.{kids}"), v.clone());
+            }
+        }
+    }
     let path = a.out.join("bench.json");
     crate::report::write_report_json(&path, &m)?;
 
@@ -357,7 +426,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     println!("{}", line("(b) bare ring e2e", &bare_s, bare_m));
     println!("{}", line("(c) live loop e2e", &live_s, live_m));
     if let Some((s, misses, _)) = &viewer {
-        println!("{}", line("(d) live + Foxglove", s, *misses));
+        println!("{}", line("(e) live + Foxglove", s, *misses));
     }
     println!(
         "ratio (c)/(b): p50 {:.2}, p99 {:.2}",
@@ -366,12 +435,32 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     );
     if let Some((s, _, seen)) = &viewer {
         println!(
-            "ratio (d)/(c): p50 {:.2}, p99 {:.2}; the client got {} messages on {} channels",
+            "ratio (e)/(c): p50 {:.2}, p99 {:.2}; the client got {} messages on {} channels",
             ratio(s.p50, live_s.p50),
             ratio(s.p99, live_s.p99),
             seen.log_ns.values().map(Vec::len).sum::<usize>(),
             seen.channels.len()
         );
+    }
+    for l in &split_rows {
+        println!("{l}");
+    }
+    if let Some(r) = &split {
+        for (k, what) in [
+            ("cpu.zenoh-bridge_pct", "host bridge"),
+            (
+                "cpu.remote-controller_children_pct",
+                "remote side (bridge + controller)",
+            ),
+            (
+                "cpu.remote-cbf_children_pct",
+                "remote side (bridge + filter)",
+            ),
+        ] {
+            if let Some(v) = r.get(k).and_then(|v| v.as_f64()) {
+                println!("cpu (d) {what:<34} {v:>6.2} % of one core");
+            }
+        }
     }
     for k in ["plant", "controller", "cbf"] {
         if let Some(v) = live_report
@@ -387,7 +476,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// (d): the live run of `run_args` again, serving Foxglove on a free local port with a
+/// (e): the live run of `run_args` again, serving Foxglove on a free local port with a
 /// client ([`crate::view::client`]) subscribed to every channel. Its e2e summary,
 /// misses, and what the client received.
 fn with_viewer(
@@ -405,7 +494,7 @@ fn with_viewer(
         ..run_args.clone()
     };
     eprintln!(
-        "(d) live loop again, serving Foxglove on {addr} with a client subscribed to every channel"
+        "(e) live loop again, serving Foxglove on {addr} with a client subscribed to every channel"
     );
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let client = {
@@ -422,7 +511,7 @@ fn with_viewer(
         bail!("the live run with a Foxglove client did not complete: {outcome:?}");
     }
     if seen.count(crate::view::topic::TF) == 0 {
-        bail!("the Foxglove client received nothing: (d) did not measure a connected client");
+        bail!("the Foxglove client received nothing: (e) did not measure a connected client");
     }
     let report = crate::report::read_report_json(&out.join("report.json"))?;
     let s = summary_from_report(&report, "latency.e2e")?;
