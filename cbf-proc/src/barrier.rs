@@ -1,7 +1,7 @@
 //! Barrier functions and their constraint rows (paper eq. 64-80, PAPER-NOTES section 5).
 //!
-//! A *row* is a linear condition `a . u >= b` on the command `u = [v, w]`. Both
-//! formulations build one per obstacle:
+//! A *row* is a linear condition `a . u >= b` on the command `u = [v, w]`. Every
+//! formulation builds one per obstacle (the centre formulation two):
 //!
 //! * [`lookahead`]: the convex default. The barrier point sits `l` ahead of the robot
 //!   centre, `p = (X + l cos th, Y + l sin th)`, and
@@ -22,6 +22,13 @@
 //!   feasible whenever every `h_l >= 0`. It can only be infeasible after the state has
 //!   already left the safe set (a disturbance, noise, a start inside the inflated
 //!   circle), which the slack of the QP then handles.
+//!
+//! * [`heading_robust`]: `h = |q - c| - r - L Psi(cos phi)` on the robot centre, with
+//!   `Psi` a softplus of the heading's component along the outward normal: exact
+//!   (`h >= 0` gives `|q - c| >= r`), tight when passing tangentially, the look-ahead's
+//!   berth when heading at the obstacle. Its argument (safe set, relative degree 1 in
+//!   both inputs, braking admissible, robust tightening, rejectability) is in
+//!   `asmc_cbf::layer::heading`.
 //!
 //! * [`paper`]: the paper's literal second-order condition, eq. 77 with eq. 78-80:
 //!   `h = (X-Xc)^2 + (Y-Yc)^2 - R^2`, `hdot = 2 v dpar` (eq. 79) with
@@ -153,6 +160,32 @@ pub fn lookahead_robust(
     (h, row)
 }
 
+/// The row of the heading-aware barrier ([`asmc_cbf::layer::heading`], where the
+/// argument is written out), tightened against `d`'s box:
+/// `a_v v + a_w w >= -alpha h + kappa`. The returned value is `h (|x| + r) ` with
+/// `x = d - L Psi`, `r` the keep radius: the sign and zero set of `h`, in m^2 like the
+/// other formulations' logged values.
+pub fn heading_robust(
+    pose: &Pose,
+    obstacle: &Obstacle,
+    alpha: f64,
+    lever_m: f64,
+    margin_m: f64,
+    d: &Disturbance,
+) -> (f64, Row) {
+    let r = obstacle.radius_m + margin_m;
+    let b = asmc_cbf::layer::heading(pose, [obstacle.center_x_m, obstacle.center_y_m], r, lever_m);
+    let [dxb, dyb, dthb] = d.bound;
+    let [ex, ey] = d.err_m;
+    let kappa =
+        b.a_v.abs() * dxb + b.gq_e2.abs() * dyb + (-ey * b.a_v + ex * b.gq_e2 - b.a_w).abs() * dthb;
+    let row = Row {
+        a: [b.a_v, b.a_w],
+        b: -alpha * b.h + kappa,
+    };
+    (b.h * ((b.h + r).abs() + r), row)
+}
+
 /// The hard centre row of [`asmc_cbf::config::CbfFormulation::Centre`]:
 /// `h_c = |q - c|^2 - (R + margin)^2` on the robot centre `q`, `hdot_c = 2 v dpar`
 /// (it can only brake: the yaw rate does not move the centre), tightened as
@@ -267,6 +300,27 @@ pub fn project(u: Command, row: &Row, weights: [f64; 2]) -> Command {
     }
     let lambda = gap / awa;
     Command::new(u.v_mps + lambda * wa[0], u.w_radps + lambda * wa[1])
+}
+
+/// The barrier value whose sign the filter keeps `>= 0` for `obstacle` at `pose` under
+/// `cfg`'s formulation (`margin_m` the full margin, sensor margin included): the
+/// look-ahead `h_l`, the heading barrier's `h`, the centre row's `h_c` (the hard one)
+/// or the paper's `h`. A start is inside the filter's safe set iff every value is
+/// `>= 0`.
+pub fn value(
+    cfg: &asmc_cbf::config::CbfConfig,
+    pose: &Pose,
+    obstacle: &Obstacle,
+    margin_m: f64,
+) -> f64 {
+    use asmc_cbf::config::CbfFormulation as F;
+    let none = Disturbance::default();
+    match cfg.formulation {
+        F::Lookahead => lookahead(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m).0,
+        F::Heading => heading_robust(pose, obstacle, cfg.alpha, cfg.lookahead_m, margin_m, &none).0,
+        F::Centre => centre(pose, obstacle, cfg.alpha, margin_m, &none, false).0,
+        F::Paper => paper(pose, obstacle, cfg.alpha).h,
+    }
 }
 
 #[cfg(test)]
