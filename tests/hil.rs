@@ -2,7 +2,8 @@
 //! supervisor starts hil-gateway in place of controller-proc; the real firmware on the
 //! emulated board, the real serial path) against the same scenario without `[hil]`
 //! (the host controller). Collision-free, RMSE within 25 % of the host run, and the
-//! `hil.*` counters in the run's report. Skips loudly without avr-gcc/simavr.
+//! `hil.*` counters in the run's report; `lab replay` reproduces both runs bit for bit.
+//! Skips loudly without avr-gcc/simavr.
 
 use std::path::Path;
 use std::process::Command;
@@ -73,5 +74,21 @@ fn hil_sim_ellipse_is_collision_free_and_tracks_within_25_percent_of_the_host_co
         "{hil}"
     );
     assert!(host.get("cpu.controller_children_pct").is_none(), "{host}");
+    // `lab replay` reproduces both runs bit for bit: the host run with the controller
+    // recomputed, the HIL run with the board's recorded commands.
+    for (dir, how) in [
+        ("host", "commands recomputed"),
+        ("hil", "the board's recorded commands"),
+    ] {
+        let o = Command::new(system_tests::bin("lab"))
+            .arg("replay")
+            .arg(tmp.join(dir))
+            .output()
+            .unwrap();
+        let text =
+            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "lab replay {dir}: {text}");
+        assert!(text.contains(how) && text.contains("bit for bit"), "{text}");
+    }
     let _ = std::fs::remove_dir_all(&tmp);
 }
