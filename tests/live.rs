@@ -209,8 +209,8 @@ fn lockstep_live_run_equals_lab_sim() {
 #[test]
 fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
     let d = scratch("realtime");
-    // One config for both executors: the preview shaping of the reference is computed
-    // over the run's duration, so a `--duration` override alone would change it.
+    // One config for both executors, with the run's length in the file (the preview
+    // shaping no longer depends on it, asmc-cbf `shaping::Shaped::build`).
     let cfg = d.join("ellipse-4s.toml");
     let text = std::fs::read_to_string(ellipse()).unwrap();
     assert!(
@@ -702,12 +702,12 @@ fn foxglove_websocket_advertises_every_channel_and_sends_each_period() {
     let mut c = Client::connect(addr, Duration::from_millis(100)).unwrap();
     // At least 100 periods (2 s at 50 Hz) on /tf; the watchdog bounds the wait.
     while c.seen.count(topic::TF) < 100 {
-        assert!(t0.elapsed() < WATCHDOG, "only {:?}", c.seen.log_ns.keys());
+        assert!(run.elapsed() < WATCHDOG, "only {:?}", c.seen.log_ns.keys());
         assert!(c.poll().unwrap(), "the server closed the connection early");
     }
     signal(run.child.id() as i32, libc::SIGINT);
     while c.poll().unwrap() {
-        assert!(t0.elapsed() < WATCHDOG, "the server never closed");
+        assert!(run.elapsed() < WATCHDOG, "the server never closed");
     }
     let (st, out) = run.finish();
     assert_eq!(st.code(), Some(130), "{out}");

@@ -26,6 +26,7 @@ use crate::log::{FilterPath, LogRow};
 use crate::reference::RefSample;
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// CLOCK_MONOTONIC now, ns. System-wide: stamps of different processes compare.
 pub fn now_ns() -> u64 {
@@ -39,7 +40,7 @@ pub fn now_ns() -> u64 {
 }
 
 /// The pose the plant measured at tick `seq`, published at the start of the period.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("asmc_cbf::State")]
 pub struct State {
@@ -72,7 +73,7 @@ impl State {
 }
 
 /// The reference sample the controller used (eq. 9), carried to the log.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct RefWire {
     pub x_m: f64,
@@ -95,7 +96,7 @@ impl From<&RefSample> for RefWire {
 }
 
 /// Stamps gathered along the ring, CLOCK_MONOTONIC ns (0 = not reached).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Stamps {
     /// Plant published `State`.
@@ -112,10 +113,34 @@ pub struct Stamps {
     pub ctrl_compute_ns: u64,
     /// Filter step time, ns.
     pub cbf_compute_ns: u64,
+    /// Split runs only (0 otherwise): the host's Zenoh bridge sent this tick's input
+    /// to the remote stage, and published the remote stage's answer into the host's
+    /// iceoryx2. Both on the host's clock, so their difference is valid across hosts.
+    pub bridge_out_ns: u64,
+    pub bridge_in_ns: u64,
+}
+
+/// Serde for the `[f64; MAX_OBSTACLES]` arrays (serde derives arrays up to 32): a
+/// sequence of exactly `MAX_OBSTACLES` numbers.
+mod obstacle_array {
+    use super::MAX_OBSTACLES;
+    use serde::de::Error;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(a: &[f64; MAX_OBSTACLES], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(a.iter())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; MAX_OBSTACLES], D::Error> {
+        let v = Vec::<f64>::deserialize(d)?;
+        let n = v.len();
+        v.try_into()
+            .map_err(|_| D::Error::custom(format!("expected {MAX_OBSTACLES} numbers, got {n}")))
+    }
 }
 
 /// The controller's nominal command for tick `seq`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("asmc_cbf::Nominal")]
 pub struct Nominal {
@@ -199,7 +224,7 @@ pub fn path_from_u8(v: u8) -> FilterPath {
 }
 
 /// The filter's safe command for tick `seq`, with everything the log needs.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("asmc_cbf::Safe")]
 pub struct Safe {
@@ -221,6 +246,7 @@ pub struct Safe {
     pub y_m: f64,
     pub theta_rad: f64,
     /// Barrier value per obstacle, m^2; 0 beyond `n_obstacles`.
+    #[serde(with = "obstacle_array")]
     pub h: [f64; MAX_OBSTACLES],
     pub n_obstacles: u32,
     /// [`SafeStatus`] code.
@@ -338,6 +364,10 @@ impl Fault {
             Fault::OutOfLimits => "out_of_limits",
         }
     }
+    /// The fault named `s` (as [`Fault::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<Fault> {
+        Self::ALL.into_iter().find(|f| f.as_str() == s)
+    }
     /// A deadline miss: no usable command k by tick k+1 because of timing.
     pub fn is_deadline_miss(self) -> bool {
         matches!(self, Fault::Missing | Fault::Late | Fault::Stale)
@@ -369,6 +399,12 @@ impl CommandSource {
             3 => Self::Stop,
             _ => Self::Brake,
         }
+    }
+    /// The source named `s` (as [`CommandSource::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<CommandSource> {
+        [Self::Fresh, Self::Hold, Self::Brake, Self::Stop]
+            .into_iter()
+            .find(|c| c.as_str() == s)
     }
     pub fn as_str(self) -> &'static str {
         match self {
@@ -470,6 +506,11 @@ pub struct Record {
     pub tick_overshoot_ns: u64,
     /// Faults counted so far (all kinds).
     pub faults_total: u64,
+    /// Commands of earlier ticks that reached the plant while it waited for this
+    /// period's: bit `i` set means `Safe` of tick `seq - 1 - i` arrived (the
+    /// controller computed it after its deadline, e.g. after a stall). `lab replay`
+    /// steps its controller on exactly these ticks, as the live one did.
+    pub stale_mask: u64,
 }
 
 impl Default for Record {
@@ -501,7 +542,25 @@ impl Default for Record {
             plant_compute_ns: 0,
             tick_overshoot_ns: 0,
             faults_total: 0,
+            stale_mask: 0,
         }
+    }
+}
+
+/// The ticks of `stale_mask` for the period of tick `seq`, oldest first.
+pub fn stale_seqs(seq: u64, stale_mask: u64) -> impl Iterator<Item = u64> {
+    (0..64u64)
+        .rev()
+        .filter(move |i| stale_mask & (1 << i) != 0 && *i < seq)
+        .map(move |i| seq - 1 - i)
+}
+
+/// The `stale_mask` bit of a command of tick `got` seen in the period of tick `seq`
+/// (0 for the period's own tick, a later one, or one more than 64 ticks old).
+pub fn stale_bit(seq: u64, got: u64) -> u64 {
+    match seq.checked_sub(got + 1) {
+        Some(i) if i < 64 => 1 << i,
+        _ => 0,
     }
 }
 
@@ -595,6 +654,21 @@ mod tests {
         for f in Fault::ALL {
             assert_eq!(Fault::from_u8(f as u8), f);
         }
+        for c in [
+            CommandSource::Fresh,
+            CommandSource::Hold,
+            CommandSource::Brake,
+            CommandSource::Stop,
+        ] {
+            assert_eq!(CommandSource::parse(c.as_str()), Some(c));
+        }
+        assert_eq!(Fault::parse("late"), Some(Fault::Late));
+        assert_eq!(Fault::parse("bogus"), None);
+        let seqs: Vec<u64> = stale_seqs(10, stale_bit(10, 7) | stale_bit(10, 9)).collect();
+        assert_eq!(seqs, [7, 9]);
+        assert_eq!(stale_bit(10, 10), 0);
+        assert_eq!(stale_bit(100, 20), 0, "more than 64 ticks old");
+        assert_eq!(stale_seqs(0, u64::MAX).count(), 0);
         assert_eq!(path_from_u8(200), FilterPath::Fallback);
         assert_eq!(CommandSource::from_u8(2), CommandSource::Brake);
     }

@@ -44,6 +44,10 @@ pub enum CbfFormulation {
     /// A hard row on the robot centre (`h = |q - c|^2 - (R + margin)^2`, brakes only)
     /// plus the look-ahead row as a soft steering row: dropped when both cannot be met.
     Centre,
+    /// The heading-aware barrier `|q - c| - r - L Psi(heading)` on the robot centre
+    /// (`asmc_cbf::layer::heading`), `L = lookahead_m`: tight when passing, the
+    /// look-ahead's berth when heading at the obstacle.
+    Heading,
 }
 
 /// `[cbf]`: the safety filter.
@@ -235,7 +239,19 @@ impl RobustConfig {
     /// Range checks, then the rejectability check of [`crate::layer`] for look-ahead
     /// `l` (skipped when a field it reads failed, and without obstacles: then no row
     /// exists to guarantee).
-    pub fn check(&self, c: &mut Checker, plant: &PlantConfig, lookahead_m: f64, obstacles: bool) {
+    ///
+    /// `heading_keep_m`: for the heading formulation, the smallest keep radius
+    /// `R + margin + sensor margin` among the obstacles; the check is then
+    /// [`crate::layer::heading_unrejectable`] over every heading instead of the two
+    /// inequalities.
+    pub fn check(
+        &self,
+        c: &mut Checker,
+        plant: &PlantConfig,
+        lookahead_m: f64,
+        obstacles: bool,
+        heading_keep_m: Option<f64>,
+    ) {
         if let Some(b) = self.disturbance_bound {
             for (i, v) in b.iter().enumerate() {
                 c.within(
@@ -262,6 +278,24 @@ impl RobustConfig {
         let [dx, dy, dth] = self.bound(plant);
         let (e, l) = (self.error_bound_m, lookahead_m);
         let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
+        if let Some(rc) = heading_keep_m {
+            let unrejectable =
+                crate::layer::heading_unrejectable([dx, dy, dth], e, rc, l, vmax, wmax);
+            if let Some((cos, short)) = unrejectable {
+                c.fail(
+                    "cbf.robust.disturbance_bound",
+                    format!(
+                        "the bound [dx, dy, dth] = [{dx}, {dy}, {dth}] cannot be rejected by the \
+                         input box |v| <= {vmax} m/s, |w| <= {wmax} rad/s by the heading barrier \
+                         with lookahead_m = {l}, error_bound_m = {e} and keep radius {rc:.3} m: \
+                         at heading cos = {cos:.3} to the obstacle's normal it lacks {short:.4} \
+                         m/s; lower the bound or error_bound_m, raise lookahead_m, or set \
+                         accept_unguaranteed = true to run without the guarantee"
+                    ),
+                );
+            }
+            return;
+        }
         let along = dx + dth * e;
         let across = dy + dth * (e + l);
         if !(along <= vmax && across <= l * wmax) {

@@ -167,6 +167,10 @@ pub struct RawScenario {
     /// `[hil]`: present = hardware in the loop (hil-gateway replaces controller-proc).
     #[serde(default)]
     pub hil: Option<HilConfig>,
+    /// `[bridge]`: the Zenoh link of a split run (`runtime run --split`); see
+    /// [`crate::bridge`]. Absent: the loopback-only defaults.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<crate::bridge::BridgeConfig>,
 }
 
 // ---------------------------------------------------------------------------------
@@ -283,6 +287,11 @@ impl Scenario {
         self.raw.hil.as_ref()
     }
 
+    /// `[bridge]` of a split run (the loopback-only defaults when absent).
+    pub fn bridge(&self) -> crate::bridge::BridgeConfig {
+        self.raw.bridge.clone().unwrap_or_default()
+    }
+
     /// The reference shaped around the obstacles (`[cbf.shaping]`), when there is
     /// anything to shape: the controller tracks it ([`Scenario::tracked_sample`]).
     pub fn shaped(&self) -> Option<&Shaped> {
@@ -319,11 +328,14 @@ impl Scenario {
     /// radius `r` tangentially without acting, m: `r + margin + sensor margin` for the
     /// centre row, and for the look-ahead row (`h_l = |p - c|^2 - (r_c + l)^2`,
     /// `|p - c|^2 = |q - c|^2 + l^2` when passing tangentially)
-    /// `sqrt(r_c^2 + 2 l r_c)`.
+    /// `sqrt(r_c^2 + 2 l r_c)`; for the heading barrier `r_c + L Psi(0)`.
     pub fn pass_radius_m(cbf: &CbfConfig, robust: &Robustness, r: f64) -> f64 {
         let rc = r + cbf.margin_m + robust.sensor_margin_m;
         let l = cbf.lookahead_m;
-        (rc * rc + 2.0 * l * rc).sqrt()
+        match cbf.formulation {
+            CbfFormulation::Heading => rc + crate::layer::heading_tangent_offset_m(l),
+            _ => (rc * rc + 2.0 * l * rc).sqrt(),
+        }
     }
 
     /// Read, parse and validate a TOML file.
@@ -384,11 +396,25 @@ impl RawScenario {
         self.check_tune_c(&mut c);
         let f = &self.cbf;
         f.check(&mut c);
+        let keep = (f.formulation == CbfFormulation::Heading).then(|| {
+            let sensor = f.robust.sensor_margin_m(p, f.lookahead_m);
+            let r_min = self
+                .obstacles
+                .iter()
+                .map(|o| o.radius_m)
+                .fold(f64::INFINITY, f64::min);
+            r_min + f.margin_m + sensor
+        });
         f.robust
-            .check(&mut c, p, f.lookahead_m, !self.obstacles.is_empty());
+            .check(&mut c, p, f.lookahead_m, !self.obstacles.is_empty(), keep);
         let obstacles: Vec<Obstacle> = self.obstacles.iter().map(|o| o.obstacle()).collect();
         obstacles::check_obstacles(&mut c, &obstacles);
         self.live.check(&mut c);
+        if let Some(b) = &self.bridge {
+            for (field, message) in b.problems() {
+                c.fail(field, message);
+            }
+        }
         if let Some(h) = &self.hil {
             h.check(&mut c, period);
             if r.controller != ControllerKind::Asmc {
@@ -537,6 +563,23 @@ fn check_start_safe(
             || c.failed("cbf")
             || !(o.clearance_m(initial.x_m, initial.y_m) > 0.0)
         {
+            continue;
+        }
+        if f.formulation == CbfFormulation::Heading {
+            let rc = o.radius_m + f.margin_m + robust.sensor_margin_m;
+            let h =
+                crate::layer::heading(initial, [o.center_x_m, o.center_y_m], rc, f.lookahead_m).h;
+            if !(h >= 0.0) {
+                c.fail(
+                    "initial",
+                    format!(
+                        "start pose ({:.3}, {:.3}, {:.3} rad) is inside the filter's heading \
+                         barrier of obstacles[{i}] (centre ({}, {})): h = {h:.3} m < 0 (radius + \
+                         margin = {rc:.3} m plus the heading offset)",
+                        initial.x_m, initial.y_m, initial.theta_rad, o.center_x_m, o.center_y_m
+                    ),
+                );
+            }
             continue;
         }
         let l = if f.formulation == CbfFormulation::Lookahead {
