@@ -689,8 +689,6 @@ fn foxglove_websocket_advertises_every_channel_and_sends_each_period() {
         "--foxglove=127.0.0.1:0",
     ];
     let mut run = start(&d.join("live"), &args, &[]);
-    // The watchdog's clock starts once the run is spawned (start may build binaries).
-    let t0 = Instant::now();
     let said = run.wait_for("foxglove: serving ws://127.0.0.1:");
     let port: u16 = said
         .split("ws://127.0.0.1:")
