@@ -46,6 +46,15 @@ pub struct BenchArgs {
     /// Folder of the stage binaries (default: beside this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Also (e): the live loop again, serving `--foxglove` on 127.0.0.1 with a client
+    /// subscribed to every channel, right after (c); prints the ratio (e)/(c).
+    #[arg(long)]
+    pub foxglove: bool,
+    /// Also (d): the live loop again with this stage (controller or cbf) behind the
+    /// Zenoh bridge over loopback (`runtime run --split`), against (c)'s local
+    /// iceoryx2 hops.
+    #[arg(long, value_name = "controller|cbf")]
+    pub split: Option<String>,
 }
 
 /// `runtime bench-node` (internal): one forwarding hop of the bare ring.
@@ -270,11 +279,17 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         out: Some(a.out.join("live-run")),
         on_stage_failure: None,
         bin_dir: a.bin_dir.clone(),
+        split: None,
+        external_remote: false,
         quiet: true,
         no_plots: true,
+        foxglove: None,
         print_summary: false,
     };
     supervisor::load_scenario(&run_args)?;
+    if let Some(sp) = &a.split {
+        supervisor::Split::parse(sp)?;
+    }
 
     eprintln!(
         "(a) floor: sleeping to absolute deadlines at {} Hz for {} s",
@@ -302,6 +317,34 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         .and_then(|v| v.as_u64())
         .unwrap_or(0);
 
+    let viewer = if a.foxglove {
+        Some(with_viewer(a, &run_args)?)
+    } else {
+        None
+    };
+    let split = match &a.split {
+        None => None,
+        Some(sp) => {
+            eprintln!(
+                "(d) live loop with the {sp} behind the Zenoh bridge (runtime run --split {sp}, \
+                 realtime) at {} Hz for {} s",
+                a.rate_hz, a.duration
+            );
+            let args = RunArgs {
+                out: Some(a.out.join("split-run")),
+                split: Some(sp.clone()),
+                ..run_args.clone()
+            };
+            let outcome = supervisor::run(&args)?;
+            if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
+                bail!("the split run did not complete: {outcome:?}");
+            }
+            Some(crate::report::read_report_json(
+                &a.out.join("split-run").join("report.json"),
+            )?)
+        }
+    };
+
     let ratio = |x: u64, y: u64| if y > 0 { x as f64 / y as f64 } else { f64::NAN };
     let mut m = Map::new();
     m.insert("rate_hz".into(), json!(a.rate_hz));
@@ -313,11 +356,58 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     insert(&mut m, "live.e2e", &live_s, live_m);
     m.insert("ratio.p50".into(), json!(ratio(live_s.p50, bare_s.p50)));
     m.insert("ratio.p99".into(), json!(ratio(live_s.p99, bare_s.p99)));
+    if let Some((s, misses, seen)) = &viewer {
+        insert(&mut m, "foxglove.e2e", s, *misses);
+        m.insert(
+            "foxglove.messages".into(),
+            json!(seen.log_ns.values().map(Vec::len).sum::<usize>()),
+        );
+        m.insert("foxglove.channels".into(), json!(seen.channels.len()));
+        m.insert("ratio.foxglove_p50".into(), json!(ratio(s.p50, live_s.p50)));
+        m.insert("ratio.foxglove_p99".into(), json!(ratio(s.p99, live_s.p99)));
+    }
     for k in ["cpu.plant_pct", "cpu.controller_pct", "cpu.cbf_pct"] {
         m.insert(
             format!("live.{k}"),
             live_report.get(k).cloned().unwrap_or(Value::Null),
         );
+    }
+    // (d): the hops the split replaces, local (c) against Zenoh (d).
+    let (hop_a, hop_b) = match a.split.as_deref() {
+        Some("cbf") => ("latency.controller_to_cbf", "latency.cbf_to_plant"),
+        _ => ("latency.plant_to_controller", "latency.controller_to_cbf"),
+    };
+    let mut split_rows = Vec::new();
+    if let Some(r) = &split {
+        let misses = r
+            .get("deadline_misses")
+            .and_then(|v| v.as_u64())
+            .unwrap_or(0);
+        for (key, label, rep, mi) in [
+            (hop_a, "(c) local hop in", &live_report, live_m),
+            (hop_b, "(c) local hop out", &live_report, live_m),
+            ("latency.bridge", "(d) Zenoh hop, 2 ways", r, misses),
+            ("latency.e2e", "(d) split loop e2e", r, misses),
+        ] {
+            let s = summary_from_report(rep, key)?;
+            let name = if label.starts_with("(c)") {
+                "local"
+            } else {
+                "split"
+            };
+            insert(&mut m, &format!("{name}.{key}"), &s, mi);
+            split_rows.push(line(label, &s, mi));
+        }
+        for k in ["zenoh-bridge", "remote-controller", "remote-cbf"] {
+            let key = format!("cpu.{k}_pct");
+            if let Some(v) = r.get(&key) {
+                m.insert(format!("split.{key}"), v.clone());
+            }
+            let kids = format!("cpu.{k}_children_pct");
+            if let Some(v) = r.get(&kids) {
+                m.insert(format!("split.{kids}"), v.clone());
+            }
+        }
     }
     let path = a.out.join("bench.json");
     crate::report::write_report_json(&path, &m)?;
@@ -335,11 +425,43 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     println!("{}", line("(a) floor overshoot", &floor_s, floor_m));
     println!("{}", line("(b) bare ring e2e", &bare_s, bare_m));
     println!("{}", line("(c) live loop e2e", &live_s, live_m));
+    if let Some((s, misses, _)) = &viewer {
+        println!("{}", line("(e) live + Foxglove", s, *misses));
+    }
     println!(
         "ratio (c)/(b): p50 {:.2}, p99 {:.2}",
         ratio(live_s.p50, bare_s.p50),
         ratio(live_s.p99, bare_s.p99)
     );
+    if let Some((s, _, seen)) = &viewer {
+        println!(
+            "ratio (e)/(c): p50 {:.2}, p99 {:.2}; the client got {} messages on {} channels",
+            ratio(s.p50, live_s.p50),
+            ratio(s.p99, live_s.p99),
+            seen.log_ns.values().map(Vec::len).sum::<usize>(),
+            seen.channels.len()
+        );
+    }
+    for l in &split_rows {
+        println!("{l}");
+    }
+    if let Some(r) = &split {
+        for (k, what) in [
+            ("cpu.zenoh-bridge_pct", "host bridge"),
+            (
+                "cpu.remote-controller_children_pct",
+                "remote side (bridge + controller)",
+            ),
+            (
+                "cpu.remote-cbf_children_pct",
+                "remote side (bridge + filter)",
+            ),
+        ] {
+            if let Some(v) = r.get(k).and_then(|v| v.as_f64()) {
+                println!("cpu (d) {what:<34} {v:>6.2} % of one core");
+            }
+        }
+    }
     for k in ["plant", "controller", "cbf"] {
         if let Some(v) = live_report
             .get(&format!("cpu.{k}_pct"))
@@ -352,6 +474,52 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     println!("live run folder: {}", a.out.join("live-run").display());
     println!("wrote {}", path.display());
     Ok(())
+}
+
+/// (e): the live run of `run_args` again, serving Foxglove on a free local port with a
+/// client ([`crate::view::client`]) subscribed to every channel. Its e2e summary,
+/// misses, and what the client received.
+fn with_viewer(
+    a: &BenchArgs,
+    run_args: &RunArgs,
+) -> Result<(Summary, u64, crate::view::client::Seen)> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let out = a.out.join("live-run-foxglove");
+    let args = RunArgs {
+        out: Some(out.clone()),
+        foxglove: Some(addr),
+        ..run_args.clone()
+    };
+    eprintln!(
+        "(e) live loop again, serving Foxglove on {addr} with a client subscribed to every channel"
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let client = {
+        let stop = stop.clone();
+        std::thread::spawn(move || crate::view::client::Client::watch(addr, &stop))
+    };
+    let outcome = supervisor::run(&args);
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let seen = client
+        .join()
+        .map_err(|_| anyhow::anyhow!("the Foxglove client thread panicked"))?;
+    let outcome = outcome?;
+    if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
+        bail!("the live run with a Foxglove client did not complete: {outcome:?}");
+    }
+    if seen.count(crate::view::topic::TF) == 0 {
+        bail!("the Foxglove client received nothing: (e) did not measure a connected client");
+    }
+    let report = crate::report::read_report_json(&out.join("report.json"))?;
+    let s = summary_from_report(&report, "latency.e2e")?;
+    let misses = report
+        .get("deadline_misses")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0);
+    Ok((s, misses, seen))
 }
 
 /// A one-line description of the machine (CPU model, cores, kernel).
