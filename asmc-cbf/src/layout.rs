@@ -54,6 +54,18 @@ fn stamps(base: usize) -> Vec<Field> {
         f!(Stamps, cbf_pub_ns, "u64", "filter published Safe, ns"),
         f!(Stamps, ctrl_compute_ns, "u64", "controller step time, ns"),
         f!(Stamps, cbf_compute_ns, "u64", "filter step time, ns"),
+        f!(
+            Stamps,
+            bridge_out_ns,
+            "u64",
+            "split runs: host bridge sent the input to the remote stage, ns (else 0)"
+        ),
+        f!(
+            Stamps,
+            bridge_in_ns,
+            "u64",
+            "split runs: host bridge published the remote answer, ns (else 0)"
+        ),
     ]
     .into_iter()
     .map(|(o, n, t, u)| (base + o, n, t, u))

@@ -42,6 +42,8 @@ class Stamps(ctypes.Structure):
             "cbf_pub_ns",
             "ctrl_compute_ns",
             "cbf_compute_ns",
+            "bridge_out_ns",
+            "bridge_in_ns",
         )
     ]
 
