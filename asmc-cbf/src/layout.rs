@@ -97,8 +97,7 @@ fn arr(n: usize) -> String {
     format!("f64[{n}]")
 }
 
-/// Every message of the ring, in ring order.
-pub fn messages() -> Vec<Message> {
+fn state_fields() -> Vec<Field> {
     let mut state = vec![
         f!(State, seq, "u64", "tick k"),
         f!(State, stamp_ns, "u64", "publish time, CLOCK_MONOTONIC ns"),
@@ -120,6 +119,10 @@ pub fn messages() -> Vec<Message> {
         ),
     ];
     state.sort_by_key(|f| f.0);
+    state
+}
+
+fn nominal_fields() -> Vec<Field> {
     let mut nominal = vec![
         f!(Nominal, seq, "u64", "tick k"),
         f!(Nominal, stamp_ns, "u64", "publish time, ns"),
@@ -137,6 +140,10 @@ pub fn messages() -> Vec<Message> {
         reference(offset_of!(Nominal, reference)),
     ));
     nominal.sort_by_key(|f| f.0);
+    nominal
+}
+
+fn safe_fields() -> Vec<Field> {
     let mut safe = vec![
         f!(Safe, seq, "u64", "tick k"),
         f!(Safe, stamp_ns, "u64", "publish time, ns"),
@@ -169,6 +176,10 @@ pub fn messages() -> Vec<Message> {
     safe.extend(nested("stamps", stamps(offset_of!(Safe, stamps))));
     safe.extend(nested("reference", reference(offset_of!(Safe, reference))));
     safe.sort_by_key(|f| f.0);
+    safe
+}
+
+fn record_fields() -> Vec<Field> {
     let mut record = vec![
         f!(Record, seq, "u64", "tick k (Finished: periods run)"),
         f!(Record, stamp_ns, "u64", "publish time, ns"),
@@ -257,34 +268,39 @@ pub fn messages() -> Vec<Message> {
         reference(offset_of!(Record, reference)),
     ));
     record.sort_by_key(|f| f.0);
+    record
+}
+
+/// Every message of the ring, in ring order.
+pub fn messages() -> Vec<Message> {
     vec![
         Message {
             service: suffix::STATE,
             type_name: "asmc_cbf::State",
             size: size_of::<State>(),
             align: align_of::<State>(),
-            fields: state,
+            fields: state_fields(),
         },
         Message {
             service: suffix::NOMINAL,
             type_name: "asmc_cbf::Nominal",
             size: size_of::<Nominal>(),
             align: align_of::<Nominal>(),
-            fields: nominal,
+            fields: nominal_fields(),
         },
         Message {
             service: suffix::SAFE,
             type_name: "asmc_cbf::Safe",
             size: size_of::<Safe>(),
             align: align_of::<Safe>(),
-            fields: safe,
+            fields: safe_fields(),
         },
         Message {
             service: suffix::RECORD,
             type_name: "asmc_cbf::Record",
             size: size_of::<Record>(),
             align: align_of::<Record>(),
-            fields: record,
+            fields: record_fields(),
         },
     ]
 }

@@ -253,6 +253,33 @@ fn summary_from_report(m: &Map<String, Value>, prefix: &str) -> Result<Summary> 
 
 /// Run the three measurements and write `bench.json`.
 pub fn run(a: &BenchArgs) -> Result<()> {
+    let run_args = prepare(a)?;
+    let r = measure(a, &run_args)?;
+    let (m, split_rows) = results(a, &r)?;
+    let path = a.out.join("bench.json");
+    crate::report::write_report_json(&path, &m)?;
+    print_table(a, &r, &split_rows);
+    println!("machine: {}", machine());
+    println!("live run folder: {}", a.out.join("live-run").display());
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// What one bench measured: (a)-(c), and (d) / (e) when asked.
+struct Measured {
+    floor: (Summary, u64),
+    bare: (Summary, u64),
+    live: (Summary, u64),
+    live_report: Map<String, Value>,
+    /// (e): `--foxglove`.
+    viewer: Option<(Summary, u64, crate::view::client::Seen)>,
+    /// (d): `--split`, the split run's report.
+    split: Option<Map<String, Value>>,
+}
+
+/// Check the arguments and that the live part can start, before spending time on the
+/// others; the live run's arguments.
+fn prepare(a: &BenchArgs) -> Result<RunArgs> {
     use asmc_cbf::config::run::{DURATION_S, RATE_HZ};
     if !RATE_HZ.contains(a.rate_hz) {
         bail!("--rate-hz must be in {RATE_HZ}, got {}", a.rate_hz);
@@ -270,7 +297,6 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             p
         }
     };
-    // Check the live part can start before spending time on the others.
     let run_args = RunArgs {
         config,
         clock: Some(asmc_cbf::config::ClockMode::Realtime),
@@ -290,35 +316,53 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     if let Some(sp) = &a.split {
         supervisor::Split::parse(sp)?;
     }
+    Ok(run_args)
+}
 
+/// A realtime run of `args` that must complete (misses are what the bench measures:
+/// a run they made "degraded" still counts); its `report.json`.
+fn completed_run(args: &RunArgs, what: &str) -> Result<Map<String, Value>> {
+    let outcome = supervisor::run(args)?;
+    if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
+        bail!("the {what} run did not complete: {outcome:?}");
+    }
+    let out = args
+        .out
+        .as_ref()
+        .ok_or_else(|| anyhow!("the {what} run has no folder"))?;
+    Ok(crate::report::read_report_json(&out.join("report.json"))?)
+}
+
+fn misses_of(report: &Map<String, Value>) -> u64 {
+    report
+        .get("deadline_misses")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0)
+}
+
+/// (a) the floor, (b) the bare ring, (c) the live loop, then (e) and (d) if asked.
+fn measure(a: &BenchArgs, run_args: &RunArgs) -> Result<Measured> {
     eprintln!(
         "(a) floor: sleeping to absolute deadlines at {} Hz for {} s",
         a.rate_hz, a.duration
     );
-    let (floor_s, floor_m) = floor(a.rate_hz, a.duration);
+    let floor = floor(a.rate_hz, a.duration);
     eprintln!(
         "(b) bare three-process iceoryx2 ring at {} Hz for {} s",
         a.rate_hz, a.duration
     );
-    let (bare_s, bare_m) = bare_ring(a.rate_hz, a.duration)?;
+    let bare = bare_ring(a.rate_hz, a.duration)?;
     eprintln!(
         "(c) live loop (runtime run, realtime) at {} Hz for {} s",
         a.rate_hz, a.duration
     );
-    let outcome = supervisor::run(&run_args)?;
-    // Misses are what the bench measures: a run they made "degraded" still counts.
-    if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
-        bail!("the live run did not complete: {outcome:?}");
-    }
-    let live_report = crate::report::read_report_json(&a.out.join("live-run").join("report.json"))?;
-    let live_s = summary_from_report(&live_report, "latency.e2e")?;
-    let live_m = live_report
-        .get("deadline_misses")
-        .and_then(|v| v.as_u64())
-        .unwrap_or(0);
-
+    let live_report = completed_run(run_args, "live")?;
+    let live = (
+        summary_from_report(&live_report, "latency.e2e")?,
+        misses_of(&live_report),
+    );
     let viewer = if a.foxglove {
-        Some(with_viewer(a, &run_args)?)
+        Some(with_viewer(a, run_args)?)
     } else {
         None
     };
@@ -335,28 +379,41 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 split: Some(sp.clone()),
                 ..run_args.clone()
             };
-            let outcome = supervisor::run(&args)?;
-            if !matches!(outcome, Outcome::Completed | Outcome::Degraded { .. }) {
-                bail!("the split run did not complete: {outcome:?}");
-            }
-            Some(crate::report::read_report_json(
-                &a.out.join("split-run").join("report.json"),
-            )?)
+            Some(completed_run(&args, "split")?)
         }
     };
+    Ok(Measured {
+        floor,
+        bare,
+        live,
+        live_report,
+        viewer,
+        split,
+    })
+}
 
-    let ratio = |x: u64, y: u64| if y > 0 { x as f64 / y as f64 } else { f64::NAN };
+fn ratio(x: u64, y: u64) -> f64 {
+    if y > 0 {
+        x as f64 / y as f64
+    } else {
+        f64::NAN
+    }
+}
+
+/// `bench.json`'s keys, and (d)'s table rows.
+fn results(a: &BenchArgs, r: &Measured) -> Result<(Map<String, Value>, Vec<String>)> {
+    let (live_s, live_m) = &r.live;
     let mut m = Map::new();
     m.insert("rate_hz".into(), json!(a.rate_hz));
     m.insert("duration_s".into(), json!(a.duration));
     m.insert("period_ns".into(), json!(period_ns(a.rate_hz)));
     m.insert("machine".into(), json!(machine()));
-    insert(&mut m, "floor.overshoot", &floor_s, floor_m);
-    insert(&mut m, "bare.e2e", &bare_s, bare_m);
-    insert(&mut m, "live.e2e", &live_s, live_m);
-    m.insert("ratio.p50".into(), json!(ratio(live_s.p50, bare_s.p50)));
-    m.insert("ratio.p99".into(), json!(ratio(live_s.p99, bare_s.p99)));
-    if let Some((s, misses, seen)) = &viewer {
+    insert(&mut m, "floor.overshoot", &r.floor.0, r.floor.1);
+    insert(&mut m, "bare.e2e", &r.bare.0, r.bare.1);
+    insert(&mut m, "live.e2e", live_s, *live_m);
+    m.insert("ratio.p50".into(), json!(ratio(live_s.p50, r.bare.0.p50)));
+    m.insert("ratio.p99".into(), json!(ratio(live_s.p99, r.bare.0.p99)));
+    if let Some((s, misses, seen)) = &r.viewer {
         insert(&mut m, "foxglove.e2e", s, *misses);
         m.insert(
             "foxglove.messages".into(),
@@ -369,49 +426,61 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     for k in ["cpu.plant_pct", "cpu.controller_pct", "cpu.cbf_pct"] {
         m.insert(
             format!("live.{k}"),
-            live_report.get(k).cloned().unwrap_or(Value::Null),
+            r.live_report.get(k).cloned().unwrap_or(Value::Null),
         );
     }
-    // (d): the hops the split replaces, local (c) against Zenoh (d).
+    let split_rows = match &r.split {
+        Some(split) => split_results(a, r, split, &mut m)?,
+        None => Vec::new(),
+    };
+    Ok((m, split_rows))
+}
+
+/// (d): the hops the split replaces, local (c) against Zenoh (d), and the bridges' CPU.
+fn split_results(
+    a: &BenchArgs,
+    r: &Measured,
+    split: &Map<String, Value>,
+    m: &mut Map<String, Value>,
+) -> Result<Vec<String>> {
     let (hop_a, hop_b) = match a.split.as_deref() {
         Some("cbf") => ("latency.controller_to_cbf", "latency.cbf_to_plant"),
         _ => ("latency.plant_to_controller", "latency.controller_to_cbf"),
     };
-    let mut split_rows = Vec::new();
-    if let Some(r) = &split {
-        let misses = r
-            .get("deadline_misses")
-            .and_then(|v| v.as_u64())
-            .unwrap_or(0);
-        for (key, label, rep, mi) in [
-            (hop_a, "(c) local hop in", &live_report, live_m),
-            (hop_b, "(c) local hop out", &live_report, live_m),
-            ("latency.bridge", "(d) Zenoh hop, 2 ways", r, misses),
-            ("latency.e2e", "(d) split loop e2e", r, misses),
-        ] {
-            let s = summary_from_report(rep, key)?;
-            let name = if label.starts_with("(c)") {
-                "local"
-            } else {
-                "split"
-            };
-            insert(&mut m, &format!("{name}.{key}"), &s, mi);
-            split_rows.push(line(label, &s, mi));
+    let live_m = r.live.1;
+    let misses = misses_of(split);
+    let mut rows = Vec::new();
+    for (key, label, rep, mi) in [
+        (hop_a, "(c) local hop in", &r.live_report, live_m),
+        (hop_b, "(c) local hop out", &r.live_report, live_m),
+        ("latency.bridge", "(d) Zenoh hop, 2 ways", split, misses),
+        ("latency.e2e", "(d) split loop e2e", split, misses),
+    ] {
+        let s = summary_from_report(rep, key)?;
+        let name = if label.starts_with("(c)") {
+            "local"
+        } else {
+            "split"
+        };
+        insert(m, &format!("{name}.{key}"), &s, mi);
+        rows.push(line(label, &s, mi));
+    }
+    for k in ["zenoh-bridge", "remote-controller", "remote-cbf"] {
+        let key = format!("cpu.{k}_pct");
+        if let Some(v) = split.get(&key) {
+            m.insert(format!("split.{key}"), v.clone());
         }
-        for k in ["zenoh-bridge", "remote-controller", "remote-cbf"] {
-            let key = format!("cpu.{k}_pct");
-            if let Some(v) = r.get(&key) {
-                m.insert(format!("split.{key}"), v.clone());
-            }
-            let kids = format!("cpu.{k}_children_pct");
-            if let Some(v) = r.get(&kids) {
-                m.insert(format!("split.{kids}"), v.clone());
-            }
+        let kids = format!("cpu.{k}_children_pct");
+        if let Some(v) = split.get(&kids) {
+            m.insert(format!("split.{kids}"), v.clone());
         }
     }
-    let path = a.out.join("bench.json");
-    crate::report::write_report_json(&path, &m)?;
+    Ok(rows)
+}
 
+/// The table on stdout.
+fn print_table(a: &BenchArgs, r: &Measured, split_rows: &[String]) {
+    let (live_s, live_m) = &r.live;
     println!(
         "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7}",
         format!("{} Hz, {} s (ms)", a.rate_hz, a.duration),
@@ -422,18 +491,18 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         "max",
         "misses"
     );
-    println!("{}", line("(a) floor overshoot", &floor_s, floor_m));
-    println!("{}", line("(b) bare ring e2e", &bare_s, bare_m));
-    println!("{}", line("(c) live loop e2e", &live_s, live_m));
-    if let Some((s, misses, _)) = &viewer {
+    println!("{}", line("(a) floor overshoot", &r.floor.0, r.floor.1));
+    println!("{}", line("(b) bare ring e2e", &r.bare.0, r.bare.1));
+    println!("{}", line("(c) live loop e2e", live_s, *live_m));
+    if let Some((s, misses, _)) = &r.viewer {
         println!("{}", line("(e) live + Foxglove", s, *misses));
     }
     println!(
         "ratio (c)/(b): p50 {:.2}, p99 {:.2}",
-        ratio(live_s.p50, bare_s.p50),
-        ratio(live_s.p99, bare_s.p99)
+        ratio(live_s.p50, r.bare.0.p50),
+        ratio(live_s.p99, r.bare.0.p99)
     );
-    if let Some((s, _, seen)) = &viewer {
+    if let Some((s, _, seen)) = &r.viewer {
         println!(
             "ratio (e)/(c): p50 {:.2}, p99 {:.2}; the client got {} messages on {} channels",
             ratio(s.p50, live_s.p50),
@@ -442,10 +511,10 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             seen.channels.len()
         );
     }
-    for l in &split_rows {
+    for l in split_rows {
         println!("{l}");
     }
-    if let Some(r) = &split {
+    if let Some(split) = &r.split {
         for (k, what) in [
             ("cpu.zenoh-bridge_pct", "host bridge"),
             (
@@ -457,23 +526,20 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 "remote side (bridge + filter)",
             ),
         ] {
-            if let Some(v) = r.get(k).and_then(|v| v.as_f64()) {
+            if let Some(v) = split.get(k).and_then(|v| v.as_f64()) {
                 println!("cpu (d) {what:<34} {v:>6.2} % of one core");
             }
         }
     }
     for k in ["plant", "controller", "cbf"] {
-        if let Some(v) = live_report
+        if let Some(v) = r
+            .live_report
             .get(&format!("cpu.{k}_pct"))
             .and_then(|v| v.as_f64())
         {
             println!("cpu {k:<12} {v:>6.2} % of one core");
         }
     }
-    println!("machine: {}", machine());
-    println!("live run folder: {}", a.out.join("live-run").display());
-    println!("wrote {}", path.display());
-    Ok(())
 }
 
 /// (e): the live run of `run_args` again, serving Foxglove on a free local port with a

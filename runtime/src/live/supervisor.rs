@@ -350,6 +350,58 @@ pub(crate) fn default_bin_dir() -> Result<PathBuf> {
         .to_path_buf())
 }
 
+/// The stages to start, in order: with `--split`, the host's bridge takes the split
+/// stage's place and the remote side (unless it starts on another host) comes last.
+fn stage_plan(s: &Scenario, split: Option<Split>, external_remote: bool) -> Vec<&'static str> {
+    let mut names = stages_of(s);
+    if let Some(sp) = split {
+        for n in names.iter_mut() {
+            if *n == sp.local_name() {
+                *n = BRIDGE_STAGE;
+            }
+        }
+        if !external_remote {
+            names.push(sp.remote_name());
+        }
+    }
+    names
+}
+
+/// Write the run's `config.toml` and run id (for `runtime recover`: the names of its
+/// iceoryx2 resources) into `dir`, and remove the rows of an earlier run there, which
+/// are not this run's. Returns the config's path.
+fn prepare_folder(dir: &Path, s: &Scenario, run: &RunId) -> Result<PathBuf> {
+    let cfg_path = dir.join(crate::report::CONFIG_FILE);
+    std::fs::write(&cfg_path, s.to_toml())
+        .with_context(|| format!("writing {}", cfg_path.display()))?;
+    let id_path = dir.join(RUN_ID_FILE);
+    std::fs::write(&id_path, run.as_str())
+        .with_context(|| format!("writing {}", id_path.display()))?;
+    for f in [
+        crate::report::LOG_FILE,
+        rows::LIVE_FILE,
+        crate::report::REPORT_FILE,
+    ] {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+    Ok(cfg_path)
+}
+
+/// `--split`: the remote side's own iceoryx2 domain (its config written into `dir`) and
+/// the bridge's endpoint.
+fn split_link(sp: Split, s: &Scenario, run: &RunId, dir: &Path) -> Result<SplitLink> {
+    let listen = s.bridge().listen;
+    let domain = format!("r{}", run.as_str().replace(['-', '_'], ""));
+    let iox2_config = dir.join("iceoryx2-remote.toml");
+    services::write_domain_config(&iox2_config, &domain)?;
+    Ok(SplitLink {
+        split: sp,
+        endpoint: resolve_listen(&listen)?,
+        iox2_config,
+        iox2_root: std::env::temp_dir().join(format!("iceoryx2-{domain}")),
+    })
+}
+
 /// File in the run folder holding the run id.
 pub const RUN_ID_FILE: &str = "run-id.txt";
 
@@ -618,18 +670,7 @@ impl Supervisor {
                 d
             }
         };
-        let mut names = stages_of(&s);
-        if let Some(sp) = split {
-            // The host's bridge takes the stage's place; the remote side starts last.
-            for n in names.iter_mut() {
-                if *n == sp.local_name() {
-                    *n = BRIDGE_STAGE;
-                }
-            }
-            if !args.external_remote {
-                names.push(sp.remote_name());
-            }
-        }
+        let names = stage_plan(&s, split, args.external_remote);
         let files: Vec<&str> = names
             .iter()
             .map(|n| {
@@ -660,21 +701,7 @@ impl Supervisor {
             );
         }
         report_uncleaned(&failed);
-        let cfg_path = dir.join(crate::report::CONFIG_FILE);
-        std::fs::write(&cfg_path, s.to_toml())
-            .with_context(|| format!("writing {}", cfg_path.display()))?;
-        // For `runtime recover`: the names of this run's iceoryx2 resources.
-        let id_path = dir.join(RUN_ID_FILE);
-        std::fs::write(&id_path, run.as_str())
-            .with_context(|| format!("writing {}", id_path.display()))?;
-        // Rows of an earlier run in this folder are not this run's.
-        for f in [
-            crate::report::LOG_FILE,
-            rows::LIVE_FILE,
-            crate::report::REPORT_FILE,
-        ] {
-            let _ = std::fs::remove_file(dir.join(f));
-        }
+        let cfg_path = prepare_folder(&dir, &s, &run)?;
         let mut view = Recorder::create(&dir.join(MCAP_FILE), &s, "live")?;
         if let Some(addr) = args.foxglove {
             let port = view.serve(addr, s.name())?;
@@ -683,21 +710,7 @@ impl Supervisor {
                 addr.ip()
             );
         }
-        let split = match split {
-            None => None,
-            Some(sp) => {
-                let listen = s.bridge().listen;
-                let domain = format!("r{}", run.as_str().replace(['-', '_'], ""));
-                let iox2_config = dir.join("iceoryx2-remote.toml");
-                services::write_domain_config(&iox2_config, &domain)?;
-                Some(SplitLink {
-                    split: sp,
-                    endpoint: resolve_listen(&listen)?,
-                    iox2_config,
-                    iox2_root: std::env::temp_dir().join(format!("iceoryx2-{domain}")),
-                })
-            }
-        };
+        let split = split.map(|sp| split_link(sp, &s, &run, &dir)).transpose()?;
         let record_ch = services::record(&node, &run)?;
         let record_rx = record_ch.receiver()?;
         let period_ns = (s.dt_s() * 1e9).round() as u64;
@@ -751,25 +764,31 @@ impl Supervisor {
                 }
             }
         }
+        sup.announce();
+        Ok(sup)
+    }
+
+    /// The run's first lines: what runs where.
+    fn announce(&self) {
         eprintln!(
             "live run {} ({} clock, {} Hz, {} periods), run id {}, folder {}",
-            sup.s.name(),
-            clock_name(sup.s.live().clock),
-            sup.s.rate_hz(),
-            sup.s.steps(),
-            sup.run,
-            sup.dir.display()
+            self.s.name(),
+            clock_name(self.s.live().clock),
+            self.s.rate_hz(),
+            self.s.steps(),
+            self.run,
+            self.dir.display()
         );
-        if let Some(l) = &sup.split {
-            if sup.args.external_remote {
+        if let Some(l) = &self.split {
+            if self.args.external_remote {
                 eprintln!(
                     "split: waiting up to {} s for the remote {} stage; start it there with:\n  \
                      runtime stage {} --connect {} --run-id {}",
-                    sup.s.live().connect_timeout_s,
+                    self.s.live().connect_timeout_s,
                     l.split.stage(),
                     l.split.stage(),
                     l.endpoint,
-                    sup.run
+                    self.run
                 );
             } else {
                 eprintln!(
@@ -780,7 +799,6 @@ impl Supervisor {
                 );
             }
         }
-        Ok(sup)
     }
 
     fn spawn_stage(
