@@ -13,6 +13,11 @@ use cbf_proc::{CbfQp, Exact, ExactQp, FilterPath, SafetyFilter};
 use common::LIM;
 use proptest::prelude::*;
 
+/// The row `a . u >= b`.
+fn row(a: [f64; 2], b: f64) -> Row {
+    Row { a, b }
+}
+
 fn close(a: Command, b: Command, tol: f64) -> bool {
     (a.v_mps - b.v_mps).abs() <= tol && (a.w_radps - b.w_radps).abs() <= tol
 }
@@ -24,22 +29,10 @@ fn cost(u: Command, u_nom: Command, w: [f64; 2]) -> f64 {
 
 fn box_rows(l: &InputLimits) -> [Row; 4] {
     [
-        Row {
-            a: [-1.0, 0.0],
-            b: -l.v_max_mps,
-        },
-        Row {
-            a: [1.0, 0.0],
-            b: -l.v_max_mps,
-        },
-        Row {
-            a: [0.0, -1.0],
-            b: -l.w_max_radps,
-        },
-        Row {
-            a: [0.0, 1.0],
-            b: -l.w_max_radps,
-        },
+        row([-1.0, 0.0], -l.v_max_mps),   // v <= v_max
+        row([1.0, 0.0], -l.v_max_mps),    // v >= -v_max
+        row([0.0, -1.0], -l.w_max_radps), // w <= w_max
+        row([0.0, 1.0], -l.w_max_radps),  // w >= -w_max
     ]
 }
 
@@ -84,10 +77,7 @@ fn brute_force(u_nom: Command, rows: &[Row], w: [f64; 2], tol: f64) -> Option<Co
 fn arb_rows(max: usize) -> impl Strategy<Value = Vec<Row>> {
     proptest::collection::vec((0.0..std::f64::consts::TAU, -4.0..1.5f64), 1..=max).prop_map(|v| {
         v.into_iter()
-            .map(|(t, b)| Row {
-                a: [t.cos(), t.sin()],
-                b,
-            })
+            .map(|(t, b)| row([t.cos(), t.sin()], b))
             .collect()
     })
 }
@@ -180,16 +170,7 @@ proptest! {
 
 #[test]
 fn a_row_count_other_than_the_built_one_is_solved_too() {
-    let rows = [
-        Row {
-            a: [1.0, 0.0],
-            b: 1.0,
-        },
-        Row {
-            a: [0.0, 1.0],
-            b: 0.5,
-        },
-    ];
+    let rows = [row([1.0, 0.0], 1.0), row([0.0, 1.0], 0.5)];
     let ex = ExactQp::new(5, [10.0, 1.0], 1e4, LIM);
     assert_eq!(
         ex.solve(Command::new(0.0, 0.0), &rows),
@@ -213,36 +194,15 @@ fn the_row_order_is_a_fixed_permutation() {
 #[test]
 fn infeasible_rows_are_reported_and_a_unit_gradient_conflict_found() {
     // v >= 4 cannot be met inside |v| <= 3.5
-    let rows = [Row {
-        a: [1.0, 0.0],
-        b: 4.0,
-    }];
+    let rows = [row([1.0, 0.0], 4.0)];
     let ex = ExactQp::new(1, [10.0, 1.0], 1e4, LIM);
     assert_eq!(ex.solve(Command::new(0.0, 0.0), &rows), Exact::Infeasible);
     // two rows that exclude each other: v >= 1 and v <= 0.5
-    let rows = [
-        Row {
-            a: [1.0, 0.0],
-            b: 1.0,
-        },
-        Row {
-            a: [-1.0, 0.0],
-            b: -0.5,
-        },
-    ];
+    let rows = [row([1.0, 0.0], 1.0), row([-1.0, 0.0], -0.5)];
     let ex = ExactQp::new(2, [10.0, 1.0], 1e4, LIM);
     assert_eq!(ex.solve(Command::new(0.0, 0.0), &rows), Exact::Infeasible);
     // and a point where both are met: v = 1 exactly
-    let rows = [
-        Row {
-            a: [1.0, 0.0],
-            b: 1.0,
-        },
-        Row {
-            a: [-1.0, 0.0],
-            b: -1.0,
-        },
-    ];
+    let rows = [row([1.0, 0.0], 1.0), row([-1.0, 0.0], -1.0)];
     match ex.solve(Command::new(0.0, 0.3), &rows) {
         Exact::Optimal(u) | Exact::Degenerate(u) => {
             assert!(close(u, Command::new(1.0, 0.3), 1e-12), "{u:?}")
@@ -255,17 +215,15 @@ fn infeasible_rows_are_reported_and_a_unit_gradient_conflict_found() {
 fn a_multiplier_above_rho_defers_to_clarabel() {
     // One row v >= 3 from u_nom = 0 with W = [1e6, 1]: the scaled cost is
     // [1, 1e-6], the multiplier 2 * 3 = 6 against rho = 1e4 / 1e6 = 0.01.
-    let rows = [Row {
-        a: [1.0, 0.0],
-        b: 3.0,
-    }];
+    let rows = [row([1.0, 0.0], 3.0)];
     let w = [1e6, 1.0];
     let ex = ExactQp::new(1, w, 1e4, LIM);
     let u0 = Command::new(0.0, 0.0);
     assert!(matches!(ex.solve(u0, &rows), Exact::UsesSlack(_)));
     let q = CbfQp::solve_fresh(w, 1e4, LIM, u0, &rows).unwrap();
-    assert!(q.max_violation > 2.9, "{q:?}"); // slack is far cheaper here
-                                             // with enough slack weight the hard optimum is the answer
+    // slack is far cheaper here
+    assert!(q.max_violation > 2.9, "{q:?}");
+    // with enough slack weight the hard optimum is the answer
     let ex = ExactQp::new(1, w, 1e12, LIM);
     assert!(
         matches!(ex.solve(u0, &rows), Exact::Optimal(u) if close(u, Command::new(3.0, 0.0), 1e-12))
