@@ -263,6 +263,54 @@ impl Run {
     }
 }
 
+/// A run folder's `live.csv` as (seq, fault, command) rows, the columns found by name in
+/// its header.
+pub fn live_rows(dir: &Path) -> Vec<(u64, String, String)> {
+    let path = dir.join("live.csv");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let col = |n: &str| {
+        header
+            .iter()
+            .position(|h| *h == n)
+            .unwrap_or_else(|| panic!("no column {n} in {path:?}"))
+    };
+    let (s, f, c) = (col("seq"), col("fault"), col("command"));
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[s].parse().unwrap(), v[f].to_string(), v[c].to_string())
+        })
+        .collect()
+}
+
+/// The failsafe after the last fresh command of `rows` (from [`live_rows`]): the last
+/// good command held for `live.failsafe_hold_periods` (its default, 3: no shipped config
+/// sets it), then a brake, with no period skipped in between.
+pub fn assert_holds_then_brakes(rows: &[(u64, String, String)]) {
+    let last_fresh = rows
+        .iter()
+        .rposition(|r| r.2 == "fresh")
+        .expect("fresh periods before the failure");
+    let after: Vec<&str> = rows[last_fresh + 1..]
+        .iter()
+        .map(|r| r.2.as_str())
+        .collect();
+    assert!(after.len() >= 4, "{after:?}");
+    assert_eq!(&after[..4], &["hold", "hold", "hold", "brake"], "{after:?}");
+    let seqs: Vec<u64> = rows[last_fresh..last_fresh + 5]
+        .iter()
+        .map(|r| r.0)
+        .collect();
+    let first = seqs[0];
+    assert_eq!(
+        seqs,
+        (first..first + 5).collect::<Vec<_>>(),
+        "a period skipped"
+    );
+}
+
 /// The process and its children with their states and kernel wait channels, for a
 /// watchdog's message.
 pub fn describe_tree(pid: u32) -> String {

@@ -20,7 +20,7 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-use system_tests::{signal, Run, WATCHDOG};
+use system_tests::{assert_holds_then_brakes, live_rows, signal, Run, WATCHDOG};
 
 fn runtime_exe() -> PathBuf {
     system_tests::bin("runtime")
@@ -51,18 +51,6 @@ fn start(out: &Path, args: &[&str], env: &[(&str, &str)]) -> Run {
 
 fn report(dir: &Path) -> serde_json::Map<String, Value> {
     runtime::report::read_report_json(&dir.join("report.json")).unwrap()
-}
-
-/// `live.csv` as (seq, fault, command) rows.
-fn live_rows(dir: &Path) -> Vec<(u64, String, String)> {
-    let text = std::fs::read_to_string(dir.join("live.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (f[0].parse().unwrap(), f[2].to_string(), f[3].to_string())
-        })
-        .collect()
 }
 
 fn assert_no_leftovers(dir: &Path) {
@@ -162,18 +150,7 @@ fn assert_logs_equal(a: &Path, b: &Path, n: usize, tol: f64) {
 #[test]
 fn lockstep_live_run_equals_lab_sim() {
     let d = scratch("lockstep");
-    let run = start(
-        &d.join("live"),
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "lockstep",
-            "--rate-hz",
-            "0",
-        ],
-        &[],
-    );
-    let (st, out) = run.finish();
+    let (st, out) = lockstep_to_end(&d.join("live"), &[]);
     assert_eq!(st.code(), Some(0), "{out}");
     lab_sim(&ellipse(), &d.join("lab"));
     assert_logs_equal(&d.join("lab/log.csv"), &d.join("live/log.csv"), 750, 1e-9);
@@ -273,17 +250,7 @@ fn sigkill_fails_the_run(stage: &str) {
     );
     // The failsafe engaged at the first period without a command, held the last good
     // command for failsafe_hold_periods (3) and then braked; no period was skipped.
-    let rows = live_rows(&dir);
-    let last_fresh = rows
-        .iter()
-        .rposition(|(_, _, c)| c == "fresh")
-        .expect("fresh periods before the kill");
-    let after: Vec<&str> = rows[last_fresh + 1..]
-        .iter()
-        .map(|r| r.2.as_str())
-        .collect();
-    assert!(after.len() >= 4, "{after:?}");
-    assert_eq!(&after[..4], &["hold", "hold", "hold", "brake"], "{after:?}");
+    assert_holds_then_brakes(&live_rows(&dir));
     let log = read_csv(dir.join("log.csv")).unwrap();
     let last = log.last().unwrap();
     assert_eq!(
@@ -482,6 +449,21 @@ fn run_to_end(args: &[&str], out: &Path) -> (ExitStatus, String) {
     start(out, args, &[]).finish()
 }
 
+/// A lock-step run of the ellipse as fast as the stages go (`--clock lockstep
+/// --rate-hz 0`), with `extra` arguments, to its end.
+fn lockstep_to_end(out: &Path, extra: &[&str]) -> (ExitStatus, String) {
+    let cfg = ellipse();
+    let mut args = vec![
+        cfg.to_str().unwrap(),
+        "--clock",
+        "lockstep",
+        "--rate-hz",
+        "0",
+    ];
+    args.extend_from_slice(extra);
+    run_to_end(&args, out)
+}
+
 #[test]
 fn an_invalid_config_is_refused_before_anything_starts() {
     let d = scratch("badcfg");
@@ -549,18 +531,7 @@ fn a_second_run_into_the_same_folder_is_refused_and_a_parallel_one_works() {
     assert_eq!(st.code(), Some(1));
     assert!(out.contains("another run (pid"), "{out}");
     // A second run elsewhere, at the same time: its own run id, its own services.
-    let (st2, out2) = run_to_end(
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "lockstep",
-            "--rate-hz",
-            "0",
-            "--duration",
-            "2",
-        ],
-        &d.join("other"),
-    );
+    let (st2, out2) = lockstep_to_end(&d.join("other"), &["--duration", "2"]);
     assert_eq!(st2.code(), Some(0), "{out2}");
     let (st1, out1) = first.finish();
     assert_eq!(st1.code(), Some(0), "{out1}");
@@ -595,18 +566,7 @@ fn the_leftovers_of_a_killed_stage_are_cleaned_by_the_next_run() {
     // (A supervisor of a test running in parallel may clean it up first: every run
     // removes every dead node it finds.)
     eprintln!("left by the killed stage: {:?}", leftovers(&run).unwrap());
-    let (st, out) = run_to_end(
-        &[
-            ellipse().to_str().unwrap(),
-            "--clock",
-            "lockstep",
-            "--rate-hz",
-            "0",
-            "--duration",
-            "1",
-        ],
-        &d.join("live"),
-    );
+    let (st, out) = lockstep_to_end(&d.join("live"), &["--duration", "1"]);
     assert_eq!(st.code(), Some(0), "{out}");
     assert_eq!(leftovers(&run).unwrap(), Vec::<String>::new());
     let _ = std::fs::remove_dir_all(&d);
