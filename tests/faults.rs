@@ -495,9 +495,40 @@ fn panic_text(e: Box<dyn std::any::Any + Send>) -> String {
 /// fragment of the message.
 struct Bad {
     what: &'static str,
-    edit: fn(String) -> String,
+    edit: Edit,
     field: &'static str,
     says: &'static str,
+}
+
+/// How a [`Bad`] config's text is made from the ellipse's.
+enum Edit {
+    /// The ellipse's `KEY = ...` line replaced by this `KEY = ...` line.
+    Line(&'static str),
+    /// Any other change.
+    Text(fn(String) -> String),
+}
+
+impl Bad {
+    /// The ellipse with its `KEY = ...` line replaced by `line` (also the case's name).
+    const fn line(line: &'static str, field: &'static str, says: &'static str) -> Bad {
+        Bad {
+            what: line,
+            edit: Edit::Line(line),
+            field,
+            says,
+        }
+    }
+
+    /// The config's text.
+    fn text(&self) -> String {
+        match self.edit {
+            Edit::Line(line) => {
+                let (key, _) = line.split_once(" = ").expect("a `KEY = value` line");
+                set(ellipse_text(), key, line)
+            }
+            Edit::Text(edit) => edit(ellipse_text()),
+        }
+    }
 }
 
 fn set(text: String, key: &str, line: &str) -> String {
@@ -521,79 +552,60 @@ fn set(text: String, key: &str, line: &str) -> String {
 const BAD: &[Bad] = &[
     Bad {
         what: "3 elements for a 2-array",
-        edit: |t| t + "\n[[obstacles]]\ncenter_m = [1.0, 2.0, 3.0]\nradius_m = 0.1\n",
+        edit: Edit::Text(|t| t + "\n[[obstacles]]\ncenter_m = [1.0, 2.0, 3.0]\nradius_m = 0.1\n"),
         field: "obstacles[",
         says: "must have 2 elements, got 3",
     },
     Bad {
         what: "5000-element initial.offset",
-        edit: |t| {
+        edit: Edit::Text(|t| {
             let big: Vec<String> = (0..5000).map(|i| format!("{i}.0")).collect();
             set(t, "offset", &format!("offset = [{}]", big.join(", ")))
-        },
+        }),
         field: "initial.offset",
         says: "must have 3 elements, got 5000",
     },
     Bad {
         what: "5000-element cbf.weights",
-        edit: |t| {
+        edit: Edit::Text(|t| {
             let big: Vec<String> = (0..5000).map(|i| format!("{}.0", i + 1)).collect();
             set(t, "weights", &format!("weights = [{}]", big.join(", ")))
-        },
+        }),
         field: "cbf.weights",
         says: "must have 2 elements, got 5000",
     },
-    Bad {
-        what: "run.name ../../escape",
-        edit: |t| set(t, "name", "name = \"../../escape\""),
-        field: "run.name",
-        says: "plain file name",
-    },
-    Bad {
-        what: "run.name /srv/abs",
-        edit: |t| set(t, "name", "name = \"/srv/abs\""),
-        field: "run.name",
-        says: "plain file name",
-    },
-    Bad {
-        what: "run.name with a newline",
-        edit: |t| set(t, "name", "name = \"a\\nb\""),
-        field: "run.name",
-        says: "plain file name",
-    },
+    Bad::line("name = \"../../escape\"", "run.name", "plain file name"),
+    Bad::line("name = \"/srv/abs\"", "run.name", "plain file name"),
+    Bad::line("name = \"a\\nb\"", "run.name", "plain file name"),
     Bad {
         what: "run.name of 300 characters",
-        edit: |t| set(t, "name", &format!("name = \"{}\"", "n".repeat(300))),
+        edit: Edit::Text(|t| set(t, "name", &format!("name = \"{}\"", "n".repeat(300)))),
         field: "run.name",
         says: "at most 100 characters",
     },
-    Bad {
-        what: "duration_s = 1e-9",
-        edit: |t| set(t, "duration_s", "duration_s = 1e-9"),
-        field: "run.duration_s",
-        says: "at least one control period",
-    },
-    Bad {
-        what: "initial.offset = 1e308",
-        edit: |t| set(t, "offset", "offset = [1e308, 1e308, 1e308]"),
-        field: "initial.offset[0]",
-        says: "got 1e308",
-    },
-    Bad {
-        what: "rate_hz = 10000",
-        edit: |t| set(t, "rate_hz", "rate_hz = 10000.0"),
-        field: "run.rate_hz",
-        says: "a live run must be at most 1000 Hz",
-    },
-    Bad {
-        what: "rate_hz = nan",
-        edit: |t| set(t, "rate_hz", "rate_hz = nan"),
-        field: "run.rate_hz",
-        says: "must be in [1, 10000], got NaN",
-    },
+    Bad::line(
+        "duration_s = 1e-9",
+        "run.duration_s",
+        "at least one control period",
+    ),
+    Bad::line(
+        "offset = [1e308, 1e308, 1e308]",
+        "initial.offset[0]",
+        "got 1e308",
+    ),
+    Bad::line(
+        "rate_hz = 10000.0",
+        "run.rate_hz",
+        "a live run must be at most 1000 Hz",
+    ),
+    Bad::line(
+        "rate_hz = nan",
+        "run.rate_hz",
+        "must be in [1, 10000], got NaN",
+    ),
     Bad {
         what: "unknown key with a 10 MB string",
-        edit: |t| format!("bogus = \"{}\"\n{t}", "x".repeat(10_000_000)),
+        edit: Edit::Text(|t| format!("bogus = \"{}\"\n{t}", "x".repeat(10_000_000))),
         field: "bogus",
         says: "unknown field",
     },
@@ -606,7 +618,7 @@ fn bad_configs_are_refused_naming_the_field_briefly() {
     let mut failed = Vec::new();
     for (i, b) in BAD.iter().enumerate() {
         let cfg = d.join(format!("bad{i}.toml"));
-        std::fs::write(&cfg, (b.edit)(ellipse_text())).unwrap();
+        std::fs::write(&cfg, b.text()).unwrap();
         let out = d.join(format!("out{i}"));
         let o = Command::new(runtime_exe())
             .arg("run")
