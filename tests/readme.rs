@@ -125,9 +125,14 @@ fn the_readme_test_command_is_what_ci_runs() {
         .find(|l| l.starts_with("tests/run"))
         .expect("the README shows the test command `tests/run`");
     let ci = std::fs::read_to_string(system_tests::repo().join(".ci/run")).unwrap();
-    assert!(
-        ci.lines().any(|l| l.trim() == test_cmd),
-        "`.ci/run` does not run the README's test command `{test_cmd}`"
+    let last = ci
+        .lines()
+        .map(str::trim)
+        .rfind(|l| !l.is_empty() && !l.starts_with('#'))
+        .expect("a command in .ci/run");
+    assert_eq!(
+        last, test_cmd,
+        "`.ci/run` ends with the README's test command"
     );
     let script = std::fs::read_to_string(system_tests::repo().join("tests/run")).unwrap();
     assert!(
