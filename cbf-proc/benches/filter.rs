@@ -19,13 +19,15 @@ const PAPER_OBSTACLE: Obstacle = Obstacle {
     radius_m: 0.4,
 };
 
-/// `n` obstacles of radius 0.3 m on a golden-angle spiral round the origin, 1.1 m to
-/// 1.1 + 0.04 n m away: a crowded room, many rows near-active at once.
+/// `n` obstacles of radius 0.3 m on a golden-angle spiral round the origin, 0.5 m to
+/// 0.5 + 0.01 n m away: a crowded room, many rows near-active at once. (The product
+/// filter, `CbfConfig::default()`, acts within about 0.2 m of an edge; from 1.1 m out,
+/// as before the safety layer, no row was active and every step was unconstrained.)
 fn ring(n: usize) -> Vec<Obstacle> {
     (0..n)
         .map(|k| {
             let t = k as f64 * 2.399_963_229_728_653;
-            let d = 1.1 + 0.04 * k as f64;
+            let d = 0.5 + 0.01 * k as f64;
             Obstacle {
                 center_x_m: d * t.cos(),
                 center_y_m: d * t.sin(),
@@ -73,8 +75,9 @@ fn hardest_step(cfg: &CbfConfig, o: &[Obstacle], lim: InputLimits) -> (Pose, Com
 fn bench(c: &mut Criterion) {
     let cfg = CbfConfig::default();
     let lim = InputLimits::default();
-    // Approaching the paper's obstacle, slightly off axis: one active row.
-    let pose = Pose::new(-5.2, 1.95, 0.0);
+    // Approaching the paper's obstacle, slightly off axis, 0.2 m from its edge (the
+    // product's barrier acts that close, the paper's from farther): one active row.
+    let pose = Pose::new(-4.6, 1.95, 0.0);
     let u_nom = Command::new(2.0, 0.0);
 
     let mut fast = SafetyFilter::new(&cfg, &[PAPER_OBSTACLE], lim).unwrap();
@@ -109,11 +112,11 @@ fn bench(c: &mut Criterion) {
         clarabel.push((n, pose, u, slow));
     }
     // Worst case for the closed form (tried on every violated row before the exact
-    // solver): 64 obstacles in a cluster ahead, every row violated.
+    // solver): 64 obstacles in a cluster just ahead, every row violated.
     let cluster: Vec<Obstacle> = (0..64)
         .map(|k| Obstacle {
-            center_x_m: 1.5 + 0.01 * k as f64,
-            center_y_m: 0.3 * (k as f64).sin(),
+            center_x_m: 0.45 + 0.002 * k as f64,
+            center_y_m: 0.05 * (k as f64).sin(),
             radius_m: 0.2,
         })
         .collect();
