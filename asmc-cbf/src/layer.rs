@@ -61,6 +61,10 @@ pub struct Robustness {
     pub bound: [f64; 3],
     /// Extra radius against sensor noise and delay, m.
     pub sensor_margin_m: f64,
+    /// The plant's yaw disturbance moves the robot by `dth x e` (the paper's error
+    /// frame, `plant.disturbance.frame = "error"`): the rows then tighten by the
+    /// tracking error too. `false` (the body frame): the error does not enter.
+    pub error_coupling: bool,
 }
 
 /// Softness `sigma` of the heading barrier's offset `L Psi(c)` (module docs of

@@ -101,6 +101,12 @@ pub struct SafetyFilter {
     both: Vec<Row>,
     paper: Vec<PaperBarrier>,
     robust: Robustness,
+    /// Per obstacle, at this step's pose: `[cos, side]`, the cosine between the heading
+    /// and the direction to the obstacle's centre, and which side it lies on (+1 left,
+    /// -1 right, 0 dead ahead or behind). Read by the escape ([`Self::escape`]).
+    bearing: Vec<[f64; 2]>,
+    /// Per obstacle, the turn direction the escape keeps while that row binds (0: none).
+    escape_side: Vec<f64>,
 }
 
 impl SafetyFilter {
@@ -173,6 +179,8 @@ impl SafetyFilter {
             both: vec![Row::default(); 2 * n],
             paper: Vec::with_capacity(n),
             robust: cfg.robust.resolve(&plant, cfg.lookahead_m),
+            bearing: vec![[0.0; 2]; n],
+            escape_side: vec![0.0; n],
         })
     }
 
@@ -235,7 +243,7 @@ impl SafetyFilter {
             return out;
         }
         let (u, path, infeasible) = match self.cfg.formulation {
-            CbfFormulation::Lookahead | CbfFormulation::Heading => self.solve_rows(target),
+            CbfFormulation::Lookahead | CbfFormulation::Heading => self.escape(target),
             CbfFormulation::Paper => self.solve_paper(target),
             CbfFormulation::Centre => {
                 // Hard and soft rows together; when they cannot both be met, the hard
@@ -282,11 +290,11 @@ impl SafetyFilter {
         let mut finite = true;
         self.paper.clear();
         let err_m = match reference_xy {
-            Some([xd, yd]) => {
+            Some([xd, yd]) if self.robust.error_coupling => {
                 let e = asmc_cbf::BodyError::between(xd, yd, 0.0, pose);
                 [e.ex_m, e.ey_m]
             }
-            None => [0.0; 2],
+            _ => [0.0; 2],
         };
         let d = barrier::Disturbance {
             bound: self.robust.bound,
@@ -295,7 +303,17 @@ impl SafetyFilter {
         let (alpha, l) = (self.cfg.alpha, self.cfg.lookahead_m);
         let margin = self.cfg.margin_m + self.robust.sensor_margin_m;
         let n = self.obstacles.len();
+        let (sn, cs) = pose.theta_rad.sin_cos();
         for (i, o) in self.obstacles.iter().enumerate() {
+            let w = [o.center_x_m - pose.x_m, o.center_y_m - pose.y_m];
+            let dist = w[0].hypot(w[1]).max(1e-9);
+            let cross = (cs * w[1] - sn * w[0]) / dist;
+            let side = if cross.abs() < 1e-9 {
+                0.0
+            } else {
+                cross.signum()
+            };
+            self.bearing[i] = [(cs * w[0] + sn * w[1]) / dist, side];
             if self.cfg.formulation == CbfFormulation::Paper {
                 let b = barrier::paper(pose, o, alpha);
                 finite &= b.h.is_finite() && b.dpar_m.is_finite();
@@ -374,6 +392,48 @@ impl SafetyFilter {
             &mut self.solver_error,
         );
         (u, path, true)
+    }
+
+    /// **Escape** (`cbf.escape`): [`Self::solve_rows`], with the deadlock in front of
+    /// an obstacle broken. A one-step filter whose nominal command heads straight at an
+    /// obstacle brakes: turning barely changes the row's value head-on, so stopping is
+    /// the smallest change, and the stop is a stable equilibrium of controller and
+    /// filter (Reis et al., "CBF-based QPs introduce undesirable asymptotically stable
+    /// equilibria", 2021). So when the feasible solution keeps less than half of the
+    /// forward speed the nominal asks for, and the binding obstacle (the violated row
+    /// with the largest right-hand side, i.e. the smallest `h`) lies ahead, the problem is solved again with the target
+    /// turn rate `w = side w_max`: a full turn away from that obstacle, to the side it
+    /// chose first for as long as its row stays violated by the nominal command (no
+    /// dithering between sides). Only the target changes: the rows, and so the
+    /// guarantee, are the same, and a re-solve that cannot meet them is discarded.
+    fn escape(&mut self, target: Command) -> (Command, FilterPath, bool) {
+        let u0 = target.saturate(&self.limits);
+        for (side, r) in self.escape_side.iter_mut().zip(&self.rows) {
+            if r.residual(u0) >= 0.0 {
+                *side = 0.0;
+            }
+        }
+        let first = self.solve_rows(target);
+        let v_goal = u0.v_mps;
+        if !self.cfg.escape || first.2 || v_goal <= 0.1 || first.0.v_mps > 0.5 * v_goal {
+            return first;
+        }
+        // the most demanding row, `b = -alpha h + kappa` (normalised): smallest `h`
+        let binding = (0..self.rows.len())
+            .filter(|&i| self.rows[i].residual(u0) < 0.0 && self.bearing[i][0] > 0.0)
+            .max_by(|&i, &j| self.rows[i].b.total_cmp(&self.rows[j].b));
+        let Some(i) = binding else { return first };
+        if self.escape_side[i] == 0.0 {
+            let away = -self.bearing[i][1];
+            self.escape_side[i] = if away == 0.0 { 1.0 } else { away };
+        }
+        let turn = Command::new(target.v_mps, self.escape_side[i] * self.limits.w_max_radps);
+        let second = self.solve_rows(turn);
+        if second.2 {
+            first
+        } else {
+            second
+        }
     }
 
     /// The paper's eq. 77 condition, solved locally (module docs).

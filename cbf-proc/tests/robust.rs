@@ -94,6 +94,8 @@ fn min_clearance(
     f.set_robustness(Robustness {
         bound: BOUND,
         sensor_margin_m: 0.0,
+        // the paper's error frame: the harder plant (the body frame is its e = 0 case)
+        error_coupling: true,
     });
     let mut x = [start.x_m, start.y_m, start.theta_rad];
     let mut min = f64::INFINITY;
@@ -201,6 +203,7 @@ fn without_tightening_the_same_push_gets_closer() {
         f.set_robustness(Robustness {
             bound,
             sensor_margin_m: 0.0,
+            error_coupling: true,
         });
         let mut x = [0.0, 0.01, 0.0];
         let mut min = f64::INFINITY;

@@ -1,6 +1,7 @@
 //! The simulated robot: a unicycle (paper eq. 1) driven by zero-order-held commands,
-//! pushed by the disturbances of eq. 83 so that the error dynamics of eq. 13-15 hold
-//! exactly, integrated with RK4 substeps, and observed through a seeded noisy sensor
+//! pushed by the disturbances of eq. 83 (in the body frame, or, with
+//! `plant.disturbance.frame = "error"`, so that the error dynamics of eq. 13-15 hold
+//! exactly: [`disturbed_rates`]), integrated with RK4 substeps, and observed through a seeded noisy sensor
 //! with a measurement delay.
 //!
 //! One [`Plant`] is one run. The executor calls, once per control period `k`:
@@ -30,7 +31,7 @@ pub mod noise;
 pub use disturbance::{disturbance, SWITCH_TIMES_S};
 pub use noise::SensorNoise;
 
-use asmc_cbf::config::DisturbanceConfig;
+use asmc_cbf::config::{DisturbanceConfig, DisturbanceFrame};
 use asmc_cbf::geometry::{BodyError, Command, InputLimits, Obstacle, Pose};
 use asmc_cbf::reference::Reference;
 use asmc_cbf::Scenario;
@@ -263,8 +264,9 @@ impl Plant {
             ([0.0; 3], [0.0; 3], [0.0; 3])
         };
         // dth is constant on a piece: the errors are needed on the whole step or not
-        // at all (see `disturbed_rates`).
-        let (ra, rm, rb) = if dm[2] != 0.0 {
+        // at all (see `disturbed_rates`); only the paper's error frame couples them.
+        let couple = dm[2] != 0.0 && self.disturbance.frame == DisturbanceFrame::Error;
+        let (ra, rm, rb) = if couple {
             let ra = match self.ref_cache {
                 Some((t, r)) if t == a => r,
                 _ => self.ref_position(a),
@@ -276,13 +278,13 @@ impl Plant {
             ([0.0; 2], [0.0; 2], [0.0; 2])
         };
         let x0 = self.state;
-        let k1 = deriv(&x0, u, da, ra);
+        let k1 = deriv(&x0, u, da, ra, couple);
         let x1 = axpy(&x0, 0.5 * h, &k1);
-        let k2 = deriv(&x1, u, dm, rm);
+        let k2 = deriv(&x1, u, dm, rm, couple);
         let x2 = axpy(&x0, 0.5 * h, &k2);
-        let k3 = deriv(&x2, u, dm, rm);
+        let k3 = deriv(&x2, u, dm, rm, couple);
         let x3 = axpy(&x0, h, &k3);
-        let k4 = deriv(&x3, u, db, rb);
+        let k4 = deriv(&x3, u, db, rb, couple);
         for i in 0..3 {
             self.state[i] = x0[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
@@ -295,13 +297,13 @@ impl Plant {
 }
 
 /// World-frame derivative `[X', Y', th']` of the disturbed unicycle in state `x`
-/// under `u`, disturbance `d` and reference position `r` (read only when `dth != 0`).
-/// One `sin_cos` serves both the body-frame errors (eq. 7-8) and the rotation back
-/// to the world frame.
+/// under `u`, disturbance `d` and reference position `r` (read only when `couple`:
+/// the paper's error frame with `dth != 0`). One `sin_cos` serves both the body-frame
+/// errors (eq. 7-8) and the rotation back to the world frame.
 #[inline]
-fn deriv(x: &[f64; 3], u: Command, d: [f64; 3], r: [f64; 2]) -> [f64; 3] {
+fn deriv(x: &[f64; 3], u: Command, d: [f64; 3], r: [f64; 2], couple: bool) -> [f64; 3] {
     let (s, c) = x[2].sin_cos();
-    let e = if d[2] != 0.0 {
+    let e = if couple {
         let (dx, dy) = (r[0] - x[0], r[1] - x[1]);
         BodyError {
             ex_m: dx * c + dy * s,  // eq. 7
@@ -341,6 +343,14 @@ fn deriv(x: &[f64; 3], u: Command, d: [f64; 3], r: [f64; 2]) -> [f64; 3] {
 /// With `d = 0` this is eq. 1 (`p = v`, `q = 0`, `r = w`). The `dth ey`, `dth ex`
 /// terms make eq. 13-14 hold exactly even though the body frame rotates at `w - dth`
 /// rather than `w`; `tests/error_dynamics.rs` checks all three by finite differences.
+///
+/// Those two terms are the frame rotation written as a *push*: together they swing the
+/// robot about the reference point at `dth |e|`, which no physical disturbance does
+/// (0.7 m/s sideways for a robot held 10 m behind its reference). So this mapping is
+/// used only for `plant.disturbance.frame = "error"` (`configs/paper/`); the default
+/// `"body"` frame passes `e = 0`, leaving the physical part: a push `dx` back along
+/// the heading, a slip `dy` sideways and a yaw-rate disturbance `dth`, all bounded by
+/// eq. 83's box whatever the tracking error.
 pub fn disturbed_rates(u: Command, d: [f64; 3], e: &BodyError) -> [f64; 3] {
     let [dx, dy, dth] = d;
     [

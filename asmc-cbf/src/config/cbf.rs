@@ -90,6 +90,13 @@ pub struct CbfConfig {
     /// `barrier::lookahead_robust`).
     #[serde(default = "yes")]
     pub distance_barrier: bool,
+    /// Break the filter's deadlock in front of an obstacle (product default true;
+    /// `configs/paper/` false): when the rows take most of the forward speed away and
+    /// the binding obstacle lies ahead, the QP's target turn rate becomes a full turn
+    /// away from it, kept to one side while that row binds (cbf-proc `filter.rs`,
+    /// "Escape"). The rows still decide what is safe.
+    #[serde(default = "yes")]
+    pub escape: bool,
     /// `[cbf.robust]`: tightening against the disturbance bound and sensor noise.
     #[serde(default)]
     pub robust: RobustConfig,
@@ -122,6 +129,7 @@ impl CbfConfig {
             alpha: 2.25,
             lookahead_m: 0.3,
             distance_barrier: false,
+            escape: false,
             robust: RobustConfig {
                 enabled: false,
                 ..Default::default()
@@ -146,6 +154,7 @@ impl Default for CbfConfig {
             weights: d_weights(),
             slack_weight: d_slack(),
             distance_barrier: true,
+            escape: true,
             robust: RobustConfig::default(),
             shaping: ShapingConfig::default(),
         }
@@ -233,6 +242,7 @@ impl RobustConfig {
         Robustness {
             bound: self.bound(plant),
             sensor_margin_m: self.sensor_margin_m(plant, lookahead_m),
+            error_coupling: plant.disturbance.couples_to_error(),
         }
     }
 
@@ -276,7 +286,13 @@ impl RobustConfig {
             return;
         }
         let [dx, dy, dth] = self.bound(plant);
-        let (e, l) = (self.error_bound_m, lookahead_m);
+        // The error enters the bound only where the plant couples the yaw term to it.
+        let e = if plant.disturbance.couples_to_error() {
+            self.error_bound_m
+        } else {
+            0.0
+        };
+        let l = lookahead_m;
         let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
         if let Some(rc) = heading_keep_m {
             let unrejectable =

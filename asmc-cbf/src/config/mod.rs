@@ -41,7 +41,7 @@ pub use controller::{AsmcConfig, BacksteppingConfig, ControllerConfig, MpcConfig
 pub use hil::{HilConfig, LinkLoss};
 pub use live::{ClockMode, LiveConfig, StageFailure};
 pub use obstacles::ObstacleConfig;
-pub use plant::{DisturbanceConfig, NoiseConfig, PlantConfig};
+pub use plant::{DisturbanceConfig, DisturbanceFrame, NoiseConfig, PlantConfig};
 pub use reference::{InitialConfig, RawReference};
 pub use run::{ControllerKind, RunConfig};
 pub use tune::{TuneBounds, TuneConfig};

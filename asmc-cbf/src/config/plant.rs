@@ -59,6 +59,23 @@ impl Default for PlantConfig {
     }
 }
 
+/// Where eq. 83's disturbance acts on the simulated robot (`plant.disturbance.frame`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DisturbanceFrame {
+    /// The paper literally (eq. 13-15): `+dx, +dy, +dth` added to the *error*
+    /// dynamics. For eq. 13-14 to hold while the body frame turns at `w - dth`, the
+    /// plant must also move the robot by `dth x e` (plant-proc `disturbed_rates`): the
+    /// yaw term swings the robot about the reference point, at a speed that grows with
+    /// the tracking error (0.7 m/s at 10 m). `configs/paper/` uses this.
+    Error,
+    /// Physical (the product default): `dx` pushes the robot back along its heading,
+    /// `dy` slips it sideways, `dth` disturbs its yaw rate; nothing depends on where
+    /// the reference is. The same three signals, bounded by the same box.
+    #[default]
+    Body,
+}
+
 /// `[plant.disturbance]`: the paper's schedule of eq. 83, scaled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -69,6 +86,10 @@ pub struct DisturbanceConfig {
     /// Multiplier on every disturbance term. Default 1, range [`DISTURBANCE_SCALE`].
     #[serde(default = "one")]
     pub scale: f64,
+    /// Where the disturbance acts: `body` (default, physical) or `error` (the paper's
+    /// eq. 13-15 literally; [`DisturbanceFrame`]).
+    #[serde(default)]
+    pub frame: DisturbanceFrame,
 }
 
 impl Default for DisturbanceConfig {
@@ -76,7 +97,16 @@ impl Default for DisturbanceConfig {
         Self {
             enabled: true,
             scale: 1.0,
+            frame: DisturbanceFrame::default(),
         }
+    }
+}
+
+impl DisturbanceConfig {
+    /// The yaw term moves the robot in proportion to its tracking error
+    /// ([`DisturbanceFrame::Error`] with the disturbance on).
+    pub fn couples_to_error(&self) -> bool {
+        self.enabled && self.frame == DisturbanceFrame::Error
     }
 }
 

@@ -7,7 +7,7 @@
 //! come from ChaCha8 seeded with the suite's seed on stream `i`, so a case does not
 //! depend on `--count` or on the other cases. A draw that fails the project's config
 //! validation, puts the start pose inside an inflated obstacle (closer than
-//! `margin + 2 lookahead` to an edge, where the filter starts from an unsafe state),
+//! `margin + 2 GEN_LOOKAHEAD_M` to an edge, where a filter may start from an unsafe state),
 //! has more than 16 obstacles, or misses its category's blockedness (a wall that does
 //! not block, say) is discarded and the next draw of the same stream is taken.
 //!
@@ -28,6 +28,12 @@ use std::path::Path;
 pub const DURATION_S: f64 = 12.0;
 /// Most obstacles a generated scenario has (the config's limit at the time of writing).
 pub const MAX_GENERATED_OBSTACLES: usize = 16;
+/// The look-ahead length the generator's geometry is drawn around, m: the open
+/// `narrow_gap`s are narrower than `2 (margin + GEN_LOOKAHEAD_M)` and starts keep
+/// `margin + 2 GEN_LOOKAHEAD_M` from every edge. It was the default `cbf.lookahead_m`
+/// when the suite was written; it is fixed here so that the benchmark does not move
+/// when the safety layer's settings do.
+pub const GEN_LOOKAHEAD_M: f64 = 0.07;
 /// Draws per generated case before the generator gives up (never reached in practice:
 /// the tests generate hundreds of cases).
 const MAX_ATTEMPTS: usize = 500;
@@ -663,7 +669,7 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     let d = Draw {
         p: samples(&s0),
         margin: s0.cbf().margin_m,
-        look: s0.cbf().lookahead_m,
+        look: GEN_LOOKAHEAD_M,
         t_end: s0.duration_s(),
     };
     let (obs, initial, want_blocked) = d.place(rng, cat);
