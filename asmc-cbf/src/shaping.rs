@@ -19,10 +19,11 @@
 //!
 //! **Smoothing.** The required offset is a hump with kinks at its ends. It is
 //! convolved with a Gaussian of standard deviation `sigma = width_m / vbar` (vbar the
-//! mean reference speed over the hump), then scaled by the smallest factor `beta >= 1`
-//! that puts the smoothed curve at or above the required offset at every grid sample
-//! of the hump: `delta_s(t) = beta sum_j delta_j g_sigma(t - t_j) dt`. That is a sum of
-//! Gaussians, smooth to every order, so the shaped reference's `vd`, `wd` (eq. 9) are
+//! mean reference speed over the hump); the shortfall against the required offset is
+//! convolved and added again, round after round, and a last factor `beta >= 1` puts
+//! the curve at or above the required offset at every grid sample of the hump
+//! ([`fit_amplitudes`]): `delta_s(t) = sum_j a_j exp(-((t - t_j) / sigma)^2 / 2)`. That
+//! is a sum of Gaussians, smooth to every order, so the shaped reference's `vd`, `wd` (eq. 9) are
 //! analytic: with `P = p + delta n`, `n' = -wd t`, `n'' = -wd' t - wd^2 n` (`wd'` by a
 //! central difference of the base reference), `P' = p' + delta' n + delta n'`,
 //! `P'' = p'' + delta'' n + 2 delta' n' + delta n''`. Outside the humps (beyond about
@@ -118,6 +119,67 @@ fn offset(
     None
 }
 
+/// Refinement rounds of [`fit_amplitudes`].
+pub const FIT_ROUNDS: usize = 40;
+
+/// Amplitudes `a_j` (one per grid sample of a hump, all of `req`'s sign) whose sum of
+/// Gaussians `delta(t_i) = sum_j a_j exp(-((t_i - t_j) / sigma)^2 / 2)` stays at or
+/// above the required offsets `req` at every sample, with little overshoot.
+///
+/// The plain convolution of `req` with the unit-area Gaussian falls short at a hump's
+/// peaks, and scaling all of it by one factor until the peaks are covered inflates the
+/// low parts by that factor too: a hump whose circles need 0.1 m and 0.6 m would pass
+/// the first at several times its need. So the convolution is only the start:
+/// [`FIT_ROUNDS`] rounds add each sample's remaining shortfall, convolved again, and a
+/// final factor `beta >= 1` (now close to 1) makes `delta >= req` exact at every sample.
+fn fit_amplitudes(req: &[f64], sigma: f64) -> Vec<f64> {
+    let n = req.len();
+    let sign = if req.iter().sum::<f64>() < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    let r: Vec<f64> = req.iter().map(|d| sign * d).collect();
+    let norm = GRID_S / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+    // the grid is uniform: the kernel depends on |i - j| only (cut at 6 sigma)
+    let reach = ((6.0 * sigma / GRID_S).ceil() as usize).min(n);
+    let kernel: Vec<f64> = (0..=reach)
+        .map(|k| (-0.5 * (k as f64 * GRID_S / sigma).powi(2)).exp())
+        .collect();
+    let eval = |a: &[f64]| -> Vec<f64> {
+        (0..n)
+            .map(|i| {
+                let (lo, hi) = (i.saturating_sub(reach), (i + reach + 1).min(n));
+                (lo..hi).map(|j| a[j] * kernel[i.abs_diff(j)]).sum()
+            })
+            .collect()
+    };
+    let peak = r.iter().cloned().fold(0.0, f64::max);
+    let mut a: Vec<f64> = r.iter().map(|d| d * norm).collect();
+    for _ in 0..FIT_ROUNDS {
+        let s = eval(&a);
+        let short: Vec<f64> = r
+            .iter()
+            .zip(&s)
+            .map(|(ri, si)| (ri - si).max(0.0))
+            .collect();
+        if short.iter().all(|x| *x <= 1e-3 * peak) {
+            break;
+        }
+        for (ai, di) in a.iter_mut().zip(&short) {
+            *ai += di * norm;
+        }
+    }
+    let s = eval(&a);
+    let mut beta: f64 = 1.0;
+    for (ri, si) in r.iter().zip(&s) {
+        if *ri > 1e-12 && *si > 1e-12 {
+            beta = beta.max(ri / si);
+        }
+    }
+    a.iter().map(|x| sign * beta * x).collect()
+}
+
 impl Shaped {
     /// Shape `base` around `circles` for a run of `duration_s`; `None` when no sample
     /// of the base path comes inside any circle (nothing to shape).
@@ -181,28 +243,15 @@ impl Shaped {
             let vbar = hump.iter().map(|r| r.v_mps).sum::<f64>() / hump.len() as f64;
             let sigma = width_m / vbar.max(1e-3);
             let ts: Vec<f64> = hump.iter().map(|r| r.t_s).collect();
-            let norm = GRID_S / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-            let smooth = |t: f64| -> f64 {
-                ts.iter()
-                    .zip(&req)
-                    .map(|(tj, dj)| dj * norm * (-0.5 * ((t - tj) / sigma).powi(2)).exp())
-                    .sum()
-            };
-            let mut beta: f64 = 1.0;
-            for (tj, dj) in ts.iter().zip(&req) {
-                let s = smooth(*tj);
-                if dj.abs() > 1e-12 && s.abs() > 1e-12 {
-                    beta = beta.max(dj / s);
-                }
-            }
             if ts[0] - 6.0 * sigma > duration_s {
                 continue; // reaches nothing of the run
             }
+            let amp = fit_amplitudes(&req, sigma);
             bumps.push(Bump {
                 sigma_s: sigma,
                 lo_s: ts[0] - 6.0 * sigma,
                 hi_s: ts[ts.len() - 1] + 6.0 * sigma,
-                amp_m: req.iter().map(|d| beta * d * norm).collect(),
+                amp_m: amp,
                 t_s: ts,
             });
         }

@@ -172,6 +172,7 @@ fn small(timing: bool) -> SuiteOptions {
         timing,
         progress: false,
         layer: None,
+        frame: None,
     }
 }
 

@@ -9,7 +9,10 @@
 //! ```
 //!
 //! in every piece of the eq. 83 schedule, with the robot well off the reference so the
-//! coupling terms (`w ey`, `w ex`, and the plant's `dth ey`, `dth ex`) are large.
+//! coupling terms (`w ey`, `w ex`, and the plant's `dth ey`, `dth ex`) are large. That
+//! is `plant.disturbance.frame = "error"`. In the default body frame the same holds with
+//! the frame's true turn rate `w - dth` in the coupling terms (the yaw disturbance
+//! turns the robot, it does not swing it about the reference).
 
 // Index loops over the three pose components read closest to the maths.
 #![allow(clippy::needless_range_loop)]
@@ -33,11 +36,23 @@ fn errors(plant: &Plant, s: &asmc_cbf::Scenario) -> BodyError {
 
 #[test]
 fn error_derivatives_of_the_true_pose_match_eq_13_to_15() {
+    check_error_dynamics("error");
+}
+
+#[test]
+fn in_the_body_frame_the_yaw_disturbance_only_turns_the_robot() {
+    check_error_dynamics("body");
+}
+
+/// The finite-difference check of the module docs, for one `plant.disturbance.frame`.
+fn check_error_dynamics(frame: &str) {
     // 10 kHz ticks, 10 RK4 substeps each: the finite-difference step is 1e-4 s.
     let s = common::scenario(
         10_000.0,
         common::ELLIPSE,
-        "[initial]\noffset = [0.6, -0.8, 0.5]\n",
+        &format!(
+            "[initial]\noffset = [0.6, -0.8, 0.5]\n[plant.disturbance]\nframe = \"{frame}\"\n"
+        ),
     );
     let dt = s.dt_s();
     // One check point in each piece of eq. 83 (dx on; nothing; dy const; dy sin;
@@ -75,10 +90,13 @@ fn error_derivatives_of_the_true_pose_match_eq_13_to_15() {
         ];
         let (v, w) = (u.v_mps, u.w_radps);
         let (vd, wd) = (r.v_mps, r.w_radps);
+        // the turn rate of the body frame in the coupling terms: eq. 13-14 use the
+        // commanded w; the physical body frame turns at w - dth
+        let wf = if frame == "error" { w } else { w - dth };
         let model = [
-            vd * e.eth_rad.cos() - v + w * e.ey_m + dx, // eq. 13
-            vd * e.eth_rad.sin() - w * e.ex_m + dy,     // eq. 14
-            wd - w + dth,                               // eq. 15
+            vd * e.eth_rad.cos() - v + wf * e.ey_m + dx, // eq. 13
+            vd * e.eth_rad.sin() - wf * e.ex_m + dy,     // eq. 14
+            wd - w + dth,                                // eq. 15
         ];
         for i in 0..3 {
             let err = (fd[i] - model[i]).abs();

@@ -65,8 +65,13 @@ pub struct CbfConfig {
     /// berth (README "Safety layer"). Range [`ALPHA`].
     #[serde(default = "d_alpha")]
     pub alpha: f64,
-    /// Look-ahead distance l of the barrier point, m. Default 0.07 (product; the paper
+    /// Look-ahead distance l of the barrier point, m. Default 0.03 (product; the paper
     /// configs use 0.3, the filter before the shaping layer), range [`LOOKAHEAD_M`].
+    /// Small is tight: the look-ahead point keeps `R + margin + l` and a gap needs
+    /// `2 (margin + l)`. The lower limit is rejecting the disturbance across the
+    /// heading, `l w_max >= dy + dth l` ([`crate::layer`]): 0.026 m for eq. 83 at
+    /// scale 1 and `w_max = 2`, so 0.03 covers scale <= 1.15; a larger bound is
+    /// refused at load time with a message that names the lever it needs.
     #[serde(default = "d_lookahead")]
     pub lookahead_m: f64,
     /// Extra safety margin added to every radius, m. Default 0.05, range [`MARGIN_M`].
@@ -109,7 +114,7 @@ fn d_alpha() -> f64 {
     10.0
 }
 fn d_lookahead() -> f64 {
-    0.07
+    0.03
 }
 fn d_margin() -> f64 {
     0.05

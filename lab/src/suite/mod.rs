@@ -15,7 +15,7 @@ pub mod output;
 pub mod score;
 
 use anyhow::Context;
-use asmc_cbf::config::ControllerKind;
+use asmc_cbf::config::{ControllerKind, DisturbanceFrame};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -90,6 +90,18 @@ pub struct SuiteArgs {
     /// can be rerun alone with `lab sim`.
     #[arg(long, value_name = "DIR")]
     pub dump_configs: Option<PathBuf>,
+    /// Where every scenario's disturbance acts: `body` (the default, physical) or
+    /// `error` (the paper's eq. 13-15 literally; README "Safety layer").
+    #[arg(long, value_name = "FRAME", value_parser = parse_frame)]
+    pub disturbance_frame: Option<DisturbanceFrame>,
+}
+
+fn parse_frame(s: &str) -> Result<DisturbanceFrame, String> {
+    match s {
+        "body" => Ok(DisturbanceFrame::Body),
+        "error" => Ok(DisturbanceFrame::Error),
+        _ => Err(format!("expected body or error, got {s:?}")),
+    }
 }
 
 /// The `--layer` file: the filter's and the ASMC's settings every scenario gets.
@@ -156,6 +168,8 @@ pub struct SuiteOptions {
     pub progress: bool,
     /// Settings every scenario gets (`--layer`).
     pub layer: Option<LayerOverride>,
+    /// Disturbance frame every scenario gets (`--disturbance-frame`).
+    pub frame: Option<DisturbanceFrame>,
 }
 
 /// One run of the suite: a case with a controller.
@@ -201,19 +215,27 @@ pub fn run_case(
 /// Generate the suite and run it.
 pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
     let mut cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
-    if let Some(l) = &o.layer {
+    if o.layer.is_some() || o.frame.is_some() {
         // A case the settings refuse (e.g. a start inside the larger inflated circle of
-        // a longer look-ahead) is left out and counted, so candidates still compare.
+        // a longer look-ahead, or a bound the layer cannot reject in the error frame)
+        // is left out and counted, so candidates still compare.
         let before = cases.len();
         let mut kept = Vec::with_capacity(before);
         for mut c in cases {
-            if l.apply(&mut c).is_ok() {
+            let layered = o.layer.as_ref().is_none_or(|l| l.apply(&mut c).is_ok());
+            let framed = match o.frame {
+                Some(f) => c.scenario.with(|raw| raw.plant.disturbance.frame = f).ok(),
+                None => Some(c.scenario.clone()),
+            };
+            if let (true, Some(s)) = (layered, framed) {
+                c.scenario = s;
                 kept.push(c);
             }
         }
         if kept.len() < before {
             eprintln!(
-                "lab suite: --layer settings refuse {} of {before} cases (left out)",
+                "lab suite: the --layer / --disturbance-frame settings refuse {} of {before} \
+                 cases (left out)",
                 before - kept.len()
             );
         }
@@ -299,6 +321,7 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
         timing: !a.no_timing,
         progress: !a.quiet,
         layer: a.layer.as_deref().map(LayerOverride::load).transpose()?,
+        frame: a.disturbance_frame,
     };
     let dir = a
         .out
