@@ -65,8 +65,13 @@ pub struct CbfConfig {
     /// berth (README "Safety layer"). Range [`ALPHA`].
     #[serde(default = "d_alpha")]
     pub alpha: f64,
-    /// Look-ahead distance l of the barrier point, m. Default 0.07 (product; the paper
+    /// Look-ahead distance l of the barrier point, m. Default 0.03 (product; the paper
     /// configs use 0.3, the filter before the shaping layer), range [`LOOKAHEAD_M`].
+    /// Small is tight: the look-ahead point keeps `R + margin + l` and a gap needs
+    /// `2 (margin + l)`. The lower limit is rejecting the disturbance across the
+    /// heading, `l w_max >= dy + dth l` ([`crate::layer`]): 0.026 m for eq. 83 at
+    /// scale 1 and `w_max = 2`, so 0.03 covers scale <= 1.15; a larger bound is
+    /// refused at load time with a message that names the lever it needs.
     #[serde(default = "d_lookahead")]
     pub lookahead_m: f64,
     /// Extra safety margin added to every radius, m. Default 0.05, range [`MARGIN_M`].
@@ -90,6 +95,13 @@ pub struct CbfConfig {
     /// `barrier::lookahead_robust`).
     #[serde(default = "yes")]
     pub distance_barrier: bool,
+    /// Break the filter's deadlock in front of an obstacle (product default true;
+    /// `configs/paper/` false): when the rows take most of the forward speed away and
+    /// the binding obstacle lies ahead, the QP's target turn rate becomes a full turn
+    /// away from it, kept to one side while that row binds (cbf-proc `filter.rs`,
+    /// "Escape"). The rows still decide what is safe.
+    #[serde(default = "yes")]
+    pub escape: bool,
     /// `[cbf.robust]`: tightening against the disturbance bound and sensor noise.
     #[serde(default)]
     pub robust: RobustConfig,
@@ -102,7 +114,7 @@ fn d_alpha() -> f64 {
     10.0
 }
 fn d_lookahead() -> f64 {
-    0.07
+    0.03
 }
 fn d_margin() -> f64 {
     0.05
@@ -122,6 +134,7 @@ impl CbfConfig {
             alpha: 2.25,
             lookahead_m: 0.3,
             distance_barrier: false,
+            escape: false,
             robust: RobustConfig {
                 enabled: false,
                 ..Default::default()
@@ -146,6 +159,7 @@ impl Default for CbfConfig {
             weights: d_weights(),
             slack_weight: d_slack(),
             distance_barrier: true,
+            escape: true,
             robust: RobustConfig::default(),
             shaping: ShapingConfig::default(),
         }
@@ -233,6 +247,7 @@ impl RobustConfig {
         Robustness {
             bound: self.bound(plant),
             sensor_margin_m: self.sensor_margin_m(plant, lookahead_m),
+            error_coupling: plant.disturbance.couples_to_error(),
         }
     }
 
@@ -276,7 +291,13 @@ impl RobustConfig {
             return;
         }
         let [dx, dy, dth] = self.bound(plant);
-        let (e, l) = (self.error_bound_m, lookahead_m);
+        // The error enters the bound only where the plant couples the yaw term to it.
+        let e = if plant.disturbance.couples_to_error() {
+            self.error_bound_m
+        } else {
+            0.0
+        };
+        let l = lookahead_m;
         let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
         if let Some(rc) = heading_keep_m {
             let unrejectable =
