@@ -21,8 +21,8 @@ const PAPER_OBSTACLE: Obstacle = Obstacle {
 
 /// `n` obstacles of radius 0.3 m on a golden-angle spiral round the origin, 0.5 m to
 /// 0.5 + 0.01 n m away: a crowded room, many rows near-active at once. (The product
-/// filter, `CbfConfig::default()`, acts within about 0.2 m of an edge; from 1.1 m out,
-/// as before the safety layer, no row was active and every step was unconstrained.)
+/// filter, `CbfConfig::default()`, acts only within a few tenths of a metre of an edge;
+/// from 1.1 m out, as before the safety layer, every step was unconstrained.)
 fn ring(n: usize) -> Vec<Obstacle> {
     (0..n)
         .map(|k| {
@@ -75,13 +75,16 @@ fn hardest_step(cfg: &CbfConfig, o: &[Obstacle], lim: InputLimits) -> (Pose, Com
 fn bench(c: &mut Criterion) {
     let cfg = CbfConfig::default();
     let lim = InputLimits::default();
-    // Approaching the paper's obstacle, slightly off axis, 0.2 m from its edge (the
-    // product's barrier acts that close, the paper's from farther): one active row.
-    let pose = Pose::new(-4.6, 1.95, 0.0);
+    // Approaching the paper's obstacle, slightly off axis: the first pose from 0.8 m
+    // out towards its edge where one row is active and the closed form answers. Searched,
+    // because how close the barrier acts follows the product settings.
     let u_nom = Command::new(2.0, 0.0);
-
     let mut fast = SafetyFilter::new(&cfg, &[PAPER_OBSTACLE], lim).unwrap();
-    assert_eq!(fast.filter(&pose, u_nom).path, FilterPath::ClosedForm);
+    let pose = (0..16)
+        .map(|k| Pose::new(-5.2 + 0.05 * k as f64, 1.95, 0.0))
+        .find(|p| fast.filter(p, u_nom).path == FilterPath::ClosedForm)
+        .expect("a closed-form step on the approach");
+    println!("closed form: pose {pose:?}, u_nom {u_nom:?}");
     c.bench_function("filter_step_closed_form", |b| {
         b.iter(|| fast.filter(black_box(&pose), black_box(u_nom)))
     });
