@@ -70,10 +70,14 @@ pub const REFERENCE_FRAME: &str = "reference";
 /// Periods per driven-path entity, and between two `/scene` messages.
 const CHUNK: u64 = 50;
 
-const COMMANDS_SCHEMA: &str = r##"{"type":"object","$defs":{"cmd":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}}},"properties":{"nominal":{"$ref":"#/$defs/cmd"},"safe":{"$ref":"#/$defs/cmd"},"applied":{"$ref":"#/$defs/cmd"}}}"##;
+// The JSON schemas keep to what Foxglove Studio's `jsonschema` reader parses (checked with
+// Studio 1.48.0, docs/foxglove/screenshot.sh): one plain `type` per field, nested objects
+// written out, no `$ref` and no `["integer", "null"]`; a field it cannot parse drops the
+// whole topic from the viewer. `the_json_schemas_are_ones_foxglove_parses` keeps them so.
+const COMMANDS_SCHEMA: &str = r##"{"type":"object","properties":{"nominal":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}},"safe":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}},"applied":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}}}}"##;
 const BARRIERS_SCHEMA: &str = r##"{"type":"object","properties":{"h":{"type":"array","items":{"type":"number"}},"clearance_m":{"type":"array","items":{"type":"number"}},"h_min":{"type":"number"},"active":{"type":"boolean"},"infeasible":{"type":"boolean"},"path":{"type":"string"}}}"##;
 const CONTROLLER_SCHEMA: &str = r##"{"type":"object","properties":{"rho":{"type":"array","items":{"type":"number"}},"s":{"type":"array","items":{"type":"number"}},"err_x_m":{"type":"number"},"err_y_m":{"type":"number"},"err_theta_rad":{"type":"number"}}}"##;
-const LIVE_SCHEMA: &str = r##"{"type":"object","properties":{"seq":{"type":"integer"},"fault":{"type":"string"},"command":{"type":"string"},"faults_total":{"type":"integer"},"e2e_ns":{"type":["integer","null"]},"plant_to_controller_ns":{"type":["integer","null"]},"controller_to_cbf_ns":{"type":["integer","null"]},"cbf_to_plant_ns":{"type":["integer","null"]},"controller_compute_ns":{"type":["integer","null"]},"cbf_compute_ns":{"type":["integer","null"]},"plant_compute_ns":{"type":"integer"},"tick_overshoot_ns":{"type":"integer"},"stamp_ns":{"type":"integer"},"wall_unix_ns":{"type":"integer"}}}"##;
+const LIVE_SCHEMA: &str = r##"{"type":"object","properties":{"seq":{"type":"integer"},"fault":{"type":"string"},"command":{"type":"string"},"faults_total":{"type":"integer"},"e2e_ns":{"type":"integer"},"plant_to_controller_ns":{"type":"integer"},"controller_to_cbf_ns":{"type":"integer"},"cbf_to_plant_ns":{"type":"integer"},"controller_compute_ns":{"type":"integer"},"cbf_compute_ns":{"type":"integer"},"plant_compute_ns":{"type":"integer"},"tick_overshoot_ns":{"type":"integer"},"stamp_ns":{"type":"integer"},"wall_unix_ns":{"type":"integer"}}}"##;
 
 /// Simulated time `t_s` as log time, ns (negative or NaN: 0).
 fn log_ns(t_s: f64) -> u64 {
@@ -270,13 +274,14 @@ impl Channels {
     }
 }
 
-/// The `/live` message of a record: its latencies (as in `live.csv`; null when the
-/// command never arrived), fault, command source and wall stamps.
+/// The `/live` message of a record: its latencies (as in `live.csv`; left out when the
+/// command never arrived, since the schema has no null), fault, command source and wall
+/// stamps.
 pub fn live_json(r: &Record, wall_unix_ns: u64) -> serde_json::Value {
     let s = &r.stamps;
     let hop = |a: u64, b: u64| (a != 0 && b >= a).then(|| b - a);
     let fresh = r.plant_recv_ns != 0;
-    json!({
+    let mut v = json!({
         "seq": r.seq,
         "fault": r.fault().as_str(),
         "command": r.source().as_str(),
@@ -291,7 +296,11 @@ pub fn live_json(r: &Record, wall_unix_ns: u64) -> serde_json::Value {
         "tick_overshoot_ns": r.tick_overshoot_ns,
         "stamp_ns": r.stamp_ns,
         "wall_unix_ns": wall_unix_ns,
-    })
+    });
+    if let Some(fields) = v.as_object_mut() {
+        fields.retain(|_, x| !x.is_null());
+    }
+    v
 }
 
 fn cmd(c: &asmc_cbf::geometry::Command) -> serde_json::Value {
@@ -599,6 +608,84 @@ mod tests {
         }
         assert!(plotted >= 8, "{plotted} plotted fields");
         assert!(panels.keys().any(|k| k.starts_with("3D!")));
+    }
+
+    /// Checks `v` against `schema` in the subset of JSON Schema that Foxglove Studio's
+    /// `jsonschema` reader parses: one `type` string per field, objects written out (no
+    /// `$ref`), arrays of one item type. Returns what does not fit.
+    fn misfits(schema: &Value, v: &Value, at: &str) -> Vec<String> {
+        let mut out = Vec::new();
+        let ty = schema["type"].as_str().unwrap_or_default();
+        let fits = match ty {
+            "object" => v.is_object(),
+            "array" => v.is_array(),
+            "number" => v.is_number(),
+            "integer" => v.is_u64() || v.is_i64(),
+            "boolean" => v.is_boolean(),
+            "string" => v.is_string(),
+            _ => {
+                out.push(format!(
+                    "{at}: type {} is not one Foxglove parses",
+                    schema["type"]
+                ));
+                return out;
+            }
+        };
+        if !fits {
+            out.push(format!("{at}: {v} is not {ty}"));
+        }
+        if ty == "object" {
+            let props = &schema["properties"];
+            for (k, x) in v.as_object().into_iter().flatten() {
+                match props.get(k) {
+                    Some(p) => out.extend(misfits(p, x, &format!("{at}.{k}"))),
+                    None => out.push(format!("{at}.{k}: not in the schema")),
+                }
+            }
+        }
+        for (i, x) in v.as_array().into_iter().flatten().enumerate() {
+            out.extend(misfits(&schema["items"], x, &format!("{at}[{i}]")));
+        }
+        out
+    }
+
+    /// Regression: Studio 1.48.0 dropped `/commands` ("Unsupported type undefined for
+    /// nominal": its schema used `$ref`) and would drop `/live` (`["integer", "null"]`).
+    /// Each JSON topic's schema is in the subset it parses and its messages fit it,
+    /// including a period whose command never arrived.
+    #[test]
+    fn the_json_schemas_are_ones_foxglove_parses() {
+        let p = asmc_cbf::geometry::Pose::default();
+        let mut row = LogRow::new(0, 0.0, p, p, &Default::default());
+        row.n_obstacles = 2;
+        let fresh = Record {
+            plant_recv_ns: 6,
+            stamps: asmc_cbf::msg::Stamps {
+                state_pub_ns: 1,
+                ctrl_recv_ns: 2,
+                ctrl_pub_ns: 3,
+                cbf_recv_ns: 4,
+                cbf_pub_ns: 5,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let missed = Record::default();
+        let cases = [
+            (COMMANDS_SCHEMA, commands_json(&row)),
+            (BARRIERS_SCHEMA, barriers_json(&row)),
+            (CONTROLLER_SCHEMA, controller_json(&row)),
+            (LIVE_SCHEMA, live_json(&fresh, 1)),
+            (LIVE_SCHEMA, live_json(&missed, 1)),
+        ];
+        for (schema, msg) in &cases {
+            assert!(!schema.contains("$ref"), "{schema}");
+            let schema: Value = serde_json::from_str(schema).unwrap();
+            let bad = misfits(&schema, msg, "");
+            assert!(bad.is_empty(), "{bad:?}");
+        }
+        assert!(cases[3].1["e2e_ns"].is_u64());
+        assert!(cases[4].1.get("e2e_ns").is_none(), "{}", cases[4].1);
     }
 }
 
