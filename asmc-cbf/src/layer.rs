@@ -7,7 +7,9 @@
 //!
 //! The plant (`plant-proc`, `disturbed_rates`) moves the robot with body-frame rates
 //! `p = v - dx - dth ey`, `q = dth ex - dy`, `r = w - dth`, where `(ex, ey)` is the
-//! tracking error against the scenario's reference. So the disturbance enters the state
+//! tracking error against the scenario's reference in the paper's error frame
+//! (`plant.disturbance.frame = "error"`) and `(0, 0)` in the default body frame. So the
+//! disturbance enters the state
 //! `x = (X, Y, th)` as `x' = f(x, u) + G(x, e) d` with `d = (dx, dy, dth)` and the
 //! columns `-e1`, `-e2` and `(-ey e1 + ex e2, -1)` (`e1`, `e2` the body axes). A box
 //! bound `|d_i| <= dbar_i` is what `[cbf.robust]` states: by default eq. 83's peak
@@ -29,7 +31,12 @@
 //! ```
 //!
 //! with `E = robust.error_bound_m` the largest tracking error the guarantee is meant to
-//! cover (the yaw disturbance couples to the error through the plant). A bound that
+//! cover in the error frame (the yaw disturbance couples to the error through the
+//! plant there); in the body frame `E = 0`, nothing couples, and the guarantee holds
+//! whatever the tracking error, a robot held for seconds behind an obstacle included.
+//! With eq. 83 at scale 1 and `w_max = 2` the second inequality needs
+//! `l >= 0.05 / 1.93 = 0.026 m` in the body frame and `0.044 m` in the error frame
+//! with `E = 0.5`: the default `l = 0.03` is for the body frame. A bound that
 //! fails either inequality is refused at load time, naming the bound and the limits,
 //! unless `accept_unguaranteed = true`. Beyond `E` the filter still tightens by the
 //! actual error, and a row it cannot meet takes the QP's slack: counted as infeasible.

@@ -124,7 +124,9 @@ pub struct TuneBounds {
     /// Filter weight ratio W_v / W_w. Default [0.1, 100].
     #[serde(default = "d_b_ratio")]
     pub weight_ratio: [f64; 2],
-    /// Look-ahead distance of the safety layer's rows, m. Default [0.05, 0.3].
+    /// Look-ahead distance of the safety layer's rows, m. Default [0.03, 0.3] (the
+    /// default lever up to the old filter's; below about 0.026 m eq. 83 cannot be
+    /// rejected, see `cbf.lookahead_m`).
     #[serde(default = "d_b_look")]
     pub lookahead_m: [f64; 2],
     /// Smoothing length of the preview shaping, m. Default [0.2, 2].
@@ -133,7 +135,7 @@ pub struct TuneBounds {
 }
 
 fn d_b_look() -> [f64; 2] {
-    [0.05, 0.3]
+    [0.03, 0.3]
 }
 fn d_b_width() -> [f64; 2] {
     [0.2, 2.0]
