@@ -65,6 +65,9 @@ pub struct Aggregate {
     pub stalls_lag: usize,
     pub stalls_stopped: usize,
     pub excess_clearance: ExcessStats,
+    /// The same over the passages of isolated circles only
+    /// ([`score::Score::excess_isolated_m`]).
+    pub excess_clearance_isolated: ExcessStats,
     pub rmse_median: RmseMedians,
     pub filter_active_fraction_mean: f64,
     pub barrier_active_fraction_mean: f64,
@@ -97,12 +100,33 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 /// never reached the obstacles after its stop, so its "clearance" from them says
 /// nothing about the filter. Collisions are counted apart ([`Aggregate::collisions`]).
 pub fn excess_pool(suite: &Suite, c: ControllerKind) -> Vec<f64> {
+    pool(suite, c, |s| &s.excess_clearance_m)
+}
+
+/// [`excess_pool`] with the pairs `pick` selects from each run's score.
+fn pool(
+    suite: &Suite,
+    c: ControllerKind,
+    pick: fn(&score::Score) -> &Vec<(usize, f64)>,
+) -> Vec<f64> {
     suite
         .runs
         .iter()
         .filter(|r| r.controller == c && !suite.cases[r.case].blocked && !r.score.stall.is_stall())
-        .flat_map(|r| r.score.excess_clearance_m.iter().map(|e| e.1))
+        .flat_map(|r| pick(&r.score).iter().map(|e| e.1))
         .collect()
+}
+
+impl ExcessStats {
+    fn of(excess: &[f64]) -> Self {
+        ExcessStats {
+            n: excess.len(),
+            median_m: quantile(excess, 0.5),
+            p95_m: quantile(excess, 0.95),
+            min_m: excess.iter().copied().reduce(f64::min),
+            below_margin: excess.iter().filter(|e| **e < 0.0).count(),
+        }
+    }
 }
 
 /// The aggregate of `c`'s runs.
@@ -139,13 +163,8 @@ pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
             .iter()
             .filter(|r| matches!(r.score.stall, Stall::Stopped | Stall::LagAndStopped))
             .count(),
-        excess_clearance: ExcessStats {
-            n: excess.len(),
-            median_m: quantile(&excess, 0.5),
-            p95_m: quantile(&excess, 0.95),
-            min_m: excess.iter().copied().reduce(f64::min),
-            below_margin: excess.iter().filter(|e| **e < 0.0).count(),
-        },
+        excess_clearance: ExcessStats::of(&excess),
+        excess_clearance_isolated: ExcessStats::of(&pool(suite, c, |s| &s.excess_isolated_m)),
         rmse_median: RmseMedians {
             x_m: med(|s| s.rmse_x_m),
             y_m: med(|s| s.rmse_y_m),
@@ -406,6 +425,18 @@ pub fn summary(suite: &Suite) -> String {
                     cell(t.filter_step_p99_us, 1)
                 )
             ),
+        );
+    }
+    s.push('\n');
+    for &c in &suite.options.controllers {
+        let e = aggregate(suite, c).excess_clearance_isolated;
+        let _ = writeln!(
+            s,
+            "excess m of isolated circles ({c}): med/p95/min {}/{}/{} over {} passages",
+            cell(e.median_m, 3),
+            cell(e.p95_m, 3),
+            cell(e.min_m, 3),
+            e.n
         );
     }
     s

@@ -51,6 +51,10 @@ pub struct Score {
     /// Per obstacle that the reference enters (closer to its centre than radius +
     /// margin at some logged period): `(index, min clearance - margin)`, m.
     pub excess_clearance_m: Vec<(usize, f64)>,
+    /// The pairs of `excess_clearance_m` whose circle stands alone: its disc inflated
+    /// by the margin overlaps no other circle's, so a path may pass it on either side
+    /// at the margin (in a group, the path must go round the whole group).
+    pub excess_isolated_m: Vec<(usize, f64)>,
     pub filter_active_fraction: f64,
     pub barrier_active_fraction: f64,
     pub infeasible_steps: usize,
@@ -116,7 +120,7 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
         (false, true) => Stall::Stopped,
         (true, true) => Stall::LagAndStopped,
     };
-    let excess_clearance_m = s
+    let excess_clearance_m: Vec<(usize, f64)> = s
         .obstacles()
         .iter()
         .enumerate()
@@ -126,6 +130,20 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
                 .any(|row| o.clearance_m(row.xd_m, row.yd_m) < margin)
         })
         .map(|(i, _)| (i, m.min_clearance_per_obstacle_m[i] - margin))
+        .collect();
+    let obstacles = s.obstacles();
+    let isolated = |i: usize| {
+        let a = &obstacles[i];
+        obstacles.iter().enumerate().all(|(j, b)| {
+            j == i
+                || (a.center_x_m - b.center_x_m).hypot(a.center_y_m - b.center_y_m)
+                    >= a.radius_m + b.radius_m + 2.0 * margin
+        })
+    };
+    let excess_isolated_m = excess_clearance_m
+        .iter()
+        .copied()
+        .filter(|(i, _)| isolated(*i))
         .collect();
     let closest_obstacle = m
         .min_clearance_per_obstacle_m
@@ -146,6 +164,7 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
         rmse_y_m: m.rmse.y,
         rmse_theta_rad: m.rmse.theta,
         excess_clearance_m,
+        excess_isolated_m,
         filter_active_fraction: m.filter_active_fraction,
         barrier_active_fraction: m.barrier_active_fraction,
         infeasible_steps: m.infeasible_steps,
