@@ -232,10 +232,16 @@ fn a_multiplier_above_rho_defers_to_clarabel() {
 
 /// A ring of obstacles round the robot: many rows, several active.
 fn ring(n: usize) -> Vec<Obstacle> {
+    ring_from(n, 1.3)
+}
+
+/// `n` circles of radius 0.3 on a golden-angle spiral whose first centre is `d0` from
+/// the origin.
+fn ring_from(n: usize, d0: f64) -> Vec<Obstacle> {
     (0..n)
         .map(|k| {
             let t = k as f64 * 2.399_963_229_728_653; // golden angle
-            let d = 1.3 + 0.04 * k as f64;
+            let d = d0 + 0.04 * k as f64;
             Obstacle {
                 center_x_m: d * t.cos(),
                 center_y_m: d * t.sin(),
@@ -243,6 +249,36 @@ fn ring(n: usize) -> Vec<Obstacle> {
             }
         })
         .collect()
+}
+
+/// First centre of the property test's ring, m: close enough that the product filter's
+/// rows bind for much of the sampled box ([`the_near_ring_reaches_every_path`]).
+const NEAR_RING_M: f64 = 0.85;
+
+#[test]
+fn the_near_ring_reaches_every_path() {
+    // The property test below is only as strong as the paths its samples reach: over a
+    // grid of the same box, the product filter must take the unconstrained step, the
+    // closed form and the QP each in a good share of the steps.
+    let o = ring_from(MAX_OBSTACLES, NEAR_RING_M);
+    let mut f = SafetyFilter::new(&CbfConfig::default(), &o, LIM).unwrap();
+    let mut count = std::collections::BTreeMap::new();
+    let n = 12;
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                let g = |m: usize, lo: f64, hi: f64| lo + (hi - lo) * m as f64 / (n - 1) as f64;
+                let pose = Pose::new(g(i, -0.4, 0.4), g(j, -0.4, 0.4), g(k, -3.2, 3.2));
+                let out = f.filter(&pose, Command::new(g(k, -5.0, 5.0), g(i, -3.0, 3.0)));
+                *count.entry(format!("{:?}", out.path)).or_insert(0usize) += 1;
+            }
+        }
+    }
+    let total = n * n * n;
+    for path in ["Unconstrained", "ClosedForm", "Qp"] {
+        let c = count.get(path).copied().unwrap_or(0);
+        assert!(c * 20 >= total, "{path}: {c} of {total} steps ({count:?})");
+    }
 }
 
 proptest! {
@@ -255,7 +291,7 @@ proptest! {
         x in -0.4..0.4f64, y in -0.4..0.4f64, th in -3.2..3.2f64,
         v in -5.0..5.0f64, w in -3.0..3.0f64,
     ) {
-        let o = ring(MAX_OBSTACLES);
+        let o = ring_from(MAX_OBSTACLES, NEAR_RING_M);
         let cfg = CbfConfig::default();
         let mut fast = SafetyFilter::new(&cfg, &o, LIM).unwrap();
         let mut slow = SafetyFilter::new(&cfg, &o, LIM).unwrap();
@@ -269,8 +305,13 @@ proptest! {
         prop_assert!(a.solver_error.is_none() && b.solver_error.is_none());
         prop_assert_eq!(a.n_obstacles, MAX_OBSTACLES);
         if a.path == FilterPath::Qp && !a.infeasible {
+            // the filter's own rows: robust, distance form (no reference: e = 0)
+            let d = barrier::Disturbance { bound: fast.robustness().bound, err_m: [0.0; 2] };
+            let margin = cfg.margin_m + fast.robustness().sensor_margin_m;
             for ob in &o {
-                let (_, row) = barrier::lookahead(&pose, ob, cfg.alpha, cfg.lookahead_m, cfg.margin_m);
+                let (_, row) = barrier::lookahead_robust(
+                    &pose, ob, cfg.alpha, cfg.lookahead_m, margin, &d, cfg.distance_barrier,
+                );
                 prop_assert!(row.normalized().residual(a.u) >= -1e-9);
             }
         }

@@ -5,10 +5,12 @@
 //! `r = w - dth`, with `(ex, ey)` the error against a reference point), integrated with
 //! RK4 substeps, the command held over each 50 Hz period. The disturbance is drawn
 //! inside the box of eq. 83 (`|dx| <= 0.1`, `|dy| <= 0.05`, `|dth| <= 0.07`), including
-//! the adversarial choice that pushes the robot towards the nearest obstacle; the
-//! reference point stays within `robust.error_bound_m` of the robot (the range the
-//! guarantee covers). The robot centre never enters an obstacle, checked at every
-//! substep.
+//! the adversarial choice that pushes the robot towards the nearest obstacle. Two
+//! plants: the default body frame (`e = 0`: nothing couples to the reference) with the
+//! default lever, and the paper's error frame, where the reference point stays within
+//! `robust.error_bound_m` of the robot (the range the guarantee covers there) and the
+//! look-ahead lever is [`ERROR_FRAME_LEVER_M`]. The robot centre never enters an
+//! obstacle, checked at every substep.
 
 mod common;
 
@@ -20,6 +22,19 @@ use common::{arb_obstacles, DT_S, LIM, SUBSTEPS};
 use proptest::prelude::*;
 
 const BOUND: [f64; 3] = [0.1, 0.05, 0.07];
+
+/// The look-ahead lever of the error-frame runs, m: rejecting eq. 83 for `|e| <= 0.5`
+/// there needs `l >= 0.044` (`asmc_cbf::layer`); the default 0.03 is for the body frame.
+const ERROR_FRAME_LEVER_M: f64 = 0.05;
+
+/// The product barrier (`heading` or look-ahead) for the body or the error frame.
+fn product(heading: bool, body: bool) -> CbfConfig {
+    let mut cfg = common::product_cfg(heading);
+    if !heading && !body {
+        cfg.lookahead_m = ERROR_FRAME_LEVER_M;
+    }
+    cfg
+}
 
 /// How the disturbance is chosen each period.
 #[derive(Clone, Copy, Debug)]
@@ -91,11 +106,12 @@ fn min_clearance(
     steps: usize,
 ) -> f64 {
     let mut f = SafetyFilter::new(cfg, obstacles, LIM).unwrap();
+    // a zero offset is the body frame: e = 0, nothing couples
+    let body = ref_offset == [0.0; 2];
     f.set_robustness(Robustness {
         bound: BOUND,
         sensor_margin_m: 0.0,
-        // the paper's error frame: the harder plant (the body frame is its e = 0 case)
-        error_coupling: true,
+        error_coupling: !body,
     });
     let mut x = [start.x_m, start.y_m, start.theta_rad];
     let mut min = f64::INFINITY;
@@ -141,11 +157,16 @@ proptest! {
         push in arb_push(),
         offset in (0.0..0.5f64, -3.2..3.2f64),
         heading in any::<bool>(),
+        body in any::<bool>(),
     ) {
-        let cfg = common::product_cfg(heading);
+        let cfg = product(heading, body);
         let start = Pose::new(start.0, start.1, start.2);
         prop_assume!(common::safe_start(&cfg, &obstacles, &start));
-        let r_off = [offset.0 * offset.1.cos(), offset.0 * offset.1.sin()];
+        let r_off = if body {
+            [0.0; 2]
+        } else {
+            [offset.0 * offset.1.cos(), offset.0 * offset.1.sin()]
+        };
         let nominal = |_k: usize, p: &Pose| {
             if use_goal {
                 // pursue a goal point: drives through whatever is in the way
@@ -166,7 +187,13 @@ proptest! {
 fn ten_seconds_commanded_into_an_obstacle_with_adversarial_push_stays_outside() {
     // Long boundary contact: 3.5 m/s straight at the obstacle (1 cm off axis and dead
     // on) for 10 s, the disturbance at its bound towards the obstacle all the time.
-    let cases = [(0.0, [0.5, 0.0]), (0.01, [0.0, 0.5]), (-0.2, [-0.35, 0.35])];
+    let cases = [
+        (0.0, [0.5, 0.0]),
+        (0.01, [0.0, 0.5]),
+        (-0.2, [-0.35, 0.35]),
+        (0.0, [0.0; 2]),
+        (0.01, [0.0; 2]),
+    ];
     for ((y0, off), heading) in cases.iter().flat_map(|c| [(*c, false), (*c, true)]) {
         let o = [Obstacle {
             center_x_m: 2.0,
@@ -174,7 +201,7 @@ fn ten_seconds_commanded_into_an_obstacle_with_adversarial_push_stays_outside() 
             radius_m: 0.5,
         }];
         let min = min_clearance(
-            &common::product_cfg(heading),
+            &product(heading, off == [0.0; 2]),
             &o,
             Pose::new(0.0, y0, 0.0),
             |_, _| Command::new(3.5, 0.0),
@@ -199,7 +226,7 @@ fn without_tightening_the_same_push_gets_closer() {
         radius_m: 0.5,
     }];
     let run = |bound: [f64; 3]| {
-        let mut f = SafetyFilter::new(&CbfConfig::default(), &o, LIM).unwrap();
+        let mut f = SafetyFilter::new(&product(false, false), &o, LIM).unwrap();
         f.set_robustness(Robustness {
             bound,
             sensor_margin_m: 0.0,

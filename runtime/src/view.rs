@@ -538,17 +538,9 @@ mod tests {
     use super::*;
     use serde_json::Value;
 
-    /// The committed layout (`docs/foxglove/layout.json`) names only topics this module
-    /// writes, and every plotted field exists in that topic's message.
-    #[test]
-    fn the_layout_plots_fields_the_messages_have() {
-        let layout: Value =
-            serde_json::from_str(include_str!("../../docs/foxglove/layout.json")).unwrap();
-        let p = asmc_cbf::geometry::Pose::default();
-        let mut row = LogRow::new(0, 0.0, p, p, &Default::default());
-        row.n_obstacles = 1;
-        // A fresh command: every stamp set, in order.
-        let rec = Record {
+    /// A fresh command's record: every stamp set, in order.
+    fn fresh_record() -> Record {
+        Record {
             plant_recv_ns: 6,
             stamps: asmc_cbf::msg::Stamps {
                 state_pub_ns: 1,
@@ -559,7 +551,19 @@ mod tests {
                 ..Default::default()
             },
             ..Default::default()
-        };
+        }
+    }
+
+    /// The committed layout (`docs/foxglove/layout.json`) names only topics this module
+    /// writes, and every plotted field exists in that topic's message.
+    #[test]
+    fn the_layout_plots_fields_the_messages_have() {
+        let layout: Value =
+            serde_json::from_str(include_str!("../../docs/foxglove/layout.json")).unwrap();
+        let p = asmc_cbf::geometry::Pose::default();
+        let mut row = LogRow::new(0, 0.0, p, p, &Default::default());
+        row.n_obstacles = 1;
+        let rec = fresh_record();
         let samples: BTreeMap<&str, Value> = [
             (topic::COMMANDS, commands_json(&row)),
             (topic::BARRIERS, barriers_json(&row)),
@@ -658,18 +662,7 @@ mod tests {
         let p = asmc_cbf::geometry::Pose::default();
         let mut row = LogRow::new(0, 0.0, p, p, &Default::default());
         row.n_obstacles = 2;
-        let fresh = Record {
-            plant_recv_ns: 6,
-            stamps: asmc_cbf::msg::Stamps {
-                state_pub_ns: 1,
-                ctrl_recv_ns: 2,
-                ctrl_pub_ns: 3,
-                cbf_recv_ns: 4,
-                cbf_pub_ns: 5,
-                ..Default::default()
-            },
-            ..Default::default()
-        };
+        let fresh = fresh_record();
         let missed = Record::default();
         let cases = [
             (COMMANDS_SCHEMA, commands_json(&row)),

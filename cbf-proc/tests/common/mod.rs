@@ -38,7 +38,8 @@ pub fn safe_start(cfg: &CbfConfig, obstacles: &[Obstacle], start: &Pose) -> bool
 }
 
 /// The two product barriers the closed-loop properties run on: the look-ahead row
-/// (`false`) and the heading barrier (`true`), every other key at its default.
+/// at the default lever (`false`) and the heading barrier with L = 0.14 (`true`, as
+/// `docs/layer/G-heading.toml`), every other key at its default.
 pub fn product_cfg(heading: bool) -> CbfConfig {
     CbfConfig {
         formulation: if heading {
@@ -46,7 +47,11 @@ pub fn product_cfg(heading: bool) -> CbfConfig {
         } else {
             asmc_cbf::config::CbfFormulation::Lookahead
         },
-        lookahead_m: if heading { 0.14 } else { 0.07 },
+        lookahead_m: if heading {
+            0.14
+        } else {
+            CbfConfig::default().lookahead_m
+        },
         ..CbfConfig::default()
     }
 }

@@ -1,0 +1,59 @@
+//! The escape (`cbf.escape`, cbf-proc `filter.rs`): a nominal command that pursues a
+//! goal straight behind an obstacle makes a one-step filter brake to a stop in front of
+//! it (the stop is a stable equilibrium of pursuit and filter). With the escape the
+//! filter turns away, the robot goes round and reaches the goal, and it never enters
+//! the obstacle; without it the robot is still in front of the obstacle at the end.
+
+mod common;
+
+use asmc_cbf::config::CbfConfig;
+use asmc_cbf::{Obstacle, Pose};
+use cbf_proc::SafetyFilter;
+use common::{advance, goal_pursuit, DT_S, LIM, SUBSTEPS};
+
+/// 10 s of pursuit of `goal` from `start`; the final pose and the smallest clearance.
+fn pursue(escape: bool, start: Pose, goal: [f64; 2], o: &Obstacle) -> (Pose, f64) {
+    let cfg = CbfConfig {
+        escape,
+        ..CbfConfig::default()
+    };
+    let mut f = SafetyFilter::new(&cfg, std::slice::from_ref(o), LIM).unwrap();
+    let (mut p, mut min) = (start, f64::INFINITY);
+    for _ in 0..500 {
+        let out = f.filter(&p, goal_pursuit(goal, &p, 2.0));
+        p = advance(&p, out.u, DT_S, SUBSTEPS, |q| {
+            min = min.min(o.clearance_m(q.x_m, q.y_m));
+        });
+    }
+    (p, min)
+}
+
+#[test]
+fn a_robot_held_head_on_in_front_of_an_obstacle_turns_away_and_goes_round() {
+    let o = Obstacle {
+        center_x_m: 0.0,
+        center_y_m: 0.0,
+        radius_m: 0.5,
+    };
+    // dead on the axis, and a little to either side of it
+    for y0 in [0.0, 0.02, -0.03] {
+        let (start, goal) = (Pose::new(-3.0, y0, 0.0), [3.0, 0.0]);
+        let (end, min) = pursue(true, start, goal, &o);
+        let left = (end.x_m - goal[0]).hypot(end.y_m - goal[1]);
+        assert!(
+            min > 0.0,
+            "y0 {y0}: entered the obstacle (clearance {min} m)"
+        );
+        assert!(
+            left < 0.5,
+            "y0 {y0}: with the escape, ended {left} m from the goal"
+        );
+        let (held, min) = pursue(false, start, goal, &o);
+        assert!(min > 0.0, "y0 {y0}: without the escape, clearance {min} m");
+        assert!(
+            held.x_m < o.center_x_m,
+            "y0 {y0}: without the escape the robot passed ({held:?}): the case does not \
+             test the deadlock"
+        );
+    }
+}
