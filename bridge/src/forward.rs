@@ -10,7 +10,7 @@ use asmc_cbf::msg::{now_ns, Nominal, Safe, Stamps, State};
 use asmc_cbf::names::RunId;
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ZeroCopySend;
-use runtime::live::clock::{wait_readable_until, Wake};
+use runtime::live::stage::for_each_message;
 use runtime::live::STOP_POLL_NS;
 use runtime::services::{self, Channel, Ipc};
 use serde::de::DeserializeOwned;
@@ -93,24 +93,15 @@ pub fn iox_to_zenoh<T: Wire>(
 ) -> Result<()> {
     let node = services::node(run, node_name)?;
     let rx = open(&node, run)?.receiver()?;
-    let mut inbox = Vec::with_capacity(services::RING_BUFFER);
-    while !stop.load(Ordering::SeqCst) {
-        if wait_readable_until(rx.fd(), now_ns() + STOP_POLL_NS) == Wake::Timeout {
-            continue;
+    for_each_message(&rx, stop, |m| {
+        if let Some(d) = &departures {
+            d.record(m.seq(), now_ns());
         }
-        inbox.clear();
-        rx.drain(&mut inbox)?;
-        for m in &inbox {
-            if let Some(d) = &departures {
-                d.record(m.seq(), now_ns());
-            }
-            publisher
-                .put(encode(m))
-                .wait()
-                .map_err(|e| anyhow!("zenoh put on {}: {e}", publisher.key_expr()))?;
-        }
-    }
-    Ok(())
+        publisher
+            .put(encode(m))
+            .wait()
+            .map_err(|e| anyhow!("zenoh put on {}: {e}", publisher.key_expr()))
+    })
 }
 
 /// Zenoh -> iceoryx2 until `stop`. A payload of another wire version or a malformed

@@ -20,7 +20,7 @@ use crate::services::{self, RunId};
 use anyhow::{anyhow, Result};
 use asmc_cbf::msg::{now_ns, Nominal, Safe, State};
 use iceoryx2::prelude::ZeroCopySend;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Environment switch that makes the controller stage emit NaN (fault injection).
 pub const INJECT_NAN_ENV: &str = "ASMC_CBF_INJECT_NAN_SEQ";
@@ -54,8 +54,34 @@ fn inject_nan_range() -> Result<Option<std::ops::Range<u64>>> {
 /// error; see [`super::StageExit`] for a chosen exit status).
 pub type Step<O> = Result<Option<O>>;
 
-/// Wait for messages on `rx`, hand each to `on_msg` in arrival order, until stopped or
-/// `on_msg` fails.
+/// Wake on `rx`'s event (sleeping in `ppoll`, looking at `stop` every
+/// [`STOP_POLL_NS`]), take every message that arrived and hand each to `on_msg` in
+/// arrival order, until `stop` is set or `on_msg` fails. The one wait-and-take loop of
+/// the middle stages and of the Zenoh bridge's iceoryx2 -> Zenoh direction.
+pub fn for_each_message<I>(
+    rx: &services::Receiver<I>,
+    stop: &AtomicBool,
+    mut on_msg: impl FnMut(&I) -> Result<()>,
+) -> Result<()>
+where
+    I: std::fmt::Debug + ZeroCopySend + Copy + 'static,
+{
+    let mut inbox = Vec::with_capacity(services::RING_BUFFER);
+    while !stop.load(Ordering::SeqCst) {
+        if wait_readable_until(rx.fd(), now_ns() + STOP_POLL_NS) == Wake::Timeout {
+            continue;
+        }
+        inbox.clear();
+        rx.drain(&mut inbox)?;
+        for m in &inbox {
+            on_msg(m)?;
+        }
+    }
+    Ok(())
+}
+
+/// Wait for messages on `rx`, hand each to `on_msg` in arrival order and publish its
+/// answer, until stopped or `on_msg` fails.
 fn serve<I, O>(
     rx: &services::Receiver<I>,
     tx: &services::Sender<O>,
@@ -65,22 +91,13 @@ where
     I: std::fmt::Debug + ZeroCopySend + Copy + 'static,
     O: std::fmt::Debug + ZeroCopySend + Copy + 'static,
 {
-    let stop = stop_flag();
-    let mut inbox = Vec::with_capacity(services::RING_BUFFER);
-    while !stop.load(Ordering::SeqCst) {
-        if wait_readable_until(rx.fd(), now_ns() + STOP_POLL_NS) == Wake::Timeout {
-            continue;
+    for_each_message(rx, stop_flag(), |m| {
+        let recv_ns = now_ns();
+        if let Some(out) = on_msg(m, recv_ns)? {
+            tx.send(out)?;
         }
-        inbox.clear();
-        rx.drain(&mut inbox)?;
-        for m in &inbox {
-            let recv_ns = now_ns();
-            if let Some(out) = on_msg(m, recv_ns)? {
-                tx.send(out)?;
-            }
-        }
-    }
-    Ok(())
+        Ok(())
+    })
 }
 
 /// The answer already given to a message of this `seq`, or `None` when the message is
