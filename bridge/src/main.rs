@@ -122,6 +122,14 @@ fn hello_key(run: &RunId) -> String {
 fn alive_key(run: &RunId, side: &str) -> String {
     run.service(&format!("bridge/alive/{side}"))
 }
+/// The host's notice that the run ended (the remote answers it and ends with status
+/// 0, where a lost link would end it with [`LINK_LOST_EXIT`] and a reconnect).
+fn end_key(run: &RunId) -> String {
+    run.service("bridge/end")
+}
+
+/// Longest the host waits for the remote to acknowledge the run's end.
+const END_NOTICE_TIMEOUT: Duration = Duration::from_millis(500);
 
 fn zerr(what: &str) -> impl FnOnce(zenoh::Error) -> anyhow::Error + '_ {
     move |e| anyhow!("{what}: {e}")
@@ -202,21 +210,33 @@ impl Forwarders {
 }
 
 /// Wait on `alive` (a liveliness subscriber) and the forwarders until stopped, the
-/// peer's token goes, or a thread fails.
+/// host ends the run (`ended`, set by the remote's end-notice queryable), the peer's
+/// token goes, or a thread fails.
 fn serve(
     alive: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     mut fw: Forwarders,
     peer: &str,
+    ended: &AtomicBool,
 ) -> Result<()> {
     let stop = stop_flag();
     let result = loop {
         if stop.load(Ordering::SeqCst) {
             break Ok(());
         }
+        if ended.load(Ordering::SeqCst) {
+            eprintln!("zenoh-bridge: the host ended the run");
+            break Ok(());
+        }
         if let Some(r) = fw.ended() {
             break r.and_then(|()| Err(anyhow!("a forwarding thread ended")));
         }
         match alive.recv_timeout(Duration::from_millis(20)) {
+            // The host's end notice comes before its token goes (it waits for the
+            // answer, then closes).
+            Ok(Some(s)) if s.kind() == SampleKind::Delete && ended.load(Ordering::SeqCst) => {
+                eprintln!("zenoh-bridge: the host ended the run");
+                break Ok(());
+            }
             Ok(Some(s)) if s.kind() == SampleKind::Delete => {
                 break Err(link_lost(format!(
                     "link lost: the {peer} went away (its process ended, or the link was \
@@ -332,9 +352,22 @@ fn host<Out: Ring, In: Ring>(a: &Args, run: &RunId) -> Result<()> {
         a.stage
     );
     let fw = Forwarders::start::<Out, In>(&session, run, Some(Arc::new(Departures::default())))?;
-    let r = serve(&alive, fw, &format!("remote {} stage", a.stage));
+    let never = AtomicBool::new(false);
+    let r = serve(&alive, fw, &format!("remote {} stage", a.stage), &never);
+    if r.is_ok() {
+        // Stopped by the supervisor: the run is over.
+        announce_end(&session, run);
+    }
     let _ = session.close().wait();
     r
+}
+
+/// Tell the remote that the run ended, so that it ends instead of reconnecting;
+/// bounded by [`END_NOTICE_TIMEOUT`] (a remote that is gone answers nothing).
+fn announce_end(session: &zenoh::Session, run: &RunId) {
+    if let Ok(replies) = session.get(end_key(run)).timeout(END_NOTICE_TIMEOUT).wait() {
+        while replies.recv().is_ok() {}
+    }
 }
 
 fn remote<In: Ring, Out: Ring>(a: &Args, run: &RunId) -> Result<()> {
@@ -400,6 +433,16 @@ fn remote<In: Ring, Out: Ring>(a: &Args, run: &RunId) -> Result<()> {
         a.stage, welcome.config_hash
     );
     wait_for_local_stage::<In, Out>(run, &a.stage, deadline + timeout)?;
+    let ended = Arc::new(AtomicBool::new(false));
+    let e2 = ended.clone();
+    let _end = session
+        .declare_queryable(end_key(run))
+        .callback(move |q| {
+            e2.store(true, Ordering::SeqCst);
+            let _ = q.reply(q.key_expr().clone(), Vec::<u8>::new()).wait();
+        })
+        .wait()
+        .map_err(zerr("declaring the end-notice queryable"))?;
     let _token = session
         .liveliness()
         .declare_token(alive_key(run, "remote"))
@@ -409,7 +452,7 @@ fn remote<In: Ring, Out: Ring>(a: &Args, run: &RunId) -> Result<()> {
         "zenoh-bridge: the local {} stage is connected; forwarding",
         a.stage
     );
-    let r = serve(&host_alive, fw, "host");
+    let r = serve(&host_alive, fw, "host", &ended);
     let _ = session.close().wait();
     r
 }

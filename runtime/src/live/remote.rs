@@ -2,16 +2,30 @@
 //! run (issue 13). Starts `zenoh-bridge --role remote`, which reaches the host's bridge
 //! and passes the handshake (same wire version; with `--config`, the same config by
 //! hash; without, it takes the host's config as run), then the stage process on the
-//! config the bridge wrote, and watches both: when either ends, the other is stopped
-//! and this command exits (status 4 when the link to the host was lost, as the bridge
-//! reports it). The host's supervisor runs this same command, in an own iceoryx2
-//! domain, for `runtime run --split`.
+//! config the bridge wrote, and watches both.
+//!
+//! - The link lost (the bridge ends with status 4: the host's bridge went away, or the
+//!   link was silent for the lease): with the run's `on_stage_failure = "restart"` (the
+//!   host's config as run says which) a new bridge reconnects, up to
+//!   [`MAX_RESTARTS`] times, each within `--connect-timeout-s` and refused by the host
+//!   unless it runs the same config; the stage keeps running meanwhile (its adaptive
+//!   gains carry on). With `stop`, or when reconnecting fails, this command ends (4, or
+//!   the bridge's status, with its reason).
+//! - The host ends the run (its bridge sends the end notice): the bridge ends with 0,
+//!   and so does this command.
+//! - Otherwise, when either process ends, the other is stopped and this command exits
+//!   with its status.
+//!
+//! The host's supervisor runs this same command, in an own iceoryx2 domain, for
+//! `runtime run --split`.
 
-use super::stages::{spawn_with, stop_stages, Stage};
+use super::stages::{spawn_with, stop_stages, Stage, MAX_RESTARTS};
 use super::stop_flag;
 use crate::services::RunId;
 use anyhow::{bail, Context, Result};
+use asmc_cbf::config::StageFailure;
 use asmc_cbf::msg::now_ns;
+use asmc_cbf::Scenario;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 
@@ -93,6 +107,29 @@ pub fn run(a: &RemoteArgs) -> Result<u8> {
     let cfg = dir.join("config.toml");
     let _ = std::fs::remove_file(&cfg);
     let _ = stop_flag();
+    let restarts = restart_number(&dir);
+    let mut stages = vec![spawn_with(
+        "zenoh-bridge",
+        &bins[0],
+        &bridge_args(a, &run, &dir, a.config.as_deref()),
+        &[],
+        &dir,
+        restarts,
+    )?];
+    eprintln!(
+        "remote {} of run {run}: connecting to {} (logs in {})",
+        a.stage,
+        a.connect,
+        dir.display()
+    );
+    let result = watch(a, &run, &bins, &cfg, &dir, restarts, &mut stages);
+    stop_stages(&mut stages, 2_000, || {});
+    result
+}
+
+/// `zenoh-bridge --role remote ...` of this side; `config`: the config the handshake
+/// compares with the host's by hash.
+fn bridge_args(a: &RemoteArgs, run: &RunId, dir: &Path, config: Option<&Path>) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "--role".into(),
         "remote".into(),
@@ -109,7 +146,7 @@ pub fn run(a: &RemoteArgs) -> Result<u8> {
         "--lease-ms".into(),
         a.lease_ms.to_string(),
     ];
-    if let Some(c) = &a.config {
+    if let Some(c) = config {
         args.extend(["--config".into(), c.display().to_string()]);
     }
     if a.insecure {
@@ -124,25 +161,11 @@ pub fn run(a: &RemoteArgs) -> Result<u8> {
             args.extend([flag.to_string(), v.clone()]);
         }
     }
-    let restarts = restart_number(&dir);
-    let mut stages = vec![spawn_with(
-        "zenoh-bridge",
-        &bins[0],
-        &args,
-        &[],
-        &dir,
-        restarts,
-    )?];
-    eprintln!(
-        "remote {} of run {run}: connecting to {} (logs in {})",
-        a.stage,
-        a.connect,
-        dir.display()
-    );
-    let result = watch(a, &run, &bins[1], &cfg, &dir, restarts, &mut stages);
-    stop_stages(&mut stages, 2_000, || {});
-    result
+    args
 }
+
+/// Exit status of a bridge whose peer went away (`bridge::LINK_LOST_EXIT`).
+const LINK_LOST_EXIT: i32 = super::supervisor::LINK_LOST_EXIT;
 
 /// The n-th start of the remote side into one folder (its logs do not overwrite the
 /// earlier ones).
@@ -159,10 +182,11 @@ fn restart_number(dir: &Path) -> u32 {
         .unwrap_or(0)
 }
 
+/// `bins`: the bridge's and the stage's binaries; `stages[0]`: the bridge, started.
 fn watch(
     a: &RemoteArgs,
     run: &RunId,
-    stage_bin: &Path,
+    bins: &[PathBuf],
     cfg: &Path,
     dir: &Path,
     n: u32,
@@ -187,6 +211,10 @@ fn watch(
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
+    let policy = Scenario::load(cfg)
+        .with_context(|| format!("the host's config as run ({})", cfg.display()))?
+        .live()
+        .on_stage_failure;
     let name = stage_binary(&a.stage)?;
     let mut args = vec![
         "--config".to_string(),
@@ -198,12 +226,30 @@ fn watch(
         args.push("--initial-gains".into());
         args.extend(g.iter().map(|x| x.to_string()));
     }
-    stages.push(spawn_with(name, stage_bin, &args, &[], dir, n)?);
+    stages.push(spawn_with(name, &bins[1], &args, &[], dir, n)?);
+    let mut reconnects = 0;
     loop {
         if stop.load(Ordering::SeqCst) {
             return Ok(130);
         }
         if let Some(i) = stages.iter_mut().position(|s| !s.running()) {
+            let st = &stages[i];
+            let lost = i == 0 && st.exited.and_then(|e| e.code()) == Some(LINK_LOST_EXIT);
+            if lost && policy == StageFailure::Restart && reconnects < MAX_RESTARTS {
+                reconnects += 1;
+                eprintln!(
+                    "remote {}: {}; reconnecting to {} ({reconnects} of {MAX_RESTARTS}, \
+                     within {} s)",
+                    a.stage,
+                    st.log_tail(),
+                    a.connect,
+                    a.connect_timeout_s
+                );
+                // The host must still run the config this stage runs on.
+                let args = bridge_args(a, run, dir, Some(cfg));
+                stages[0] = spawn_with("zenoh-bridge", &bins[0], &args, &[], dir, n + reconnects)?;
+                continue;
+            }
             let st = &stages[i];
             use std::os::unix::process::ExitStatusExt;
             let code = st
@@ -213,7 +259,12 @@ fn watch(
             let ok = st
                 .exited
                 .is_some_and(|e| e.success() && e.signal().is_none());
-            let msg = format!("{} {}: {}", st.name, st.describe_exit(), st.log_tail());
+            let mut msg = format!("{} {}: {}", st.name, st.describe_exit(), st.log_tail());
+            let connected =
+                std::fs::read_to_string(&st.log).is_ok_and(|l| l.contains("handshake passed"));
+            if i == 0 && reconnects > 0 && !connected {
+                msg = format!("reconnecting to {} failed: {msg}", a.connect);
+            }
             if ok {
                 eprintln!("remote side ends: {msg}");
                 return Ok(0);

@@ -10,6 +10,10 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 
+/// Most restarts of one stage in a run (then its failure ends the run); also the
+/// most reconnects of a remote stage (`runtime stage`).
+pub(crate) const MAX_RESTARTS: u32 = 5;
+
 /// One running stage process.
 pub(crate) struct Stage {
     pub(crate) name: &'static str,

@@ -43,7 +43,7 @@
 
 use super::latency::Latency;
 use super::lock::FolderLock;
-use super::stages::{spawn, spawn_with, stop_stages, Stage};
+use super::stages::{spawn, spawn_with, stop_stages, Stage, MAX_RESTARTS};
 use super::{clock, rows, stop_flag};
 use crate::services::{self, Ipc, RunId};
 use crate::view::{Recorder, MCAP_FILE};
@@ -1012,7 +1012,7 @@ impl Supervisor {
                 st.name
             ))));
         }
-        let restartable = st.name != "plant-proc" && st.restarts < 5;
+        let restartable = st.name != "plant-proc" && st.restarts < MAX_RESTARTS;
         if self.s.live().on_stage_failure == StageFailure::Restart && restartable {
             self.bar.suspend(|| eprintln!("{detail}; restarting it"));
             if let Some((b, _)) = bridge_note {
