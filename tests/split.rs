@@ -1,12 +1,17 @@
-//! Split runs (issue 13): the controller in a second iceoryx2 domain, joined to the
-//! ring only by two `zenoh-bridge` peers over 127.0.0.1. Real processes, real shared
-//! memory, real Zenoh sessions over loopback TCP/TLS:
+//! Split runs (issue 13): the controller (or the cbf filter) in a second iceoryx2
+//! domain, joined to the ring only by two `zenoh-bridge` peers over 127.0.0.1. Real
+//! processes, real shared memory, real Zenoh sessions over loopback TCP/TLS:
 //!
-//! - a lockstep split run writes the same `log.csv` as `lab sim`, bit for bit;
-//! - a realtime split run reports the bridge hop, and the controller is not in the
+//! - a lockstep split run (controller or cbf) writes the same `log.csv` as `lab sim`,
+//!   bit for bit;
+//! - a realtime split run reports the bridge hop, and the remote stage is not in the
 //!   host's domain (the host's State service has the bridge as its only subscriber);
-//! - killing the remote side: the plant's failsafe holds, then brakes, the run reports
-//!   the link loss; with `restart` the remote side comes back and drives the plant;
+//! - killing the remote side, or blocking the link (a relay that stops forwarding):
+//!   the plant's failsafe holds, then brakes, the run reports the link loss; with
+//!   `restart` the link comes back and the remote stage drives the plant again;
+//! - a remote stage on "another host" (`runtime stage`, started by the test)
+//!   reconnects on its own after the host's bridge is restarted, ends when the host
+//!   ends the run, and ends with a clear error when it cannot reconnect;
 //! - bad input: an unreachable endpoint, a version-mismatched peer, a remote built from
 //!   another config, a peer without the right certificate: each a clear error, the
 //!   process ends (never a hang).
@@ -15,88 +20,18 @@
 
 use runtime::services::RunId;
 use serde_json::Value;
-use std::io::BufRead;
+use std::io::{Read, Write};
+use std::net::{Shutdown, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
-use system_tests::{bin, bin_dir, child_pid, config, scratch, signal};
+use system_tests::{bin, bin_dir, child_pid, config, scratch, signal, Run, WATCHDOG};
 
-const WATCHDOG: Duration = Duration::from_secs(120);
-
-/// A supervisor run in the background, its output forwarded to a channel.
-struct Run {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    started: Instant,
-}
-
+/// `runtime run CONFIG ARGS` (into `out`), the shared system-test run.
 fn start(out: &Path, args: &[&str]) -> Run {
-    let mut child = Command::new(bin("runtime"))
-        .arg("run")
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .args(["--quiet", "--no-plots", "--bin-dir"])
-        .arg(bin_dir())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("starting runtime run");
-    let (tx, rx) = mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    let tx2 = tx.clone();
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            let _ = tx2.send(l);
-        }
-    });
-    let so = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for l in std::io::BufReader::new(so).lines().map_while(Result::ok) {
-            let _ = tx.send(l);
-        }
-    });
-    Run {
-        child,
-        lines: rx,
-        started: Instant::now(),
-    }
-}
-
-impl Run {
-    fn wait_for(&self, needle: &str) -> String {
-        let mut seen = String::new();
-        loop {
-            let left = WATCHDOG.saturating_sub(self.started.elapsed());
-            match self.lines.recv_timeout(left) {
-                Ok(l) => {
-                    seen += &l;
-                    seen.push('\n');
-                    if l.contains(needle) {
-                        return seen;
-                    }
-                }
-                Err(_) => panic!("no `{needle}` from the supervisor; it said:\n{seen}"),
-            }
-        }
-    }
-
-    fn finish(mut self) -> (ExitStatus, String) {
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if self.started.elapsed() > WATCHDOG {
-                let _ = self.child.kill();
-                panic!("runtime run did not finish within {WATCHDOG:?}");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        std::thread::sleep(Duration::from_millis(50));
-        let text: Vec<String> = self.lines.try_iter().collect();
-        (status, text.join("\n"))
-    }
+    Run::start(out, args, &[])
 }
 
 fn report(dir: &Path) -> serde_json::Map<String, Value> {
@@ -122,9 +57,9 @@ fn run_id(dir: &Path) -> String {
     std::fs::read_to_string(dir.join("run-id.txt")).unwrap()
 }
 
-#[test]
-fn a_lockstep_split_run_equals_lab_sim_bit_for_bit() {
-    let d = scratch("split", "lockstep");
+/// A lockstep run with `--split STAGE` writes `lab sim`'s `log.csv`, row for row.
+fn lockstep_split_equals_lab_sim(stage: &str, stage_bin: &str) {
+    let d = scratch("split", &format!("lockstep-{stage}"));
     let run = start(
         &d.join("live"),
         &[
@@ -134,7 +69,7 @@ fn a_lockstep_split_run_equals_lab_sim_bit_for_bit() {
             "--rate-hz",
             "0",
             "--split",
-            "controller",
+            stage,
         ],
     );
     let (st, out) = run.finish();
@@ -152,29 +87,46 @@ fn a_lockstep_split_run_equals_lab_sim_bit_for_bit() {
     let live = std::fs::read_to_string(d.join("live/log.csv")).unwrap();
     let n = lab.lines().count();
     assert!(n > 700, "{n} rows");
+    assert_eq!(
+        live.lines().count(),
+        n + 1,
+        "lab sim's rows and the stop row"
+    );
     // Every period's row, as text (the log writes every float exactly): equal.
     for (i, (a, b)) in lab.lines().zip(live.lines()).enumerate() {
         assert_eq!(a, b, "row {i} differs");
     }
     let r = report(&d.join("live"));
-    assert_eq!(r["live.split"], "controller");
+    assert_eq!(r["live.split"], stage);
     assert_eq!(r["live.outcome"], "completed");
     assert_eq!(r["live.link_losses"], 0);
-    // The remote side ran its own bridge and controller from the host's config.
+    // The remote side ran its own bridge and stage from the host's config.
     let remote = d.join("live/remote");
     let cfg = std::fs::read_to_string(remote.join("config.toml")).unwrap();
     assert_eq!(
         cfg,
         std::fs::read_to_string(d.join("live/config.toml")).unwrap()
     );
-    assert!(remote.join("controller-proc.log").is_file());
+    assert!(remote.join(format!("{stage_bin}.log")).is_file());
+    // ...and not in the host's folder: the host ran no such stage.
+    assert!(!d.join(format!("live/{stage_bin}.log")).exists());
+}
+
+#[test]
+fn a_lockstep_split_run_equals_lab_sim_bit_for_bit() {
+    lockstep_split_equals_lab_sim("controller", "controller-proc");
+}
+
+#[test]
+fn a_lockstep_run_with_the_cbf_filter_split_off_equals_lab_sim_bit_for_bit() {
+    lockstep_split_equals_lab_sim("cbf", "cbf-proc");
 }
 
 #[test]
 fn a_realtime_split_run_reports_the_bridge_hop_and_keeps_the_domains_apart() {
     let d = scratch("split", "realtime");
     let dir = d.join("live");
-    let run = start(
+    let mut run = start(
         &dir,
         &[
             config("ellipse.toml").to_str().unwrap(),
@@ -225,24 +177,69 @@ fn kill_remote_side(sup: &Child) {
     }
 }
 
-#[test]
-fn killing_the_remote_side_brakes_and_reports_the_link_loss() {
-    let d = scratch("split", "kill");
-    let dir = d.join("live");
-    let run = start(
-        &dir,
-        &[
-            config("ellipse.toml").to_str().unwrap(),
-            "--duration",
-            "10",
-            "--split",
-            "controller",
-        ],
-    );
+/// A 10 s realtime split run (500 periods) with `extra` arguments: the remote side is
+/// killed 1 s after the ring is up. Returns the run folder, the status and the output.
+fn run_and_kill_the_remote_side(name: &str, extra: &[&str]) -> (PathBuf, ExitStatus, String) {
+    let dir = scratch("split", name).join("live");
+    let cfg = config("ellipse.toml");
+    let mut args = vec![
+        cfg.to_str().unwrap(),
+        "--duration",
+        "10",
+        "--split",
+        "controller",
+    ];
+    args.extend_from_slice(extra);
+    let mut run = start(&dir, &args);
     run.wait_for("all ports connected");
     std::thread::sleep(Duration::from_millis(1000));
     kill_remote_side(&run.child);
     let (st, out) = run.finish();
+    (dir, st, out)
+}
+
+/// The failsafe over the gaps in the commands (runs of periods without a fresh one;
+/// the stop row that ends every run left out): each holds the last command for
+/// `failsafe_hold_periods` (3), then brakes until a fresh command comes. The longest
+/// gap is the fault's (a late period on a loaded VM makes a shorter one) and has at
+/// least `min_len` periods. Returns the index of the first period after it.
+fn assert_failsafe_covers_the_gaps(rows: &[(u64, String, String)], min_len: usize) -> usize {
+    let mut longest = (0, 0);
+    let mut i = 0;
+    while i < rows.len() {
+        if rows[i].2 == "fresh" {
+            i += 1;
+            continue;
+        }
+        let end = rows[i..]
+            .iter()
+            .position(|r| r.2 == "fresh")
+            .map_or(rows.len(), |n| i + n);
+        let gap: Vec<&str> = rows[i..end]
+            .iter()
+            .map(|r| r.2.as_str())
+            .filter(|c| *c != "stop")
+            .collect();
+        for (k, c) in gap.iter().enumerate() {
+            let want = if k < 3 { "hold" } else { "brake" };
+            assert_eq!(*c, want, "period {k} of the gap at row {i}: {gap:?}");
+        }
+        if gap.len() > longest.1 {
+            longest = (end, gap.len());
+        }
+        i = end;
+    }
+    assert!(
+        longest.1 >= min_len,
+        "the longest gap without a fresh command has {} periods, expected >= {min_len}",
+        longest.1
+    );
+    longest.0
+}
+
+#[test]
+fn killing_the_remote_side_brakes_and_reports_the_link_loss() {
+    let (dir, st, out) = run_and_kill_the_remote_side("kill", &[]);
     assert_eq!(st.code(), Some(2), "the lost stage fails the run: {out}");
     assert!(out.contains("link lost"), "{out}");
     let r = report(&dir);
@@ -272,9 +269,209 @@ fn killing_the_remote_side_brakes_and_reports_the_link_loss() {
 
 #[test]
 fn with_restart_the_remote_side_reconnects_and_drives_the_plant_again() {
-    let d = scratch("split", "restart");
-    let dir = d.join("live");
-    let run = start(
+    let (dir, st, out) =
+        run_and_kill_the_remote_side("restart", &["--on-stage-failure", "restart"]);
+    assert!(matches!(st.code(), Some(0) | Some(3)), "{out}");
+    let r = report(&dir);
+    assert_eq!(r["live.link_losses"], 1, "{out}");
+    assert_eq!(r["live.restarts.remote-controller"], 1);
+    assert_eq!(r["live.restarts.zenoh-bridge"], 1);
+    let rows = live_rows(&dir);
+    let after = assert_failsafe_covers_the_gaps(&rows, 4);
+    assert!(
+        rows[after..].iter().any(|r| r.2 == "fresh"),
+        "the reconnected controller drives the plant again"
+    );
+    assert_eq!(rows.len(), 501, "500 periods and the stop row");
+    // The restarted remote controller resumed from the logged gains.
+    let second = std::fs::read_to_string(dir.join("remote/controller-proc.1.log")).unwrap();
+    assert!(second.contains("starting with gains"), "{second}");
+}
+
+/// A TCP relay on 127.0.0.1 between a remote side and the host's bridge, that the
+/// test can block: it models a firewall that starts dropping the link's traffic while
+/// both hosts keep running. Blocked, it forwards no byte in either direction on the
+/// open connections (their sockets stay open; what the peers send waits in the
+/// kernel's buffers) and accepts no new connection (connection attempts wait in the
+/// listen backlog, unanswered). Unblocked, it forwards again.
+struct Relay {
+    port: u16,
+    blocked: Arc<AtomicBool>,
+    closed: Arc<AtomicBool>,
+}
+
+impl Relay {
+    fn start(upstream: std::net::SocketAddr) -> Relay {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let blocked = Arc::new(AtomicBool::new(false));
+        let closed = Arc::new(AtomicBool::new(false));
+        let (b, c) = (blocked.clone(), closed.clone());
+        std::thread::spawn(move || {
+            while !c.load(Ordering::SeqCst) {
+                if b.load(Ordering::SeqCst) {
+                    std::thread::sleep(Duration::from_millis(2));
+                    continue;
+                }
+                let Ok((down, _)) = listener.accept() else {
+                    std::thread::sleep(Duration::from_millis(2));
+                    continue;
+                };
+                down.set_nonblocking(false).unwrap();
+                let Ok(up) = TcpStream::connect(upstream) else {
+                    continue; // the host is not listening: the peer sees its link end
+                };
+                for (from, to) in [
+                    (down.try_clone().unwrap(), up.try_clone().unwrap()),
+                    (up, down),
+                ] {
+                    let (b, c) = (b.clone(), c.clone());
+                    std::thread::spawn(move || pump(from, to, &b, &c));
+                }
+            }
+        });
+        Relay {
+            port,
+            blocked,
+            closed,
+        }
+    }
+
+    fn endpoint(&self) -> String {
+        format!("tcp/127.0.0.1:{}", self.port)
+    }
+
+    fn block(&self, on: bool) {
+        self.blocked.store(on, Ordering::SeqCst);
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        self.closed.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Copy `from` to `to` until either ends; nothing moves while `blocked`.
+fn pump(mut from: TcpStream, mut to: TcpStream, blocked: &AtomicBool, closed: &AtomicBool) {
+    from.set_read_timeout(Some(Duration::from_millis(5)))
+        .unwrap();
+    let mut buf = [0u8; 16 * 1024];
+    while !closed.load(Ordering::SeqCst) {
+        if blocked.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(2));
+            continue;
+        }
+        match from.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => {
+                if to.write_all(&buf[..n]).is_err() {
+                    break;
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => break,
+        }
+    }
+    let _ = to.shutdown(Shutdown::Both);
+    let _ = from.shutdown(Shutdown::Both);
+}
+
+/// `runtime stage controller --connect EP --run-id ID` as on another host, started by
+/// the test: in an iceoryx2 domain of its own (`<out>/iceoryx2-remote.toml`), so
+/// only the Zenoh link joins it to the host's ring. Its stderr goes to
+/// `<out>/stage.txt`. Killed when dropped.
+struct RemoteStage {
+    child: Child,
+    stderr: PathBuf,
+    started: Instant,
+}
+
+impl RemoteStage {
+    fn start(endpoint: &str, run_id: &str, out: &Path) -> RemoteStage {
+        std::fs::create_dir_all(out).unwrap();
+        static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let domain = format!(
+            "t{}n{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::SeqCst)
+        );
+        let iox2 = out.join("iceoryx2-remote.toml");
+        runtime::services::write_domain_config(&iox2, &domain).unwrap();
+        let stderr = out.join("stage.txt");
+        let mut cmd = Command::new(bin("runtime"));
+        cmd.args([
+            "stage",
+            "controller",
+            "--connect",
+            endpoint,
+            "--run-id",
+            run_id,
+        ])
+        .args(["--connect-timeout-s", "5", "--bin-dir"])
+        .arg(bin_dir())
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&stderr).unwrap())
+        .env(runtime::services::IOX2_CONFIG_ENV, &iox2);
+        RemoteStage {
+            child: cmd.spawn().expect("starting runtime stage"),
+            stderr,
+            started: Instant::now(),
+        }
+    }
+
+    fn said(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    /// Wait until its stderr says `needle` (panics after [`WATCHDOG`]).
+    fn wait_for(&self, needle: &str) {
+        while !self.said().contains(needle) {
+            assert!(
+                self.started.elapsed() < WATCHDOG,
+                "the remote stage never said `{needle}`; it said:\n{}",
+                self.said()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Wait for its exit (panics after [`WATCHDOG`]): the status and its stderr.
+    fn finish(mut self) -> (ExitStatus, String) {
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return (st, self.said());
+            }
+            assert!(
+                self.started.elapsed() < WATCHDOG,
+                "the remote stage did not end; it said:\n{}",
+                self.said()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for RemoteStage {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A 10 s realtime run with `--split controller --external-remote --on-stage-failure
+/// restart`: the supervisor waits for a remote stage. Returns the run, its folder,
+/// the host bridge's endpoint (from the command it prints) and the run id.
+fn start_external(name: &str) -> (Run, PathBuf, String, String) {
+    let dir = scratch("split", name).join("live");
+    let mut run = start(
         &dir,
         &[
             config("ellipse.toml").to_str().unwrap(),
@@ -282,32 +479,123 @@ fn with_restart_the_remote_side_reconnects_and_drives_the_plant_again() {
             "10",
             "--split",
             "controller",
+            "--external-remote",
             "--on-stage-failure",
             "restart",
         ],
     );
+    let said = run.wait_for("--run-id");
+    let command = said
+        .lines()
+        .find(|l| l.contains("runtime stage controller --connect"))
+        .unwrap_or_else(|| panic!("no command for the other side in:\n{said}"));
+    let words: Vec<&str> = command.split_whitespace().collect();
+    let after = |flag: &str| {
+        let i = words.iter().position(|w| *w == flag).unwrap();
+        words[i + 1].to_string()
+    };
+    let (endpoint, id) = (after("--connect"), after("--run-id"));
+    assert_eq!(id, run_id(&dir));
+    (run, dir, endpoint, id)
+}
+
+/// The socket address of a `tcp/127.0.0.1:PORT` endpoint.
+fn socket(endpoint: &str) -> std::net::SocketAddr {
+    endpoint.strip_prefix("tcp/").unwrap().parse().unwrap()
+}
+
+#[test]
+fn blocking_the_link_brakes_reports_the_loss_and_with_restart_both_sides_reconnect() {
+    let (mut run, dir, endpoint, id) = start_external("block");
+    let relay = Relay::start(socket(&endpoint));
+    let remote = RemoteStage::start(&relay.endpoint(), &id, &dir.join("../remote"));
     run.wait_for("all ports connected");
     std::thread::sleep(Duration::from_millis(1000));
-    kill_remote_side(&run.child);
+    // The link goes silent: the host bridge's lease runs out, the supervisor counts
+    // the loss and restarts it. The link carries again: the remote side finds its old
+    // link closed (the host's end of it is gone) and reconnects.
+    relay.block(true);
+    run.wait_for("link lost");
+    run.wait_for("restarting it");
+    relay.block(false);
+    remote.wait_for("reconnecting to");
     let (st, out) = run.finish();
     assert!(matches!(st.code(), Some(0) | Some(3)), "{out}");
     let r = report(&dir);
     assert_eq!(r["live.link_losses"], 1, "{out}");
-    assert_eq!(r["live.restarts.remote-controller"], 1);
-    assert_eq!(r["live.restarts.zenoh-bridge"], 1);
+    assert_eq!(r["live.restarts.zenoh-bridge"], 1, "{out}");
     let rows = live_rows(&dir);
-    let first_bad = rows
-        .iter()
-        .position(|r| r.2 == "hold" || r.2 == "brake")
-        .expect("the failsafe covered the gap");
+    let after = assert_failsafe_covers_the_gaps(&rows, 10);
     assert!(
-        rows[first_bad..].iter().any(|r| r.2 == "fresh"),
+        rows[after..].iter().any(|r| r.2 == "fresh"),
         "the reconnected controller drives the plant again"
     );
     assert_eq!(rows.len(), 501, "500 periods and the stop row");
-    // The restarted remote controller resumed from the logged gains.
-    let second = std::fs::read_to_string(dir.join("remote/controller-proc.1.log")).unwrap();
-    assert!(second.contains("starting with gains"), "{second}");
+    // The remote side reconnected on its own, with the same controller process (its
+    // gains carried on), and ended when the host ended the run.
+    let (st, said) = remote.finish();
+    assert_eq!(st.code(), Some(0), "{said}");
+    assert!(!dir.join("../remote/controller-proc.1.log").exists());
+    let second = std::fs::read_to_string(dir.join("../remote/zenoh-bridge.1.log")).unwrap();
+    assert!(second.contains("handshake passed"), "{second}");
+    assert!(second.contains("the host ended the run"), "{second}");
+}
+
+#[test]
+fn a_remote_stage_reconnects_after_the_host_bridge_is_restarted() {
+    let (mut run, dir, endpoint, id) = start_external("host-restart");
+    let remote = RemoteStage::start(&endpoint, &id, &dir.join("../remote"));
+    run.wait_for("all ports connected");
+    std::thread::sleep(Duration::from_millis(1000));
+    // The robot side's bridge crashes; the supervisor restarts it.
+    signal(run.stage_pid("zenoh-bridge"), libc::SIGKILL);
+    run.wait_for("restarting it");
+    let (st, out) = run.finish();
+    assert!(matches!(st.code(), Some(0) | Some(3)), "{out}");
+    let r = report(&dir);
+    assert_eq!(r["live.restarts.zenoh-bridge"], 1, "{out}");
+    let rows = live_rows(&dir);
+    let after = assert_failsafe_covers_the_gaps(&rows, 4);
+    assert!(
+        rows[after..].iter().any(|r| r.2 == "fresh"),
+        "the reconnected controller drives the plant again"
+    );
+    let (st, said) = remote.finish();
+    assert_eq!(st.code(), Some(0), "{said}");
+    assert!(said.contains("reconnecting to"), "{said}");
+}
+
+#[test]
+fn a_remote_stage_that_cannot_reconnect_ends_with_a_clear_error() {
+    let d = scratch("split", "no-reconnect");
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = d.join("restart.toml");
+    let base = std::fs::read_to_string(config("ellipse.toml")).unwrap();
+    std::fs::write(
+        &cfg,
+        format!("{base}\n[live]\non_stage_failure = \"restart\"\n"),
+    )
+    .unwrap();
+    let h = host(&cfg, "noreconnect", &ep, &d);
+    let remote = RemoteStage::start(&ep, "noreconnect", &d.join("remote"));
+    let first = d.join("remote/zenoh-bridge.log");
+    while !std::fs::read_to_string(&first)
+        .unwrap_or_default()
+        .contains("forwarding")
+    {
+        assert!(remote.started.elapsed() < WATCHDOG, "{}", remote.said());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The host goes away for good: the reconnect gives up after its timeout.
+    drop(h);
+    let (st, said) = remote.finish();
+    assert_eq!(st.code(), Some(1), "{said}");
+    assert!(said.contains("reconnecting to"), "{said}");
+    assert!(
+        said.contains(&format!("reconnecting to {ep} failed")),
+        "{said}"
+    );
+    assert!(said.contains("Zenoh session"), "{said}");
 }
 
 /// Run `zenoh-bridge ARGS` to its end (watchdog: WATCHDOG).
