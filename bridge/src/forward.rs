@@ -93,7 +93,12 @@ pub fn iox_to_zenoh<T: Wire>(
 ) -> Result<()> {
     let node = services::node(run, node_name)?;
     let rx = open(&node, run)?.receiver()?;
-    for_each_message(&rx, stop, |m| {
+    let mut n = 0u64;
+    let r = for_each_message(&rx, stop, |m| {
+        if n == 0 {
+            eprintln!("zenoh-bridge: first message out on {}", publisher.key_expr());
+        }
+        n += 1;
         if let Some(d) = &departures {
             d.record(m.seq(), now_ns());
         }
@@ -101,7 +106,9 @@ pub fn iox_to_zenoh<T: Wire>(
             .put(encode(m))
             .wait()
             .map_err(|e| anyhow!("zenoh put on {}: {e}", publisher.key_expr()))
-    })
+    });
+    eprintln!("zenoh-bridge: {n} messages out on {}", publisher.key_expr());
+    r
 }
 
 /// Zenoh -> iceoryx2 until `stop`. A payload of another wire version or a malformed
@@ -118,6 +125,7 @@ pub fn zenoh_to_iox<T: Wire>(
     let node = services::node(run, node_name)?;
     let tx = open(&node, run)?.sender()?;
     let poll = Duration::from_nanos(STOP_POLL_NS);
+    let mut n = 0u64;
     while !stop.load(Ordering::SeqCst) {
         let Some(sample) = subscriber
             .recv_timeout(poll)
@@ -125,6 +133,10 @@ pub fn zenoh_to_iox<T: Wire>(
         else {
             continue;
         };
+        if n == 0 {
+            eprintln!("zenoh-bridge: first message in on {}", subscriber.key_expr());
+        }
+        n += 1;
         let bytes = sample.payload().to_bytes();
         let mut m: T =
             decode(&bytes).with_context(|| format!("a message on {}", subscriber.key_expr()))?;
@@ -137,5 +149,6 @@ pub fn zenoh_to_iox<T: Wire>(
         }
         tx.send(m)?;
     }
+    eprintln!("zenoh-bridge: {n} messages in on {}", subscriber.key_expr());
     Ok(())
 }

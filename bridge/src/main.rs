@@ -358,8 +358,31 @@ fn host<Out: Ring, In: Ring>(a: &Args, run: &RunId) -> Result<()> {
         // Stopped by the supervisor: the run is over.
         announce_end(&session, run);
     }
-    let _ = session.close().wait();
+    close_bounded(session, (_token, alive, _hello));
     r
+}
+
+/// Longest a bridge waits for its Zenoh session to close before it exits anyway.
+const CLOSE_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// Undeclare `declared` and close `session`, waiting at most [`CLOSE_TIMEOUT`]. After
+/// a link went silent, Zenoh's close on the connecting side waited for ever (seen in
+/// `tests/split.rs`, blocking the link: the remote bridge had seen its link lost and
+/// hung in `close`), and the process must end to report the loss; exiting releases
+/// the sockets in any case.
+fn close_bounded<T: Send + 'static>(session: zenoh::Session, declared: T) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        drop(declared);
+        let _ = session.close().wait();
+        let _ = tx.send(());
+    });
+    if rx.recv_timeout(CLOSE_TIMEOUT).is_err() {
+        eprintln!(
+            "zenoh-bridge: the Zenoh session did not close within {} ms; exiting without it",
+            CLOSE_TIMEOUT.as_millis()
+        );
+    }
 }
 
 /// Tell the remote that the run ended, so that it ends instead of reconnecting;
@@ -453,7 +476,7 @@ fn remote<In: Ring, Out: Ring>(a: &Args, run: &RunId) -> Result<()> {
         a.stage
     );
     let r = serve(&host_alive, fw, "host", &ended);
-    let _ = session.close().wait();
+    close_bounded(session, (_end, _token, host_alive));
     r
 }
 
