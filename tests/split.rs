@@ -322,6 +322,11 @@ impl Relay {
                 let Ok(up) = TcpStream::connect(upstream) else {
                     continue; // the host is not listening: the peer sees its link end
                 };
+                // As Zenoh's own sockets: without it Nagle's algorithm held some small
+                // messages for a period or more (the answers came a period late).
+                for s in [&down, &up] {
+                    s.set_nodelay(true).unwrap();
+                }
                 for (from, to) in [
                     (down.try_clone().unwrap(), up.try_clone().unwrap()),
                     (up, down),
@@ -511,14 +516,14 @@ fn blocking_the_link_brakes_reports_the_loss_and_with_restart_both_sides_reconne
     let remote = RemoteStage::start(&relay.endpoint(), &id, &dir.join("../remote"));
     run.wait_for("all ports connected");
     std::thread::sleep(Duration::from_millis(1000));
-    // The link goes silent: the host bridge's lease runs out, the supervisor counts
-    // the loss and restarts it. The link carries again: the remote side finds its old
-    // link closed (the host's end of it is gone) and reconnects.
+    // The link goes silent: both bridges' leases run out. The supervisor counts the
+    // loss and restarts the host bridge; the remote side starts a new bridge, whose
+    // connection waits until the link carries again.
     relay.block(true);
     run.wait_for("link lost");
     run.wait_for("restarting it");
-    relay.block(false);
     remote.wait_for("reconnecting to");
+    relay.block(false);
     let (st, out) = run.finish();
     assert!(matches!(st.code(), Some(0) | Some(3)), "{out}");
     let r = report(&dir);
