@@ -96,7 +96,10 @@ pub fn iox_to_zenoh<T: Wire>(
     let mut n = 0u64;
     let r = for_each_message(&rx, stop, |m| {
         if n == 0 {
-            eprintln!("zenoh-bridge: first message out on {}", publisher.key_expr());
+            eprintln!(
+                "zenoh-bridge: first message out on {}",
+                publisher.key_expr()
+            );
         }
         n += 1;
         if let Some(d) = &departures {
@@ -134,7 +137,10 @@ pub fn zenoh_to_iox<T: Wire>(
             continue;
         };
         if n == 0 {
-            eprintln!("zenoh-bridge: first message in on {}", subscriber.key_expr());
+            eprintln!(
+                "zenoh-bridge: first message in on {}",
+                subscriber.key_expr()
+            );
         }
         n += 1;
         let bytes = sample.payload().to_bytes();
