@@ -14,7 +14,9 @@
 //! Keys (`<id>` is the run id): `<id>/<service>` for the ring's messages (`state`,
 //! `nominal`, `safe`), `<id>/bridge/hello` for the handshake (a query: [`Hello`] out,
 //! [`Welcome`] or a plain-text refusal back), `<id>/bridge/alive/host` and
-//! `<id>/bridge/alive/remote` for the two sides' liveliness tokens.
+//! `<id>/bridge/alive/remote` for the two sides' liveliness tokens, `<id>/bridge/end`
+//! for the host's notice that the run ended (a query the remote answers, then ends
+//! instead of reconnecting).
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
