@@ -10,7 +10,7 @@ use asmc_cbf::msg::{now_ns, Nominal, Safe, Stamps, State};
 use asmc_cbf::names::RunId;
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ZeroCopySend;
-use runtime::live::clock::{wait_readable_until, Wake};
+use runtime::live::stage::for_each_message;
 use runtime::live::STOP_POLL_NS;
 use runtime::services::{self, Channel, Ipc};
 use serde::de::DeserializeOwned;
@@ -93,24 +93,25 @@ pub fn iox_to_zenoh<T: Wire>(
 ) -> Result<()> {
     let node = services::node(run, node_name)?;
     let rx = open(&node, run)?.receiver()?;
-    let mut inbox = Vec::with_capacity(services::RING_BUFFER);
-    while !stop.load(Ordering::SeqCst) {
-        if wait_readable_until(rx.fd(), now_ns() + STOP_POLL_NS) == Wake::Timeout {
-            continue;
+    let mut n = 0u64;
+    let r = for_each_message(&rx, stop, |m| {
+        if n == 0 {
+            eprintln!(
+                "zenoh-bridge: first message out on {}",
+                publisher.key_expr()
+            );
         }
-        inbox.clear();
-        rx.drain(&mut inbox)?;
-        for m in &inbox {
-            if let Some(d) = &departures {
-                d.record(m.seq(), now_ns());
-            }
-            publisher
-                .put(encode(m))
-                .wait()
-                .map_err(|e| anyhow!("zenoh put on {}: {e}", publisher.key_expr()))?;
+        n += 1;
+        if let Some(d) = &departures {
+            d.record(m.seq(), now_ns());
         }
-    }
-    Ok(())
+        publisher
+            .put(encode(m))
+            .wait()
+            .map_err(|e| anyhow!("zenoh put on {}: {e}", publisher.key_expr()))
+    });
+    eprintln!("zenoh-bridge: {n} messages out on {}", publisher.key_expr());
+    r
 }
 
 /// Zenoh -> iceoryx2 until `stop`. A payload of another wire version or a malformed
@@ -127,6 +128,7 @@ pub fn zenoh_to_iox<T: Wire>(
     let node = services::node(run, node_name)?;
     let tx = open(&node, run)?.sender()?;
     let poll = Duration::from_nanos(STOP_POLL_NS);
+    let mut n = 0u64;
     while !stop.load(Ordering::SeqCst) {
         let Some(sample) = subscriber
             .recv_timeout(poll)
@@ -134,6 +136,13 @@ pub fn zenoh_to_iox<T: Wire>(
         else {
             continue;
         };
+        if n == 0 {
+            eprintln!(
+                "zenoh-bridge: first message in on {}",
+                subscriber.key_expr()
+            );
+        }
+        n += 1;
         let bytes = sample.payload().to_bytes();
         let mut m: T =
             decode(&bytes).with_context(|| format!("a message on {}", subscriber.key_expr()))?;
@@ -146,5 +155,6 @@ pub fn zenoh_to_iox<T: Wire>(
         }
         tx.send(m)?;
     }
+    eprintln!("zenoh-bridge: {n} messages in on {}", subscriber.key_expr());
     Ok(())
 }
