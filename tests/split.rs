@@ -27,7 +27,10 @@ use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use system_tests::{bin, bin_dir, child_pid, config, scratch, signal, Run, WATCHDOG};
+use system_tests::{
+    assert_holds_then_brakes, bin, bin_dir, child_pid, config, live_rows, scratch, signal, Run,
+    WATCHDOG,
+};
 
 /// `runtime run CONFIG ARGS` (into `out`), the shared system-test run.
 fn start(out: &Path, args: &[&str]) -> Run {
@@ -36,21 +39,6 @@ fn start(out: &Path, args: &[&str]) -> Run {
 
 fn report(dir: &Path) -> serde_json::Map<String, Value> {
     runtime::report::read_report_json(&dir.join("report.json")).unwrap()
-}
-
-/// (seq, fault, command source) of each row of live.csv.
-fn live_rows(dir: &Path) -> Vec<(u64, String, String)> {
-    let text = std::fs::read_to_string(dir.join("live.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
-    let (s, f, c) = (col("seq"), col("fault"), col("command"));
-    lines
-        .map(|l| {
-            let v: Vec<&str> = l.split(',').collect();
-            (v[s].parse().unwrap(), v[f].to_string(), v[c].to_string())
-        })
-        .collect()
 }
 
 fn run_id(dir: &Path) -> String {
@@ -252,17 +240,7 @@ fn killing_the_remote_side_brakes_and_reports_the_link_loss() {
         "{summary}"
     );
     // The failsafe: hold for failsafe_hold_periods (3), then brake; no period skipped.
-    let rows = live_rows(&dir);
-    let last_fresh = rows.iter().rposition(|r| r.2 == "fresh").unwrap();
-    let after: Vec<&str> = rows[last_fresh + 1..]
-        .iter()
-        .map(|r| r.2.as_str())
-        .collect();
-    assert!(after.len() >= 4, "{after:?}");
-    assert_eq!(&after[..4], &["hold", "hold", "hold", "brake"], "{after:?}");
-    for w in rows.windows(2) {
-        assert_eq!(w[1].0, w[0].0 + 1, "every period has its row");
-    }
+    assert_holds_then_brakes(&live_rows(&dir));
     let log = asmc_cbf::log::read_csv(dir.join("log.csv")).unwrap();
     assert_eq!(log.last().unwrap().u_applied, asmc_cbf::Command::ZERO);
 }
