@@ -158,6 +158,10 @@ fn a_bound_the_input_box_cannot_reject_is_refused_naming_bound_and_limits() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("cannot be rejected"), "{e}");
+    // ... naming the lever that would: dy / (w_max - dth) = 0.25 / 1.65 in the body frame,
+    assert!(e.contains("lookahead_m >= 0.1515"), "{e}");
+    let lever = "[plant.disturbance]\nscale = 5.0\n[cbf]\nlookahead_m = 0.16\n";
+    assert!(Scenario::from_toml_str(&wall(lever), "x").is_ok());
     // ... unless the user accepts running without the guarantee.
     let ok =
         wall("[cbf.robust]\ndisturbance_bound = [0.1, 0.5, 0.07]\naccept_unguaranteed = true\n");

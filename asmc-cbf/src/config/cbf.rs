@@ -320,15 +320,21 @@ impl RobustConfig {
         let along = dx + dth * e;
         let across = dy + dth * (e + l);
         if !(along <= vmax && across <= l * wmax) {
+            // the smallest lever meeting the second inequality, when one exists
+            let lever = if wmax > dth && along <= vmax {
+                format!("lookahead_m >= {:.4}", (dy + dth * e) / (wmax - dth))
+            } else {
+                "no lookahead_m can".to_string()
+            };
             c.fail(
                 "cbf.robust.disturbance_bound",
                 format!(
                     "the bound [dx, dy, dth] = [{dx}, {dy}, {dth}] cannot be rejected by the input \
                      box |v| <= {vmax} m/s, |w| <= {wmax} rad/s with lookahead_m = {l} and \
                      error_bound_m = {e}: it needs dx + dth E = {along:.4} <= v_max = {vmax} and \
-                     dy + dth (E + l) = {across:.4} <= l w_max = {:.4}; lower the bound or \
-                     error_bound_m, raise lookahead_m, or set accept_unguaranteed = true to run \
-                     without the guarantee",
+                     dy + dth (E + l) = {across:.4} <= l w_max = {:.4} ({lever} reject it); \
+                     lower the bound or error_bound_m, raise lookahead_m, or set \
+                     accept_unguaranteed = true to run without the guarantee",
                     l * wmax
                 ),
             );
