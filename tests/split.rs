@@ -255,7 +255,9 @@ fn with_restart_the_remote_side_reconnects_and_drives_the_plant_again() {
     assert_eq!(r["live.restarts.remote-controller"], 1);
     assert_eq!(r["live.restarts.zenoh-bridge"], 1);
     let rows = live_rows(&dir);
-    let after = assert_failsafe_covers_the_gaps(&rows, 4);
+    // The gap lasts as long as the restart and the reconnect take (wall time): any
+    // length, covered by the failsafe (the kill test above sees the brake itself).
+    let after = assert_failsafe_covers_the_gaps(&rows, 1);
     assert!(
         rows[after..].iter().any(|r| r.2 == "fresh"),
         "the reconnected controller drives the plant again"
@@ -538,7 +540,10 @@ fn a_remote_stage_reconnects_after_the_host_bridge_is_restarted() {
     let r = report(&dir);
     assert_eq!(r["live.restarts.zenoh-bridge"], 1, "{out}");
     let rows = live_rows(&dir);
-    let after = assert_failsafe_covers_the_gaps(&rows, 4);
+    // How long the gap lasts is the restart's and the reconnect's wall time (measured
+    // 3 periods on one run, more on others): any length, as long as the failsafe
+    // covers it (hold, then brake) and fresh commands come back after it.
+    let after = assert_failsafe_covers_the_gaps(&rows, 1);
     assert!(
         rows[after..].iter().any(|r| r.2 == "fresh"),
         "the reconnected controller drives the plant again"
