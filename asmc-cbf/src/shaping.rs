@@ -8,26 +8,42 @@
 //! against every obstacle's *pass radius* `rho_i` (the distance at which the filter
 //! lets the robot pass tangentially without acting, plus `shaping.clearance_m`; the
 //! filter computes it, see `cbf-proc`). Consecutive samples where some circle covers
-//! `p(t)` form a *hump*. For each hump one side is chosen for its whole length: for
-//! both sides the smallest sideways offset `delta(t) >= 0` that puts `p + side delta n`
-//! outside every circle is found (interval jumping over the excluded intervals
-//! `|b + delta| < sqrt(rho^2 - s^2)`, with `b = (p - c).n`, `s = (p - c).t`); a side
-//! that needs more than `max_offset_m` anywhere is out; the side with the smaller peak
-//! wins. If neither side works the hump is left unshaped: the filter then stops the
-//! robot in front of the obstacles (`blocked`), which is the only correct outcome when
-//! the corridor is closed.
+//! `p(t)` form a *hump*. Each hump is widened by [`WINDOW_SIGMAS`] smoothing lengths
+//! either side, and humps whose widened spans overlap are planned together, as one
+//! *window*: a way round a group of circles may have to leave the path before the path
+//! enters the first of them, and two circles close along the path are one decision.
 //!
-//! **Smoothing.** The required offset is a hump with kinks at its ends. It is
-//! convolved with a Gaussian of standard deviation `sigma = width_m / vbar` (vbar the
-//! mean reference speed over the hump); the shortfall against the required offset is
-//! convolved and added again, round after round, and a last factor `beta >= 1` puts
-//! the curve at or above the required offset at every grid sample of the hump
-//! ([`fit_amplitudes`]): `delta_s(t) = sum_j a_j exp(-((t - t_j) / sigma)^2 / 2)`. That
-//! is a sum of Gaussians, smooth to every order, so the shaped reference's `vd`, `wd` (eq. 9) are
-//! analytic: with `P = p + delta n`, `n' = -wd t`, `n'' = -wd' t - wd^2 n` (`wd'` by a
-//! central difference of the base reference), `P' = p' + delta' n + delta n'`,
-//! `P'' = p'' + delta'' n + 2 delta' n' + delta n''`. Outside the humps (beyond about
-//! five sigma) the shaped reference is the base reference exactly.
+//! **Planning.** At each sample of a window, the normal line `p + d n`, `|d| <=
+//! max_offset_m`, minus the chords of the circles (`|d + b| < sqrt(rho^2 - s^2)`, with
+//! `b = (p - c).n`, `s = (p - c).t`) is a set of free intervals. A *chain* picks one
+//! interval per sample such that consecutive ones overlap: a passage, between circles
+//! or round them, that stays open from the window's start to its end (a pocket between
+//! overlapping circles closes, so no chain runs through it). The cheapest chain is found
+//! by dynamic programming ([`chain`]): cost the sum over samples of the *required
+//! offset* (the interval's point nearest to 0), plus, for each step of the required
+//! offset, what smoothing that step adds. So a chain threads a gap between circles
+//! when that is the shorter way, passes some circles on the left and others on the
+//! right, and goes round a whole group only when no gap is wide enough.
+//!
+//! **Smoothing.** The required offset has steps and kinks. It is fitted by a sum of
+//! Gaussians `delta_s(t) = sum_j a_j exp(-((t - t_j) / sigma)^2 / 2)`, `sigma =
+//! width_m / vbar` (vbar the mean reference speed over the window's humps), that stays
+//! inside each sample's band (its interval, from the required offset outwards):
+//! [`fit_band`] starts from the plain convolution and adds each sample's remaining miss,
+//! convolved, round after round. A gap too narrow for the smoothing shows as a curve
+//! that leaves its band by more than [`PLAN_TOL_M`]; its intervals are then banned for
+//! a sigma either side and the next cheapest chain is planned (at most [`MAX_PLANS`]),
+//! then the chain that goes round everything on one side, and failing all of those the
+//! plan that went least deep (the filter is the guarantee). If no chain exists at all
+//! (more than `max_offset_m` of bend needed, or the corridor closed) the window is left
+//! unshaped: the filter then stops the robot in front of the obstacles (`blocked`),
+//! which is the only correct outcome when the corridor is closed.
+//!
+//! The sum of Gaussians is smooth to every order, so the shaped reference's `vd`, `wd`
+//! (eq. 9) are analytic: with `P = p + delta n`, `n' = -wd t`, `n'' = -wd' t - wd^2 n`
+//! (`wd'` by a central difference of the base reference), `P' = p' + delta' n + delta
+//! n'`, `P'' = p'' + delta'' n + 2 delta' n' + delta n''`. Outside the windows (beyond
+//! about five sigma) the shaped reference is the base reference exactly.
 //!
 //! The metrics keep scoring against the *base* reference (the task), and the plant's
 //! disturbance keeps coupling to it; only the controller tracks the shaped one.
@@ -46,13 +62,14 @@ pub const PAD_SPEED_MPS: f64 = 0.1;
 const MAX_EXTRA: usize = 100_000;
 
 /// How far past the run [`Shaped::build`] looks for humps, s: a hump starting later
-/// than `6 sigma` after the run cannot reach into it, and `sigma = width / vbar <=
-/// width / PAD_SPEED_MPS`.
+/// than `(WINDOW_SIGMAS + 6) sigma` after the run cannot reach into it (its window
+/// starts `WINDOW_SIGMAS sigma` before it, its bump 6 sigma before that), and
+/// `sigma = width / vbar <= width / PAD_SPEED_MPS`.
 pub fn pad_s(width_m: f64) -> f64 {
-    6.0 * width_m / PAD_SPEED_MPS
+    (WINDOW_SIGMAS + 6.0) * width_m / PAD_SPEED_MPS
 }
 
-/// One smoothed hump: `delta(t) = sum_j amp_j exp(-((t - t_j) / sigma)^2 / 2)`.
+/// One smoothed window: `delta(t) = sum_j amp_j exp(-((t - t_j) / sigma)^2 / 2)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Bump {
     pub sigma_s: f64,
@@ -84,100 +101,275 @@ fn frame(r: &RefSample) -> ([f64; 2], [f64; 2], [f64; 2]) {
     ([r.x_m, r.y_m], t, [-t[1], t[0]])
 }
 
-/// Smallest `delta >= 0` putting `p + side delta n` outside every circle, if at most
-/// `max`.
-fn offset(
+/// The free intervals of the normal line `p + d n`, `|d| <= max`, against `circles`
+/// (the complement of their chords), sorted, as `(lo, hi)`.
+fn free_intervals(
     p: [f64; 2],
     t: [f64; 2],
     n: [f64; 2],
-    side: f64,
     circles: &[PassCircle],
     max: f64,
-) -> Option<f64> {
-    let mut d = 0.0f64;
-    for _ in 0..(4 * circles.len() + 4) {
-        let mut moved = false;
-        for c in circles {
+) -> Vec<(f64, f64)> {
+    let mut chords: Vec<(f64, f64)> = circles
+        .iter()
+        .filter_map(|c| {
             let w = [p[0] - c.center_m[0], p[1] - c.center_m[1]];
-            let b = side * (w[0] * n[0] + w[1] * n[1]);
+            let b = w[0] * n[0] + w[1] * n[1];
             let s = w[0] * t[0] + w[1] * t[1];
             let q2 = c.radius_m * c.radius_m - s * s;
-            if q2 <= 0.0 {
-                continue;
-            }
-            let q = q2.sqrt();
-            // excluded: -b - q < d < -b + q
-            if d > -b - q && d < -b + q {
-                d = -b + q + 1e-9;
-                moved = true;
-            }
+            // inside: (d + b)^2 < q2
+            (q2 > 0.0).then(|| (-b - q2.sqrt(), -b + q2.sqrt()))
+        })
+        .collect();
+    chords.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut free = Vec::new();
+    let mut at = -max;
+    for (lo, hi) in chords {
+        if lo > at {
+            free.push((at, lo.min(max)));
         }
-        if !moved {
-            return (d <= max).then_some(d);
+        at = at.max(hi);
+        if at >= max {
+            break;
         }
     }
-    None
+    if at < max {
+        free.push((at, max));
+    }
+    free.retain(|(lo, hi)| hi > lo);
+    free
 }
 
-/// Refinement rounds of [`fit_amplitudes`].
-pub const FIT_ROUNDS: usize = 40;
-
-/// Amplitudes `a_j` (one per grid sample of a hump, all of `req`'s sign) whose sum of
-/// Gaussians `delta(t_i) = sum_j a_j exp(-((t_i - t_j) / sigma)^2 / 2)` stays at or
-/// above the required offsets `req` at every sample, with little overshoot.
-///
-/// The plain convolution of `req` with the unit-area Gaussian falls short at a hump's
-/// peaks, and scaling all of it by one factor until the peaks are covered inflates the
-/// low parts by that factor too: a hump whose circles need 0.1 m and 0.6 m would pass
-/// the first at several times its need. So the convolution is only the start:
-/// [`FIT_ROUNDS`] rounds add each sample's remaining shortfall, convolved again, and a
-/// final factor `beta >= 1` (now close to 1) makes `delta >= req` exact at every sample.
-fn fit_amplitudes(req: &[f64], sigma: f64) -> Vec<f64> {
-    let n = req.len();
-    let sign = if req.iter().sum::<f64>() < 0.0 {
-        -1.0
+/// The point of `(lo, hi)` nearest to 0.
+fn nearest(iv: (f64, f64)) -> f64 {
+    if iv.0 > 0.0 {
+        iv.0
+    } else if iv.1 < 0.0 {
+        iv.1
     } else {
-        1.0
-    };
-    let r: Vec<f64> = req.iter().map(|d| sign * d).collect();
+        0.0
+    }
+}
+
+fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
+    a.0.max(b.0) < a.1.min(b.1)
+}
+
+/// The cheapest chain of free intervals through a planning window: one interval per
+/// sample, consecutive ones overlapping (so the chain is a passage, not a pocket that
+/// closes). Its cost is the sum of the required offsets `|nearest(iv)|` plus, for each
+/// step of the required offset between samples, what smoothing that step adds.
+/// `banned[k]` lists intervals of sample `k` the chain may not use. Returns each
+/// sample's interval and signed required offset, or `None` when no chain exists.
+fn chain(free: &[Vec<(f64, f64)>], banned: &[Vec<usize>], sigma: f64) -> Option<Vec<(usize, f64)>> {
+    // a step of the required offset by `x` is smoothed over about `+- 2 sigma`, where
+    // the curve runs about `x / 2` off the required offset: `x 2 sigma / GRID_S` more
+    let jump = 2.0 * sigma / GRID_S;
+    let k_n = free.len();
+    let mut cost: Vec<Vec<f64>> = Vec::with_capacity(k_n);
+    let mut from: Vec<Vec<usize>> = Vec::with_capacity(k_n);
+    for k in 0..k_n {
+        let mut ck = vec![f64::INFINITY; free[k].len()];
+        let mut fk = vec![usize::MAX; free[k].len()];
+        for (i, iv) in free[k].iter().enumerate() {
+            if banned[k].contains(&i) {
+                continue;
+            }
+            let own = nearest(*iv).abs();
+            if k == 0 {
+                ck[i] = own;
+                continue;
+            }
+            for (j, jv) in free[k - 1].iter().enumerate() {
+                let c = cost[k - 1][j] + own + jump * (nearest(*iv) - nearest(*jv)).abs();
+                if c < ck[i] && overlap(*jv, *iv) {
+                    ck[i] = c;
+                    fk[i] = j;
+                }
+            }
+        }
+        cost.push(ck);
+        from.push(fk);
+    }
+    let last = k_n - 1;
+    let mut best = (0..free[last].len())
+        .filter(|i| cost[last][*i].is_finite())
+        .min_by(|a, b| cost[last][*a].total_cmp(&cost[last][*b]))?;
+    let mut out = vec![(0, 0.0); k_n];
+    for k in (0..k_n).rev() {
+        out[k] = (best, nearest(free[k][best]));
+        best = from[k][best];
+    }
+    Some(out)
+}
+
+/// How far before a hump's first sample and after its last the plan may bend the
+/// path, in smoothing lengths sigma.
+const WINDOW_SIGMAS: f64 = 3.0;
+
+/// How far the smoothed curve may come inside a pass circle before the plan counts it
+/// as through it, m (the fit meets a band's ends in the limit only; the pass radius
+/// holds `shaping.clearance_m`, 0.03 m by default, beyond what the filter needs).
+const PLAN_TOL_M: f64 = 5e-3;
+
+/// Largest number of plans tried for one window (each one bans the intervals its
+/// smoothed curve left, so a passage too narrow for the smoothing is given up for the
+/// next cheapest).
+const MAX_PLANS: usize = 12;
+
+/// Most refinement rounds of [`fit_band`].
+pub const FIT_ROUNDS: usize = 60;
+
+/// How far inside its band [`fit_band`] aims, m: the iteration approaches its target
+/// from one side, so aiming a little inside lands inside in finitely many rounds.
+const FIT_AIM_M: f64 = 2e-3;
+
+/// How close to its band [`fit_band`] stops, m.
+const FIT_TOL_M: f64 = 1e-6;
+
+/// Amplitudes `a_j` (one per grid sample) whose sum of Gaussians
+/// `delta(t_i) = sum_j a_j exp(-((t_i - t_j) / sigma)^2 / 2)` lies in `band[i]` at every
+/// sample, with little overshoot beyond the bound nearest to 0 (the required offset).
+///
+/// The start is the plain convolution of the required offsets (the band's point
+/// nearest to 0) with the unit-area Gaussian; it falls short at a hump's peaks. Each of
+/// up to [`FIT_ROUNDS`] rounds adds every sample's remaining miss (below the band's
+/// lower end or above its upper end, aimed [`FIT_AIM_M`] inside), convolved again: a
+/// fixed-point iteration that a hump whose circles need 0.1 m and 0.6 m meets at
+/// about 0.1 m and 0.6 m, instead of scaling the whole hump by its worst ratio. A band
+/// that no smooth curve fits (a passage too narrow for `sigma`) is left missed; the
+/// caller checks (`plan`).
+fn fit_band(band: &[(f64, f64)], sigma: f64) -> Vec<f64> {
     let norm = GRID_S / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-    // the grid is uniform: the kernel depends on |i - j| only (cut at 6 sigma)
+    let aim: Vec<(f64, f64)> = band
+        .iter()
+        .map(|&(lo, hi)| {
+            let w = (hi - lo).min(2.0 * FIT_AIM_M * 2.0);
+            (lo + w / 4.0, hi - w / 4.0)
+        })
+        .collect();
+    let miss = |s: &[f64], b: &[(f64, f64)]| -> Vec<f64> {
+        s.iter()
+            .zip(b)
+            .map(|(si, (lo, hi))| (lo - si).max(0.0) - (si - hi).max(0.0))
+            .collect()
+    };
+    let mut a: Vec<f64> = band.iter().map(|iv| nearest(*iv) * norm).collect();
+    for _ in 0..FIT_ROUNDS {
+        let s = gaussians(&a, sigma);
+        if miss(&s, band).iter().all(|m| m.abs() <= FIT_TOL_M) {
+            break;
+        }
+        for (ai, mi) in a.iter_mut().zip(miss(&s, &aim)) {
+            *ai += mi * norm;
+        }
+    }
+    a
+}
+
+/// The amplitudes of one window's bump (module docs, "Planning"), or `None` when no
+/// passage of at most `max` sideways exists.
+fn plan(free: &[Vec<(f64, f64)>], max: f64, sigma: f64) -> Option<Vec<f64>> {
+    // the smoothed curve of chain `c`, and the samples where it went through a circle
+    // (more than PLAN_TOL_M outside its interval: `true` above it) with the deepest
+    let smooth = |c: &[(usize, f64)]| {
+        let amp = fit_band(&band(free, c, max), sigma);
+        let delta = gaussians(&amp, sigma);
+        let mut out = Vec::new();
+        let mut depth = 0.0f64;
+        for (k, ((i, _), d)) in c.iter().zip(&delta).enumerate() {
+            let (lo, hi) = free[k][*i];
+            // a bound at +-max is the bend limit, not a circle
+            let below = if lo > -max { lo - d } else { 0.0 };
+            let above = if hi < max { d - hi } else { 0.0 };
+            depth = depth.max(below).max(above);
+            if below > PLAN_TOL_M || above > PLAN_TOL_M {
+                out.push((k, above > below));
+            }
+        }
+        (amp, out, depth)
+    };
+    let mut banned = vec![Vec::new(); free.len()];
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    let near = (sigma / GRID_S).ceil() as usize;
+    for _ in 0..MAX_PLANS {
+        let Some(c) = chain(free, &banned, sigma) else {
+            break;
+        };
+        let (amp, out, depth) = smooth(&c);
+        if out.is_empty() {
+            return Some(amp);
+        }
+        if best.as_ref().is_none_or(|(d, _)| depth < *d) {
+            best = Some((depth, amp));
+        }
+        // the passage is too narrow for the smoothing there: give up the chain's
+        // intervals bounded on that side, within sigma of each such sample
+        for (k, above) in out {
+            for m in k.saturating_sub(near)..(k + near + 1).min(free.len()) {
+                let (i, _) = c[m];
+                let (lo, hi) = free[m][i];
+                let bounded = if above { hi < max } else { lo > -max };
+                if bounded && !banned[m].contains(&i) {
+                    banned[m].push(i);
+                }
+            }
+        }
+    }
+    // No passage the smoothing fits: round everything on one side where the path
+    // leaves it (only intervals open to the bend limit, or round 0); failing that, the
+    // plan that went least deep into a pass circle (the filter is the guarantee).
+    let outer: Vec<Vec<usize>> = free
+        .iter()
+        .map(|f| {
+            (0..f.len())
+                .filter(|i| f[*i].0 > -max && f[*i].1 < max && nearest(f[*i]) != 0.0)
+                .collect()
+        })
+        .collect();
+    if let Some(c) = chain(free, &outer, sigma) {
+        let (amp, out, depth) = smooth(&c);
+        if out.is_empty() || best.as_ref().is_none_or(|(d, _)| depth < *d) {
+            return Some(amp);
+        }
+    }
+    best.map(|(_, amp)| amp)
+}
+
+/// The band each sample of chain `c` must keep: its interval, from the required
+/// offset outwards (the side away from 0 unbounded at the bend limit `max`).
+fn band(free: &[Vec<(f64, f64)>], c: &[(usize, f64)], max: f64) -> Vec<(f64, f64)> {
+    c.iter()
+        .enumerate()
+        .map(|(k, (i, req))| {
+            let (lo, hi) = free[k][*i];
+            let lo = if lo <= -max { f64::NEG_INFINITY } else { lo };
+            let hi = if hi >= max { f64::INFINITY } else { hi };
+            if *req > 0.0 {
+                (*req, hi)
+            } else if *req < 0.0 {
+                (lo, *req)
+            } else {
+                (lo, hi)
+            }
+        })
+        .collect()
+}
+
+/// `sum_j a_j exp(-((t_i - t_j) / sigma)^2 / 2)` at the grid samples `t_i` of `a`
+/// (the grid is uniform: the kernel depends on `|i - j|` only, cut at 6 sigma).
+fn gaussians(a: &[f64], sigma: f64) -> Vec<f64> {
+    let n = a.len();
     let reach = ((6.0 * sigma / GRID_S).ceil() as usize).min(n);
     let kernel: Vec<f64> = (0..=reach)
         .map(|k| (-0.5 * (k as f64 * GRID_S / sigma).powi(2)).exp())
         .collect();
-    let eval = |a: &[f64]| -> Vec<f64> {
-        (0..n)
-            .map(|i| {
-                let (lo, hi) = (i.saturating_sub(reach), (i + reach + 1).min(n));
-                (lo..hi).map(|j| a[j] * kernel[i.abs_diff(j)]).sum()
-            })
-            .collect()
-    };
-    let peak = r.iter().cloned().fold(0.0, f64::max);
-    let mut a: Vec<f64> = r.iter().map(|d| d * norm).collect();
-    for _ in 0..FIT_ROUNDS {
-        let s = eval(&a);
-        let short: Vec<f64> = r
-            .iter()
-            .zip(&s)
-            .map(|(ri, si)| (ri - si).max(0.0))
-            .collect();
-        if short.iter().all(|x| *x <= 1e-3 * peak) {
-            break;
-        }
-        for (ai, di) in a.iter_mut().zip(&short) {
-            *ai += di * norm;
-        }
-    }
-    let s = eval(&a);
-    let mut beta: f64 = 1.0;
-    for (ri, si) in r.iter().zip(&s) {
-        if *ri > 1e-12 && *si > 1e-12 {
-            beta = beta.max(ri / si);
-        }
-    }
-    a.iter().map(|x| sign * beta * x).collect()
+    (0..n)
+        .map(|i| {
+            let (lo, hi) = (i.saturating_sub(reach), (i + reach + 1).min(n));
+            (lo..hi).map(|j| a[j] * kernel[i.abs_diff(j)]).sum()
+        })
+        .collect()
 }
 
 impl Shaped {
@@ -187,7 +379,7 @@ impl Shaped {
     /// The shaping does not depend on the run's length: the grid runs on past
     /// `duration_s` by [`pad_s`] (and on to the end of a hump still open there), so no
     /// hump is cut at the end and every bump that can reach back into the run is
-    /// built; each hump's bump depends on its own samples only. A `--duration`
+    /// built; each window's bump depends on its own samples only. A `--duration`
     /// override therefore tracks the same shaped reference over the common interval
     /// (unless the reference moves slower than [`PAD_SPEED_MPS`] there).
     pub fn build(
@@ -208,7 +400,13 @@ impl Shaped {
                 .any(|c| (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1]) < c.radius_m)
         };
         let mut samples = samples;
-        let mut bumps = Vec::new();
+        let extend = |samples: &mut Vec<RefSample>, len: usize| {
+            while samples.len() < len {
+                samples.push(base.sample(samples.len() as f64 * GRID_S));
+            }
+        };
+        // humps: runs of samples inside some circle
+        let mut humps: Vec<(usize, usize)> = Vec::new();
         let mut j = 0;
         while j < n {
             if !inside(&samples[j]) {
@@ -218,35 +416,50 @@ impl Shaped {
             let j0 = j;
             while inside(&samples[j]) && samples.len() < n + MAX_EXTRA {
                 j += 1;
-                if j == samples.len() {
-                    samples.push(base.sample(j as f64 * GRID_S));
-                }
+                extend(&mut samples, j + 1);
             }
-            let hump = &samples[j0..j];
-            let mut best: Option<(f64, Vec<f64>)> = None;
-            for side in [1.0, -1.0] {
-                let req: Option<Vec<f64>> = hump
-                    .iter()
-                    .map(|r| {
-                        let (p, t, nn) = frame(r);
-                        offset(p, t, nn, side, circles, max_offset_m)
-                    })
-                    .collect();
-                if let Some(req) = req {
-                    let peak = req.iter().cloned().fold(0.0, f64::max);
-                    if best.as_ref().is_none_or(|(bp, _)| peak < *bp) {
-                        best = Some((peak, req.iter().map(|d| side * d).collect()));
-                    }
+            humps.push((j0, j));
+        }
+        // planning windows: each hump widened by `WINDOW_SIGMAS` sigma either side (where
+        // the curve may start bending: a passage round a group can need to leave the
+        // path before the path enters a circle), overlapping windows merged
+        let sigma_of = |samples: &[RefSample], (j0, j1): (usize, usize)| {
+            let v = samples[j0..j1].iter().map(|r| r.v_mps).sum::<f64>() / (j1 - j0) as f64;
+            width_m / v.max(1e-3)
+        };
+        let mut windows: Vec<(usize, usize, f64, f64)> = Vec::new(); // lo, hi, sum v, count
+        for &(j0, j1) in &humps {
+            let reach = (WINDOW_SIGMAS * sigma_of(&samples, (j0, j1)) / GRID_S).ceil() as usize;
+            let (lo, hi) = (j0.saturating_sub(reach), j1 + reach);
+            let v: f64 = samples[j0..j1].iter().map(|r| r.v_mps).sum();
+            match windows.last_mut() {
+                Some(w) if lo <= w.1 => {
+                    w.1 = w.1.max(hi);
+                    w.2 += v;
+                    w.3 += (j1 - j0) as f64;
                 }
+                _ => windows.push((lo, hi, v, (j1 - j0) as f64)),
             }
-            let Some((_, req)) = best else { continue };
-            let vbar = hump.iter().map(|r| r.v_mps).sum::<f64>() / hump.len() as f64;
-            let sigma = width_m / vbar.max(1e-3);
-            let ts: Vec<f64> = hump.iter().map(|r| r.t_s).collect();
-            if ts[0] - 6.0 * sigma > duration_s {
+        }
+        let mut bumps = Vec::new();
+        for (lo, hi, v_sum, count) in windows {
+            let sigma = width_m / (v_sum / count).max(1e-3);
+            if lo as f64 * GRID_S - 6.0 * sigma > duration_s {
                 continue; // reaches nothing of the run
             }
-            let amp = fit_amplitudes(&req, sigma);
+            extend(&mut samples, hi);
+            let window = &samples[lo..hi];
+            let free: Vec<Vec<(f64, f64)>> = window
+                .iter()
+                .map(|r| {
+                    let (p, t, nn) = frame(r);
+                    free_intervals(p, t, nn, circles, max_offset_m)
+                })
+                .collect();
+            let Some(amp) = plan(&free, max_offset_m, sigma) else {
+                continue;
+            };
+            let ts: Vec<f64> = window.iter().map(|r| r.t_s).collect();
             bumps.push(Bump {
                 sigma_s: sigma,
                 lo_s: ts[0] - 6.0 * sigma,
@@ -350,5 +563,112 @@ mod tests {
         }
         assert!(runs[0].delta(t_close)[0].abs() > 0.05);
         assert!(runs[2].bumps.len() > runs[1].bumps.len());
+    }
+
+    fn line() -> Reference {
+        Reference::Piecewise {
+            start_m: [0.0, 0.0],
+            segments: vec![crate::reference::Segment {
+                duration_s: f64::INFINITY,
+                velocity_mps: [1.0, 0.0],
+            }],
+            corner_blend_s: 0.0,
+        }
+    }
+
+    fn circle(x: f64, y: f64, r: f64) -> PassCircle {
+        PassCircle {
+            center_m: [x, y],
+            radius_m: r,
+        }
+    }
+
+    /// Smallest `|P(t) - c| - rho` of the shaped path over `[0, duration]`, and the
+    /// offset `delta` at each `x` of `at` (the base path is `y = 0`, `x = t`).
+    fn clearance_and_offsets(
+        s: &Shaped,
+        c: &[PassCircle],
+        duration: f64,
+        at: &[f64],
+    ) -> (f64, Vec<f64>) {
+        let min = (0..=(duration / GRID_S) as usize)
+            .map(|k| {
+                let p = s.position(k as f64 * GRID_S);
+                c.iter()
+                    .map(|c| (p[0] - c.center_m[0]).hypot(p[1] - c.center_m[1]) - c.radius_m)
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(f64::INFINITY, f64::min);
+        (min, at.iter().map(|x| s.delta(*x)[0]).collect())
+    }
+
+    #[test]
+    fn a_pocket_between_overlapping_circles_is_gone_round_not_entered() {
+        // A cup of three overlapping circles open towards the robot, the path running
+        // into its mouth: every normal line through the cup has a free interval inside
+        // it, but the cup closes, so the plan goes round the whole cup.
+        let c = [
+            circle(5.0, 0.7, 0.5),
+            circle(5.6, 0.0, 0.5),
+            circle(5.0, -0.7, 0.5),
+        ];
+        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5).expect("the path enters the cup");
+        let (min, d) = clearance_and_offsets(&s, &c, 12.0, &[5.6]);
+        assert!(
+            min > -PLAN_TOL_M,
+            "the shaped path enters a pass circle by {min}"
+        );
+        assert!(
+            d[0].abs() > 0.5,
+            "beside the cup the path is off by {} only",
+            d[0]
+        );
+    }
+
+    #[test]
+    fn circles_on_alternate_sides_are_passed_on_alternate_sides() {
+        // Two circles 4 m apart along the path, one just left of it and one just right:
+        // one planning window, passed right then left, each by about its own need
+        // (0.215 m), not round both on one side.
+        let c = [circle(4.0, 0.3, 0.515), circle(8.0, -0.3, 0.515)];
+        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5).expect("the path enters both");
+        assert_eq!(s.bumps.len(), 1, "the two circles are one decision");
+        let (min, d) = clearance_and_offsets(&s, &c, 12.0, &[4.0, 8.0]);
+        assert!(
+            min > -PLAN_TOL_M,
+            "the shaped path enters a pass circle by {min}"
+        );
+        assert!(
+            d[0] < -0.2 && d[0] > -0.35,
+            "first circle passed at {}",
+            d[0]
+        );
+        assert!(
+            d[1] > 0.2 && d[1] < 0.35,
+            "second circle passed at {}",
+            d[1]
+        );
+    }
+
+    #[test]
+    fn a_gap_in_a_wall_is_threaded() {
+        // A wall of overlapping circles across the path with a gap right of it (edges
+        // at y = -0.15 and y = -1.2): the only way through, 1.5 m of bend cannot go
+        // round the wall.
+        let mut c: Vec<PassCircle> = (0..4)
+            .map(|k| circle(5.0, 0.3 + 0.8 * k as f64, 0.45))
+            .collect();
+        c.extend((0..4).map(|k| circle(5.0, -1.65 - 0.8 * k as f64, 0.45)));
+        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5).expect("the path enters the wall");
+        let (min, d) = clearance_and_offsets(&s, &c, 12.0, &[5.0]);
+        assert!(
+            min > -PLAN_TOL_M,
+            "the shaped path enters a pass circle by {min}"
+        );
+        assert!(
+            d[0] < -0.15 && d[0] > -1.2,
+            "the wall is crossed at {}",
+            d[0]
+        );
     }
 }

@@ -89,7 +89,8 @@ fn line_never_meets_the_far_obstacle_and_line_obstacle_steers_around() {
     let s = load("line-obstacle.toml");
     let r = lab::simulate(&s).unwrap();
     assert!(!r.metrics.collision, "{:?}", r.metrics.min_clearance_m);
-    assert!(r.metrics.filter_active_fraction > 0.0);
+    // The shaping bends the reference round the circle (the filter need not act).
+    assert!(s.shaped().is_some(), "the reference is not shaped");
     // It went around, not stopped in front: by the end it is past the obstacle.
     let last = r.rows.last().unwrap();
     assert!(last.pose.x_m > 10.0, "stuck at x = {}", last.pose.x_m);

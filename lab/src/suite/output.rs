@@ -39,6 +39,48 @@ pub struct ExcessStats {
     pub below_margin: usize,
 }
 
+/// The widest 5 % of one controller's passages (those at or above the 95th
+/// percentile of excess clearance): how many, how many are of circles in a group
+/// (not isolated, [`score::Score::excess_isolated_m`]), and their categories.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopPassages {
+    pub n: usize,
+    pub in_groups: usize,
+    /// `(category, passages)`, most first.
+    pub by_category: Vec<(String, usize)>,
+}
+
+impl TopPassages {
+    fn of(suite: &Suite, c: ControllerKind, p95: Option<f64>) -> Self {
+        let Some(p95) = p95 else {
+            return TopPassages {
+                n: 0,
+                in_groups: 0,
+                by_category: Vec::new(),
+            };
+        };
+        let (mut n, mut in_groups) = (0, 0);
+        let mut by: std::collections::BTreeMap<&str, usize> = Default::default();
+        for r in suite.runs.iter().filter(|r| {
+            r.controller == c && !suite.cases[r.case].blocked && !r.score.stall.is_stall()
+        }) {
+            for (i, _) in r.score.excess_clearance_m.iter().filter(|(_, e)| *e >= p95) {
+                n += 1;
+                in_groups += usize::from(!r.score.excess_isolated_m.iter().any(|(j, _)| j == i));
+                *by.entry(suite.cases[r.case].category.name()).or_default() += 1;
+            }
+        }
+        let mut by_category: Vec<(String, usize)> =
+            by.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        by_category.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        TopPassages {
+            n,
+            in_groups,
+            by_category,
+        }
+    }
+}
+
 /// Medians of the per-run RMSE over the open runs.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RmseMedians {
@@ -68,6 +110,8 @@ pub struct Aggregate {
     /// The same over the passages of isolated circles only
     /// ([`score::Score::excess_isolated_m`]).
     pub excess_clearance_isolated: ExcessStats,
+    /// The passages at or above `excess_clearance.p95_m`.
+    pub excess_top5: TopPassages,
     pub rmse_median: RmseMedians,
     pub filter_active_fraction_mean: f64,
     pub barrier_active_fraction_mean: f64,
@@ -163,6 +207,7 @@ pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
             .iter()
             .filter(|r| matches!(r.score.stall, Stall::Stopped | Stall::LagAndStopped))
             .count(),
+        excess_top5: TopPassages::of(suite, c, ExcessStats::of(&excess).p95_m),
         excess_clearance: ExcessStats::of(&excess),
         excess_clearance_isolated: ExcessStats::of(&pool(suite, c, |s| &s.excess_isolated_m)),
         rmse_median: RmseMedians {
@@ -429,7 +474,8 @@ pub fn summary(suite: &Suite) -> String {
     }
     s.push('\n');
     for &c in &suite.options.controllers {
-        let e = aggregate(suite, c).excess_clearance_isolated;
+        let a = aggregate(suite, c);
+        let e = a.excess_clearance_isolated;
         let _ = writeln!(
             s,
             "excess m of isolated circles ({c}): med/p95/min {}/{}/{} over {} passages",
@@ -437,6 +483,24 @@ pub fn summary(suite: &Suite) -> String {
             cell(e.p95_m, 3),
             cell(e.min_m, 3),
             e.n
+        );
+        let t = a.excess_top5;
+        let cats: Vec<String> = t
+            .by_category
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
+        let _ = writeln!(
+            s,
+            "widest 5 % of passages ({c}): {} at >= {} m, {} of circles in a group; {}",
+            t.n,
+            cell(a.excess_clearance.p95_m, 3),
+            t.in_groups,
+            if cats.is_empty() {
+                "-".to_string()
+            } else {
+                cats.join(", ")
+            }
         );
     }
     s
