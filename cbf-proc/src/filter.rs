@@ -305,15 +305,18 @@ impl SafetyFilter {
         let n = self.obstacles.len();
         let (sn, cs) = pose.theta_rad.sin_cos();
         for (i, o) in self.obstacles.iter().enumerate() {
-            let w = [o.center_x_m - pose.x_m, o.center_y_m - pose.y_m];
-            let dist = w[0].hypot(w[1]).max(1e-9);
-            let cross = (cs * w[1] - sn * w[0]) / dist;
-            let side = if cross.abs() < 1e-9 {
-                0.0
-            } else {
-                cross.signum()
-            };
-            self.bearing[i] = [(cs * w[0] + sn * w[1]) / dist, side];
+            if self.cfg.escape {
+                // only the escape reads where the obstacle lies
+                let w = [o.center_x_m - pose.x_m, o.center_y_m - pose.y_m];
+                let dist = w[0].hypot(w[1]).max(1e-9);
+                let cross = (cs * w[1] - sn * w[0]) / dist;
+                let side = if cross.abs() < 1e-9 {
+                    0.0
+                } else {
+                    cross.signum()
+                };
+                self.bearing[i] = [(cs * w[0] + sn * w[1]) / dist, side];
+            }
             if self.cfg.formulation == CbfFormulation::Paper {
                 let b = barrier::paper(pose, o, alpha);
                 finite &= b.h.is_finite() && b.dpar_m.is_finite();
