@@ -583,15 +583,11 @@ mod tests {
         }
     }
 
-    /// Smallest `|P(t) - c| - rho` of the shaped path over `[0, duration]`, and the
-    /// offset `delta` at each `x` of `at` (the base path is `y = 0`, `x = t`).
-    fn clearance_and_offsets(
-        s: &Shaped,
-        c: &[PassCircle],
-        duration: f64,
-        at: &[f64],
-    ) -> (f64, Vec<f64>) {
-        let min = (0..=(duration / GRID_S) as usize)
+    /// The reference `y = 0`, `x = t` shaped round `c` for 12 s, checked to keep out of
+    /// every pass circle (to the plan's tolerance); the offset `delta` at each `x` of `at`.
+    fn shaped_offsets(c: &[PassCircle], at: &[f64]) -> (Shaped, Vec<f64>) {
+        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5).expect("the path enters a circle");
+        let min = (0..=(12.0 / GRID_S) as usize)
             .map(|k| {
                 let p = s.position(k as f64 * GRID_S);
                 c.iter()
@@ -599,7 +595,12 @@ mod tests {
                     .fold(f64::INFINITY, f64::min)
             })
             .fold(f64::INFINITY, f64::min);
-        (min, at.iter().map(|x| s.delta(*x)[0]).collect())
+        assert!(
+            min > -PLAN_TOL_M,
+            "the shaped path enters a pass circle by {min}"
+        );
+        let d = at.iter().map(|x| s.delta(*x)[0]).collect();
+        (s, d)
     }
 
     #[test]
@@ -612,12 +613,7 @@ mod tests {
             circle(5.6, 0.0, 0.5),
             circle(5.0, -0.7, 0.5),
         ];
-        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5).expect("the path enters the cup");
-        let (min, d) = clearance_and_offsets(&s, &c, 12.0, &[5.6]);
-        assert!(
-            min > -PLAN_TOL_M,
-            "the shaped path enters a pass circle by {min}"
-        );
+        let (_, d) = shaped_offsets(&c, &[5.6]);
         assert!(
             d[0].abs() > 0.5,
             "beside the cup the path is off by {} only",
@@ -631,13 +627,8 @@ mod tests {
         // one planning window, passed right then left, each by about its own need
         // (0.215 m), not round both on one side.
         let c = [circle(4.0, 0.3, 0.515), circle(8.0, -0.3, 0.515)];
-        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5).expect("the path enters both");
+        let (s, d) = shaped_offsets(&c, &[4.0, 8.0]);
         assert_eq!(s.bumps.len(), 1, "the two circles are one decision");
-        let (min, d) = clearance_and_offsets(&s, &c, 12.0, &[4.0, 8.0]);
-        assert!(
-            min > -PLAN_TOL_M,
-            "the shaped path enters a pass circle by {min}"
-        );
         assert!(
             d[0] < -0.2 && d[0] > -0.35,
             "first circle passed at {}",
@@ -659,12 +650,7 @@ mod tests {
             .map(|k| circle(5.0, 0.3 + 0.8 * k as f64, 0.45))
             .collect();
         c.extend((0..4).map(|k| circle(5.0, -1.65 - 0.8 * k as f64, 0.45)));
-        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5).expect("the path enters the wall");
-        let (min, d) = clearance_and_offsets(&s, &c, 12.0, &[5.0]);
-        assert!(
-            min > -PLAN_TOL_M,
-            "the shaped path enters a pass circle by {min}"
-        );
+        let (_, d) = shaped_offsets(&c, &[5.0]);
         assert!(
             d[0] < -0.15 && d[0] > -1.2,
             "the wall is crossed at {}",
