@@ -331,3 +331,63 @@ fn bad_arguments_are_refused_with_a_clear_message() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_widest_passages_are_the_ones_at_or_above_the_95th_percentile() {
+    // Recount `aggregate.excess_top5` from the runs of the same suite.json.
+    let mut o = small(false);
+    o.count = 33;
+    let j = output::to_json(&run_suite(&o).unwrap());
+    for agg in j["aggregate"].as_array().unwrap() {
+        let c = agg["controller"].as_str().unwrap();
+        let runs: Vec<&serde_json::Value> = j["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["controller"] == c && r["blocked"] == false && r["stall"] == "none")
+            .collect();
+        let mut all: Vec<f64> = runs
+            .iter()
+            .flat_map(|r| r["excess_clearance_m"].as_array().unwrap().iter())
+            .map(|e| e[1].as_f64().unwrap())
+            .collect();
+        all.sort_by(f64::total_cmp);
+        assert!(
+            all.len() >= 20,
+            "{c}: too few passages ({}) to check",
+            all.len()
+        );
+        let p95 = all[(0.95 * all.len() as f64).ceil() as usize - 1];
+        assert_eq!(agg["excess_clearance"]["p95_m"].as_f64(), Some(p95));
+        let (mut n, mut in_groups) = (0, 0);
+        for r in &runs {
+            let iso: Vec<u64> = r["excess_isolated_m"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| e[0].as_u64().unwrap())
+                .collect();
+            for e in r["excess_clearance_m"].as_array().unwrap() {
+                if e[1].as_f64().unwrap() >= p95 {
+                    n += 1;
+                    in_groups += usize::from(!iso.contains(&e[0].as_u64().unwrap()));
+                }
+            }
+        }
+        let top = &agg["excess_top5"];
+        assert!(
+            n >= 1 && n <= all.len() / 10 + 1,
+            "{c}: {n} of {}",
+            all.len()
+        );
+        assert_eq!(top["n"].as_u64(), Some(n as u64), "{c}");
+        assert_eq!(top["in_groups"].as_u64(), Some(in_groups as u64), "{c}");
+        let by: u64 = top["by_category"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|kv| kv[1].as_u64().unwrap())
+            .sum();
+        assert_eq!(by, n as u64, "{c}: the categories add up");
+    }
+}
