@@ -484,12 +484,31 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
             BLUE_,
         )
     };
+    let mut lines = vec![reference];
+    // The reference the controller tracked, where the config shapes it round the
+    // obstacles (the metrics still score against the scenario's reference).
+    if s.shaped().is_some() {
+        lines.push(
+            Line::new(
+                "shaped reference (tracked)",
+                rows.iter()
+                    .map(|r| {
+                        let t = s.tracked_sample(r.t_s);
+                        (t.x_m, t.y_m)
+                    })
+                    .collect(),
+                ORANGE_,
+            )
+            .dashed(),
+        );
+    }
+    lines.push(robot);
     xy_on(
         &root,
         &format!("{}: path in the plane ({})", s.name(), s.controller()),
         28,
         s.obstacles(),
-        &[reference, robot],
+        &lines,
         rows.first().map(|r| (r.pose.x_m, r.pose.y_m)),
     )
     .map_err(&e)?;
