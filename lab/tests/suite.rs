@@ -333,8 +333,10 @@ fn bad_arguments_are_refused_with_a_clear_message() {
 }
 
 #[test]
-fn the_widest_passages_are_the_ones_at_or_above_the_95th_percentile() {
-    // Recount `aggregate.excess_top5` from the runs of the same suite.json.
+fn the_passage_statistics_recount_from_the_runs() {
+    // Recount `aggregate.excess_top5` (the widest passages are the ones at or above the
+    // 95th percentile) and `aggregate.excess_clearance_groups` from the runs of the
+    // same suite.json.
     let mut o = small(false);
     o.count = 33;
     let j = output::to_json(&run_suite(&o).unwrap());
@@ -389,5 +391,49 @@ fn the_widest_passages_are_the_ones_at_or_above_the_95th_percentile() {
             .map(|kv| kv[1].as_u64().unwrap())
             .sum();
         assert_eq!(by, n as u64, "{c}: the categories add up");
+
+        // One passage per group: no more groups than entered circles, an isolated
+        // circle is its own group with its own excess, and a group is passed no
+        // farther than any of its entered circles.
+        let pairs = |r: &serde_json::Value, k: &str| -> Vec<(u64, f64)> {
+            r[k].as_array()
+                .unwrap()
+                .iter()
+                .map(|e| (e[0].as_u64().unwrap(), e[1].as_f64().unwrap()))
+                .collect()
+        };
+        let mut groups = Vec::new();
+        let mut multi = 0;
+        for r in &runs {
+            let (entered, iso, g) = (
+                pairs(r, "excess_clearance_m"),
+                pairs(r, "excess_isolated_m"),
+                pairs(r, "excess_groups_m"),
+            );
+            assert!(g.len() <= entered.len(), "{c} {}", r["case"]);
+            assert_eq!(g.is_empty(), entered.is_empty(), "{c} {}", r["case"]);
+            for p in &iso {
+                assert!(
+                    g.contains(p),
+                    "{c} {}: isolated {p:?} not a group",
+                    r["case"]
+                );
+            }
+            let gmin = g.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+            let emin = entered.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+            assert!(gmin <= emin, "{c} {}", r["case"]);
+            multi += usize::from(g.len() < entered.len());
+            groups.extend(g.iter().map(|p| p.1));
+        }
+        assert!(
+            multi >= 1,
+            "{c}: no run passes a group of several entered circles"
+        );
+        groups.sort_by(f64::total_cmp);
+        let q = |p: f64| groups[((p * groups.len() as f64).ceil() as usize).max(1) - 1];
+        let ag = &agg["excess_clearance_groups"];
+        assert_eq!(ag["n"].as_u64(), Some(groups.len() as u64), "{c}");
+        assert_eq!(ag["median_m"].as_f64(), Some(q(0.5)), "{c}");
+        assert_eq!(ag["p95_m"].as_f64(), Some(q(0.95)), "{c}");
     }
 }

@@ -110,6 +110,9 @@ pub struct Aggregate {
     /// The same over the passages of isolated circles only
     /// ([`score::Score::excess_isolated_m`]).
     pub excess_clearance_isolated: ExcessStats,
+    /// The same with each group of circles one passage
+    /// ([`score::Score::excess_groups_m`]; isolated circles are groups of one).
+    pub excess_clearance_groups: ExcessStats,
     /// The passages at or above `excess_clearance.p95_m`.
     pub excess_top5: TopPassages,
     pub rmse_median: RmseMedians,
@@ -210,6 +213,7 @@ pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
         excess_top5: TopPassages::of(suite, c, ExcessStats::of(&excess).p95_m),
         excess_clearance: ExcessStats::of(&excess),
         excess_clearance_isolated: ExcessStats::of(&pool(suite, c, |s| &s.excess_isolated_m)),
+        excess_clearance_groups: ExcessStats::of(&pool(suite, c, |s| &s.excess_groups_m)),
         rmse_median: RmseMedians {
             x_m: med(|s| s.rmse_x_m),
             y_m: med(|s| s.rmse_y_m),
@@ -348,7 +352,7 @@ pub fn to_csv(suite: &Suite) -> String {
         "case,category,kind,origin,obstacles,blocked,controller,collision,min_clearance_m,\
          closest_obstacle,stall,stall_raw,lag_end_m,error_end_m,longest_stop_s,rmse_x_m,\
          rmse_y_m,rmse_theta_rad,entered_obstacles,excess_clearance_min_m,\
-         filter_active_fraction,barrier_active_fraction,infeasible_steps,mpc_fallbacks",
+         entered_groups,excess_group_max_m,filter_active_fraction,barrier_active_fraction,infeasible_steps,mpc_fallbacks",
     );
     if suite.options.timing {
         s.push_str(",controller_step_p99_us,filter_step_p99_us");
@@ -359,7 +363,7 @@ pub fn to_csv(suite: &Suite) -> String {
         let sc = &r.score;
         let _ = write!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             case.name,
             case.category,
             case.kind,
@@ -381,6 +385,8 @@ pub fn to_csv(suite: &Suite) -> String {
             sc.rmse_theta_rad,
             sc.excess_clearance_m.len(),
             opt(sc.excess_clearance_m.iter().map(|e| e.1).reduce(f64::min)),
+            sc.excess_groups_m.len(),
+            opt(sc.excess_groups_m.iter().map(|e| e.1).reduce(f64::max)),
             sc.filter_active_fraction,
             sc.barrier_active_fraction,
             sc.infeasible_steps,
@@ -483,6 +489,15 @@ pub fn summary(suite: &Suite) -> String {
             cell(e.p95_m, 3),
             cell(e.min_m, 3),
             e.n
+        );
+        let g = a.excess_clearance_groups;
+        let _ = writeln!(
+            s,
+            "excess m per group of circles ({c}), one passage each: med/p95/min {}/{}/{} over {} passages",
+            cell(g.median_m, 3),
+            cell(g.p95_m, 3),
+            cell(g.min_m, 3),
+            g.n
         );
         let t = a.excess_top5;
         let cats: Vec<String> = t

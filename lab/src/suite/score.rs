@@ -55,6 +55,13 @@ pub struct Score {
     /// by the margin overlaps no other circle's, so a path may pass it on either side
     /// at the margin (in a group, the path must go round the whole group).
     pub excess_isolated_m: Vec<(usize, f64)>,
+    /// Per group of circles that the reference enters, one passage each: `(the group's
+    /// smallest obstacle index, min clearance to any circle of the group - margin)`, m.
+    /// A group is a connected set of circles whose discs inflated by the margin overlap
+    /// ([`groups`]): no path passes between them, so for the robot it is one obstacle,
+    /// and a path round it is as far from its far-side circles as the group is wide.
+    /// An isolated circle is a group of one.
+    pub excess_groups_m: Vec<(usize, f64)>,
     pub filter_active_fraction: f64,
     pub barrier_active_fraction: f64,
     pub infeasible_steps: usize,
@@ -131,20 +138,25 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
         })
         .map(|(i, _)| (i, m.min_clearance_per_obstacle_m[i] - margin))
         .collect();
-    let obstacles = s.obstacles();
-    let isolated = |i: usize| {
-        let a = &obstacles[i];
-        obstacles.iter().enumerate().all(|(j, b)| {
-            j == i
-                || (a.center_x_m - b.center_x_m).hypot(a.center_y_m - b.center_y_m)
-                    >= a.radius_m + b.radius_m + 2.0 * margin
-        })
-    };
+    let group = groups(s.obstacles(), margin);
+    let size = |g: usize| group.iter().filter(|&&h| h == g).count();
     let excess_isolated_m = excess_clearance_m
         .iter()
         .copied()
-        .filter(|(i, _)| isolated(*i))
+        .filter(|(i, _)| size(group[*i]) == 1)
         .collect();
+    let mut excess_groups_m: Vec<(usize, f64)> = Vec::new();
+    for &(i, _) in &excess_clearance_m {
+        let g = group[i];
+        if excess_groups_m.iter().any(|(r, _)| *r == g) {
+            continue;
+        }
+        let e = (0..group.len())
+            .filter(|&j| group[j] == g)
+            .map(|j| m.min_clearance_per_obstacle_m[j] - margin)
+            .fold(f64::INFINITY, f64::min);
+        excess_groups_m.push((g, e));
+    }
     let closest_obstacle = m
         .min_clearance_per_obstacle_m
         .iter()
@@ -165,11 +177,37 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
         rmse_theta_rad: m.rmse.theta,
         excess_clearance_m,
         excess_isolated_m,
+        excess_groups_m,
         filter_active_fraction: m.filter_active_fraction,
         barrier_active_fraction: m.barrier_active_fraction,
         infeasible_steps: m.infeasible_steps,
         mpc_fallbacks: r.mpc_fallbacks,
     }
+}
+
+/// The group of each obstacle, named by its smallest member's index: circles `a` and
+/// `b` are in one group when their discs inflated by `margin_m` overlap
+/// (`|c_a - c_b| < r_a + r_b + 2 margin`), or through a chain of such circles. No path
+/// of the robot's centre keeps the margin and passes between two circles of a group.
+pub fn groups(obstacles: &[asmc_cbf::Obstacle], margin_m: f64) -> Vec<usize> {
+    let mut g: Vec<usize> = (0..obstacles.len()).collect();
+    fn root(g: &mut [usize], mut i: usize) -> usize {
+        while g[i] != i {
+            g[i] = g[g[i]];
+            i = g[i];
+        }
+        i
+    }
+    for (i, a) in obstacles.iter().enumerate() {
+        for (j, b) in obstacles.iter().enumerate().skip(i + 1) {
+            let d = (a.center_x_m - b.center_x_m).hypot(a.center_y_m - b.center_y_m);
+            if d < a.radius_m + b.radius_m + 2.0 * margin_m {
+                let (ri, rj) = (root(&mut g, i), root(&mut g, j));
+                g[ri.max(rj)] = ri.min(rj);
+            }
+        }
+    }
+    (0..g.len()).map(|i| root(&mut g, i)).collect()
 }
 
 /// The run's step-time p99s (when it was timed).
@@ -208,5 +246,26 @@ mod tests {
         assert_eq!(quantile(&[f64::NAN, 2.0], 0.5), Some(2.0));
         assert_eq!(quantile(&[], 0.5), None);
         assert_eq!(quantile_u64(&mut [5, 1, 3], 0.99), Some(5));
+    }
+
+    #[test]
+    fn circles_whose_inflated_discs_overlap_form_one_group() {
+        let o = |x: f64, y: f64, r: f64| asmc_cbf::Obstacle {
+            center_x_m: x,
+            center_y_m: y,
+            radius_m: r,
+        };
+        // 0-1 apart by 0.08 < 2 x 0.05 (one group), 1-2 by 0.09 (the chain joins 2),
+        // 3 stands 0.2 from 2 (its own group), 4 is 0.03 from 3 (joins it).
+        let obs = [
+            o(0.0, 0.0, 0.5),
+            o(1.08, 0.0, 0.5),
+            o(2.17, 0.0, 0.5),
+            o(2.97, 0.0, 0.1),
+            o(3.15, 0.0, 0.05),
+        ];
+        assert_eq!(groups(&obs, 0.05), vec![0, 0, 0, 3, 3]);
+        assert_eq!(groups(&obs, 0.0), vec![0, 1, 2, 3, 4]);
+        assert_eq!(groups(&obs[..0], 0.05), Vec::<usize>::new());
     }
 }
