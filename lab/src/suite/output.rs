@@ -481,24 +481,22 @@ pub fn summary(suite: &Suite) -> String {
     s.push('\n');
     for &c in &suite.options.controllers {
         let a = aggregate(suite, c);
-        let e = a.excess_clearance_isolated;
-        let _ = writeln!(
-            s,
-            "excess m of isolated circles ({c}): med/p95/min {}/{}/{} over {} passages",
-            cell(e.median_m, 3),
-            cell(e.p95_m, 3),
-            cell(e.min_m, 3),
-            e.n
-        );
-        let g = a.excess_clearance_groups;
-        let _ = writeln!(
-            s,
-            "excess m per group of circles ({c}), one passage each: med/p95/min {}/{}/{} over {} passages",
-            cell(g.median_m, 3),
-            cell(g.p95_m, 3),
-            cell(g.min_m, 3),
-            g.n
-        );
+        for (what, e) in [
+            ("of isolated circles", &a.excess_clearance_isolated),
+            (
+                "per group of circles, one passage each",
+                &a.excess_clearance_groups,
+            ),
+        ] {
+            let _ = writeln!(
+                s,
+                "excess m {what} ({c}): med/p95/min {}/{}/{} over {} passages",
+                cell(e.median_m, 3),
+                cell(e.p95_m, 3),
+                cell(e.min_m, 3),
+                e.n
+            );
+        }
         let t = a.excess_top5;
         let cats: Vec<String> = t
             .by_category
