@@ -162,6 +162,56 @@ fn a_stop_at_a_wall_is_no_stall_but_the_same_stop_on_an_open_path_would_be() {
     assert!(blocked.excess_clearance_m.iter().any(|e| e.0 == 3));
 }
 
+#[test]
+fn the_summary_names_the_collisions_and_the_stalls() {
+    let mut suite = run_suite(&small(false)).unwrap();
+    let line = |s: &lab::suite::Suite| output::runs_to_look_at(s, ControllerKind::Asmc);
+    // The fixed wall, scored as if it were open, stalls; a collision is named with its
+    // clearance. Nothing else of this small suite stalls or collides.
+    let w = suite.cases.iter().position(|c| c.name == "wall-7").unwrap();
+    let before = line(&suite);
+    assert!(!before.contains("wall-7"), "{before}");
+    let r = lab::suite::run_case(&suite.cases[w], ControllerKind::Asmc, false).unwrap();
+    suite.cases[w].blocked = false;
+    let open = score::score(&suite.cases[w].scenario, false, &r);
+    assert!(open.stall.is_stall());
+    let lag = open.lag_end_m;
+    let k = suite
+        .runs
+        .iter()
+        .position(|r| r.case == w && r.controller == ControllerKind::Asmc)
+        .unwrap();
+    suite.runs[k].score = open;
+    let j = suite
+        .runs
+        .iter()
+        .position(|r| r.case != w && r.controller == ControllerKind::Asmc)
+        .unwrap();
+    suite.runs[j].score.collision = true;
+    suite.runs[j].score.min_clearance_m = Some(-0.0123);
+    let collided = suite.cases[suite.runs[j].case].name.clone();
+    let after = line(&suite);
+    assert!(
+        after.contains(&format!("collisions 1: {collided} (-0.012 m)")),
+        "{after}"
+    );
+    assert!(
+        after.contains(&format!("wall-7 (lag_and_stopped, lag {lag:.2} m")),
+        "{after}"
+    );
+    let stalls: usize = suite
+        .runs
+        .iter()
+        .filter(|r| {
+            r.controller == ControllerKind::Asmc
+                && !suite.cases[r.case].blocked
+                && r.score.stall.is_stall()
+        })
+        .count();
+    assert!(after.contains(&format!("stalls {stalls}: ")), "{after}");
+    assert!(output::summary(&suite).contains("--dump-configs DIR"));
+}
+
 fn small(timing: bool) -> SuiteOptions {
     SuiteOptions {
         count: 11,

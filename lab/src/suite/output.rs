@@ -515,8 +515,69 @@ pub fn summary(suite: &Suite) -> String {
                 cats.join(", ")
             }
         );
+        let _ = writeln!(s, "{}", runs_to_look_at(suite, c));
+    }
+    if suite
+        .runs
+        .iter()
+        .any(|r| r.score.collision || (!suite.cases[r.case].blocked && r.score.stall.is_stall()))
+    {
+        s.push_str(
+            "(to rerun a case alone: the same lab suite command with --dump-configs DIR, then \
+             lab sim DIR/<case>.toml)\n",
+        );
     }
     s
+}
+
+/// How many of the runs named per kind the summary lists before "and N more".
+const NAMED_RUNS: usize = 8;
+
+/// The summary line naming `c`'s collisions (smallest clearance first) and stalls of
+/// open runs (largest lag first), so a failing case can be rerun alone.
+pub fn runs_to_look_at(suite: &Suite, c: ControllerKind) -> String {
+    let runs: Vec<&super::RunResult> = suite.runs.iter().filter(|r| r.controller == c).collect();
+    let list = |mut v: Vec<(f64, String)>| {
+        v.sort_by(|a, b| a.0.total_cmp(&b.0).then_with(|| a.1.cmp(&b.1)));
+        let n = v.len();
+        let mut names: Vec<String> = v.into_iter().take(NAMED_RUNS).map(|x| x.1).collect();
+        if n > NAMED_RUNS {
+            names.push(format!("and {} more (suite.csv)", n - NAMED_RUNS));
+        }
+        if n == 0 {
+            "none".to_string()
+        } else {
+            format!("{n}: {}", names.join(", "))
+        }
+    };
+    let collisions = list(
+        runs.iter()
+            .filter(|r| r.score.collision)
+            .map(|r| {
+                let m = r.score.min_clearance_m.unwrap_or(0.0);
+                (m, format!("{} ({:.3} m)", suite.cases[r.case].name, m))
+            })
+            .collect(),
+    );
+    let stalls = list(
+        runs.iter()
+            .filter(|r| !suite.cases[r.case].blocked && r.score.stall.is_stall())
+            .map(|r| {
+                let sc = &r.score;
+                (
+                    -sc.lag_end_m,
+                    format!(
+                        "{} ({}, lag {:.2} m, stop {:.1} s)",
+                        suite.cases[r.case].name,
+                        sc.stall.name(),
+                        sc.lag_end_m,
+                        sc.longest_stop_s
+                    ),
+                )
+            })
+            .collect(),
+    );
+    format!("runs to look at ({c}): collisions {collisions}; stalls {stalls}")
 }
 
 /// The runs `suite.png` shows: collisions (smallest clearance first), then stalls of
