@@ -181,7 +181,7 @@ pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
     let runs: Vec<&super::RunResult> = suite.runs.iter().filter(|r| r.controller == c).collect();
     let blocked = |r: &super::RunResult| suite.cases[r.case].blocked;
     let open: Vec<&super::RunResult> = runs.iter().copied().filter(|r| !blocked(r)).collect();
-    let excess = excess_pool(suite, c);
+    let excess_stats = ExcessStats::of(&excess_pool(suite, c));
     let med = |f: fn(&score::Score) -> f64| {
         quantile(&open.iter().map(|r| f(&r.score)).collect::<Vec<_>>(), 0.5)
     };
@@ -210,8 +210,8 @@ pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
             .iter()
             .filter(|r| matches!(r.score.stall, Stall::Stopped | Stall::LagAndStopped))
             .count(),
-        excess_top5: TopPassages::of(suite, c, ExcessStats::of(&excess).p95_m),
-        excess_clearance: ExcessStats::of(&excess),
+        excess_top5: TopPassages::of(suite, c, excess_stats.p95_m),
+        excess_clearance: excess_stats,
         excess_clearance_isolated: ExcessStats::of(&pool(suite, c, |s| &s.excess_isolated_m)),
         excess_clearance_groups: ExcessStats::of(&pool(suite, c, |s| &s.excess_groups_m)),
         rmse_median: RmseMedians {
@@ -517,11 +517,7 @@ pub fn summary(suite: &Suite) -> String {
         );
         let _ = writeln!(s, "{}", runs_to_look_at(suite, c));
     }
-    if suite
-        .runs
-        .iter()
-        .any(|r| r.score.collision || (!suite.cases[r.case].blocked && r.score.stall.is_stall()))
-    {
+    if suite.runs.iter().any(|r| look_key(&r.score).0 < 2) {
         s.push_str(
             "(to rerun a case alone: the same lab suite command with --dump-configs DIR, then \
              lab sim DIR/<case>.toml)\n",
@@ -533,77 +529,77 @@ pub fn summary(suite: &Suite) -> String {
 /// How many of the runs named per kind the summary lists before "and N more".
 const NAMED_RUNS: usize = 8;
 
-/// The summary line naming `c`'s collisions (smallest clearance first) and stalls of
-/// open runs (largest lag first), so a failing case can be rerun alone.
-pub fn runs_to_look_at(suite: &Suite, c: ControllerKind) -> String {
-    let runs: Vec<&super::RunResult> = suite.runs.iter().filter(|r| r.controller == c).collect();
-    let list = |mut v: Vec<(f64, String)>| {
-        v.sort_by(|a, b| a.0.total_cmp(&b.0).then_with(|| a.1.cmp(&b.1)));
-        let n = v.len();
-        let mut names: Vec<String> = v.into_iter().take(NAMED_RUNS).map(|x| x.1).collect();
-        if n > NAMED_RUNS {
-            names.push(format!("and {} more (suite.csv)", n - NAMED_RUNS));
-        }
-        if n == 0 {
-            "none".to_string()
-        } else {
-            format!("{n}: {}", names.join(", "))
-        }
-    };
-    let collisions = list(
-        runs.iter()
-            .filter(|r| r.score.collision)
-            .map(|r| {
-                let m = r.score.min_clearance_m.unwrap_or(0.0);
-                (m, format!("{} ({:.3} m)", suite.cases[r.case].name, m))
-            })
-            .collect(),
+/// Why a run is worth a look, and its place among those: `0` a collision (smallest
+/// clearance first), `1` a stall of an open run (largest lag first; a blocked run never
+/// stalls), `2` neither (smallest excess clearance first).
+fn look_key(s: &score::Score) -> (u8, f64) {
+    if s.collision {
+        (0, s.min_clearance_m.unwrap_or(f64::INFINITY))
+    } else if s.stall.is_stall() {
+        (1, -s.lag_end_m)
+    } else {
+        let excess = s.excess_clearance_m.iter().map(|e| e.1);
+        (2, excess.fold(f64::INFINITY, f64::min))
+    }
+}
+
+/// Runs `a` and `b` in [`look_key`]'s order (then by index).
+fn by_look(suite: &Suite, a: usize, b: usize) -> std::cmp::Ordering {
+    let (ka, kb) = (
+        look_key(&suite.runs[a].score),
+        look_key(&suite.runs[b].score),
     );
-    let stalls = list(
-        runs.iter()
-            .filter(|r| !suite.cases[r.case].blocked && r.score.stall.is_stall())
+    ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1)).then(a.cmp(&b))
+}
+
+/// The summary line naming `c`'s collisions and stalls in [`look_key`]'s order, so a
+/// failing case can be rerun alone.
+pub fn runs_to_look_at(suite: &Suite, c: ControllerKind) -> String {
+    let mut bad: Vec<usize> = (0..suite.runs.len())
+        .filter(|&i| suite.runs[i].controller == c && look_key(&suite.runs[i].score).0 < 2)
+        .collect();
+    bad.sort_by(|a, b| by_look(suite, *a, *b));
+    let list = |kind: u8| {
+        let named: Vec<String> = bad
+            .iter()
+            .map(|&i| &suite.runs[i])
+            .filter(|r| look_key(&r.score).0 == kind)
             .map(|r| {
-                let sc = &r.score;
-                (
-                    -sc.lag_end_m,
+                let (name, sc) = (&suite.cases[r.case].name, &r.score);
+                if kind == 0 {
+                    format!("{name} ({:.3} m)", sc.min_clearance_m.unwrap_or(0.0))
+                } else {
                     format!(
-                        "{} ({}, lag {:.2} m, stop {:.1} s)",
-                        suite.cases[r.case].name,
+                        "{name} ({}, lag {:.2} m, stop {:.1} s)",
                         sc.stall.name(),
                         sc.lag_end_m,
                         sc.longest_stop_s
-                    ),
-                )
+                    )
+                }
             })
-            .collect(),
-    );
-    format!("runs to look at ({c}): collisions {collisions}; stalls {stalls}")
-}
-
-/// The runs `suite.png` shows: collisions (smallest clearance first), then stalls of
-/// open runs (largest lag first), then the smallest excess clearance.
-pub fn worst_runs(suite: &Suite, n: usize) -> Vec<usize> {
-    let key = |i: &usize| {
-        let s = &suite.runs[*i].score;
-        let clear = s.min_clearance_m.unwrap_or(f64::INFINITY);
-        let excess = s
-            .excess_clearance_m
-            .iter()
-            .map(|e| e.1)
-            .fold(f64::INFINITY, f64::min);
-        if s.collision {
-            (0, clear)
-        } else if s.stall.is_stall() {
-            (1, -s.lag_end_m)
-        } else {
-            (2, excess)
+            .collect();
+        match named.len() {
+            0 => "none".to_string(),
+            n if n > NAMED_RUNS => format!(
+                "{n}: {}, and {} more (suite.csv)",
+                named[..NAMED_RUNS].join(", "),
+                n - NAMED_RUNS
+            ),
+            n => format!("{n}: {}", named.join(", ")),
         }
     };
+    format!(
+        "runs to look at ({c}): collisions {}; stalls {}",
+        list(0),
+        list(1)
+    )
+}
+
+/// The runs `suite.png` shows, in [`look_key`]'s order: collisions, then stalls of
+/// open runs, then the smallest excess clearance.
+pub fn worst_runs(suite: &Suite, n: usize) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..suite.runs.len()).collect();
-    idx.sort_by(|a, b| {
-        let (ka, kb) = (key(a), key(b));
-        ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1)).then(a.cmp(b))
-    });
+    idx.sort_by(|a, b| by_look(suite, *a, *b));
     idx.truncate(n);
     idx
 }
