@@ -9,8 +9,9 @@
 //! one `cargo build --workspace --bins` (one invocation, so the stage binaries and `lab`
 //! share one feature resolution: the lockstep equality test compares their numerics bit
 //! for bit). Under `cargo test --workspace --release` they are already fresh and nothing
-//! is built, except `zenoh-bridge`: the bridge (`bridge/`) is a workspace of its own,
-//! built here into the same target folder when it is missing or stale.
+//! is built. `zenoh-bridge` is the exception: the bridge (`bridge/`) is a workspace of
+//! its own, which `tests/run` builds before the tests; run alone, a test builds it here
+//! into the same target folder when it is missing or stale (and only it).
 
 /// The emulated board for the HIL tests (the same file hil-gateway's own tests use).
 #[path = "../hil-gateway/tests/support/mod.rs"]
@@ -96,33 +97,45 @@ pub fn bin_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = profile_dir();
-        let reasons: Vec<String> = BINARIES.iter().filter_map(|b| stale(&dir, b)).collect();
-        if reasons.is_empty() {
-            return dir;
-        }
         let release = dir.file_name().is_some_and(|n| n == "release");
-        eprintln!(
-            "system tests: building the workspace binaries ({})",
-            reasons.join("; ")
-        );
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["build", "--workspace", "--bins"])
-            .current_dir(repo());
-        if release {
-            cmd.arg("--release");
+        let stale_of =
+            |bins: &[&str]| -> Vec<String> { bins.iter().filter_map(|b| stale(&dir, b)).collect() };
+        let (bridge, workspace): (Vec<&str>, Vec<&str>) =
+            BINARIES.iter().partition(|b| **b == "zenoh-bridge");
+        // Each build runs only for its own stale binaries: a missing `zenoh-bridge`
+        // alone must not rebuild the stage binaries, which `cargo test --workspace`
+        // built with its own feature resolution (dev-dependencies included) and which
+        // a `cargo build` would rebuild as a second variant for minutes.
+        let reasons = stale_of(&workspace);
+        if !reasons.is_empty() {
+            eprintln!(
+                "system tests: building the workspace binaries ({})",
+                reasons.join("; ")
+            );
+            let mut cmd = nested_cargo();
+            cmd.args(["build", "--workspace", "--bins"])
+                .current_dir(repo());
+            if release {
+                cmd.arg("--release");
+            }
+            let st = cmd.status().expect("running cargo build");
+            assert!(
+                st.success(),
+                "`cargo build --workspace --bins{}` failed",
+                if release { " --release" } else { "" }
+            );
         }
-        let st = cmd.status().expect("running cargo build");
-        assert!(
-            st.success(),
-            "`cargo build --workspace --bins{}` failed",
-            if release { " --release" } else { "" }
-        );
         // The Zenoh bridge is a workspace of its own (Zenoh stays out of this one's
         // feature resolution): built into the same target folder, as `runtime run
-        // --split` does under cargo.
-        if stale(&dir, "zenoh-bridge").is_some() {
+        // --split` does under cargo. `tests/run` builds it before the tests.
+        let reasons = stale_of(&bridge);
+        if !reasons.is_empty() {
+            eprintln!(
+                "system tests: building the Zenoh bridge ({})",
+                reasons.join("; ")
+            );
             let target = dir.parent().expect("target/<profile> has a parent");
-            let mut cmd = Command::new(env!("CARGO"));
+            let mut cmd = nested_cargo();
             cmd.args(["build", "--bins", "--manifest-path"])
                 .arg(repo().join("bridge/Cargo.toml"))
                 .arg("--target-dir")
@@ -133,10 +146,21 @@ pub fn bin_dir() -> &'static Path {
             let st = cmd.status().expect("running cargo build");
             assert!(st.success(), "building the Zenoh bridge (bridge/) failed");
         }
-        let left: Vec<String> = BINARIES.iter().filter_map(|b| stale(&dir, b)).collect();
+        let left = stale_of(&BINARIES);
         assert!(left.is_empty(), "still not fresh after the build: {left:?}");
         dir
     })
+}
+
+/// `cargo`, without the variables cargo set for this test executable. A build script
+/// or crate that reads `CARGO_MANIFEST_DIR` (ring, under Zenoh's TLS) has it in its
+/// fingerprint, so a nested build that inherits the test's value rebuilds it and
+/// everything above it (2-3 minutes for the bridge) although the same build from a
+/// shell is fresh.
+fn nested_cargo() -> Command {
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.env_remove("CARGO_MANIFEST_DIR");
+    cmd
 }
 
 /// Path of one binary, fresh.

@@ -331,8 +331,12 @@ pub(crate) fn build_under_cargo_run(bin_dir: &Path, with_bridge: bool) -> Result
             args.push("--release".into());
         }
         eprintln!("building {what}: cargo {}", args.join(" "));
+        // Without the `cargo run` process's own CARGO_MANIFEST_DIR: ring (under
+        // Zenoh's TLS) has it in its fingerprint, so inheriting it would rebuild ring
+        // and the TLS stack above it although a build from a shell left them fresh.
         let st = Command::new(&cargo)
             .args(&args)
+            .env_remove("CARGO_MANIFEST_DIR")
             .status()
             .with_context(|| format!("running {cargo} to build {what}"))?;
         if !st.success() {
