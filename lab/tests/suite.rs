@@ -223,6 +223,7 @@ fn small(timing: bool) -> SuiteOptions {
         progress: false,
         layer: None,
         frame: None,
+        noise: false,
     }
 }
 
@@ -242,6 +243,39 @@ fn timing_goes_into_its_own_keys_and_columns_only() {
         assert_eq!(cut[..cut.len() - 2].join(","), lu);
     }
     assert_eq!(ct.lines().count(), 1 + 16 * 2);
+}
+
+#[test]
+fn noise_turns_every_scenarios_sensor_noise_on_and_says_so() {
+    let quiet = run_suite(&small(false)).unwrap();
+    let mut o = small(false);
+    o.noise = true;
+    let noisy = run_suite(&o).unwrap();
+    assert_eq!(noisy.cases.len(), quiet.cases.len());
+    assert!(quiet
+        .cases
+        .iter()
+        .all(|c| !c.scenario.raw().plant.noise.enabled));
+    assert!(noisy
+        .cases
+        .iter()
+        .all(|c| c.scenario.raw().plant.noise.enabled));
+    // The measured pose is noisy, so no run tracks exactly as without noise.
+    for (a, b) in quiet.runs.iter().zip(&noisy.runs) {
+        assert_ne!(
+            a.score.rmse_y_m, b.score.rmse_y_m,
+            "{}",
+            quiet.cases[a.case].name
+        );
+    }
+    let json = output::to_json(&noisy);
+    assert_eq!(json["suite"]["noise"], true);
+    assert_eq!(output::to_json(&quiet)["suite"]["noise"], false);
+    assert!(output::summary(&noisy)
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with("| sensor noise on"));
 }
 
 #[test]

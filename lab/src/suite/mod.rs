@@ -94,6 +94,12 @@ pub struct SuiteArgs {
     /// `error` (the paper's eq. 13-15 literally; README "Safety layer").
     #[arg(long, value_name = "FRAME", value_parser = parse_frame)]
     pub disturbance_frame: Option<DisturbanceFrame>,
+    /// Turn every scenario's sensor noise on (`[plant.noise] enabled = true`, with each
+    /// scenario's variances: 0.002 m^2 and 0.0025 rad^2 unless a config says otherwise).
+    /// The filter then adds its noise margin (`cbf.robust.noise_sigmas`); Gaussian noise
+    /// is unbounded, so the collisions counted are a statistical statement.
+    #[arg(long)]
+    pub noise: bool,
 }
 
 fn parse_frame(s: &str) -> Result<DisturbanceFrame, String> {
@@ -105,7 +111,7 @@ fn parse_frame(s: &str) -> Result<DisturbanceFrame, String> {
 }
 
 /// The `--layer` file: the filter's and the ASMC's settings every scenario gets.
-#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LayerOverride {
     pub cbf: asmc_cbf::config::CbfConfig,
@@ -114,7 +120,7 @@ pub struct LayerOverride {
 }
 
 /// `[controller]` of a `--layer` file: only the ASMC.
-#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LayerController {
     pub asmc: asmc_cbf::config::AsmcConfig,
@@ -170,6 +176,8 @@ pub struct SuiteOptions {
     pub layer: Option<LayerOverride>,
     /// Disturbance frame every scenario gets (`--disturbance-frame`).
     pub frame: Option<DisturbanceFrame>,
+    /// Sensor noise on in every scenario (`--noise`).
+    pub noise: bool,
 }
 
 /// One run of the suite: a case with a controller.
@@ -215,17 +223,26 @@ pub fn run_case(
 /// Generate the suite and run it.
 pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
     let mut cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
-    if o.layer.is_some() || o.frame.is_some() {
+    if o.layer.is_some() || o.frame.is_some() || o.noise {
         // A case the settings refuse (e.g. a start inside the larger inflated circle of
-        // a longer look-ahead, or a bound the layer cannot reject in the error frame)
-        // is left out and counted, so candidates still compare.
+        // a longer look-ahead or of the noise margin, or a bound the layer cannot
+        // reject in the error frame) is left out and counted, so candidates still
+        // compare.
         let before = cases.len();
         let mut kept = Vec::with_capacity(before);
         for mut c in cases {
             let layered = o.layer.as_ref().is_none_or(|l| l.apply(&mut c).is_ok());
-            let framed = match o.frame {
-                Some(f) => c.scenario.with(|raw| raw.plant.disturbance.frame = f).ok(),
-                None => Some(c.scenario.clone()),
+            let framed = if o.frame.is_none() && !o.noise {
+                Some(c.scenario.clone())
+            } else {
+                c.scenario
+                    .with(|raw| {
+                        if let Some(f) = o.frame {
+                            raw.plant.disturbance.frame = f;
+                        }
+                        raw.plant.noise.enabled |= o.noise;
+                    })
+                    .ok()
             };
             if let (true, Some(s)) = (layered, framed) {
                 c.scenario = s;
@@ -234,8 +251,8 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         }
         if kept.len() < before {
             eprintln!(
-                "lab suite: the --layer / --disturbance-frame settings refuse {} of {before} \
-                 cases (left out)",
+                "lab suite: the --layer / --disturbance-frame / --noise settings refuse {} of \
+                 {before} cases (left out)",
                 before - kept.len()
             );
         }
@@ -322,6 +339,7 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
         progress: !a.quiet,
         layer: a.layer.as_deref().map(LayerOverride::load).transpose()?,
         frame: a.disturbance_frame,
+        noise: a.noise,
     };
     let dir = a
         .out

@@ -303,6 +303,9 @@ pub fn to_json(suite: &Suite) -> Value {
             "configs": o.configs.as_ref().map(|p| p.display().to_string()),
             "controllers": o.controllers.iter().map(|c| c.to_string()).collect::<Vec<_>>(),
             "only": o.only.iter().map(|c| c.name()).collect::<Vec<_>>(),
+            "layer": o.layer.as_ref().map(|l| serde_json::to_value(l).expect("a layer serialises")),
+            "disturbance_frame": o.frame.map(|f| serde_json::to_value(f).expect("a frame serialises")),
+            "noise": o.noise,
             "scenarios": suite.cases.len(),
             "blocked_scenarios": suite.cases.iter().filter(|c| c.blocked).count(),
             "runs": suite.runs.len(),
@@ -413,15 +416,29 @@ fn cell(v: Option<f64>, prec: usize) -> String {
 /// The printed summary: one line per controller.
 pub fn summary(suite: &Suite) -> String {
     let n_blocked = suite.cases.iter().filter(|c| c.blocked).count();
+    let o = &suite.options;
+    // Settings that change every scenario, so a pasted summary says what it measured.
+    let mut changed = String::new();
+    if o.layer.is_some() {
+        changed.push_str(" | --layer");
+    }
+    if let Some(f) = o.frame {
+        let name = match f {
+            asmc_cbf::config::DisturbanceFrame::Body => "body",
+            asmc_cbf::config::DisturbanceFrame::Error => "error",
+        };
+        let _ = write!(changed, " | disturbance frame {name}");
+    }
+    if o.noise {
+        changed.push_str(" | sensor noise on");
+    }
     let mut s = format!(
-        "lab suite: seed {} | {} scenarios ({} blocked, {} open) | controllers {}\n\n",
-        suite.options.seed,
+        "lab suite: seed {} | {} scenarios ({} blocked, {} open) | controllers {}{changed}\n\n",
+        o.seed,
         suite.cases.len(),
         n_blocked,
         suite.cases.len() - n_blocked,
-        suite
-            .options
-            .controllers
+        o.controllers
             .iter()
             .map(|c| c.to_string())
             .collect::<Vec<_>>()
