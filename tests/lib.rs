@@ -8,10 +8,14 @@
 //! (cargo's dep-info file beside it lists them). A missing or stale binary is rebuilt with
 //! one `cargo build --workspace --bins` (one invocation, so the stage binaries and `lab`
 //! share one feature resolution: the lockstep equality test compares their numerics bit
-//! for bit). Under `cargo test --workspace --release` they are already fresh and nothing
-//! is built. `zenoh-bridge` is the exception: the bridge (`bridge/`) is a workspace of
-//! its own, which `tests/run` builds before the tests; run alone, a test builds it here
-//! into the same target folder when it is missing or stale (and only it).
+//! for bit). `cargo test --workspace --release` leaves the binaries in place but writes
+//! no `<bin>.d` beside them (only `cargo build` does), so in a fresh target folder the
+//! first system test runs that build once: a second variant of the binaries, since the
+//! dev-dependencies (proptest, criterion) add features to shared crates (bitflags
+//! `std`, zerocopy `derive`), about 2.5 min on 2 cores; later runs find them fresh.
+//! `zenoh-bridge` is built apart: the bridge (`bridge/`) is a workspace of its own,
+//! which `tests/run` builds before the tests; run alone, a test builds it here into the
+//! same target folder when it is missing or stale (and only it).
 
 /// The emulated board for the HIL tests (the same file hil-gateway's own tests use).
 #[path = "../hil-gateway/tests/support/mod.rs"]
@@ -152,15 +156,11 @@ pub fn bin_dir() -> &'static Path {
     })
 }
 
-/// `cargo`, without the variables cargo set for this test executable. A build script
-/// or crate that reads `CARGO_MANIFEST_DIR` (ring, under Zenoh's TLS) has it in its
-/// fingerprint, so a nested build that inherits the test's value rebuilds it and
-/// everything above it (2-3 minutes for the bridge) although the same build from a
-/// shell is fresh.
+/// `cargo`, without the variables cargo set for this test executable
+/// ([`runtime::live::supervisor::nested_cargo`]: otherwise the bridge's build
+/// rebuilds ring and the TLS stack above it).
 fn nested_cargo() -> Command {
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.env_remove("CARGO_MANIFEST_DIR");
-    cmd
+    runtime::live::supervisor::nested_cargo(env!("CARGO"))
 }
 
 /// Path of one binary, fresh.

@@ -290,6 +290,34 @@ pub fn find_stage_binaries(dir: &Path, names: &[&str]) -> Result<Vec<PathBuf>> {
 /// The Zenoh bridge (`bridge/`, binary `zenoh-bridge`) is a workspace of its own, so
 /// that build never includes Zenoh and its feature resolution is the one without it;
 /// `with_bridge` (a split run) builds it after, into the same target folder.
+/// Variables cargo sets for the crate it runs (`cargo run`, `cargo test`), by prefix.
+const CRATE_VARS: [&str; 7] = [
+    "CARGO_MANIFEST_",
+    "CARGO_PKG_",
+    "CARGO_CRATE_",
+    "CARGO_BIN_",
+    "CARGO_PRIMARY_PACKAGE",
+    "CARGO_TARGET_TMPDIR",
+    "CARGO_RUSTC_CURRENT_DIR",
+];
+
+/// `cargo` for a build started from a process that cargo ran (`cargo run`, a test),
+/// without the variables cargo set for that process's own crate. ring's build script
+/// (under Zenoh's TLS) declares `CARGO_MANIFEST_DIR` and `CARGO_PKG_*` as inputs, so a
+/// nested build that inherits the runner's values rebuilds ring and the TLS stack above
+/// it (2-3 min on 2 cores) although the same build from a shell was fresh.
+pub fn nested_cargo(cargo: impl AsRef<std::ffi::OsStr>) -> Command {
+    let mut cmd = Command::new(cargo);
+    for (k, _) in std::env::vars_os() {
+        if k.to_str()
+            .is_some_and(|k| CRATE_VARS.iter().any(|p| k.starts_with(p)))
+        {
+            cmd.env_remove(k);
+        }
+    }
+    cmd
+}
+
 pub(crate) fn build_under_cargo_run(bin_dir: &Path, with_bridge: bool) -> Result<()> {
     let (Ok(cargo), Ok(manifest_dir)) =
         (std::env::var("CARGO"), std::env::var("CARGO_MANIFEST_DIR"))
@@ -331,12 +359,8 @@ pub(crate) fn build_under_cargo_run(bin_dir: &Path, with_bridge: bool) -> Result
             args.push("--release".into());
         }
         eprintln!("building {what}: cargo {}", args.join(" "));
-        // Without the `cargo run` process's own CARGO_MANIFEST_DIR: ring (under
-        // Zenoh's TLS) has it in its fingerprint, so inheriting it would rebuild ring
-        // and the TLS stack above it although a build from a shell left them fresh.
-        let st = Command::new(&cargo)
+        let st = nested_cargo(&cargo)
             .args(&args)
-            .env_remove("CARGO_MANIFEST_DIR")
             .status()
             .with_context(|| format!("running {cargo} to build {what}"))?;
         if !st.success() {
