@@ -12,7 +12,7 @@ fn asmc_step(c: &mut Criterion) {
     let r = Reference::paper_ellipse().sample(4.2);
     // Off the reference by a few centimetres so every term of eq. 42-43 is live.
     let pose = Pose::new(r.x_m - 0.05, r.y_m + 0.03, r.theta_rad + 0.02);
-    let mut asmc = Asmc::new(&AsmcConfig::default());
+    let mut asmc = Asmc::new(&AsmcConfig::default(), 2.0);
     c.bench_function("asmc_step", |b| {
         b.iter(|| asmc.step(black_box(&r), black_box(&pose), black_box(0.02)))
     });

@@ -31,6 +31,15 @@
 //!   **HIL:** the board runs this law; it must skip its `rho` update in a step whose
 //!   host frame carries the freeze flag, and the host sets that flag from
 //!   [`overridden`]`(last nominal from the board, last applied)`.
+//! - **The applied yaw rate in eq. 43** (`clip_w_in_v`, product default on). Eq. 43's
+//!   `w ey` cancels the coupling term of `ex' = w ey - v + vd cos eth`, in which `w`
+//!   is the yaw rate the robot actually turns at. Where eq. 42 asks more than the box
+//!   allows, the literal law cancels a term the robot never produces: with `w` at 6
+//!   rad/s and `ey` at 1.5 m it adds 9 m/s to `v`, and a robot that fell behind a bend
+//!   is driven at `v_max` on a 1.75 m circle instead of back to its reference. So `v`
+//!   uses `w` clipped to `+-w_max` (`plant.w_max_radps`, given to [`Asmc::new`]); `w`
+//!   itself is unchanged. **HIL:** the board gets the limit in its parameters
+//!   (`w_clip`, 0 = off).
 //!
 //! The gains start at 0. Each step uses the current `rho_k` for `u_k`, then updates
 //! `rho_{k+1} = rho_k + dt (g |s_k| - sigma rho_k)` (explicit Euler), clamped to
@@ -66,6 +75,8 @@ pub struct Asmc {
     rho: [f64; 2],
     /// Freeze the adaptation in a step whose previous command was overridden.
     freeze_when_overridden: bool,
+    /// Eq. 43 uses `w` clipped to `+-w_clip`; `+inf` = the paper's unclipped `w`.
+    w_clip: f64,
     /// The last nominal command this controller produced.
     last_u: Option<Command>,
     /// The next step skips the adaptation update.
@@ -91,8 +102,10 @@ pub fn overridden(nominal: Command, applied: Command) -> bool {
 }
 
 impl Asmc {
-    /// A controller with `p`'s parameters and both gains at 0.
-    pub fn new(p: &AsmcConfig) -> Self {
+    /// A controller with `p`'s parameters and both gains at 0, for a robot whose yaw
+    /// rate is limited to `+-w_max_radps` (`plant.w_max_radps`; used by eq. 43 when
+    /// `p.clip_w_in_v`, see the module docs).
+    pub fn new(p: &AsmcConfig, w_max_radps: f64) -> Self {
         Self {
             lambda: [p.lambda1, p.lambda2],
             c: p.c,
@@ -103,6 +116,11 @@ impl Asmc {
             rho_max: p.rho_max.unwrap_or(f64::INFINITY),
             rho: [0.0; 2],
             freeze_when_overridden: p.freeze_when_overridden,
+            w_clip: if p.clip_w_in_v {
+                w_max_radps
+            } else {
+                f64::INFINITY
+            },
             last_u: None,
             frozen: false,
         }
@@ -209,7 +227,12 @@ impl Asmc {
         let (sin_eth, cos_eth) = eth.sin_cos();
         let den = guard(c + ex, k(self.c_ex_min));
         let w = (vd * sin_eth + c * wd + l2 * s2 + rho2 * self.sw(s2)) / den; // eq. 42
-        let v = vd * cos_eth + w * ey + l1 * s1 + rho1 * self.sw(s1); // eq. 43
+        let w_applied = if self.w_clip.is_finite() {
+            clamp(w, k(-self.w_clip), k(self.w_clip))
+        } else {
+            w
+        };
+        let v = vd * cos_eth + w_applied * ey + l1 * s1 + rho1 * self.sw(s1); // eq. 43
         if !(v.is_finite() && w.is_finite()) {
             return None;
         }

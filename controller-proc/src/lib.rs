@@ -16,7 +16,7 @@
 //! ```
 //! use controller_proc::{Asmc, ControlOutput};
 //! use asmc_cbf::{config::AsmcConfig, Pose, Reference};
-//! let mut c = Asmc::new(&AsmcConfig::default());
+//! let mut c = Asmc::new(&AsmcConfig::default(), 2.0); // plant.w_max_radps
 //! let r = Reference::paper_ellipse().sample(0.0);
 //! let out: ControlOutput = c.step(&r, &Pose::new(6.0, 0.0, 1.5707963267948966), 0.02);
 //! // On the reference with zero error: v = vd, w = wd (eq. 42-43).
@@ -65,7 +65,7 @@ impl Controller {
     pub fn from_scenario(s: &Scenario) -> Controller {
         let p = &s.controllers();
         match s.controller() {
-            ControllerKind::Asmc => Controller::Asmc(Asmc::new(&p.asmc)),
+            ControllerKind::Asmc => Controller::Asmc(Asmc::new(&p.asmc, s.limits().w_max_radps)),
             ControllerKind::Pd => Controller::Pd(Pd::new(&p.pd)),
             ControllerKind::Backstepping => {
                 Controller::Backstepping(Backstepping::new(&p.backstepping))

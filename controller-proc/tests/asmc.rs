@@ -6,6 +6,9 @@ use asmc_cbf::{Command, Pose, RefSample};
 use controller_proc::{Asmc, ControlOutput, Controller};
 use proptest::prelude::*;
 
+/// `plant.w_max_radps` (its default): eq. 43's clip when `clip_w_in_v` is on.
+const W_MAX: f64 = 2.0;
+
 const DT: f64 = 0.02;
 
 /// A reference sample at `(x, y)` with heading `th`, speed `vd`, yaw rate `wd`.
@@ -36,7 +39,7 @@ fn one_step_matches_eq_42_43_computed_by_hand() {
     // Then rho1 = 0 + 0.02 * 0.5 * 1 = 0.01, rho2 = 0 + 0.02 * 1 * 0.8 = 0.016.
     let r = reference(1.0, 0.5, 0.3, 1.2, 0.4);
     let pose = Pose::new(0.0, 0.0, 0.0);
-    let mut c = Asmc::new(&AsmcConfig::paper());
+    let mut c = Asmc::new(&AsmcConfig::paper(), W_MAX);
     assert_eq!(c.gains(), [0.0, 0.0], "gains start at 0");
 
     let out = c.step(&r, &pose, DT);
@@ -68,7 +71,7 @@ fn one_step_matches_eq_42_43_computed_by_hand() {
 fn zero_error_gives_pure_feedforward_and_no_adaptation() {
     let r = reference(2.0, -1.0, 0.7, 1.5, -0.3);
     let pose = Pose::new(2.0, -1.0, 0.7);
-    let mut c = Asmc::new(&AsmcConfig::paper());
+    let mut c = Asmc::new(&AsmcConfig::paper(), W_MAX);
     c.set_gains([0.2, 0.3]);
     let out = c.step(&r, &pose, DT);
     // s = 0 and sign(0) = 0: v = vd, w = c wd / c = wd.
@@ -85,7 +88,7 @@ fn guard_holds_c_plus_ex_at_its_minimum_and_keeps_the_sign() {
     let cfg = AsmcConfig::paper();
     assert_eq!(cfg.c_ex_min, 0.05);
     let w_at = |ex: f64| {
-        let mut c = Asmc::new(&cfg);
+        let mut c = Asmc::new(&cfg, W_MAX);
         c.step(&reference(ex, 0.5, 0.3, 1.2, 0.4), &Pose::default(), DT)
     };
     // c + ex = 0 exactly: held at +0.05 (the nominal side, c > 0).
@@ -117,16 +120,47 @@ fn guard_holds_c_plus_ex_at_its_minimum_and_keeps_the_sign() {
 }
 
 #[test]
+fn eq_43_uses_the_yaw_rate_the_robot_can_turn_at_when_clip_w_in_v_is_on() {
+    // Robot at the origin facing +X, reference at (0.2, 1.5) heading 1.0, vd 1, wd 0:
+    // ex = 0.2, ey = 1.5, eth = 1. Eq. 42 asks w = (sin 1 + 1.5 + 1) / 1.2 = 2.78 rad/s,
+    // above w_max = 2; eq. 43 then cancels w ey with the clipped w: v loses
+    // (2.78 - 2) * 1.5. The yaw rate itself is unchanged.
+    let r = reference(0.2, 1.5, 1.0, 1.0, 0.0);
+    let pose = Pose::default();
+    let product = AsmcConfig {
+        clip_w_in_v: true,
+        ..AsmcConfig::paper()
+    };
+    let paper = Asmc::new(&AsmcConfig::paper(), W_MAX).step(&r, &pose, DT).u;
+    let clipped = Asmc::new(&product, W_MAX).step(&r, &pose, DT).u;
+    let w = (1.0f64.sin() + 1.5 + 1.0) / 1.2;
+    assert!(close(paper.w_radps, w, 1e-12) && w > W_MAX);
+    assert_eq!(clipped.w_radps, paper.w_radps);
+    assert!(close(paper.v_mps - clipped.v_mps, (w - W_MAX) * 1.5, 1e-12));
+    // Within the limit the two laws agree exactly.
+    let near = reference(0.2, 0.1, 0.1, 1.0, 0.0);
+    assert_eq!(
+        Asmc::new(&AsmcConfig::paper(), W_MAX).step(&near, &pose, DT),
+        Asmc::new(&product, W_MAX).step(&near, &pose, DT)
+    );
+    // The product default has it on; the paper's settings off.
+    assert!(AsmcConfig::default().clip_w_in_v && !AsmcConfig::paper().clip_w_in_v);
+}
+
+#[test]
 fn boundary_layer_replaces_sign_by_sat_s_over_phi() {
     // ey = 0 so v depends on w only through w * ey = 0: the v-difference is exactly
     // rho1 (sign(s1) - sat(s1/phi)). ex = 0.1, eth = 0.2 -> s1 = 0.1, s2 = 0.2.
     let r = reference(0.1, 0.0, 0.2, 1.0, 0.5);
     let pose = Pose::default();
     let step = |phi: f64| {
-        let mut c = Asmc::new(&AsmcConfig {
-            boundary_layer: phi,
-            ..AsmcConfig::paper()
-        });
+        let mut c = Asmc::new(
+            &AsmcConfig {
+                boundary_layer: phi,
+                ..AsmcConfig::paper()
+            },
+            W_MAX,
+        );
         c.set_gains([0.4, 0.6]);
         c.step(&r, &pose, DT)
     };
@@ -142,11 +176,14 @@ fn boundary_layer_replaces_sign_by_sat_s_over_phi() {
     assert!(close(sign.u.w_radps - layer.u.w_radps, 0.36 / 1.1, 1e-12));
     // Outside the layer sat = sign.
     let wide = reference(0.8, 0.0, 0.7, 1.0, 0.5);
-    let mut a = Asmc::new(&AsmcConfig::paper());
-    let mut b = Asmc::new(&AsmcConfig {
-        boundary_layer: 0.5,
-        ..AsmcConfig::paper()
-    });
+    let mut a = Asmc::new(&AsmcConfig::paper(), W_MAX);
+    let mut b = Asmc::new(
+        &AsmcConfig {
+            boundary_layer: 0.5,
+            ..AsmcConfig::paper()
+        },
+        W_MAX,
+    );
     a.set_gains([0.4, 0.6]);
     b.set_gains([0.4, 0.6]);
     assert_eq!(a.step(&wide, &pose, DT), b.step(&wide, &pose, DT));
@@ -155,7 +192,7 @@ fn boundary_layer_replaces_sign_by_sat_s_over_phi() {
 /// `n` steps at a fixed error (ex = 0.5, ey = 0, eth = 0.25 -> |s| = 0.5, 0.25).
 fn gains_after(cfg: &AsmcConfig, n: usize) -> ([f64; 2], Vec<ControlOutput>) {
     let r = reference(0.5, 0.0, 0.25, 1.0, 0.0);
-    let mut c = Asmc::new(cfg);
+    let mut c = Asmc::new(cfg, W_MAX);
     let outs = (0..n).map(|_| c.step(&r, &Pose::default(), DT)).collect();
     (c.gains(), outs)
 }
@@ -179,7 +216,7 @@ fn leakage_makes_the_gains_settle_at_gamma_s_over_sigma() {
     // sigma = 0.5 the transient exp(-20) is gone.
     assert!(close(g[0], 0.5, 1e-6) && close(g[1], 0.5, 1e-6), "{g:?}");
     // And a gain set above the fixed point decays back towards it.
-    let mut c = Asmc::new(&cfg);
+    let mut c = Asmc::new(&cfg, W_MAX);
     c.set_gains([5.0, 5.0]);
     let r = reference(0.5, 0.0, 0.25, 1.0, 0.0);
     for _ in 0..2000 {
@@ -197,7 +234,7 @@ fn cap_bounds_the_gains() {
     let (g, outs) = gains_after(&cfg, 500);
     assert_eq!(g, [0.3, 0.3]);
     assert!(outs.iter().all(|o| o.gains[0] <= 0.3 && o.gains[1] <= 0.3));
-    let mut c = Asmc::new(&cfg);
+    let mut c = Asmc::new(&cfg, W_MAX);
     c.set_gains([10.0, -1.0]);
     assert_eq!(c.gains(), [0.3, 0.0], "set_gains clamps to [0, rho_max]");
     c.set_gains([f64::NAN, 0.1]);
@@ -206,7 +243,7 @@ fn cap_bounds_the_gains() {
 
 #[test]
 fn zero_dt_computes_u_without_adapting() {
-    let mut c = Asmc::new(&AsmcConfig::paper());
+    let mut c = Asmc::new(&AsmcConfig::paper(), W_MAX);
     let out = c.step(&reference(1.0, 0.5, 0.3, 1.2, 0.4), &Pose::default(), 0.0);
     assert!(close(out.u.v_mps, 1.821_259_849, 1e-9));
     assert_eq!(c.gains(), [0.0, 0.0]);
@@ -222,7 +259,7 @@ fn non_finite_input_gives_a_zero_command_and_keeps_the_gains() {
         reference(1.0, 0.5, 0.3, f64::NAN, 0.4),
         reference(1.0, 0.5, 0.3, 1.2, f64::NEG_INFINITY),
     ];
-    let mut c = Asmc::new(&AsmcConfig::paper());
+    let mut c = Asmc::new(&AsmcConfig::paper(), W_MAX);
     c.set_gains([0.1, 0.2]);
     for r in &bad_refs {
         let out = c.step(r, &good_p, DT);
@@ -245,7 +282,7 @@ fn non_finite_input_gives_a_zero_command_and_keeps_the_gains() {
 
 #[test]
 fn controller_enum_exposes_and_sets_the_adaptive_gains() {
-    let mut c = Controller::Asmc(Asmc::new(&AsmcConfig::paper()));
+    let mut c = Controller::Asmc(Asmc::new(&AsmcConfig::paper(), W_MAX));
     c.step(&reference(1.0, 0.5, 0.3, 1.2, 0.4), &Pose::default(), DT);
     assert!(close(c.gains()[0], 0.01, 1e-15));
     c.set_gains([1.0, 2.0]);
@@ -262,7 +299,7 @@ proptest! {
         vd in prop::num::f64::ANY, wd in -1e3f64..1e3, dt in prop::num::f64::ANY,
         rho in (0.0f64..1e3, 0.0f64..1e3), phi in prop::sample::select(vec![0.0, 0.1]),
     ) {
-        let mut c = Asmc::new(&AsmcConfig { boundary_layer: phi, ..AsmcConfig::paper() });
+        let mut c = Asmc::new(&AsmcConfig { boundary_layer: phi, ..AsmcConfig::paper() }, W_MAX);
         c.set_gains([rho.0, rho.1]);
         let out = c.step(&reference(rx, ry, rth, vd, wd), &Pose::new(x, y, th), dt);
         prop_assert!(out.u.is_finite(), "{out:?}");

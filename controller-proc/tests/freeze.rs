@@ -7,10 +7,13 @@ use asmc_cbf::{Command, Pose, Reference};
 use controller_proc::asmc::overridden;
 use controller_proc::Asmc;
 
+/// `plant.w_max_radps` (its default): eq. 43's clip when `clip_w_in_v` is on.
+const W_MAX: f64 = 2.0;
+
 /// A robot held still at the ellipse's start while the reference runs away; the
 /// applied command is `applied(nominal)`. Gains after `n` steps.
 fn held(cfg: &AsmcConfig, applied: impl Fn(Command) -> Command, n: usize) -> [f64; 2] {
-    let mut c = Asmc::new(cfg);
+    let mut c = Asmc::new(cfg, W_MAX);
     let r = Reference::paper_ellipse();
     let pose = Pose::new(6.0, 0.0, std::f64::consts::FRAC_PI_2);
     let mut last: Option<Command> = None;

@@ -8,7 +8,7 @@
  *   eth = wrap(thd - th) to [-pi, pi)
  *   s1  = ex,  s2 = ey + c eth                              (eq. 27-28)
  *   w   = (vd sin eth + c wd + l2 s2 + rho2 sw(s2)) / guard(c + ex)   (eq. 42)
- *   v   = vd cos eth + w ey + l1 s1 + rho1 sw(s1)                    (eq. 43)
+ *   v   = vd cos eth + w' ey + l1 s1 + rho1 sw(s1)                   (eq. 43)
  *
  * with dx = Xd - X, dy = Yd - Y as the host sends them (f64 differences), and
  * vd cos eth = vxd cos th + vyd sin th and vd sin eth = vyd cos th - vxd sin th
@@ -19,7 +19,8 @@
  *
  * sw(s) = sign(s) with sign(0) = 0, or sat(s / phi) when phi = boundary_layer > 0.
  * guard(x) holds |x| at c_ex_min keeping its sign (+ at exactly 0).
- * rho_max = 0 means no cap.
+ * rho_max = 0 means no cap. w' = w clipped to +-w_clip (the yaw rate the robot can
+ * turn at, controller.asmc.clip_w_in_v); w_clip = 0 means w' = w (the paper).
  *
  * Cost (measured on the emulated ATmega328P, `hil-gateway bench`): one division (eq. 42);
  * sin and cos of th from one range reduction and two short polynomials (sincos_f),
@@ -169,6 +170,7 @@ void asmc_init(asmc_t *a, const asmc_params_t *p)
 {
     a->p = *p;
     a->has_cap = p->rho_max > 0.0f;
+    a->clip_bits = p->w_clip > 0.0f ? bits(p->w_clip) : 0;
     a->has_bl = p->boundary_layer > 0.0f;
     a->has_leak = p->leakage != 0.0f && p->dt_s > 0.0f;
     a->phi_bits = a->has_bl ? bits(p->boundary_layer) : 0;
@@ -220,7 +222,10 @@ asmc_out_t asmc_step(asmc_t *a, const state_msg_t *s)
     float w = (vd_seth + scale(a->c_is_one, p->c, s->wd_radps) + scale(a->l2_is_one, p->lambda2, s2) +
                sw_gain(a, a->rho[1], s2)) /
               den;                                                                        /* eq. 42 */
-    float v = vd_ceth + w * ey + scale(a->l1_is_one, p->lambda1, s1) + sw_gain(a, a->rho[0], s1); /* eq. 43 */
+    float wv = w; /* eq. 43 with the yaw rate the robot can turn at */
+    if (a->clip_bits && (bits(w) & 0x7FFFFFFFUL) > a->clip_bits) /* |w| > w_clip (NaN too) */
+        wv = (bits(w) & 0x80000000UL) ? -p->w_clip : p->w_clip;
+    float v = vd_ceth + wv * ey + scale(a->l1_is_one, p->lambda1, s1) + sw_gain(a, a->rho[0], s1); /* eq. 43 */
     if (!(is_fin(v) && is_fin(w))) {
         out.flags |= FLAG_NON_FINITE;
         return out;

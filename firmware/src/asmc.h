@@ -13,7 +13,7 @@ typedef struct {
     /* derived once in asmc_init: dt g_i, 1 - dt sigma, 1/phi, the bits of phi and of
      * c_ex_min (0 when it is not positive: no guard), and which options are on */
     float dt_gamma[2], keep, inv_phi;
-    uint32_t phi_bits, c_ex_min_bits;
+    uint32_t phi_bits, c_ex_min_bits, clip_bits; /* clip_bits: of w_clip, 0 = no clip */
     uint8_t has_cap, has_bl, has_leak, c_is_one, l1_is_one, l2_is_one;
 } asmc_t;
 

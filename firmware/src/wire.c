@@ -114,6 +114,7 @@ static void put_params(wbuf_t *w, const asmc_params_t *a)
     put_f32(w, a->boundary_layer);
     put_f32(w, a->leakage);
     put_f32(w, a->rho_max);
+    put_f32(w, a->w_clip);
     put_f32(w, a->dt_s);
     put_f32(w, a->rho_init[0]);
     put_f32(w, a->rho_init[1]);
@@ -269,6 +270,7 @@ static void get_params(rbuf_t *r, asmc_params_t *a)
     a->boundary_layer = get_f32(r);
     a->leakage = get_f32(r);
     a->rho_max = get_f32(r);
+    a->w_clip = get_f32(r);
     a->dt_s = get_f32(r);
     a->rho_init[0] = get_f32(r);
     a->rho_init[1] = get_f32(r);

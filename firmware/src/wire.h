@@ -14,7 +14,7 @@
 #include <stdint.h>
 
 /* Protocol version reported in the Ack; FIRMWARE_VERSION in wire.rs. */
-#define FW_VERSION 2
+#define FW_VERSION 3
 
 /* Longest frame either side accepts, delimiter included. */
 #define WIRE_MAX_FRAME 64
@@ -38,6 +38,7 @@ enum { MSG_PARAMS = 0, MSG_ACK = 1, MSG_STATE = 2, MSG_COMMAND = 3 };
 
 typedef struct {
     float lambda1, lambda2, c, gamma1, gamma2, c_ex_min, boundary_layer, leakage, rho_max;
+    float w_clip; /* eq. 43's w ey uses w clipped to +-w_clip, rad/s; 0 = unclipped */
     float dt_s; /* period of the adaptive-law Euler step, s */
     float rho_init[2];
     uint16_t watchdog_ms;

@@ -94,6 +94,8 @@ pub struct Gateway {
     // Kept alive for the gateway's lifetime; dropping it stops the harness.
     _emulator: Option<Emulator>,
     asmc_cfg: asmc_cbf::config::AsmcConfig,
+    /// `plant.w_max_radps`: the board's and the shadow's eq. 43 clip (`clip_w_in_v`).
+    w_max_radps: f64,
     /// The run's period, sent to the board in the parameters.
     dt_s: f64,
     /// [`crate::wire::state_flags`] of the frames sent (0 unless set).
@@ -159,9 +161,10 @@ impl Gateway {
             link: None,
             _emulator: em,
             asmc_cfg: s.controllers().asmc.clone(),
+            w_max_radps: s.limits().w_max_radps,
             dt_s: s.dt_s(),
             state_flags: 0,
-            shadow: Asmc::new(&s.controllers().asmc),
+            shadow: Asmc::new(&s.controllers().asmc, s.limits().w_max_radps),
             board_gains: [0.0; 2],
             consecutive_lost: 0,
             count_only: false,
@@ -195,6 +198,7 @@ impl Gateway {
     fn params(&self, rho: [f64; 2]) -> AsmcParams {
         AsmcParams::from_config(
             &self.asmc_cfg,
+            self.w_max_radps,
             rho,
             self.cfg.board_watchdog_ms.min(65_535) as u16,
             self.dt_s,

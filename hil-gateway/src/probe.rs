@@ -189,6 +189,7 @@ fn run(args: &Args) -> Result<bool> {
     }
     let params = AsmcParams::from_config(
         &s.controllers().asmc,
+        s.limits().w_max_radps,
         [0.0; 2],
         cfg.board_watchdog_ms.min(65_535) as u16,
         period,

@@ -25,8 +25,9 @@ use std::fmt::Write as _;
 
 /// Named sample messages covering every message type and varint width.
 pub fn sample_messages() -> Vec<(&'static str, Message)> {
-    let params = AsmcParams::from_config(&AsmcConfig::paper(), [0.0, 0.0], 200, 0.02);
-    let mut tuned = AsmcParams::from_config(&param_set_b(), [0.25, 1.5], 65535, 0.001);
+    let params = AsmcParams::from_config(&AsmcConfig::paper(), VECTOR_W_MAX, [0.0, 0.0], 200, 0.02);
+    let mut tuned =
+        AsmcParams::from_config(&param_set_b(), VECTOR_W_MAX, [0.25, 1.5], 65535, 0.001);
     tuned.rho_max = 0.5;
     vec![
         (
@@ -186,7 +187,7 @@ fn c_message(m: &Message) -> String {
         Message::Params(p) => {
             let a = &p.asmc;
             format!(
-                "{{MSG_PARAMS, {{.params = {{{}u, {{{}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {{{}, {}}}, {}u}}}}}}}}",
+                "{{MSG_PARAMS, {{.params = {{{}u, {{{}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {{{}, {}}}, {}u}}}}}}}}",
                 p.seq,
                 f(a.lambda1),
                 f(a.lambda2),
@@ -197,6 +198,7 @@ fn c_message(m: &Message) -> String {
                 f(a.boundary_layer),
                 f(a.leakage),
                 f(a.rho_max),
+                f(a.w_clip),
                 f(a.dt_s),
                 f(a.rho_init[0]),
                 f(a.rho_init[1]),
@@ -275,7 +277,7 @@ pub fn vectors_h() -> String {
         );
     }
     s.push_str("};\n#define N_BAD_VECTORS (sizeof BAD_VECTORS / sizeof BAD_VECTORS[0])\n\n");
-    let p = AsmcParams::from_config(&AsmcConfig::paper(), [0.0, 0.0], 200, 0.02);
+    let p = AsmcParams::from_config(&AsmcConfig::paper(), VECTOR_W_MAX, [0.0, 0.0], 200, 0.02);
     let _ = writeln!(
         s,
         "/* wire_params_checksum of params_table1 */\n#define PARAMS_TABLE1_CRC {}u\n\n#endif",
@@ -285,7 +287,7 @@ pub fn vectors_h() -> String {
 }
 
 /// Parameter set B of the ASMC vectors: every option on (boundary layer, leakage, cap,
-/// a wide guard).
+/// a wide guard, eq. 43's yaw-rate clip at [`VECTOR_W_MAX`]).
 pub fn param_set_b() -> AsmcConfig {
     AsmcConfig {
         lambda1: 0.5,
@@ -298,6 +300,7 @@ pub fn param_set_b() -> AsmcConfig {
         leakage: 0.1,
         rho_max: Some(0.5),
         freeze_when_overridden: false,
+        clip_w_in_v: true,
     }
 }
 
@@ -322,14 +325,19 @@ pub fn asmc_vector_params(set: usize) -> AsmcParams {
     } else {
         param_set_b()
     };
-    AsmcParams::from_config(&cfg, [0.0, 0.0], 1000, VECTOR_DT_S)
+    AsmcParams::from_config(&cfg, VECTOR_W_MAX, [0.0, 0.0], 1000, VECTOR_DT_S)
 }
 
 /// Period of the ASMC vectors, s.
 pub const VECTOR_DT_S: f64 = 0.02;
 
-fn widen(p: &AsmcParams) -> AsmcConfig {
-    AsmcConfig {
+/// Yaw-rate limit of the ASMC vectors (`plant.w_max_radps`'s default), rad/s.
+pub const VECTOR_W_MAX: f64 = 2.0;
+
+/// The parameters as the Rust controller takes them, and eq. 43's clip (`w_clip`,
+/// `+inf` when off).
+fn widen(p: &AsmcParams) -> (AsmcConfig, f64) {
+    let cfg = AsmcConfig {
         lambda1: p.lambda1 as f64,
         lambda2: p.lambda2 as f64,
         c: p.c as f64,
@@ -340,7 +348,14 @@ fn widen(p: &AsmcParams) -> AsmcConfig {
         leakage: p.leakage as f64,
         rho_max: (p.rho_max > 0.0).then_some(p.rho_max as f64),
         freeze_when_overridden: false,
-    }
+        clip_w_in_v: p.w_clip > 0.0,
+    };
+    let w_clip = if p.w_clip > 0.0 {
+        p.w_clip as f64
+    } else {
+        f64::INFINITY
+    };
+    (cfg, w_clip)
 }
 
 /// Widen a frame back to what the Rust controller sees: the reference at the position
@@ -374,8 +389,8 @@ pub fn frame_inputs(s: &StateFrame) -> (RefSample, Pose, f64) {
 /// the board to freeze adaptation.
 fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
     let p = asmc_vector_params(set);
-    let cfg = widen(&p);
-    let mut ctl = Asmc::new(&cfg);
+    let (cfg, w_clip) = widen(&p);
+    let mut ctl = Asmc::new(&cfg, w_clip);
     let reference = Reference::paper_ellipse();
     let dt = VECTOR_DT_S;
     let mut pose = Pose::new(6.5, -0.3, std::f64::consts::FRAC_PI_2 + 0.2);
@@ -436,8 +451,8 @@ pub fn asmc_vectors() -> Vec<AsmcVector> {
     let mut v = Vec::new();
     for set in 0..2 {
         let p = asmc_vector_params(set);
-        let cfg = widen(&p);
-        let mut ctl = Asmc::new(&cfg);
+        let (cfg, w_clip) = widen(&p);
+        let mut ctl = Asmc::new(&cfg, w_clip);
         for state in inputs(set, 400) {
             let (r, pose, dt) = frame_inputs(&state);
             let e = asmc_cbf::BodyError::between(r.x_m, r.y_m, r.theta_rad, &pose);

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 /// Firmware protocol version the host expects in [`Ack::firmware_version`]; the same
 /// number is `FW_VERSION` in `firmware/src/wire.h` (a test checks both agree).
-pub const FIRMWARE_VERSION: u16 = 2;
+pub const FIRMWARE_VERSION: u16 = 3;
 
 /// Largest frame on the wire, delimiter included, that either side accepts. The
 /// board's receive buffer has this size; anything longer is an oversized frame.
@@ -81,6 +81,9 @@ pub struct AsmcParams {
     pub leakage: f32,
     /// Cap on each adaptive gain; 0 = no cap (the paper).
     pub rho_max: f32,
+    /// Eq. 43's `w ey` uses `w` clipped to `+-w_clip`, rad/s; 0 = unclipped (the
+    /// paper; `controller.asmc.clip_w_in_v`).
+    pub w_clip: f32,
     /// Period of the adaptive-law Euler step, s (the run's `1 / rate_hz`; sent once
     /// here rather than in every [`StateFrame`]).
     pub dt_s: f32,
@@ -211,9 +214,11 @@ impl AsmcParams {
 }
 
 impl AsmcParams {
-    /// The config's ASMC parameters in f32 for the board, for a loop of period `dt_s`.
+    /// The config's ASMC parameters in f32 for the board, for a loop of period `dt_s`
+    /// and a robot whose yaw rate is limited to `+-w_max_radps` (`plant.w_max_radps`).
     pub fn from_config(
         a: &asmc_cbf::config::AsmcConfig,
+        w_max_radps: f64,
         rho_init: [f64; 2],
         watchdog_ms: u16,
         dt_s: f64,
@@ -228,6 +233,11 @@ impl AsmcParams {
             boundary_layer: a.boundary_layer as f32,
             leakage: a.leakage as f32,
             rho_max: a.rho_max.unwrap_or(0.0) as f32,
+            w_clip: if a.clip_w_in_v {
+                w_max_radps as f32
+            } else {
+                0.0
+            },
             dt_s: dt_s as f32,
             rho_init: [rho_init[0] as f32, rho_init[1] as f32],
             watchdog_ms,
@@ -541,7 +551,7 @@ mod tests {
 
     #[test]
     fn params_checksum_changes_with_any_parameter() {
-        let base = AsmcParams::from_config(&Default::default(), [0.0, 0.0], 100, 0.02);
+        let base = AsmcParams::from_config(&Default::default(), 2.0, [0.0, 0.0], 100, 0.02);
         let mut other = base;
         other.lambda1 += 1e-3;
         assert_ne!(base.checksum(), other.checksum());

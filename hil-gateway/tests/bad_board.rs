@@ -62,7 +62,7 @@ fn fake_board(
 }
 
 fn params() -> AsmcParams {
-    AsmcParams::from_config(&Default::default(), [0.0; 2], 100, 0.02)
+    AsmcParams::from_config(&Default::default(), 2.0, [0.0; 2], 100, 0.02)
 }
 
 #[test]

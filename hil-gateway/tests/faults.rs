@@ -228,10 +228,10 @@ fn silent_board_is_taken_over_from_its_last_gains_without_a_jump_and_handed_back
     assert_eq!(lp.step(&mut g), Step::Lost);
     // The host ASMC from the board's last gains, on the same inputs.
     let r = lp.s.reference().sample(lp.k as f64 * lp.s.dt_s());
-    let mut warm = Asmc::new(&lp.s.controllers().asmc);
+    let mut warm = Asmc::new(&lp.s.controllers().asmc, lp.s.limits().w_max_radps);
     warm.set_gains(board_gains);
     let expect = warm.step(&r, &lp.pose, lp.s.dt_s()).u;
-    let cold = Asmc::new(&lp.s.controllers().asmc)
+    let cold = Asmc::new(&lp.s.controllers().asmc, lp.s.limits().w_max_radps)
         .step(&r, &lp.pose, lp.s.dt_s())
         .u;
     let Step::Publish(o) = lp.step(&mut g) else {
@@ -343,7 +343,13 @@ fn a_corrupted_state_gets_no_reply_and_the_next_reply_flags_rx_error_once() {
     let proxy = FaultProxy::start(em.pty().to_str().unwrap()).unwrap();
     let s = scenario(LinkLoss::Stop, 3);
     let mut link = Link::open(proxy.path(), hil_gateway::budget::DEFAULT_BAUD).unwrap();
-    let params = AsmcParams::from_config(&s.controllers().asmc, [0.0; 2], 2000, s.dt_s());
+    let params = AsmcParams::from_config(
+        &s.controllers().asmc,
+        s.limits().w_max_radps,
+        [0.0; 2],
+        2000,
+        s.dt_s(),
+    );
     link.handshake(
         &params,
         1,

@@ -37,7 +37,7 @@ fn probe_on_the_emulated_board_reports_firmware_checksum_baud_histogram_and_verd
     let o = probe(&["--emulator", "--periods", "100"]);
     let (out, err) = text(&o);
     assert!(
-        out.contains("firmware protocol version 2 (this gateway: 2)"),
+        out.contains("firmware protocol version 3 (this gateway: 3)"),
         "{out}\n{err}"
     );
     let crc = out
@@ -150,7 +150,7 @@ fn a_port_answering_garbage_is_refused_within_the_connect_timeout_showing_what_c
     assert!(!o.status.success());
     assert!(
         err.contains("did not acknowledge the parameters")
-            && err.contains("expected an Ack frame of firmware protocol 2")
+            && err.contains("expected an Ack frame of firmware protocol 3")
             && err.contains("bytes came back")
             && err.contains("first: f0 8c 3e ff 00"),
         "{err}"

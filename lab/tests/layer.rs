@@ -40,7 +40,7 @@ fn held_at_a_wall_under_disturbance_the_robot_stays_outside_and_the_gains_stay_p
     );
     // The paper's law on the same wall (for contrast): the gains grow while blocked.
     let paper = wall(
-        "[controller.asmc]\nboundary_layer = 0.0\nleakage = 0.0\nrho_max = inf\nfreeze_when_overridden = false\n",
+        "[controller.asmc]\nboundary_layer = 0.0\nleakage = 0.0\nrho_max = inf\nfreeze_when_overridden = false\nclip_w_in_v = false\n",
     );
     let p = lab::simulate(&scenario(&paper)).unwrap();
     assert!(

@@ -64,7 +64,7 @@ fn the_asmc_step_counts_as_by_hand_and_matches_the_f64_step() {
     assert_eq!(c.law().flops(), 28);
     let r = Reference::paper_ellipse().sample(4.2);
     let pose = Pose::new(r.x_m - 0.05, r.y_m + 0.03, r.theta_rad + 0.02);
-    let a = Asmc::new(&AsmcConfig::paper());
+    let a = Asmc::new(&AsmcConfig::paper(), 2.0);
     let mut rho = [0.3f64, 0.2];
     let f = a.step_generic::<f64>(&mut rho, &r, &pose, 0.02).unwrap();
     assert_eq!([f[0], f[1]], c.u);

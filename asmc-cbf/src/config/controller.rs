@@ -87,6 +87,15 @@ pub struct AsmcConfig {
     /// false.
     #[serde(default = "yes")]
     pub freeze_when_overridden: bool,
+    /// Evaluate eq. 43's coupling term `w ey` with `w` clipped to
+    /// `+-plant.w_max_radps`, the yaw rate the robot can turn at. Eq. 43 puts `w ey` in
+    /// `v` to cancel the same term of the error dynamics (`ex' = w ey - v + vd cos
+    /// eth`), where `w` is the *applied* yaw rate; with eq. 42's unsaturated `w` a
+    /// robot that has fallen behind a bend is driven at full speed on a wide circle
+    /// (README "Safety layer": asked 12-16 m/s in the suite's slaloms). Product default
+    /// true; the paper false.
+    #[serde(default = "yes")]
+    pub clip_w_in_v: bool,
 }
 
 fn d_phi() -> f64 {
@@ -118,6 +127,7 @@ impl AsmcConfig {
             leakage: 0.0,
             rho_max: None,
             freeze_when_overridden: false,
+            clip_w_in_v: false,
             ..Self::default()
         }
     }
@@ -136,6 +146,7 @@ impl Default for AsmcConfig {
             leakage: d_leak(),
             rho_max: d_rho_max(),
             freeze_when_overridden: true,
+            clip_w_in_v: true,
         }
     }
 }

@@ -209,7 +209,7 @@ pub fn count(w: Which) -> Option<StepCount> {
     });
     let (u, total) = match w {
         Which::Asmc => {
-            let c = Asmc::new(&AsmcConfig::paper());
+            let c = Asmc::new(&AsmcConfig::paper(), 2.0);
             let mut rho = [k(0.3), k(0.2)];
             let (out, n) = counting(|| c.step_generic(&mut rho, &r, &pose, dt));
             let o = out?;

@@ -683,8 +683,9 @@ fn paper_vs_product(
          of l = 0.3 m without robust rows or shaping). *paper + freeze*: the same with only \
          `controller.asmc.freeze_when_overridden = true`, so its cost on the paper's \
          ellipse is measured. *product*: `{}` (boundary layer, leakage and cap, freeze, \
-         the safety layer: robust distance-form rows with l = 0.1 m, alpha 10, preview \
-         shaping). RMSE against the scenario's reference.\n\n\
+         eq. 43 with the yaw rate clipped to w_max, the safety layer: robust \
+         distance-form rows with l = 0.03 m, alpha 10, preview shaping, the escape). \
+         RMSE against the scenario's reference.\n\n\
          | scenario | settings | RMSE X | RMSE Y | RMSE theta | min clearance m | collision | barrier violations | blocked s | final rho1, rho2 |\n\
          |---|---|---|---|---|---|---|---|---|---|",
         o.configs.display(),
