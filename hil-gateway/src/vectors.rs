@@ -384,7 +384,8 @@ pub fn frame_inputs(s: &StateFrame) -> (RefSample, Pose, f64) {
 /// Closed-loop inputs: the Rust ASMC tracks the paper's ellipse from an offset start,
 /// the pose integrated with Euler substeps and a deterministic pseudo-noise on the
 /// measurement; every 40th step the measured pose is thrown ahead of the reference so
-/// that `c + ex` nears 0 (the guard). Samples whose `|s|` is below 1e-3 are left out: at
+/// that `c + ex` nears 0 (the guard), and 10 steps later 1.5 m to its side and 1 rad
+/// away, so that eq. 42 asks more than the yaw-rate clip of eq. 43 (set B) allows. Samples whose `|s|` is below 1e-3 are left out: at
 /// a sign() switch, f32 and f64 may round to different sides. Every 25th frame asks
 /// the board to freeze adaptation.
 fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
@@ -418,6 +419,12 @@ fn inputs(set: usize, steps: usize) -> Vec<StateFrame> {
                 r.y_m + ahead * s + 0.2 * c,
                 r.theta_rad + 0.1,
             );
+        } else if k % 40 == 30 {
+            // far off to the side and turned 1 rad away: eq. 42 asks |w| > 2, so eq. 43's
+            // yaw-rate clip (set B) changes v by (|w| - w_clip) ey, with ey = 1.5
+            let th = r.theta_rad - 1.0;
+            let (s, c) = th.sin_cos();
+            m = Pose::new(r.x_m - 0.3 * c + 1.5 * s, r.y_m - 0.3 * s - 1.5 * c, th);
         }
         let mut frame = StateFrame::new(k as u64, &r, &m);
         if k % 25 == 7 {
