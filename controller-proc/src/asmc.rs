@@ -116,11 +116,7 @@ impl Asmc {
             rho_max: p.rho_max.unwrap_or(f64::INFINITY),
             rho: [0.0; 2],
             freeze_when_overridden: p.freeze_when_overridden,
-            w_clip: if p.clip_w_in_v {
-                w_max_radps
-            } else {
-                f64::INFINITY
-            },
+            w_clip: p.yaw_clip_radps(w_max_radps).unwrap_or(f64::INFINITY),
             last_u: None,
             frozen: false,
         }

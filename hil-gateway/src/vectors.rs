@@ -334,8 +334,8 @@ pub const VECTOR_DT_S: f64 = 0.02;
 /// Yaw-rate limit of the ASMC vectors (`plant.w_max_radps`'s default), rad/s.
 pub const VECTOR_W_MAX: f64 = 2.0;
 
-/// The parameters as the Rust controller takes them, and eq. 43's clip (`w_clip`,
-/// `+inf` when off).
+/// The parameters as the Rust controller takes them, and the yaw-rate limit for
+/// [`Asmc::new`] (`w_clip`; unused when it is 0, i.e. off).
 fn widen(p: &AsmcParams) -> (AsmcConfig, f64) {
     let cfg = AsmcConfig {
         lambda1: p.lambda1 as f64,
@@ -350,12 +350,7 @@ fn widen(p: &AsmcParams) -> (AsmcConfig, f64) {
         freeze_when_overridden: false,
         clip_w_in_v: p.w_clip > 0.0,
     };
-    let w_clip = if p.w_clip > 0.0 {
-        p.w_clip as f64
-    } else {
-        f64::INFINITY
-    };
-    (cfg, w_clip)
+    (cfg, p.w_clip as f64)
 }
 
 /// Widen a frame back to what the Rust controller sees: the reference at the position

@@ -233,11 +233,7 @@ impl AsmcParams {
             boundary_layer: a.boundary_layer as f32,
             leakage: a.leakage as f32,
             rho_max: a.rho_max.unwrap_or(0.0) as f32,
-            w_clip: if a.clip_w_in_v {
-                w_max_radps as f32
-            } else {
-                0.0
-            },
+            w_clip: a.yaw_clip_radps(w_max_radps).unwrap_or(0.0) as f32,
             dt_s: dt_s as f32,
             rho_init: [rho_init[0] as f32, rho_init[1] as f32],
             watchdog_ms,

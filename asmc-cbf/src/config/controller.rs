@@ -131,6 +131,14 @@ impl AsmcConfig {
             ..Self::default()
         }
     }
+
+    /// The limit eq. 43 clips `w` to for a robot whose yaw rate is limited to
+    /// `+-w_max_radps`: `Some(w_max_radps)` when `clip_w_in_v`, `None` for the paper's
+    /// unclipped law. The host's controller and the board's parameters both take it
+    /// from here.
+    pub fn yaw_clip_radps(&self, w_max_radps: f64) -> Option<f64> {
+        self.clip_w_in_v.then_some(w_max_radps)
+    }
 }
 
 impl Default for AsmcConfig {

@@ -102,12 +102,19 @@ pub struct SuiteArgs {
     pub noise: bool,
 }
 
-fn parse_frame(s: &str) -> Result<DisturbanceFrame, String> {
-    match s {
-        "body" => Ok(DisturbanceFrame::Body),
-        "error" => Ok(DisturbanceFrame::Error),
-        _ => Err(format!("expected body or error, got {s:?}")),
+/// `--disturbance-frame`'s name of `f` (the config's spelling).
+pub fn frame_name(f: DisturbanceFrame) -> &'static str {
+    match f {
+        DisturbanceFrame::Body => "body",
+        DisturbanceFrame::Error => "error",
     }
+}
+
+fn parse_frame(s: &str) -> Result<DisturbanceFrame, String> {
+    [DisturbanceFrame::Body, DisturbanceFrame::Error]
+        .into_iter()
+        .find(|f| frame_name(*f) == s)
+        .ok_or_else(|| format!("expected body or error, got {s:?}"))
 }
 
 /// The `--layer` file: the filter's and the ASMC's settings every scenario gets.

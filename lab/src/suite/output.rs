@@ -304,7 +304,7 @@ pub fn to_json(suite: &Suite) -> Value {
             "controllers": o.controllers.iter().map(|c| c.to_string()).collect::<Vec<_>>(),
             "only": o.only.iter().map(|c| c.name()).collect::<Vec<_>>(),
             "layer": o.layer.as_ref().map(|l| serde_json::to_value(l).expect("a layer serialises")),
-            "disturbance_frame": o.frame.map(|f| serde_json::to_value(f).expect("a frame serialises")),
+            "disturbance_frame": o.frame.map(super::frame_name),
             "noise": o.noise,
             "scenarios": suite.cases.len(),
             "blocked_scenarios": suite.cases.iter().filter(|c| c.blocked).count(),
@@ -423,11 +423,7 @@ pub fn summary(suite: &Suite) -> String {
         changed.push_str(" | --layer");
     }
     if let Some(f) = o.frame {
-        let name = match f {
-            asmc_cbf::config::DisturbanceFrame::Body => "body",
-            asmc_cbf::config::DisturbanceFrame::Error => "error",
-        };
-        let _ = write!(changed, " | disturbance frame {name}");
+        let _ = write!(changed, " | disturbance frame {}", super::frame_name(f));
     }
     if o.noise {
         changed.push_str(" | sensor noise on");
