@@ -41,6 +41,33 @@
 //! unless `accept_unguaranteed = true`. Beyond `E` the filter still tightens by the
 //! actual error, and a row it cannot meet takes the QP's slack: counted as infeasible.
 //!
+//! # Squeezes: where the robust rows would deadlock, input-to-state safety
+//!
+//! Two obstacles facing each other across a gap each tighten their row by `kappa`.
+//! At the gap's middle both rows ask the look-ahead point to move away from both
+//! obstacles at once, `a . u >= -alpha h + kappa` and `-a . u >= -alpha h + kappa`:
+//! both can be met only if `alpha h >= kappa`. So the robust rows pass a gap only if
+//! it is at least `2 (margin + l + kappa / alpha)` wide (0.170 m with the defaults:
+//! margin 0.05, l 0.03, kappa about 0.052 across the gap, alpha 10), and in front of
+//! a narrower one the filter's answer is `u = 0`, held as a stable equilibrium
+//! (a deadlock, not a block: the untightened rows fit through anything wider than
+//! `2 (margin + l)` = 0.16 m).
+//!
+//! cbf-proc (`filter.rs`, `mark_squeezes`) finds that situation geometrically at each
+//! step: two obstacles `i`, `j` whose untightened passage is open,
+//! `g = (|c_i - c_j| - R_i - R_j) / 2 - (margin + l) > 0`, but whose tightened one is
+//! not, `2 alpha g < kappa_i + kappa_j`, with the look-ahead point near both (each
+//! distance-form barrier below `2 kappa / alpha`) and between them (its projection onto
+//! the segment of the centres inside it). For those two rows alone the tightening is
+//! dropped this step. What remains is input-to-state safety (Kolathaya and Ames 2019):
+//! an untightened row met gives `hdot >= -alpha h - kappa` for every disturbance in
+//! the box, so the distance-form `h` never falls below `-kappa / alpha`, about 5 mm with
+//! the defaults: the robot may enter the margin by that much while it passes, and never
+//! the obstacle while `kappa / alpha < margin`. Everywhere else the rows stay robust
+//! (`h >= 0`); `barrier_violations` counts the periods with `h < 0`. A gap the
+//! untightened rows do not fit through (`g <= 0`) is never relaxed: the robot stops in
+//! front of it, robustly.
+//!
 //! # Sensor noise and measurement delay
 //!
 //! The filter evaluates its barriers at the measured pose. If the barrier point's

@@ -128,7 +128,9 @@ pub struct Disturbance {
 /// ```
 ///
 /// `kappa` is the largest amount any `|d_i| <= dbar_i` can lower `hdot`, so the row
-/// `a . u >= -alpha h + kappa` implies `hdot >= -alpha h` for all of them.
+/// `a . u >= -alpha h + kappa` implies `hdot >= -alpha h` for all of them. It is
+/// returned too (in the row's units): the filter drops it for the two rows of a
+/// squeeze (`filter.rs`, `mark_squeezes`).
 ///
 /// `distance = true` uses the distance form `h_d = |p - c| - r` instead of
 /// `h_l = |p - c|^2 - r^2` (same zero set, so the same guarantee): its row is `h_l`'s
@@ -145,7 +147,7 @@ pub fn lookahead_robust(
     margin_m: f64,
     d: &Disturbance,
     distance: bool,
-) -> (f64, Row) {
+) -> (f64, Row, f64) {
     let (h, mut row) = lookahead(pose, obstacle, alpha, lookahead_m, margin_m);
     if distance {
         let r = obstacle.radius_m + lookahead_m + margin_m;
@@ -157,14 +159,14 @@ pub fn lookahead_robust(
     let l = lookahead_m;
     let kappa = av.abs() * dxb + (aw / l).abs() * dyb + (-ey * av + (ex - l) * aw / l).abs() * dthb;
     row.b += kappa;
-    (h, row)
+    (h, row, kappa)
 }
 
 /// The row of the heading-aware barrier ([`asmc_cbf::layer::heading`], where the
 /// argument is written out), tightened against `d`'s box:
 /// `a_v v + a_w w >= -alpha h + kappa`. The returned value is `h (|x| + r) ` with
 /// `x = d - L Psi`, `r` the keep radius: the sign and zero set of `h`, in m^2 like the
-/// other formulations' logged values.
+/// other formulations' logged values; then the row and `kappa`.
 pub fn heading_robust(
     pose: &Pose,
     obstacle: &Obstacle,
@@ -172,7 +174,7 @@ pub fn heading_robust(
     lever_m: f64,
     margin_m: f64,
     d: &Disturbance,
-) -> (f64, Row) {
+) -> (f64, Row, f64) {
     let r = obstacle.radius_m + margin_m;
     let b = asmc_cbf::layer::heading(pose, [obstacle.center_x_m, obstacle.center_y_m], r, lever_m);
     let [dxb, dyb, dthb] = d.bound;
@@ -183,7 +185,7 @@ pub fn heading_robust(
         a: [b.a_v, b.a_w],
         b: -alpha * b.h + kappa,
     };
-    (b.h * ((b.h + r).abs() + r), row)
+    (b.h * ((b.h + r).abs() + r), row, kappa)
 }
 
 /// The hard centre row of [`asmc_cbf::config::CbfFormulation::Centre`]:

@@ -22,6 +22,11 @@
 //!    its row at `u = 0` reads `0 >= -alpha h_l`, met whenever `h_l >= 0` (and a robot
 //!    that stands still does not approach anything).
 //!
+//! Where two obstacles squeeze the robot in a gap that the untightened rows fit
+//! through but the robust ones do not, the two rows' tightening is dropped for that
+//! step (`cbf.relax_squeezes`, [`SafetyFilter`] `mark_squeezes`): input-to-state
+//! safety there instead of a deadlock in front of the gap.
+//!
 //! Non-finite input never propagates: a NaN component of `u_nom` counts as 0, an
 //! infinite one (or one beyond [`NOMINAL_CLAMP`] times its limit) as that bound; a
 //! non-finite pose gives the Fallback with `h = 0`.
@@ -107,6 +112,20 @@ pub struct SafetyFilter {
     bearing: Vec<[f64; 2]>,
     /// Per obstacle, the turn direction the escape keeps while that row binds (0: none).
     escape_side: Vec<f64>,
+    /// Per row of `rows`, the robust tightening `kappa` it holds (normalised units; 0
+    /// for rows that are not tightened): what a squeeze relaxes.
+    kappa: Vec<f64>,
+    /// Scratch: `rows` with the squeezed rows' tightening dropped.
+    relaxed: Vec<Row>,
+    /// Per obstacle, the look-ahead point's distance-form barrier `|p - c| - (R +
+    /// margin + l)` (m) and its tightening `kappa` in the same form (m/s), at this
+    /// step's pose; read by the squeeze test.
+    dist: Vec<[f64; 2]>,
+    /// Per row: its obstacle and another squeeze the robot between them (see
+    /// [`Self::mark_squeezes`]); the row's tightening is relaxed this step.
+    squeezed: Vec<bool>,
+    /// Scratch: obstacles near enough for the squeeze test.
+    near: Vec<usize>,
 }
 
 impl SafetyFilter {
@@ -181,6 +200,11 @@ impl SafetyFilter {
             robust: cfg.robust.resolve(&plant, cfg.lookahead_m),
             bearing: vec![[0.0; 2]; n],
             escape_side: vec![0.0; n],
+            kappa: vec![0.0; n],
+            relaxed: vec![Row::default(); n],
+            dist: vec![[f64::INFINITY, 0.0]; n],
+            squeezed: vec![false; n],
+            near: Vec::with_capacity(n),
         })
     }
 
@@ -325,18 +349,30 @@ impl SafetyFilter {
                 continue;
             }
             if self.cfg.formulation == CbfFormulation::Heading {
-                let (hh, row) = barrier::heading_robust(pose, o, alpha, l, margin, &d);
-                finite &= hh.is_finite() && row.is_finite();
+                let (hh, row, kappa) = barrier::heading_robust(pose, o, alpha, l, margin, &d);
+                finite &= hh.is_finite() && row.is_finite() && kappa.is_finite();
                 h[i] = hh;
                 self.rows[i] = row.normalized();
+                self.kappa[i] = normalized_kappa(&row, kappa);
                 continue;
             }
             let distance = self.cfg.distance_barrier;
-            let (hl, look) = barrier::lookahead_robust(pose, o, alpha, l, margin, &d, distance);
-            finite &= hl.is_finite() && look.is_finite();
+            let (hl, look, kappa) =
+                barrier::lookahead_robust(pose, o, alpha, l, margin, &d, distance);
+            finite &= hl.is_finite() && look.is_finite() && kappa.is_finite();
             if self.cfg.formulation == CbfFormulation::Lookahead {
                 h[i] = hl;
                 self.rows[i] = look.normalized();
+                self.kappa[i] = normalized_kappa(&look, kappa);
+                let r = o.radius_m + margin + l;
+                let dist = (hl + r * r).max(0.0).sqrt();
+                // the distance form's kappa is the squared form's over 2 |p - c|
+                let kd = if distance {
+                    kappa
+                } else {
+                    kappa / (2.0 * dist).max(1e-9)
+                };
+                self.dist[i] = [dist - r, kd];
             } else {
                 // Centre: the hard centre row, the look-ahead row as the soft one.
                 let (hc, row) = barrier::centre(pose, o, alpha, margin, &d, distance);
@@ -347,7 +383,55 @@ impl SafetyFilter {
                 self.both[n + i] = look.normalized();
             }
         }
+        self.mark_squeezes(pose, margin);
         finite
+    }
+
+    /// **Squeeze relaxation** (look-ahead formulation, `cbf.relax_squeezes`). Two
+    /// obstacles `i`, `j` whose inflated discs leave a passage for the untightened rows,
+    /// `g = (|c_i - c_j| - R_i - R_j) / 2 - (margin + l)` above 0, but not for the
+    /// tightened ones, `2 alpha g < kappa_i + kappa_j` (at the passage's middle both rows
+    /// would ask the robot to move away from both obstacles at once), stop the robot in
+    /// front of a gap it fits through: a deadlock, not a block. When the look-ahead
+    /// point is near both (each barrier below `2 kappa / alpha`) and between them (its
+    /// projection onto the segment of the centres falls inside it), both rows are
+    /// marked; [`Self::solve_rows`] drops their tightening this step. The guarantee that
+    /// remains is input-to-state safety (`asmc_cbf::layer`, "Squeezes"): `hdot >= -alpha
+    /// h - kappa`, so `h` stays above `-kappa / alpha` for every disturbance in the box,
+    /// a few millimetres inside the margin and never inside an obstacle while `kappa /
+    /// alpha < margin`.
+    fn mark_squeezes(&mut self, pose: &Pose, margin: f64) {
+        self.squeezed.fill(false);
+        if !self.cfg.relax_squeezes || self.cfg.formulation != CbfFormulation::Lookahead {
+            return;
+        }
+        let (alpha, l) = (self.cfg.alpha, self.cfg.lookahead_m);
+        self.near.clear();
+        for (i, [d, kd]) in self.dist.iter().enumerate() {
+            if *kd > 0.0 && *d < 2.0 * kd / alpha {
+                self.near.push(i);
+            }
+        }
+        let (sn, cs) = pose.theta_rad.sin_cos();
+        let p = [pose.x_m + l * cs, pose.y_m + l * sn];
+        for (k, &i) in self.near.iter().enumerate() {
+            for &j in &self.near[k + 1..] {
+                let (a, b) = (&self.obstacles[i], &self.obstacles[j]);
+                let ab = [b.center_x_m - a.center_x_m, b.center_y_m - a.center_y_m];
+                let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+                let g = 0.5 * (len2.sqrt() - a.radius_m - b.radius_m) - (margin + l);
+                let (ki, kj) = (self.dist[i][1], self.dist[j][1]);
+                if !(g > 0.0 && 2.0 * alpha * g < ki + kj) {
+                    continue;
+                }
+                let t = ((p[0] - a.center_x_m) * ab[0] + (p[1] - a.center_y_m) * ab[1])
+                    / len2.max(1e-18);
+                if t > 0.0 && t < 1.0 {
+                    self.squeezed[i] = true;
+                    self.squeezed[j] = true;
+                }
+            }
+        }
     }
 
     /// `u_nom` as it enters the cost: NaN -> 0, clamped to `NOMINAL_CLAMP` x limits.
@@ -365,12 +449,41 @@ impl SafetyFilter {
         )
     }
 
-    /// Steps 1-4 of the module docs for the rows in `self.rows`. When the rows
+    /// Steps 1-4 of the module docs for the rows in `self.rows`; first with the
+    /// tightening of a squeeze's rows dropped ([`Self::mark_squeezes`]), when there is
+    /// one and those rows can be met in the box. When the rows
     /// cannot be met inside the box (slack used), the problem is solved again with the
     /// target `u = 0`: the least-violating command closest to a stop, not to the
     /// nominal command (blocked means stopped; a nominal command that asks for full
     /// speed into the obstacle must not pull the slack solution along).
     fn solve_rows(&mut self, target: Command) -> (Command, FilterPath, bool) {
+        if self.squeezed.iter().any(|s| *s) {
+            for (((out, r), k), sq) in self
+                .relaxed
+                .iter_mut()
+                .zip(&self.rows)
+                .zip(&self.kappa)
+                .zip(&self.squeezed)
+            {
+                *out = Row {
+                    a: r.a,
+                    b: if *sq { r.b - k } else { r.b },
+                };
+            }
+            let relaxed = solve(
+                target,
+                &self.relaxed,
+                self.cfg.weights,
+                &self.limits,
+                self.fast_path,
+                Some(&self.exact),
+                self.qp.as_mut(),
+                &mut self.solver_error,
+            );
+            if !relaxed.2 {
+                return relaxed;
+            }
+        }
         let first = solve(
             target,
             &self.rows,
@@ -549,6 +662,16 @@ pub fn closed_form(
         }
     }
     None
+}
+
+/// `kappa` of `row` in the units of `row.normalized()`.
+fn normalized_kappa(row: &Row, kappa: f64) -> f64 {
+    let n = row.a[0].hypot(row.a[1]);
+    if n > 1e-12 {
+        kappa / n
+    } else {
+        kappa
+    }
 }
 
 fn differs(u: Command, u_nom: Command) -> bool {

@@ -309,7 +309,7 @@ proptest! {
             let d = barrier::Disturbance { bound: fast.robustness().bound, err_m: [0.0; 2] };
             let margin = cfg.margin_m + fast.robustness().sensor_margin_m;
             for ob in &o {
-                let (_, row) = barrier::lookahead_robust(
+                let (_, row, _) = barrier::lookahead_robust(
                     &pose, ob, cfg.alpha, cfg.lookahead_m, margin, &d, cfg.distance_barrier,
                 );
                 prop_assert!(row.normalized().residual(a.u) >= -1e-9);

@@ -253,3 +253,94 @@ fn without_tightening_the_same_push_gets_closer() {
         "robust {robust} m vs untightened {nominal} m"
     );
 }
+
+/// Two circles of radius 0.4 facing each other across the x axis at `x = 2`, their
+/// edges `gap` apart.
+fn gap_pair(gap: f64) -> [Obstacle; 2] {
+    let y = 0.4 + gap / 2.0;
+    [y, -y].map(|cy| Obstacle {
+        center_x_m: 2.0,
+        center_y_m: cy,
+        radius_m: 0.4,
+    })
+}
+
+/// Drive along the x axis at 1 m/s through [`gap_pair`] (nominal: steer back onto the
+/// axis), every push of the box; `(smallest clearance, smallest final x)` over them.
+fn through_gap(cfg: &CbfConfig, gap: f64) -> (f64, f64) {
+    let o = gap_pair(gap);
+    let mut worst = (f64::INFINITY, f64::INFINITY);
+    let pushes = [
+        Push::Adversarial,
+        Push::Constant([0.0; 3]),
+        Push::Constant(BOUND),
+        Push::Constant([BOUND[0], -BOUND[1], -BOUND[2]]),
+    ];
+    for push in pushes {
+        let mut f = SafetyFilter::new(cfg, &o, LIM).unwrap();
+        f.set_robustness(Robustness {
+            bound: BOUND,
+            sensor_margin_m: 0.0,
+            error_coupling: false,
+        });
+        let mut x = [0.0, 0.0, 0.0];
+        for _ in 0..400 {
+            let pose = Pose::new(x[0], x[1], x[2]);
+            let nominal = Command::new(1.0, -2.0 * x[1] - 2.0 * x[2]);
+            let out = f.filter_tracking(&pose, Some([x[0], x[1]]), nominal);
+            let d = disturbance(push, &o, &x, [x[0], x[1]]);
+            for _ in 0..SUBSTEPS {
+                x = rk4(&x, out.u, d, [x[0], x[1]], DT_S / SUBSTEPS as f64);
+                for ob in &o {
+                    worst.0 = worst.0.min(ob.clearance_m(x[0], x[1]));
+                }
+            }
+        }
+        worst.1 = worst.1.min(x[0]);
+    }
+    worst
+}
+
+#[test]
+fn a_gap_the_untightened_rows_fit_through_is_passed_a_few_millimetres_into_the_margin() {
+    // 0.165 m: wider than 2 (margin + l) = 0.16, narrower than the robust rows' 0.17.
+    // With the squeeze relaxation the robot passes under every push, and input-to-state
+    // safety keeps it within kappa / alpha (about 5 mm) of the margin; without it the
+    // robust rows hold it in front of the gap.
+    let cfg = product(false, true);
+    assert!(cfg.relax_squeezes);
+    let (clear, x_end) = through_gap(&cfg, 0.165);
+    assert!(x_end > 4.0, "did not pass the gap: x at the end {x_end} m");
+    let issf = cfg.margin_m - 0.01;
+    assert!(
+        clear > issf,
+        "clearance {clear} m, below the input-to-state bound {issf} m"
+    );
+    let held = CbfConfig {
+        relax_squeezes: false,
+        ..cfg
+    };
+    let (clear, x_end) = through_gap(&held, 0.165);
+    assert!(
+        x_end < 2.0,
+        "passed without the relaxation: x at the end {x_end} m"
+    );
+    assert!(clear > 0.0);
+}
+
+#[test]
+fn a_gap_the_untightened_rows_do_not_fit_through_still_stops_the_robot_outside() {
+    // 0.13 m: open for a point with the 0.05 m margin (> 0.1), closed for the look-ahead
+    // rows (< 2 (margin + l) = 0.16). No squeeze is relaxed: the robot stops in front,
+    // robustly outside the margin.
+    let cfg = product(false, true);
+    let (clear, x_end) = through_gap(&cfg, 0.13);
+    assert!(
+        x_end < 2.0,
+        "went through a gap the rows do not fit: x {x_end} m"
+    );
+    assert!(
+        clear > cfg.margin_m - 1e-3,
+        "clearance {clear} m: the robust rows should have kept the margin"
+    );
+}

@@ -68,7 +68,7 @@ pub struct CbfConfig {
     /// Look-ahead distance l of the barrier point, m. Default 0.03 (product; the paper
     /// configs use 0.3, the filter before the shaping layer), range [`LOOKAHEAD_M`].
     /// Small is tight: the look-ahead point keeps `R + margin + l` and a gap needs
-    /// `2 (margin + l)`. The lower limit is rejecting the disturbance across the
+    /// `2 (margin + l)` (with the robust rows, through `relax_squeezes`). The lower limit is rejecting the disturbance across the
     /// heading, `l w_max >= dy + dth l` ([`crate::layer`]): 0.026 m for eq. 83 at
     /// scale 1 and `w_max = 2`, so 0.03 covers scale <= 1.15; a larger bound is
     /// refused at load time with a message that names the lever it needs.
@@ -102,6 +102,15 @@ pub struct CbfConfig {
     /// "Escape"). The rows still decide what is safe.
     #[serde(default = "yes")]
     pub escape: bool,
+    /// Let the robot through a gap that the untightened rows fit through but the robust
+    /// ones do not (`2 (margin + l) < gap < 2 (margin + l + kappa / alpha)`, 0.16 to
+    /// 0.17 m with the defaults), where the robust rows would hold it in front: the two
+    /// rows of such a squeeze drop their tightening while the robot is between them,
+    /// keeping input-to-state safety (`h >= -kappa / alpha`, about 5 mm into the
+    /// margin; [`crate::layer`], "Squeezes"). Product default true; `configs/paper/`
+    /// false (it has no robust rows).
+    #[serde(default = "yes")]
+    pub relax_squeezes: bool,
     /// `[cbf.robust]`: tightening against the disturbance bound and sensor noise.
     #[serde(default)]
     pub robust: RobustConfig,
@@ -135,6 +144,7 @@ impl CbfConfig {
             lookahead_m: 0.3,
             distance_barrier: false,
             escape: false,
+            relax_squeezes: false,
             robust: RobustConfig {
                 enabled: false,
                 ..Default::default()
@@ -160,6 +170,7 @@ impl Default for CbfConfig {
             slack_weight: d_slack(),
             distance_barrier: true,
             escape: true,
+            relax_squeezes: true,
             robust: RobustConfig::default(),
             shaping: ShapingConfig::default(),
         }

@@ -119,6 +119,11 @@ pub struct Aggregate {
     pub filter_active_fraction_mean: f64,
     pub barrier_active_fraction_mean: f64,
     pub infeasible_steps: usize,
+    /// Sum over the runs of [`score::Score::barrier_violations`], the runs with any,
+    /// and the deepest value, m^2.
+    pub barrier_violations: usize,
+    pub barrier_violation_runs: usize,
+    pub barrier_deepest_m2: f64,
     pub mpc_fallbacks: u64,
 }
 
@@ -222,6 +227,15 @@ pub fn aggregate(suite: &Suite, c: ControllerKind) -> Aggregate {
         filter_active_fraction_mean: mean(runs.iter().map(|r| r.score.filter_active_fraction)),
         barrier_active_fraction_mean: mean(runs.iter().map(|r| r.score.barrier_active_fraction)),
         infeasible_steps: runs.iter().map(|r| r.score.infeasible_steps).sum(),
+        barrier_violations: runs.iter().map(|r| r.score.barrier_violations).sum(),
+        barrier_violation_runs: runs
+            .iter()
+            .filter(|r| r.score.barrier_violations > 0)
+            .count(),
+        barrier_deepest_m2: runs
+            .iter()
+            .map(|r| r.score.barrier_deepest_m2)
+            .fold(0.0, f64::max),
         mpc_fallbacks: runs.iter().map(|r| r.score.mpc_fallbacks).sum(),
     }
 }
@@ -355,7 +369,8 @@ pub fn to_csv(suite: &Suite) -> String {
         "case,category,kind,origin,obstacles,blocked,controller,collision,min_clearance_m,\
          closest_obstacle,stall,stall_raw,lag_end_m,error_end_m,longest_stop_s,rmse_x_m,\
          rmse_y_m,rmse_theta_rad,entered_obstacles,excess_clearance_min_m,\
-         entered_groups,excess_group_max_m,filter_active_fraction,barrier_active_fraction,infeasible_steps,mpc_fallbacks",
+         entered_groups,excess_group_max_m,filter_active_fraction,barrier_active_fraction,infeasible_steps,\
+         barrier_violations,barrier_deepest_m2,mpc_fallbacks",
     );
     if suite.options.timing {
         s.push_str(",controller_step_p99_us,filter_step_p99_us");
@@ -366,7 +381,7 @@ pub fn to_csv(suite: &Suite) -> String {
         let sc = &r.score;
         let _ = write!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             case.name,
             case.category,
             case.kind,
@@ -393,6 +408,8 @@ pub fn to_csv(suite: &Suite) -> String {
             sc.filter_active_fraction,
             sc.barrier_active_fraction,
             sc.infeasible_steps,
+            sc.barrier_violations,
+            sc.barrier_deepest_m2,
             sc.mpc_fallbacks,
         );
         if suite.options.timing {
@@ -527,6 +544,11 @@ pub fn summary(suite: &Suite) -> String {
             } else {
                 cats.join(", ")
             }
+        );
+        let _ = writeln!(
+            s,
+            "barrier below 0 at the sample ({c}): {} periods in {} runs, deepest {:.2e} m^2",
+            a.barrier_violations, a.barrier_violation_runs, a.barrier_deepest_m2
         );
         let _ = writeln!(s, "{}", runs_to_look_at(suite, c));
     }

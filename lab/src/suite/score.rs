@@ -65,6 +65,11 @@ pub struct Score {
     pub filter_active_fraction: f64,
     pub barrier_active_fraction: f64,
     pub infeasible_steps: usize,
+    /// Periods in which some barrier was negative at the sample, and the deepest value
+    /// (m^2; `asmc_cbf::metrics`): where the filter's guarantee fell back to its
+    /// input-to-state bound.
+    pub barrier_violations: usize,
+    pub barrier_deepest_m2: f64,
     pub mpc_fallbacks: u64,
 }
 
@@ -181,6 +186,8 @@ pub fn score(s: &Scenario, blocked: bool, r: &SimResult) -> Score {
         filter_active_fraction: m.filter_active_fraction,
         barrier_active_fraction: m.barrier_active_fraction,
         infeasible_steps: m.infeasible_steps,
+        barrier_violations: m.barrier_violations,
+        barrier_deepest_m2: m.barrier_deepest_m2,
         mpc_fallbacks: r.mpc_fallbacks,
     }
 }
