@@ -470,44 +470,33 @@ impl SafetyFilter {
                     b: if *sq { r.b - k } else { r.b },
                 };
             }
-            let relaxed = solve(
-                target,
-                &self.relaxed,
-                self.cfg.weights,
-                &self.limits,
-                self.fast_path,
-                Some(&self.exact),
-                self.qp.as_mut(),
-                &mut self.solver_error,
-            );
+            let relaxed = self.solve_own(target, true);
             if !relaxed.2 {
                 return relaxed;
             }
         }
-        let first = solve(
-            target,
-            &self.rows,
-            self.cfg.weights,
-            &self.limits,
-            self.fast_path,
-            Some(&self.exact),
-            self.qp.as_mut(),
-            &mut self.solver_error,
-        );
+        let first = self.solve_own(target, false);
         if !first.2 || self.cfg.formulation == CbfFormulation::Paper {
             return first;
         }
-        let (u, path, _) = solve(
-            Command::ZERO,
-            &self.rows,
+        let (u, path, _) = self.solve_own(Command::ZERO, false);
+        (u, path, true)
+    }
+
+    /// [`solve`] for `self.rows`, or `self.relaxed` when `relaxed`, with this filter's
+    /// solvers.
+    fn solve_own(&mut self, target: Command, relaxed: bool) -> (Command, FilterPath, bool) {
+        let rows = if relaxed { &self.relaxed } else { &self.rows };
+        solve(
+            target,
+            rows,
             self.cfg.weights,
             &self.limits,
             self.fast_path,
             Some(&self.exact),
             self.qp.as_mut(),
             &mut self.solver_error,
-        );
-        (u, path, true)
+        )
     }
 
     /// **Escape** (`cbf.escape`): [`Self::solve_rows`], with the deadlock in front of
