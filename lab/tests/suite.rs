@@ -276,6 +276,41 @@ fn noise_turns_every_scenarios_sensor_noise_on_and_says_so() {
         .next()
         .unwrap()
         .ends_with("| sensor noise on"));
+    // The filter sees the noisy pose, and a noisy sample can land inside the
+    // noise-inflated radius: barrier violations are counted per run and add up in the
+    // aggregate and the summary line.
+    for (suite, j) in [(&noisy, &json), (&quiet, &output::to_json(&quiet))] {
+        for agg in j["aggregate"].as_array().unwrap() {
+            let c = agg["controller"].as_str().unwrap();
+            let per_run: Vec<u64> = j["runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|r| r["controller"] == c)
+                .map(|r| r["barrier_violations"].as_u64().unwrap())
+                .collect();
+            let total: u64 = per_run.iter().sum();
+            assert_eq!(agg["barrier_violations"].as_u64(), Some(total), "{c}");
+            let with = per_run.iter().filter(|v| **v > 0).count() as u64;
+            assert_eq!(agg["barrier_violation_runs"].as_u64(), Some(with), "{c}");
+            let line =
+                format!("barrier below 0 at the sample ({c}): {total} periods in {with} runs");
+            assert!(
+                output::summary(suite).contains(&line),
+                "{c}: no line {line:?}"
+            );
+        }
+    }
+    let noisy_total: u64 = json["aggregate"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["barrier_violations"].as_u64().unwrap())
+        .sum();
+    assert!(
+        noisy_total > 0,
+        "noise never put the measured pose inside a radius"
+    );
 }
 
 #[test]

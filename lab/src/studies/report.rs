@@ -680,11 +680,11 @@ fn paper_vs_product(
         md,
         "## Paper settings and product settings\n\n\
          ASMC + filter. *paper*: `{}` (sign(), gains that only grow, the look-ahead filter \
-         of l = 0.3 m without robust rows or shaping). *paper + freeze*: the same with only \
+         of l = 0.3 m without robust rows, shaping or escape). *paper + freeze*: the same with only \
          `controller.asmc.freeze_when_overridden = true`, so its cost on the paper's \
          ellipse is measured. *product*: `{}` (boundary layer, leakage and cap, freeze, \
          eq. 43 with the yaw rate clipped to w_max, the safety layer: robust \
-         distance-form rows with l = 0.03 m, alpha 10, preview shaping, the escape). \
+         distance-form rows with l = 0.03 m, alpha 10, preview shaping, the escape, the squeeze relaxation). \
          RMSE against the scenario's reference.\n\n\
          | scenario | settings | RMSE X | RMSE Y | RMSE theta | min clearance m | collision | barrier violations | blocked s | final rho1, rho2 |\n\
          |---|---|---|---|---|---|---|---|---|---|",
