@@ -121,9 +121,11 @@ pub struct SafetyFilter {
     /// margin + l)` (m) and its tightening `kappa` in the same form (m/s), at this
     /// step's pose; read by the squeeze test.
     dist: Vec<[f64; 2]>,
-    /// Per row: its obstacle and another squeeze the robot between them (see
-    /// [`Self::mark_squeezes`]); the row's tightening is relaxed this step.
+    /// Per row: its obstacle and another one squeeze the robot between them this step
+    /// ([`Self::mark_squeezes`]), so the row's tightening is dropped in `relaxed`.
     squeezed: Vec<bool>,
+    /// Some row is squeezed this step (`relaxed` then holds this step's rows).
+    squeeze: bool,
     /// Scratch: obstacles near enough for the squeeze test.
     near: Vec<usize>,
 }
@@ -204,6 +206,7 @@ impl SafetyFilter {
             relaxed: vec![Row::default(); n],
             dist: vec![[f64::INFINITY, 0.0]; n],
             squeezed: vec![false; n],
+            squeeze: false,
             near: Vec::with_capacity(n),
         })
     }
@@ -395,13 +398,15 @@ impl SafetyFilter {
     /// front of a gap it fits through: a deadlock, not a block. When the look-ahead
     /// point is near both (each barrier below `2 kappa / alpha`) and between them (its
     /// projection onto the segment of the centres falls inside it), both rows are
-    /// marked; [`Self::solve_rows`] drops their tightening this step. The guarantee that
+    /// marked and `relaxed` gets this step's rows with their tightening dropped, which
+    /// [`Self::solve_rows`] tries first. The guarantee that
     /// remains is input-to-state safety (`asmc_cbf::layer`, "Squeezes"): `hdot >= -alpha
     /// h - kappa`, so `h` stays above `-kappa / alpha` for every disturbance in the box,
     /// a few millimetres inside the margin and never inside an obstacle while `kappa /
     /// alpha < margin`.
     fn mark_squeezes(&mut self, pose: &Pose, margin: f64) {
         self.squeezed.fill(false);
+        self.squeeze = false;
         if !self.cfg.relax_squeezes || self.cfg.formulation != CbfFormulation::Lookahead {
             return;
         }
@@ -429,7 +434,22 @@ impl SafetyFilter {
                 if t > 0.0 && t < 1.0 {
                     self.squeezed[i] = true;
                     self.squeezed[j] = true;
+                    self.squeeze = true;
                 }
+            }
+        }
+        if self.squeeze {
+            for (((out, r), k), sq) in self
+                .relaxed
+                .iter_mut()
+                .zip(&self.rows)
+                .zip(&self.kappa)
+                .zip(&self.squeezed)
+            {
+                *out = Row {
+                    a: r.a,
+                    b: if *sq { r.b - k } else { r.b },
+                };
             }
         }
     }
@@ -457,19 +477,7 @@ impl SafetyFilter {
     /// nominal command (blocked means stopped; a nominal command that asks for full
     /// speed into the obstacle must not pull the slack solution along).
     fn solve_rows(&mut self, target: Command) -> (Command, FilterPath, bool) {
-        if self.squeezed.iter().any(|s| *s) {
-            for (((out, r), k), sq) in self
-                .relaxed
-                .iter_mut()
-                .zip(&self.rows)
-                .zip(&self.kappa)
-                .zip(&self.squeezed)
-            {
-                *out = Row {
-                    a: r.a,
-                    b: if *sq { r.b - k } else { r.b },
-                };
-            }
+        if self.squeeze {
             let relaxed = self.solve_own(target, true);
             if !relaxed.2 {
                 return relaxed;

@@ -279,17 +279,6 @@ pub fn find_stage_binaries(dir: &Path, names: &[&str]) -> Result<Vec<PathBuf>> {
     Ok(found)
 }
 
-/// Under `cargo run` (cargo sets `CARGO` and `CARGO_MANIFEST_DIR` for the program it
-/// runs), build every workspace binary first, in one invocation and with the profile
-/// this executable was built with, so `cargo run --release --bin runtime -- run CONFIG`
-/// works on a fresh clone and never runs stale stage binaries. One invocation matters:
-/// binaries built by separate `cargo build -p` calls may resolve the shared
-/// dependencies' features differently and then differ in the last bits of the QP
-/// solver's results. Not done when `--bin-dir` is given (tests, installed binaries).
-///
-/// The Zenoh bridge (`bridge/`, binary `zenoh-bridge`) is a workspace of its own, so
-/// that build never includes Zenoh and its feature resolution is the one without it;
-/// `with_bridge` (a split run) builds it after, into the same target folder.
 /// Variables cargo sets for the crate it runs (`cargo run`, `cargo test`), by prefix.
 const CRATE_VARS: [&str; 7] = [
     "CARGO_MANIFEST_",
@@ -318,6 +307,17 @@ pub fn nested_cargo(cargo: impl AsRef<std::ffi::OsStr>) -> Command {
     cmd
 }
 
+/// Under `cargo run` (cargo sets `CARGO` and `CARGO_MANIFEST_DIR` for the program it
+/// runs), build every workspace binary first, in one invocation and with the profile
+/// this executable was built with, so `cargo run --release --bin runtime -- run CONFIG`
+/// works on a fresh clone and never runs stale stage binaries. One invocation matters:
+/// binaries built by separate `cargo build -p` calls may resolve the shared
+/// dependencies' features differently and then differ in the last bits of the QP
+/// solver's results. Not done when `--bin-dir` is given (tests, installed binaries).
+///
+/// The Zenoh bridge (`bridge/`, binary `zenoh-bridge`) is a workspace of its own, so
+/// that build never includes Zenoh and its feature resolution is the one without it;
+/// `with_bridge` (a split run) builds it after, into the same target folder.
 pub(crate) fn build_under_cargo_run(bin_dir: &Path, with_bridge: bool) -> Result<()> {
     let (Ok(cargo), Ok(manifest_dir)) =
         (std::env::var("CARGO"), std::env::var("CARGO_MANIFEST_DIR"))
