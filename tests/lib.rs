@@ -10,9 +10,11 @@
 //! share one feature resolution: the lockstep equality test compares their numerics bit
 //! for bit). `cargo test --workspace --release` leaves the binaries in place but writes
 //! no `<bin>.d` beside them (only `cargo build` does), so in a fresh target folder the
-//! first system test runs that build once: a second variant of the binaries, since the
-//! dev-dependencies (proptest, criterion) add features to shared crates (bitflags
-//! `std`, zerocopy `derive`), about 2.5 min on 2 cores; later runs find them fresh.
+//! first system test runs that build once. It compiles nothing: `tests/Cargo.toml`
+//! names the features the dev-dependencies (proptest, criterion) add to shared crates
+//! (bitflags `std`, zerocopy `derive`), so `cargo build --workspace --bins` resolves the
+//! same features as `cargo test --workspace` and finds every artifact fresh (without
+//! that, it compiled a second variant of 20 crates, 1 min 44 s on 2 cores).
 //! `zenoh-bridge` is built apart: the bridge (`bridge/`) is a workspace of its own,
 //! which `tests/run` builds before the tests; run alone, a test builds it here into the
 //! same target folder when it is missing or stale (and only it).
@@ -107,9 +109,7 @@ pub fn bin_dir() -> &'static Path {
         let (bridge, workspace): (Vec<&str>, Vec<&str>) =
             BINARIES.iter().partition(|b| **b == "zenoh-bridge");
         // Each build runs only for its own stale binaries: a missing `zenoh-bridge`
-        // alone must not rebuild the stage binaries, which `cargo test --workspace`
-        // built with its own feature resolution (dev-dependencies included) and which
-        // a `cargo build` would rebuild as a second variant for minutes.
+        // alone must not run the workspace build (and the other way round).
         let reasons = stale_of(&workspace);
         if !reasons.is_empty() {
             eprintln!(

@@ -1,7 +1,8 @@
 //! The README's own commands, run as a newcomer would (with the built binaries instead
 //! of `cargo run`, which would build inside a test): the main command (a live 50 Hz run
-//! of the ellipse with its report) and the lab's, and the test command being exactly
-//! what CI runs. Each run goes to its own `--out` folder, the one change to the README's
+//! of the ellipse with its report) and the lab's, the test command being exactly
+//! what CI runs, and that command's two builds (the tests', then the binaries') resolving
+//! the same features. Each run goes to its own `--out` folder, the one change to the README's
 //! command lines.
 
 use std::path::Path;
@@ -158,4 +159,69 @@ fn every_cargo_run_command_of_the_readme_names_a_real_binary_and_config() {
             );
         }
     }
+}
+
+/// `(package, version) -> features` of `cargo tree --workspace -e <edges>`.
+fn resolved_features(edges: &str) -> std::collections::BTreeMap<String, Vec<String>> {
+    let out = runtime::live::supervisor::nested_cargo(env!("CARGO"))
+        .args(["tree", "--workspace", "--offline", "--prefix", "none"])
+        .args(["-e", edges, "-f", "{p} [{f}]"])
+        .current_dir(system_tests::repo())
+        .output()
+        .expect("running cargo tree");
+    assert!(
+        out.status.success(),
+        "cargo tree -e {edges}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut map = std::collections::BTreeMap::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let mut words = line.split_whitespace();
+        let (Some(name), Some(version)) = (words.next(), words.next()) else {
+            continue;
+        };
+        let feats = line
+            .rsplit_once('[')
+            .and_then(|(_, f)| f.split_once(']'))
+            .map_or("", |(f, _)| f);
+        let mut f: Vec<String> = feats
+            .split(',')
+            .filter(|x| !x.is_empty())
+            .map(String::from)
+            .collect();
+        f.sort();
+        map.insert(format!("{name} {version}"), f);
+    }
+    map
+}
+
+/// The system tests build the binaries with `cargo build --workspace --bins`
+/// (`tests/lib.rs`) after `cargo test --workspace` built everything else. That build
+/// reuses the test build's artifacts only when both resolve every shared crate with the
+/// same features; a dev-dependency that turns on a feature of a shared crate makes it
+/// compile a second variant (it was 20 crates, 1 min 44 s of every CI run, until
+/// `tests/Cargo.toml` named bitflags `std` and zerocopy `derive`).
+#[test]
+fn the_binaries_build_resolves_the_same_features_as_the_test_build() {
+    let bins = resolved_features("normal");
+    let tests = resolved_features("normal,dev");
+    assert!(
+        bins.len() > 100,
+        "cargo tree listed {} packages",
+        bins.len()
+    );
+    let differ: Vec<String> = bins
+        .iter()
+        .filter_map(|(p, f)| {
+            let t = tests.get(p)?;
+            (t != f).then(|| format!("{p}: binaries {f:?}, tests {t:?}"))
+        })
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "dev-dependencies change these crates' features, so the system tests' \
+         `cargo build --workspace --bins` compiles them again; name the features in \
+         tests/Cargo.toml's alignment block:\n{}",
+        differ.join("\n")
+    );
 }
