@@ -166,7 +166,7 @@ pub fn lookahead_robust(
 /// argument is written out), tightened against `d`'s box:
 /// `a_v v + a_w w >= -alpha h + kappa`. The returned value is `h (|x| + r) ` with
 /// `x = d - L Psi`, `r` the keep radius: the sign and zero set of `h`, in m^2 like the
-/// other formulations' logged values; then the row and `kappa`.
+/// other formulations' logged values.
 pub fn heading_robust(
     pose: &Pose,
     obstacle: &Obstacle,
@@ -174,7 +174,7 @@ pub fn heading_robust(
     lever_m: f64,
     margin_m: f64,
     d: &Disturbance,
-) -> (f64, Row, f64) {
+) -> (f64, Row) {
     let r = obstacle.radius_m + margin_m;
     let b = asmc_cbf::layer::heading(pose, [obstacle.center_x_m, obstacle.center_y_m], r, lever_m);
     let [dxb, dyb, dthb] = d.bound;
@@ -185,7 +185,7 @@ pub fn heading_robust(
         a: [b.a_v, b.a_w],
         b: -alpha * b.h + kappa,
     };
-    (b.h * ((b.h + r).abs() + r), row, kappa)
+    (b.h * ((b.h + r).abs() + r), row)
 }
 
 /// The hard centre row of [`asmc_cbf::config::CbfFormulation::Centre`]:

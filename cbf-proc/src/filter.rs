@@ -112,8 +112,9 @@ pub struct SafetyFilter {
     bearing: Vec<[f64; 2]>,
     /// Per obstacle, the turn direction the escape keeps while that row binds (0: none).
     escape_side: Vec<f64>,
-    /// Per row of `rows`, the robust tightening `kappa` it holds (normalised units; 0
-    /// for rows that are not tightened): what a squeeze relaxes.
+    /// Per row of `rows`, the robust tightening `kappa` it holds (normalised units, as
+    /// [`Row::normalized`] scales it; look-ahead rows, only with `relax_squeezes`): what a
+    /// squeeze relaxes.
     kappa: Vec<f64>,
     /// Scratch: `rows` with the squeezed rows' tightening dropped.
     relaxed: Vec<Row>,
@@ -352,11 +353,10 @@ impl SafetyFilter {
                 continue;
             }
             if self.cfg.formulation == CbfFormulation::Heading {
-                let (hh, row, kappa) = barrier::heading_robust(pose, o, alpha, l, margin, &d);
-                finite &= hh.is_finite() && row.is_finite() && kappa.is_finite();
+                let (hh, row) = barrier::heading_robust(pose, o, alpha, l, margin, &d);
+                finite &= hh.is_finite() && row.is_finite();
                 h[i] = hh;
                 self.rows[i] = row.normalized();
-                self.kappa[i] = normalized_kappa(&row, kappa);
                 continue;
             }
             let distance = self.cfg.distance_barrier;
@@ -366,16 +366,24 @@ impl SafetyFilter {
             if self.cfg.formulation == CbfFormulation::Lookahead {
                 h[i] = hl;
                 self.rows[i] = look.normalized();
-                self.kappa[i] = normalized_kappa(&look, kappa);
-                let r = o.radius_m + margin + l;
-                let dist = (hl + r * r).max(0.0).sqrt();
-                // the distance form's kappa is the squared form's over 2 |p - c|
-                let kd = if distance {
-                    kappa
-                } else {
-                    kappa / (2.0 * dist).max(1e-9)
-                };
-                self.dist[i] = [dist - r, kd];
+                if self.cfg.relax_squeezes {
+                    // only the squeeze test reads kappa and the distance form
+                    self.kappa[i] = Row {
+                        a: look.a,
+                        b: kappa,
+                    }
+                    .normalized()
+                    .b;
+                    let r = o.radius_m + margin + l;
+                    let dist = (hl + r * r).max(0.0).sqrt();
+                    // the distance form's kappa is the squared form's over 2 |p - c|
+                    let kd = if distance {
+                        kappa
+                    } else {
+                        kappa / (2.0 * dist).max(1e-9)
+                    };
+                    self.dist[i] = [dist - r, kd];
+                }
             } else {
                 // Centre: the hard centre row, the look-ahead row as the soft one.
                 let (hc, row) = barrier::centre(pose, o, alpha, margin, &d, distance);
@@ -659,16 +667,6 @@ pub fn closed_form(
         }
     }
     None
-}
-
-/// `kappa` of `row` in the units of `row.normalized()`.
-fn normalized_kappa(row: &Row, kappa: f64) -> f64 {
-    let n = row.a[0].hypot(row.a[1]);
-    if n > 1e-12 {
-        kappa / n
-    } else {
-        kappa
-    }
 }
 
 fn differs(u: Command, u_nom: Command) -> bool {
