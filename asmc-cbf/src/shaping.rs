@@ -39,6 +39,18 @@
 //! unshaped: the filter then stops the robot in front of the obstacles (`blocked`),
 //! which is the only correct outcome when the corridor is closed.
 //!
+//! **Steep passages.** A clear plan whose curve turns more than
+//! [`MAX_HEADING_DEV_RAD`] (0.8 rad, about 46 degrees) off the base path's direction
+//! somewhere, or folds there (an offset on the inside of a bend beyond its radius of
+//! curvature), is *steep*: at the task's speed it asks a yaw rate the robot does not
+//! have, and a robot that cuts such a bend ends in a pocket between circles or on their
+//! far side (most of the suite's stalls, `lab suite --seed 1..32`). The planner then
+//! bans the chain's intervals round the steep samples and plans the next cheapest
+//! chain, as for a passage too narrow; the first steep plan is kept for when nothing
+//! gentler is found (the round-everything chain is taken instead only if it is clear
+//! and gentle). Whatever stays steep is recorded as a span ([`Shaped::steep_s`]), in
+//! which the retiming ([`crate::retime`]) slows the reference's clock.
+//!
 //! The sum of Gaussians is smooth to every order, so the shaped reference's `vd`, `wd`
 //! (eq. 9) are analytic: with `P = p + delta n`, `n' = -wd t`, `n'' = -wd' t - wd^2 n`
 //! (`wd'` by a central difference of the base reference), `P' = p' + delta' n + delta
@@ -85,6 +97,11 @@ pub struct Bump {
 pub struct Shaped {
     pub base: Reference,
     pub bumps: Vec<Bump>,
+    /// Time spans, s, in which the shaped path is *steep*: it turns more than
+    /// [`MAX_HEADING_DEV_RAD`] off the base path (a passage only a sharp turn threads),
+    /// from [`STEEP_PAD_S`] before the first such sample of a window to as long after
+    /// its last. The retiming ([`crate::retime`]) slows the clock there.
+    pub steep_s: Vec<(f64, f64)>,
 }
 
 /// A circle the shaped path must keep out of: centre and pass radius, m.
@@ -267,9 +284,45 @@ fn fit_band(band: &[(f64, f64)], sigma: f64) -> Vec<f64> {
     a
 }
 
+/// Largest angle the shaped path may turn off the base path's direction without
+/// counting as *steep*, rad (about 46 degrees).
+pub const MAX_HEADING_DEV_RAD: f64 = 0.8;
+
+/// How far before its first steep sample and after its last a steep span reaches, s.
+const STEEP_PAD_S: f64 = 0.5;
+
+/// At each sample of a window, the angle between the shaped path `p + delta n` and the
+/// base path's direction, rad: `atan(|delta'| / (v (1 - kappa delta)))`, and `pi / 2`
+/// where the offset curve folds back on itself (`1 - kappa delta <= 0.05`). `base[k]`
+/// is the base reference's `(v, kappa)` there.
+fn heading_devs(delta: &[f64], base: &[(f64, f64)]) -> Vec<f64> {
+    let n = delta.len();
+    (0..n)
+        .map(|k| {
+            let (a, b) = (k.saturating_sub(1), (k + 1).min(n - 1));
+            let d1 = (delta[b] - delta[a]) / ((b - a).max(1) as f64 * GRID_S);
+            let (v, kappa) = base[k];
+            let along = v * (1.0 - kappa * delta[k]);
+            if along <= 0.05 * v {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                (d1 / along).atan().abs()
+            }
+        })
+        .collect()
+}
+
+/// Whether `delta` turns more than [`MAX_HEADING_DEV_RAD`] off the base path anywhere.
+fn is_steep(delta: &[f64], base: &[(f64, f64)]) -> bool {
+    heading_devs(delta, base)
+        .iter()
+        .any(|d| *d > MAX_HEADING_DEV_RAD)
+}
+
 /// The amplitudes of one window's bump (module docs, "Planning"), or `None` when no
-/// passage of at most `max` sideways exists.
-fn plan(free: &[Vec<(f64, f64)>], max: f64, sigma: f64) -> Option<Vec<f64>> {
+/// passage of at most `max` sideways exists. `base[k]` is the base reference's `(v,
+/// kappa)` at sample `k`.
+fn plan(free: &[Vec<(f64, f64)>], base: &[(f64, f64)], max: f64, sigma: f64) -> Option<Vec<f64>> {
     // the smoothed curve of chain `c`, and the samples where it went through a circle
     // (more than PLAN_TOL_M outside its interval: `true` above it) with the deepest
     let smooth = |c: &[(usize, f64)]| {
@@ -291,20 +344,32 @@ fn plan(free: &[Vec<(f64, f64)>], max: f64, sigma: f64) -> Option<Vec<f64>> {
     };
     let mut banned = vec![Vec::new(); free.len()];
     let mut best: Option<(f64, Vec<f64>)> = None;
+    // the first plan that keeps out of every circle but is steep
+    let mut steep: Option<Vec<f64>> = None;
     let near = (sigma / GRID_S).ceil() as usize;
     for _ in 0..MAX_PLANS {
         let Some(c) = chain(free, &banned, sigma) else {
             break;
         };
-        let (amp, out, depth) = smooth(&c);
+        let (amp, mut out, depth) = smooth(&c);
         if out.is_empty() {
-            return Some(amp);
-        }
-        if best.as_ref().is_none_or(|(d, _)| depth < *d) {
+            let devs = heading_devs(&gaussians(&amp, sigma), base);
+            if devs.iter().all(|d| *d <= MAX_HEADING_DEV_RAD) {
+                return Some(amp);
+            }
+            // a steep passage: keep it in case nothing gentler exists, and give up the
+            // chain's intervals round its steep samples (whichever side bounds them)
+            steep.get_or_insert(amp);
+            out = (0..devs.len())
+                .filter(|k| devs[*k] > MAX_HEADING_DEV_RAD)
+                .flat_map(|k| [(k, true), (k, false)])
+                .collect();
+        } else if best.as_ref().is_none_or(|(d, _)| depth < *d) {
             best = Some((depth, amp));
         }
         // the passage is too narrow for the smoothing there: give up the chain's
         // intervals bounded on that side, within sigma of each such sample
+        let mut any = false;
         for (k, above) in out {
             for m in k.saturating_sub(near)..(k + near + 1).min(free.len()) {
                 let (i, _) = c[m];
@@ -312,8 +377,12 @@ fn plan(free: &[Vec<(f64, f64)>], max: f64, sigma: f64) -> Option<Vec<f64>> {
                 let bounded = if above { hi < max } else { lo > -max };
                 if bounded && !banned[m].contains(&i) {
                     banned[m].push(i);
+                    any = true;
                 }
             }
+        }
+        if !any {
+            break; // the next chain would be this one again
         }
     }
     // No passage the smoothing fits: round everything on one side where the path
@@ -329,11 +398,18 @@ fn plan(free: &[Vec<(f64, f64)>], max: f64, sigma: f64) -> Option<Vec<f64>> {
         .collect();
     if let Some(c) = chain(free, &outer, sigma) {
         let (amp, out, depth) = smooth(&c);
-        if out.is_empty() || best.as_ref().is_none_or(|(d, _)| depth < *d) {
+        let clear = out.is_empty();
+        if clear && (steep.is_none() || !is_steep(&gaussians(&amp, sigma), base)) {
+            return Some(amp);
+        }
+        if steep.is_some() {
+            return steep;
+        }
+        if best.as_ref().is_none_or(|(d, _)| depth < *d) {
             return Some(amp);
         }
     }
-    best.map(|(_, amp)| amp)
+    steep.or(best.map(|(_, amp)| amp))
 }
 
 /// The band each sample of chain `c` must keep: its interval, from the required
@@ -442,6 +518,7 @@ impl Shaped {
             }
         }
         let mut bumps = Vec::new();
+        let mut steep_s = Vec::new();
         for (lo, hi, v_sum, count) in windows {
             let sigma = width_m / (v_sum / count).max(1e-3);
             if lo as f64 * GRID_S - 6.0 * sigma > duration_s {
@@ -456,10 +533,20 @@ impl Shaped {
                     free_intervals(p, t, nn, circles, max_offset_m)
                 })
                 .collect();
-            let Some(amp) = plan(&free, max_offset_m, sigma) else {
+            let base_vk: Vec<(f64, f64)> = window
+                .iter()
+                .map(|r| (r.v_mps, r.w_radps / r.v_mps.max(1e-9)))
+                .collect();
+            let Some(amp) = plan(&free, &base_vk, max_offset_m, sigma) else {
                 continue;
             };
             let ts: Vec<f64> = window.iter().map(|r| r.t_s).collect();
+            let devs = heading_devs(&gaussians(&amp, sigma), &base_vk);
+            let first = devs.iter().position(|d| *d > MAX_HEADING_DEV_RAD);
+            let last = devs.iter().rposition(|d| *d > MAX_HEADING_DEV_RAD);
+            if let (Some(a), Some(b)) = (first, last) {
+                steep_s.push((ts[a] - STEEP_PAD_S, ts[b] + STEEP_PAD_S));
+            }
             bumps.push(Bump {
                 sigma_s: sigma,
                 lo_s: ts[0] - 6.0 * sigma,
@@ -471,6 +558,7 @@ impl Shaped {
         (!bumps.is_empty()).then(|| Shaped {
             base: base.clone(),
             bumps,
+            steep_s,
         })
     }
 
@@ -656,5 +744,52 @@ mod tests {
             "the wall is crossed at {}",
             d[0]
         );
+    }
+
+    #[test]
+    fn the_heading_deviation_is_the_turn_off_the_path_and_a_fold_is_a_right_angle() {
+        // delta rising at 1 m/s on a straight base path at 1 m/s: 45 degrees off it
+        let delta: Vec<f64> = (0..5).map(|k| k as f64 * GRID_S).collect();
+        let straight = vec![(1.0, 0.0); 5];
+        for d in &heading_devs(&delta, &straight)[1..4] {
+            assert!((d - std::f64::consts::FRAC_PI_4).abs() < 1e-9, "{d}");
+        }
+        // an offset of 1 m on the inside of a bend of radius 1 m folds the offset curve
+        let folded = heading_devs(&[1.0; 3], &[(1.0, 1.0); 3]);
+        assert!(folded.iter().all(|d| *d == std::f64::consts::FRAC_PI_2));
+        assert!(!is_steep(&[0.3; 3], &[(1.0, 1.0); 3]));
+    }
+
+    #[test]
+    fn a_gap_only_a_sharp_turn_reaches_is_threaded_and_marked_steep() {
+        // A wall across the path at x = 5 with its only gap 1.35 m to the left (edges
+        // at y = 1.15 and 1.55): the shaped path threads it, turning more than
+        // MAX_HEADING_DEV_RAD off the path on the way, and that span is recorded round
+        // t = 5 s. The paper's ellipse round its one obstacle has no steep span.
+        let mut c: Vec<PassCircle> = (0..4)
+            .map(|k| circle(5.0, 0.7 - 0.8 * k as f64, 0.45))
+            .collect();
+        c.extend((0..3).map(|k| circle(5.0, 2.0 + 0.8 * k as f64, 0.45)));
+        let (s, d) = shaped_offsets(&c, &[5.0]);
+        assert!(
+            d[0] > 1.15 && d[0] < 1.55,
+            "the wall is crossed at {}",
+            d[0]
+        );
+        assert!(!s.steep_s.is_empty(), "no steep span");
+        assert!(
+            s.steep_s.iter().any(|(a, b)| *a < 5.0 && *b > 4.0),
+            "steep spans {:?}",
+            s.steep_s
+        );
+        let ellipse = Shaped::build(
+            &Reference::paper_ellipse(),
+            &[circle(-4.0, 2.0, 0.55)],
+            15.0,
+            0.6,
+            1.5,
+        )
+        .expect("the path enters the circle");
+        assert!(ellipse.steep_s.is_empty(), "{:?}", ellipse.steep_s);
     }
 }
