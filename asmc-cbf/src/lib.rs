@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod msg;
 pub mod names;
 pub mod reference;
+pub mod retime;
 pub mod shaping;
 pub mod stage;
 

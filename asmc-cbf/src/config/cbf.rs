@@ -4,7 +4,7 @@
 
 use super::check::{Checker, Invalid, Range};
 use super::plant::PlantConfig;
-use super::yes;
+use super::{one, yes};
 use crate::geometry::{InputLimits, Obstacle};
 use crate::layer::{Robustness, EQ83_PEAKS};
 use serde::{Deserialize, Serialize};
@@ -31,6 +31,10 @@ pub const SHAPING_CLEARANCE_M: Range = Range::closed(0.0, 5.0);
 pub const SHAPING_WIDTH_M: Range = Range::open_lo(0.0, 100.0);
 /// `cbf.shaping.max_offset_m`, m.
 pub const SHAPING_MAX_OFFSET_M: Range = Range::closed(0.0, 100.0);
+/// `cbf.shaping.retime_turn_fraction` (of `plant.w_max_radps`).
+pub const RETIME_TURN_FRACTION: Range = Range::closed(0.1, 10.0);
+/// `cbf.shaping.retime_speed_fraction` (of `plant.v_max_mps`).
+pub const RETIME_SPEED_FRACTION: Range = Range::closed(0.1, 1.0);
 
 /// Which barrier condition the filter enforces.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -375,6 +379,25 @@ pub struct ShapingConfig {
     /// [`SHAPING_MAX_OFFSET_M`].
     #[serde(default = "d_shape_max")]
     pub max_offset_m: f64,
+    /// Retime the shaped reference in its steep spans ([`crate::retime`]): where the
+    /// only clear passage turns sharply off the path, slow the reference's clock until
+    /// its yaw rate is within `retime_turn_fraction` of `plant.w_max_radps`, then catch
+    /// up at up to `retime_speed_fraction` of `plant.v_max_mps`. Product default true.
+    #[serde(default = "yes")]
+    pub retime: bool,
+    /// Fastest yaw rate the retimed reference asks in a steep span, as a fraction of
+    /// `plant.w_max_radps`. Default 1, range [`RETIME_TURN_FRACTION`].
+    #[serde(default = "one")]
+    pub retime_turn_fraction: f64,
+    /// Fastest speed the retimed reference asks (catching up included), as a fraction
+    /// of `plant.v_max_mps`. Default 0.75, range [`RETIME_SPEED_FRACTION`]: the robot,
+    /// behind its reference, needs speed beyond the reference's to close the gap.
+    #[serde(default = "d_retime_speed")]
+    pub retime_speed_fraction: f64,
+}
+
+fn d_retime_speed() -> f64 {
+    0.75
 }
 
 fn d_shape_clear() -> f64 {
@@ -394,6 +417,9 @@ impl Default for ShapingConfig {
             clearance_m: d_shape_clear(),
             width_m: d_shape_width(),
             max_offset_m: d_shape_max(),
+            retime: true,
+            retime_turn_fraction: one(),
+            retime_speed_fraction: d_retime_speed(),
         }
     }
 }
@@ -410,6 +436,16 @@ impl ShapingConfig {
             "cbf.shaping.max_offset_m",
             self.max_offset_m,
             SHAPING_MAX_OFFSET_M,
+        );
+        c.within(
+            "cbf.shaping.retime_turn_fraction",
+            self.retime_turn_fraction,
+            RETIME_TURN_FRACTION,
+        );
+        c.within(
+            "cbf.shaping.retime_speed_fraction",
+            self.retime_speed_fraction,
+            RETIME_SPEED_FRACTION,
         );
     }
 }

@@ -49,6 +49,7 @@ pub use tune::{TuneBounds, TuneConfig};
 use crate::geometry::{InputLimits, Obstacle, Pose};
 use crate::layer::Robustness;
 use crate::reference::{RefSample, Reference};
+use crate::retime::{RetimeLimits, Warp};
 use crate::shaping::{PassCircle, Shaped};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -190,6 +191,7 @@ pub struct Scenario {
     initial: Pose,
     obstacles: Vec<Obstacle>,
     shaped: Option<Shaped>,
+    warp: Option<Warp>,
     robust: Robustness,
 }
 
@@ -316,12 +318,20 @@ impl Scenario {
     }
 
     /// The reference sample the controller tracks at `t_s`: the shaped reference when
-    /// there is one, else the scenario's reference.
+    /// there is one (retimed in its steep spans, [`crate::retime`]), else the
+    /// scenario's reference.
     pub fn tracked_sample(&self, t_s: f64) -> RefSample {
-        match &self.shaped {
-            Some(sh) => sh.sample(t_s),
-            None => self.reference.sample(t_s),
+        match (&self.shaped, &self.warp) {
+            (Some(sh), Some(w)) => w.apply(t_s, |t| sh.sample(t)),
+            (Some(sh), None) => sh.sample(t_s),
+            (None, _) => self.reference.sample(t_s),
         }
+    }
+
+    /// The retiming of the shaped reference in its steep spans ([`crate::retime`]),
+    /// when it has one: the controller's reference runs on its clock `tau(t)`.
+    pub fn warp(&self) -> Option<&Warp> {
+        self.warp.as_ref()
     }
 
     /// Radius at which the filter's row lets the robot centre pass an obstacle of
@@ -459,6 +469,7 @@ impl RawScenario {
             unreachable!("a missing reference or start pose was reported as an error above");
         };
         let shaped = self.shaped(&reference, &obstacles, &robust);
+        let warp = self.warp(shaped.as_ref());
         Ok(Scenario {
             raw: self.clone(),
             dt_s: period,
@@ -467,6 +478,7 @@ impl RawScenario {
             initial,
             obstacles,
             shaped,
+            warp,
             robust,
         })
     }
@@ -485,6 +497,18 @@ impl RawScenario {
                 ),
             );
         }
+    }
+
+    /// The shaped reference's retiming in its steep spans (`cbf.shaping.retime`), when
+    /// it has any and the retimed clock differs from the task's in the run.
+    fn warp(&self, shaped: Option<&Shaped>) -> Option<Warp> {
+        let f = &self.cbf.shaping;
+        let sh = shaped.filter(|sh| f.retime && !sh.steep_s.is_empty())?;
+        let lim = RetimeLimits {
+            w_max_radps: f.retime_turn_fraction * self.plant.w_max_radps,
+            v_max_mps: f.retime_speed_fraction * self.plant.v_max_mps,
+        };
+        Warp::build(|t| sh.sample(t), self.run.duration_s, &lim, &sh.steep_s)
     }
 
     /// The reference shaped around the obstacles, when `[cbf.shaping]` is on and there

@@ -1,0 +1,318 @@
+//! Retiming of the shaped reference in its steep spans (issue 8).
+//!
+//! Where the only clear passage the shaping finds turns sharply off the task's path (a
+//! *steep* span, [`crate::shaping::Shaped::steep_s`]: more than
+//! [`crate::shaping::MAX_HEADING_DEV_RAD`] off its direction), the shaped path may ask
+//! a yaw rate the robot does not have at the task's speed. The robot then cuts the bend,
+//! leaves the passage and ends in a pocket of the obstacles or on their far side (the
+//! suite's stalls). So there, and only there, the reference's clock is slowed until its
+//! yaw rate fits the input box; after it, the clock runs faster until it has caught up
+//! with the task's. Outside the steep spans and before the first one, the tracked
+//! reference is the shaped one exactly.
+//!
+//! **The warp.** The tracked reference is `S(tau(t))`, `tau' = r(t)`: position
+//! `S(tau)`, velocity `S'(tau) r`, acceleration `S''(tau) r^2 + S'(tau) r'`, so its
+//! speed is `r vd(tau)` and its yaw rate `r wd(tau)` (the `r'` term lies along the
+//! velocity). The rate is chosen once, at load time, deterministically, on a grid of
+//! [`WARP_STEP_S`]:
+//! - a cap over `tau`: `r <= w_max / |wd(tau)|` inside the steep spans, and
+//!   `r vd(tau) <= v_max` everywhere (`w_max`, `v_max`: the input box times
+//!   `cbf.shaping.retime_turn_fraction` and `retime_speed_fraction`), never below
+//!   [`FLOOR`] nor above [`MAX_RATE`];
+//! - a backward pass over `tau` lowers the cap before a bend so that the rate never has
+//!   to fall faster than [`SLOPE_PER_S`] per second;
+//! - forward in `t`, the rate aims at `1 + GAIN_PER_S (t - tau)` (catching up the lag
+//!   behind the task's clock), within the cap, changing by at most [`SLOPE_PER_S`] per
+//!   second.
+//!
+//! - a steep span is retimed only if, with it, the clock is at most [`MAX_LAG_S`]
+//!   behind the task's [`CATCH_UP_S`] after the span: near the speed limit there is no
+//!   speed left to catch up with, and a lag that stays costs more than the sharp turn.
+//!
+//! Between grid points the rate is linear, so `tau` is continuous with its first
+//! derivative and `r'` is piecewise constant.
+//!
+//! The metrics keep scoring against the base reference: a retimed run's lag counts.
+
+use crate::reference::RefSample;
+
+/// Grid step of the warp, s.
+pub const WARP_STEP_S: f64 = 0.01;
+
+/// How far past the run the warp is built, s (the backward pass must see the bends
+/// just after the run's end that the rate slows for within it).
+pub const WARP_PAD_S: f64 = 10.0;
+
+/// Slowest rate of the clock: a steep span is crossed at a quarter of the task's pace
+/// at worst (a fold of the shaped path asks an unbounded yaw rate; the floor keeps
+/// the reference moving).
+pub const FLOOR: f64 = 0.25;
+
+/// Fastest rate of the clock while catching up.
+pub const MAX_RATE: f64 = 2.0;
+
+/// Largest change of the rate, per second.
+pub const SLOPE_PER_S: f64 = 2.0;
+
+/// How long after a steep span its lag is judged, s.
+pub const CATCH_UP_S: f64 = 5.0;
+
+/// Largest lag of the clock behind the task's, [`CATCH_UP_S`] after a steep span, for
+/// which the span is retimed, s.
+pub const MAX_LAG_S: f64 = 0.3;
+
+/// Catch-up gain: the rate aims at `1 + GAIN_PER_S (t - tau)`, per second of lag.
+pub const GAIN_PER_S: f64 = 1.0;
+
+/// The input box the retimed reference keeps inside: yaw rate inside the steep spans,
+/// speed everywhere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RetimeLimits {
+    pub w_max_radps: f64,
+    pub v_max_mps: f64,
+}
+
+/// `tau(t)` on a grid: `tau_n`, `r_n` at `t_n = n WARP_STEP_S`, `r` linear between.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Warp {
+    tau: Vec<f64>,
+    rate: Vec<f64>,
+}
+
+impl Warp {
+    /// The warp of `sample` (the shaped reference) for a run of `duration_s`, with the
+    /// yaw-rate cap inside those of `spans` it keeps; `None` when it keeps none, or
+    /// the reference keeps inside the limits over the run (the clock would never
+    /// change).
+    ///
+    /// The spans are taken in time order, each kept only if, with it, the clock is at
+    /// most [`MAX_LAG_S`] behind the task's [`CATCH_UP_S`] after the span ends: on a
+    /// reference close to the speed limit the clock cannot catch up, and a lag that
+    /// stays is worse than the sharp turn (the robot ends behind its task).
+    pub fn build(
+        sample: impl Fn(f64) -> RefSample,
+        duration_s: f64,
+        lim: &RetimeLimits,
+        spans: &[(f64, f64)],
+    ) -> Option<Warp> {
+        let mut spans = spans.to_vec();
+        spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let horizon = spans
+            .iter()
+            .map(|s| s.1 + CATCH_UP_S)
+            .fold(duration_s, f64::max);
+        let mut kept: Vec<(f64, f64)> = Vec::new();
+        let mut warp = None;
+        for span in spans {
+            let mut trial = kept.clone();
+            trial.push(span);
+            let Some(w) = Self::with_spans(&sample, duration_s, horizon, lim, &trial) else {
+                continue;
+            };
+            let t = span.1 + CATCH_UP_S;
+            if t - w.at(t).0 <= MAX_LAG_S {
+                kept = trial;
+                warp = Some(w);
+            }
+        }
+        warp
+    }
+
+    /// [`Self::build`] with every span of `spans` kept, on a grid to `horizon_s` plus
+    /// [`WARP_PAD_S`].
+    fn with_spans(
+        sample: &impl Fn(f64) -> RefSample,
+        duration_s: f64,
+        horizon_s: f64,
+        lim: &RetimeLimits,
+        spans: &[(f64, f64)],
+    ) -> Option<Warp> {
+        let h = WARP_STEP_S;
+        let n_t = ((horizon_s + WARP_PAD_S) / h).ceil() as usize + 1;
+        // tau runs at most MAX_RATE times as fast as t
+        let n_tau = ((horizon_s + WARP_PAD_S) * MAX_RATE / h).ceil() as usize + 2;
+        let steep = |t: f64| spans.iter().any(|(a, b)| t >= *a && t <= *b);
+        let cap_of = |s: &RefSample| {
+            let w = s.w_radps.abs();
+            let cw = if w > 1e-9 && steep(s.t_s) {
+                lim.w_max_radps / w
+            } else {
+                f64::INFINITY
+            };
+            let cv = if s.v_mps > 1e-9 {
+                lim.v_max_mps / s.v_mps
+            } else {
+                f64::INFINITY
+            };
+            // outside the steep spans the speed cap only limits catching up
+            let cv = if steep(s.t_s) { cv } else { cv.max(1.0) };
+            cw.min(cv)
+        };
+        let mut cap: Vec<f64> = (0..n_tau).map(|k| cap_of(&sample(k as f64 * h))).collect();
+        let in_run = ((duration_s / h).ceil() as usize + 1).min(n_tau);
+        if cap[..in_run].iter().all(|c| *c >= 1.0) {
+            return None;
+        }
+        for c in cap.iter_mut() {
+            *c = c.clamp(FLOOR, MAX_RATE);
+        }
+        // backward pass: crossing `h` of tau at rate c takes `h / c` of t, in which the
+        // rate may fall by `SLOPE_PER_S h / c`
+        for k in (0..n_tau - 1).rev() {
+            let next = cap[k + 1];
+            cap[k] = cap[k].min(next + SLOPE_PER_S * h / next);
+        }
+        let cap_at = |tau: f64| {
+            let x = (tau / h).max(0.0);
+            let k = (x.floor() as usize).min(n_tau - 2);
+            let f = (x - k as f64).min(1.0);
+            cap[k] + f * (cap[k + 1] - cap[k])
+        };
+        let mut tau = Vec::with_capacity(n_t);
+        let mut rate = Vec::with_capacity(n_t);
+        let (mut ta, mut r) = (0.0f64, cap_at(0.0).min(1.0));
+        for n in 0..n_t {
+            tau.push(ta);
+            rate.push(r);
+            let t = n as f64 * h;
+            let goal = (1.0 + GAIN_PER_S * (t - ta))
+                .clamp(FLOOR, MAX_RATE)
+                .min(cap_at(ta));
+            let dr = SLOPE_PER_S * h;
+            let next = goal.clamp(r - dr, r + dr).min(cap_at(ta + h * r));
+            ta += h * (r + next) / 2.0;
+            r = next.max(FLOOR);
+        }
+        Some(Warp { tau, rate })
+    }
+
+    /// `(tau, r, r')` at `t_s` (beyond the grid, the last interval's rate runs on).
+    pub fn at(&self, t_s: f64) -> (f64, f64, f64) {
+        let h = WARP_STEP_S;
+        let t = t_s.max(0.0);
+        let n = ((t / h).floor() as usize).min(self.tau.len() - 2);
+        let u = t - n as f64 * h;
+        let (r0, r1) = (self.rate[n], self.rate[n + 1]);
+        let slope = (r1 - r0) / h;
+        (
+            self.tau[n] + r0 * u + slope * u * u / 2.0,
+            r0 + slope * u,
+            slope,
+        )
+    }
+
+    /// `S(tau(t))` with its derivatives retimed (module docs), stamped `t_s`.
+    pub fn apply(&self, t_s: f64, sample: impl Fn(f64) -> RefSample) -> RefSample {
+        let (tau, r, dr) = self.at(t_s);
+        let s = sample(tau);
+        RefSample::derived(
+            t_s,
+            [s.x_m, s.y_m],
+            [s.dx_mps * r, s.dy_mps * r],
+            [
+                s.ddx_mps2 * r * r + s.dx_mps * dr,
+                s.ddy_mps2 * r * r + s.dy_mps * dr,
+            ],
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::Reference;
+
+    /// A circle of radius 0.5 m at 2 m/s: yaw rate 4 rad/s, twice a 2 rad/s box.
+    fn tight_circle() -> Reference {
+        Reference::Ellipse {
+            center_m: [0.0, 0.0],
+            semi_axes_m: [0.5, 0.5],
+            omega_radps: 4.0,
+            phase_rad: 0.0,
+        }
+    }
+
+    const LIM: RetimeLimits = RetimeLimits {
+        w_max_radps: 2.0,
+        v_max_mps: 3.5,
+    };
+
+    #[test]
+    fn inside_a_steep_span_the_yaw_rate_keeps_inside_the_box_and_the_clock_catches_up() {
+        let r = tight_circle();
+        let w = Warp::build(|t| r.sample(t), 12.0, &LIM, &[(2.0, 2.5)]).expect("a warp");
+        for k in 0..=1200 {
+            let t = k as f64 * 0.01;
+            let (tau, rate, _) = w.at(t);
+            let s = w.apply(t, |x| r.sample(x));
+            if t < 1.0 {
+                // before the span's slow-down starts, the clock is the task's
+                assert!((tau - t).abs() < 1e-12, "t {t}: tau {tau}");
+            }
+            if (2.0..=2.5).contains(&tau) {
+                assert!(s.w_radps.abs() <= 2.0 + 1e-6, "t {t}: wd {}", s.w_radps);
+            }
+            assert!((FLOOR..=MAX_RATE).contains(&rate), "t {t}: rate {rate}");
+            assert!(s.v_mps <= 3.5 + 1e-9, "t {t}: vd {}", s.v_mps);
+        }
+        let (tau_end, _, _) = w.at(12.0);
+        assert!(
+            (tau_end - 12.0).abs() < 0.05,
+            "the clock ends {} s behind",
+            12.0 - tau_end
+        );
+    }
+
+    #[test]
+    fn a_span_the_clock_cannot_catch_up_after_is_not_retimed() {
+        // 3 m/s round a 1 m circle (3 rad/s) against a 3.15 m/s catch-up limit: a 2 s
+        // span costs about 0.7 s, of which 5 s at 1.05x win back 0.25 s
+        let fast = Reference::Ellipse {
+            center_m: [0.0, 0.0],
+            semi_axes_m: [1.0, 1.0],
+            omega_radps: 3.0,
+            phase_rad: 0.0,
+        };
+        let lim = RetimeLimits {
+            w_max_radps: 2.0,
+            v_max_mps: 3.15,
+        };
+        assert!(Warp::build(|t| fast.sample(t), 12.0, &lim, &[(2.0, 4.0)]).is_none());
+        // the same span on the tight circle at 2 m/s is caught up (the test above)
+        let r = tight_circle();
+        assert!(Warp::build(|t| r.sample(t), 12.0, &lim, &[(2.0, 2.5)]).is_some());
+    }
+
+    #[test]
+    fn a_reference_within_the_limits_is_not_retimed() {
+        let r = tight_circle();
+        assert!(Warp::build(|t| r.sample(t), 12.0, &LIM, &[]).is_none());
+        let slow = RetimeLimits {
+            w_max_radps: 5.0,
+            v_max_mps: 3.5,
+        };
+        assert!(Warp::build(|t| r.sample(t), 12.0, &slow, &[(2.0, 4.0)]).is_none());
+    }
+
+    #[test]
+    fn position_velocity_and_acceleration_are_consistent() {
+        // the retimed sample's velocity is the derivative of its position
+        let r = tight_circle();
+        let w = Warp::build(|t| r.sample(t), 12.0, &LIM, &[(2.0, 2.5)]).expect("a warp");
+        for k in 1..1100 {
+            let t = k as f64 * 0.01 + 0.003;
+            let h = 1e-5;
+            let (a, b) = (
+                w.apply(t - h, |x| r.sample(x)),
+                w.apply(t + h, |x| r.sample(x)),
+            );
+            let s = w.apply(t, |x| r.sample(x));
+            let vx = (b.x_m - a.x_m) / (2.0 * h);
+            let vy = (b.y_m - a.y_m) / (2.0 * h);
+            assert!(
+                (vx - s.dx_mps).abs() < 1e-4 && (vy - s.dy_mps).abs() < 1e-4,
+                "t {t}"
+            );
+        }
+    }
+}
