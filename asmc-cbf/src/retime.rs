@@ -101,12 +101,15 @@ impl Warp {
             .iter()
             .map(|s| s.1 + CATCH_UP_S)
             .fold(duration_s, f64::max);
+        // tau runs at most MAX_RATE times as fast as t
+        let n_tau = ((horizon + WARP_PAD_S) * MAX_RATE / WARP_STEP_S).ceil() as usize + 2;
+        let samples: Vec<RefSample> = (0..n_tau).map(|k| sample(k as f64 * WARP_STEP_S)).collect();
         let mut kept: Vec<(f64, f64)> = Vec::new();
         let mut warp = None;
         for span in spans {
             let mut trial = kept.clone();
             trial.push(span);
-            let Some(w) = Self::with_spans(&sample, duration_s, horizon, lim, &trial) else {
+            let Some(w) = Self::with_spans(&samples, duration_s, horizon, lim, &trial) else {
                 continue;
             };
             let t = span.1 + CATCH_UP_S;
@@ -119,9 +122,9 @@ impl Warp {
     }
 
     /// [`Self::build`] with every span of `spans` kept, on a grid to `horizon_s` plus
-    /// [`WARP_PAD_S`].
+    /// [`WARP_PAD_S`]; `samples[k]` is the reference at `tau = k WARP_STEP_S`.
     fn with_spans(
-        sample: &impl Fn(f64) -> RefSample,
+        samples: &[RefSample],
         duration_s: f64,
         horizon_s: f64,
         lim: &RetimeLimits,
@@ -129,8 +132,7 @@ impl Warp {
     ) -> Option<Warp> {
         let h = WARP_STEP_S;
         let n_t = ((horizon_s + WARP_PAD_S) / h).ceil() as usize + 1;
-        // tau runs at most MAX_RATE times as fast as t
-        let n_tau = ((horizon_s + WARP_PAD_S) * MAX_RATE / h).ceil() as usize + 2;
+        let n_tau = samples.len();
         let steep = |t: f64| spans.iter().any(|(a, b)| t >= *a && t <= *b);
         let cap_of = |s: &RefSample| {
             let w = s.w_radps.abs();
@@ -148,7 +150,7 @@ impl Warp {
             let cv = if steep(s.t_s) { cv } else { cv.max(1.0) };
             cw.min(cv)
         };
-        let mut cap: Vec<f64> = (0..n_tau).map(|k| cap_of(&sample(k as f64 * h))).collect();
+        let mut cap: Vec<f64> = samples.iter().map(cap_of).collect();
         let in_run = ((duration_s / h).ceil() as usize + 1).min(n_tau);
         if cap[..in_run].iter().all(|c| *c >= 1.0) {
             return None;
