@@ -44,7 +44,8 @@
 //! somewhere, or folds there (an offset on the inside of a bend beyond its radius of
 //! curvature), is *steep*: at the task's speed it asks a yaw rate the robot does not
 //! have, and a robot that cuts such a bend ends in a pocket between circles or on their
-//! far side (most of the suite's stalls, `lab suite --seed 1..32`). The planner then
+//! far side (the start of many of the suite's stalls, seen in `lab sim` plots of
+//! the stalled cases). The planner then
 //! bans the chain's intervals round the steep samples and plans the next cheapest
 //! chain, as for a passage too narrow; the first steep plan is kept for when nothing
 //! gentler is found (the round-everything chain is taken instead only if it is clear

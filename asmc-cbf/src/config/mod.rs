@@ -328,12 +328,6 @@ impl Scenario {
         }
     }
 
-    /// The retiming of the shaped reference in its steep spans ([`crate::retime`]),
-    /// when it has one: the controller's reference runs on its clock `tau(t)`.
-    pub fn warp(&self) -> Option<&Warp> {
-        self.warp.as_ref()
-    }
-
     /// Radius at which the filter's row lets the robot centre pass an obstacle of
     /// radius `r` tangentially without acting, m: `r + margin + sensor margin` for the
     /// centre row, and for the look-ahead row (`h_l = |p - c|^2 - (r_c + l)^2`,
