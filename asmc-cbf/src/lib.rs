@@ -8,6 +8,7 @@
 
 pub mod bridge;
 pub mod config;
+pub mod detour;
 pub mod geometry;
 pub mod layer;
 pub mod layout;

@@ -61,6 +61,7 @@
 //! The metrics keep scoring against the *base* reference (the task), and the plant's
 //! disturbance keeps coupling to it; only the controller tracks the shaped one.
 
+use crate::detour::{self, Detour};
 use crate::reference::{RefSample, Reference};
 use serde::{Deserialize, Serialize};
 
@@ -103,6 +104,9 @@ pub struct Shaped {
     /// from [`STEEP_PAD_S`] before the first such sample of a window to as long after
     /// its last. The retiming ([`crate::retime`]) slows the clock there.
     pub steep_s: Vec<(f64, f64)>,
+    /// Windows no chain of normal intervals passes, planned in the plane instead
+    /// ([`crate::detour`]): their displacements add to the bumps' offsets.
+    pub detours: Vec<Detour>,
 }
 
 /// A circle the shaped path must keep out of: centre and pass radius, m.
@@ -323,7 +327,21 @@ fn is_steep(delta: &[f64], base: &[(f64, f64)]) -> bool {
 /// The amplitudes of one window's bump (module docs, "Planning"), or `None` when no
 /// passage of at most `max` sideways exists. `base[k]` is the base reference's `(v,
 /// kappa)` at sample `k`.
-fn plan(free: &[Vec<(f64, f64)>], base: &[(f64, f64)], max: f64, sigma: f64) -> Option<Vec<f64>> {
+/// What a plan is: clear of every pass circle and gentle, clear but steep, or the
+/// least deep of plans that all enter a circle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fit {
+    Clear,
+    Steep,
+    Deep,
+}
+
+fn plan(
+    free: &[Vec<(f64, f64)>],
+    base: &[(f64, f64)],
+    max: f64,
+    sigma: f64,
+) -> Option<(Vec<f64>, Fit)> {
     // the smoothed curve of chain `c`, and the samples where it went through a circle
     // (more than PLAN_TOL_M outside its interval: `true` above it) with the deepest
     let smooth = |c: &[(usize, f64)]| {
@@ -356,7 +374,7 @@ fn plan(free: &[Vec<(f64, f64)>], base: &[(f64, f64)], max: f64, sigma: f64) -> 
         if out.is_empty() {
             let devs = heading_devs(&gaussians(&amp, sigma), base);
             if devs.iter().all(|d| *d <= MAX_HEADING_DEV_RAD) {
-                return Some(amp);
+                return Some((amp, Fit::Clear));
             }
             // a steep passage: keep it in case nothing gentler exists, and give up the
             // chain's intervals round its steep samples (whichever side bounds them)
@@ -400,17 +418,22 @@ fn plan(free: &[Vec<(f64, f64)>], base: &[(f64, f64)], max: f64, sigma: f64) -> 
     if let Some(c) = chain(free, &outer, sigma) {
         let (amp, out, depth) = smooth(&c);
         let clear = out.is_empty();
-        if clear && (steep.is_none() || !is_steep(&gaussians(&amp, sigma), base)) {
-            return Some(amp);
+        if clear {
+            let gentle = !is_steep(&gaussians(&amp, sigma), base);
+            if gentle || steep.is_none() {
+                return Some((amp, if gentle { Fit::Clear } else { Fit::Steep }));
+            }
         }
-        if steep.is_some() {
-            return steep;
+        if let Some(s) = steep {
+            return Some((s, Fit::Steep));
         }
         if best.as_ref().is_none_or(|(d, _)| depth < *d) {
-            return Some(amp);
+            return Some((amp, Fit::Deep));
         }
     }
-    steep.or(best.map(|(_, amp)| amp))
+    steep
+        .map(|s| (s, Fit::Steep))
+        .or(best.map(|(_, amp)| (amp, Fit::Deep)))
 }
 
 /// The band each sample of chain `c` must keep: its interval, from the required
@@ -465,6 +488,7 @@ impl Shaped {
         duration_s: f64,
         width_m: f64,
         max_offset_m: f64,
+        detour_limits: Option<[f64; 2]>,
     ) -> Option<Shaped> {
         if circles.is_empty() {
             return None;
@@ -520,6 +544,7 @@ impl Shaped {
         }
         let mut bumps = Vec::new();
         let mut steep_s = Vec::new();
+        let mut detours = Vec::new();
         for (lo, hi, v_sum, count) in windows {
             let sigma = width_m / (v_sum / count).max(1e-3);
             if lo as f64 * GRID_S - 6.0 * sigma > duration_s {
@@ -538,7 +563,21 @@ impl Shaped {
                 .iter()
                 .map(|r| (r.v_mps, r.w_radps / r.v_mps.max(1e-9)))
                 .collect();
-            let Some(amp) = plan(&free, &base_vk, max_offset_m, sigma) else {
+            let planned = plan(&free, &base_vk, max_offset_m, sigma);
+            // no chain at all, or every one the smoothing fits goes through a pass
+            // circle: plan the window in the plane, when allowed ([`crate::detour`])
+            if matches!(planned, None | Some((_, Fit::Deep))) {
+                if let Some((d, sharp)) = detour_limits
+                    .and_then(|[v, w]| detour::plan(window, circles, max_offset_m, v, w, sigma))
+                {
+                    detours.push(d);
+                    if let Some((a, b)) = sharp {
+                        steep_s.push((a - STEEP_PAD_S, b + STEEP_PAD_S));
+                    }
+                    continue;
+                }
+            }
+            let Some((amp, _)) = planned else {
                 continue;
             };
             let ts: Vec<f64> = window.iter().map(|r| r.t_s).collect();
@@ -556,10 +595,11 @@ impl Shaped {
                 t_s: ts,
             });
         }
-        (!bumps.is_empty()).then(|| Shaped {
+        (!bumps.is_empty() || !detours.is_empty()).then(|| Shaped {
             base: base.clone(),
             bumps,
             steep_s,
+            detours,
         })
     }
 
@@ -586,7 +626,8 @@ impl Shaped {
     pub fn sample(&self, t_s: f64) -> RefSample {
         let r = self.base.sample(t_s);
         let [d0, d1, d2] = self.delta(t_s);
-        if d0 == 0.0 && d1 == 0.0 && d2 == 0.0 {
+        let moved = self.detours.iter().any(|d| t_s >= d.lo_s && t_s <= d.hi_s);
+        if d0 == 0.0 && d1 == 0.0 && d2 == 0.0 && !moved {
             return r;
         }
         let (p, t, n) = frame(&r);
@@ -605,6 +646,15 @@ impl Shaped {
             r.ddx_mps2 + d2 * n[0] + 2.0 * d1 * n1[0] + d0 * n2[0],
             r.ddy_mps2 + d2 * n[1] + 2.0 * d1 * n1[1] + d0 * n2[1],
         ];
+        let (mut pos, mut vel, mut acc) = (pos, vel, acc);
+        for d in &self.detours {
+            let [dp, dv, da] = d.displacement(t_s);
+            for c in 0..2 {
+                pos[c] += dp[c];
+                vel[c] += dv[c];
+                acc[c] += da[c];
+            }
+        }
         RefSample::derived(t_s, pos, vel, acc)
     }
 
@@ -641,7 +691,10 @@ mod tests {
         assert!(dist(t_close) < c[0].radius_m);
         let runs: Vec<Shaped> = [t_close, 15.0, 40.0]
             .iter()
-            .map(|d| Shaped::build(&base, &c, *d, 0.6, 1.5).expect("the path enters the circle"))
+            .map(|d| {
+                Shaped::build(&base, &c, *d, 0.6, 1.5, Some([2.625, 2.0]))
+                    .expect("the path enters the circle")
+            })
             .collect();
         let n = (t_close / 0.01) as usize;
         for k in 0..=n {
@@ -675,7 +728,8 @@ mod tests {
     /// The reference `y = 0`, `x = t` shaped round `c` for 12 s, checked to keep out of
     /// every pass circle (to the plan's tolerance); the offset `delta` at each `x` of `at`.
     fn shaped_offsets(c: &[PassCircle], at: &[f64]) -> (Shaped, Vec<f64>) {
-        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5).expect("the path enters a circle");
+        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5, Some([2.625, 2.0]))
+            .expect("the path enters a circle");
         let min = (0..=(12.0 / GRID_S) as usize)
             .map(|k| {
                 let p = s.position(k as f64 * GRID_S);
@@ -789,6 +843,7 @@ mod tests {
             15.0,
             0.6,
             1.5,
+            Some([2.625, 2.0]),
         )
         .expect("the path enters the circle");
         assert!(ellipse.steep_s.is_empty(), "{:?}", ellipse.steep_s);

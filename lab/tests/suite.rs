@@ -556,3 +556,64 @@ fn the_passage_statistics_recount_from_the_runs() {
         assert_eq!(ag["p95_m"].as_f64(), Some(q(0.95)), "{c}");
     }
 }
+
+/// Suite seed 17, case 359: a lobe of a figure-eight through a cluster of eight
+/// circles, with the product defaults (disturbances on, no sensor noise, as the
+/// suite runs it). `detour` is `cbf.shaping.detour`.
+fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
+    let mut text = format!(
+        "[run]\nname = \"lobe\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"figure_eight\"\n\
+         center_m = [1.3412561725771153, 0.03192366346979014]\n\
+         amplitude_m = [4.547811745517479, 1.859589341948093]\n\
+         omega_radps = 0.18613194298326843\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf.shaping]\ndetour = {detour}\n"
+    );
+    for (c, r) in [
+        ([5.576023466488451, -0.1548355374101166], 0.338368831456026),
+        ([6.505001992798376, 2.315831377946891], 0.34078200351272303),
+        ([4.473894317986111, 0.8080737612354814], 0.26865573857997355),
+        ([5.735941423221993, 1.0395066515048383], 0.2953183838113046),
+        ([4.270112300850859, 2.4398810906310846], 0.4326334535920434),
+        ([5.198741181768536, 1.6473793182938306], 0.28558754211786214),
+        ([5.858318805420606, 1.49475456279896], 0.5691711922739069),
+        ([4.931884025497918, 1.1931034398789704], 0.54115232306718),
+    ] {
+        text += &format!(
+            "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = {r}\n",
+            c[0], c[1]
+        );
+    }
+    asmc_cbf::Scenario::from_toml_str(&text, "lobe").unwrap()
+}
+
+#[test]
+fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
+    // Without the detour the window is left unshaped, and the filter alone steers the
+    // robot over the cluster into a pocket: it ends more than 1.5 m behind (a stall).
+    // With it, the reference is planned under the cluster, and the robot follows.
+    let (off, on) = (lobe_through_a_cluster(false), lobe_through_a_cluster(true));
+    assert!(!gen::is_blocked(&on), "the corridor is open");
+    let run = |s: &asmc_cbf::Scenario| {
+        let case = gen::Case {
+            name: "lobe".into(),
+            category: Category::Mixed,
+            kind: "figure_eight",
+            origin: Origin::Fixed,
+            blocked: false,
+            scenario: s.clone(),
+        };
+        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+        score::score(s, false, &r)
+    };
+    let (was, now) = (run(&off), run(&on));
+    assert!(
+        off.shaped().is_none(),
+        "without the detour nothing is shaped"
+    );
+    assert!(was.stall.is_stall(), "without the detour: {was:?}");
+    assert!(!on.shaped().unwrap().detours.is_empty());
+    assert!(!now.collision && !now.stall.is_stall(), "with it: {now:?}");
+    assert!(now.lag_end_m.abs() < 0.5, "{now:?}");
+}

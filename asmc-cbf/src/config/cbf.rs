@@ -389,11 +389,17 @@ pub struct ShapingConfig {
     /// `plant.w_max_radps`. Default 1, range [`RETIME_TURN_FRACTION`].
     #[serde(default = "one")]
     pub retime_turn_fraction: f64,
-    /// Fastest speed the retimed reference asks (catching up included), as a fraction
-    /// of `plant.v_max_mps`. Default 0.75, range [`RETIME_SPEED_FRACTION`]: the robot,
+    /// Fastest speed the retimed reference asks (catching up included), and the speed
+    /// cap of a detour's search (`detour`), as a fraction of `plant.v_max_mps`. Default 0.75, range [`RETIME_SPEED_FRACTION`]: the robot,
     /// behind its reference, needs speed beyond the reference's to close the gap.
     #[serde(default = "d_retime_speed")]
     pub retime_speed_fraction: f64,
+    /// Plan a window that no sideways bend passes (no chain of normal intervals) in
+    /// the plane instead ([`crate::detour`]), at up to `retime_speed_fraction` of
+    /// `plant.v_max_mps`; off, such a window stays unshaped and the filter alone finds
+    /// the way. Product default true.
+    #[serde(default = "yes")]
+    pub detour: bool,
 }
 
 fn d_retime_speed() -> f64 {
@@ -420,6 +426,7 @@ impl Default for ShapingConfig {
             retime: true,
             retime_turn_fraction: one(),
             retime_speed_fraction: d_retime_speed(),
+            detour: true,
         }
     }
 }

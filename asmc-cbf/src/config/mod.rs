@@ -530,6 +530,10 @@ impl RawScenario {
             self.run.duration_s,
             f.shaping.width_m,
             f.shaping.max_offset_m,
+            f.shaping.detour.then_some([
+                f.shaping.retime_speed_fraction * self.plant.v_max_mps,
+                f.shaping.retime_turn_fraction * self.plant.w_max_radps,
+            ]),
         )
     }
 }

@@ -1,0 +1,595 @@
+//! The passage of last resort (issue 8): a planning window for which the shaping
+//! planner ([`crate::shaping`]) finds no chain of normal intervals at all (a lobe of a
+//! figure-eight inside a cluster, a way round that needs more than a sideways bend),
+//! or only chains whose smoothed curve still goes through a pass circle, is planned in
+//! the plane instead, as a *time-indexed* path, then smoothed. Before, such a window
+//! was left unshaped, or shaped through a circle, and the reactive filter had to find
+//! the way alone; in clutter it often ended in a pocket (suite stalls).
+//!
+//! **Search.** Every [`STEP_S`] of the window the path holds one cell of a
+//! [`CELL_M`] grid: a cell free of every pass circle (grown by [`SLACK_M`]) and within
+//! `max_offset_m` of the base reference at that time (the same bend limit the normal
+//! shaping has, now as a disc: the path may also fall behind or run ahead). Between
+//! steps it moves at most `v_max dt` (the speed cap, `cbf.shaping.retime_speed_fraction`
+//! of `plant.v_max_mps`), and the midpoint of the move must be free too. It starts
+//! and ends on the base reference at the window's ends (which are outside every circle:
+//! the windows are built that way). Dynamic programming over (step, cell) finds the
+//! path of least cost, the cost of a step being its distance from the base reference
+//! plus [`SPEED_WEIGHT`] times how far its move differs from the reference's own move:
+//! it stays close and keeps the reference's pace where it can. No path = the window
+//! keeps what the normal planner gave (nothing, when the corridor is closed: the filter
+//! stops the robot in front, the `blocked` outcome).
+//!
+//! **Smoothing.** The displacement from the base reference, `D(t) = q(t) - p(t)`, is
+//! fitted by a sum of Gaussians with 2-vector amplitudes, `sum_j A_j exp(-((t - t_j) /
+//! sigma)^2 / 2)` (the sigma of the window's normal shaping, amplitudes every
+//! [`FIT_STRIDE`] samples), starting from the plain convolution and pushing each point
+//! that smoothing left inside a pass circle out along the circle's radius, round after
+//! round. The result is smooth to every order, so the shaped reference's derivatives
+//! stay analytic: `P = p + D`, `P' = p' + D'`, `P'' = p'' + D''`. A smoothed path that
+//! still enters a pass circle by more than [`MAX_DEPTH_M`], or slows below
+//! [`MIN_SPEED_MPS`] (eq. 9 divides by `vd^2`), is not used.
+//!
+//! **Sharp turns.** The search does not bound the turn rate, so where the smoothed
+//! path asks a yaw rate above `retime_turn_fraction` of `plant.w_max_radps`, that span
+//! is returned as steep and retimed like a steep passage ([`crate::retime`]). Measured
+//! on the suite (seeds 1-32): rejecting such detours instead fixed 2 stalls, not 5.
+//!
+//! Nothing else changes: windows with a clear plan keep their bumps, and the filter
+//! stays the guarantee under every reference.
+
+use crate::reference::RefSample;
+use crate::shaping::{PassCircle, GRID_S};
+use serde::{Deserialize, Serialize};
+
+/// Grid cell edge of the search, m.
+pub const CELL_M: f64 = 0.04;
+/// Time between the search's steps, s.
+pub const STEP_S: f64 = 0.1;
+/// How much the search grows each pass circle, m (about a cell's half diagonal, so a
+/// free cell centre keeps its whole cell out).
+pub const SLACK_M: f64 = 0.03;
+/// Weight of a step's pace mismatch (its move minus the reference's move, m) against
+/// its distance from the reference, m.
+pub const SPEED_WEIGHT: f64 = 2.0;
+/// Deepest the smoothed path may come inside a pass circle, m (beyond this the
+/// detour is not used).
+pub const MAX_DEPTH_M: f64 = 0.02;
+/// Slowest the smoothed path may move, m/s.
+pub const MIN_SPEED_MPS: f64 = 0.05;
+/// Most push-out rounds of the smoothing.
+const FIT_ROUNDS: usize = 300;
+/// Share of a point's miss added to its amplitude per round (beyond the plain
+/// convolution's 1: a miss a few samples long moves the smoothed curve by a small
+/// part of itself per round).
+const FIT_GAIN: f64 = 3.0;
+/// Grid samples between the smoothing's amplitudes.
+pub const FIT_STRIDE: usize = 5;
+/// How far outside a pass circle the push-out aims, m.
+const FIT_AIM_M: f64 = 2e-3;
+
+/// One window's detour: `D(t) = sum_j amp_j exp(-((t - t_j) / sigma)^2 / 2)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detour {
+    pub sigma_s: f64,
+    pub t_s: Vec<f64>,
+    pub amp_m: Vec<[f64; 2]>,
+    /// Nothing of this detour reaches outside `[lo, hi]` (6 sigma beyond its samples).
+    pub lo_s: f64,
+    pub hi_s: f64,
+}
+
+impl Detour {
+    /// `[D, D', D'']` at `t_s` (m, m/s, m/s^2), zero outside `[lo_s, hi_s]`.
+    pub fn displacement(&self, t_s: f64) -> [[f64; 2]; 3] {
+        let mut d = [[0.0; 2]; 3];
+        if t_s < self.lo_s || t_s > self.hi_s {
+            return d;
+        }
+        let s = self.sigma_s;
+        for (tj, a) in self.t_s.iter().zip(&self.amp_m) {
+            let u = (t_s - tj) / s;
+            let g = (-0.5 * u * u).exp();
+            let (g1, g2) = (-u / s * g, (u * u - 1.0) / (s * s) * g);
+            for c in 0..2 {
+                d[0][c] += a[c] * g;
+                d[1][c] += a[c] * g1;
+                d[2][c] += a[c] * g2;
+            }
+        }
+        d
+    }
+}
+
+/// The detour through `window` (the base reference's samples, [`GRID_S`] apart, whose
+/// first and last lie outside every circle) and the span, s, in which it turns faster
+/// than `w_max_radps` (if any); `None` when no path exists or its smoothing does not
+/// keep out (module docs).
+pub fn plan(
+    window: &[RefSample],
+    circles: &[PassCircle],
+    max_offset_m: f64,
+    v_max_mps: f64,
+    w_max_radps: f64,
+    sigma_s: f64,
+) -> Option<(Detour, Option<(f64, f64)>)> {
+    let n = window.len();
+    if n < 2 {
+        return None;
+    }
+    let q = search(window, circles, max_offset_m, v_max_mps)?;
+    // displacement targets at every sample: the path between its steps, linearly
+    let stride = (STEP_S / GRID_S).round() as usize;
+    let steps = step_indices(n, stride);
+    let mut target = vec![[0.0; 2]; n];
+    for w in 0..steps.len() - 1 {
+        let (i0, i1) = (steps[w], steps[w + 1]);
+        for (i, t) in target.iter_mut().enumerate().take(i1 + 1).skip(i0) {
+            let f = (i - i0) as f64 / (i1 - i0) as f64;
+            for c in 0..2 {
+                let qc = q[w][c] + f * (q[w + 1][c] - q[w][c]);
+                t[c] = qc - pos(&window[i])[c];
+            }
+        }
+    }
+    target[0] = [0.0; 2];
+    target[n - 1] = [0.0; 2];
+    // amplitudes on every FIT_STRIDE-th sample (and the last): sigma spans tens of them
+    let idx = step_indices(n, FIT_STRIDE);
+    let m = idx.len();
+    let ts: Vec<f64> = idx.iter().map(|i| window[*i].t_s).collect();
+    let kernel: Vec<f64> = (0..m * m)
+        .map(|e| (-0.5 * ((ts[e / m] - ts[e % m]) / sigma_s).powi(2)).exp())
+        .collect();
+    let unit = FIT_STRIDE as f64 * GRID_S / (sigma_s * (2.0 * std::f64::consts::PI).sqrt());
+    let mut amp: Vec<[f64; 2]> = idx
+        .iter()
+        .map(|i| [target[*i][0] * unit, target[*i][1] * unit])
+        .collect();
+    let smoothed = |amp: &[[f64; 2]]| -> Vec<[f64; 2]> {
+        (0..m)
+            .map(|a| {
+                let row = &kernel[a * m..(a + 1) * m];
+                let p = pos(&window[idx[a]]);
+                let d = row
+                    .iter()
+                    .zip(amp)
+                    .fold([0.0, 0.0], |d, (g, x)| [d[0] + g * x[0], d[1] + g * x[1]]);
+                [p[0] + d[0], p[1] + d[1]]
+            })
+            .collect()
+    };
+    // the deepest circle a point is in: (depth, outward unit vector)
+    let miss = |p: [f64; 2], aim: f64| -> Option<(f64, [f64; 2])> {
+        circles
+            .iter()
+            .filter_map(|c| {
+                let w = [p[0] - c.center_m[0], p[1] - c.center_m[1]];
+                let d = w[0].hypot(w[1]);
+                let depth = c.radius_m + aim - d;
+                (depth > 0.0).then(|| (depth, [w[0] / d.max(1e-12), w[1] / d.max(1e-12)]))
+            })
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+    };
+    for _ in 0..FIT_ROUNDS {
+        let mut any = false;
+        for (a, p) in smoothed(&amp).iter().enumerate() {
+            if let Some((depth, u)) = miss(*p, FIT_AIM_M) {
+                any = true;
+                amp[a][0] += depth * u[0] * unit * FIT_GAIN;
+                amp[a][1] += depth * u[1] * unit * FIT_GAIN;
+            }
+        }
+        if !any {
+            break;
+        }
+    }
+    let detour = Detour {
+        sigma_s,
+        lo_s: ts[0] - 6.0 * sigma_s,
+        hi_s: ts[m - 1] + 6.0 * sigma_s,
+        amp_m: amp,
+        t_s: ts,
+    };
+    // checked on every sample of the window
+    let path: Vec<[f64; 2]> = window
+        .iter()
+        .map(|r| {
+            let d = detour.displacement(r.t_s)[0];
+            [r.x_m + d[0], r.y_m + d[1]]
+        })
+        .collect();
+    let depth = path
+        .iter()
+        .filter_map(|p| miss(*p, 0.0).map(|(d, _)| d))
+        .fold(0.0, f64::max);
+    // the shaped reference's speed and yaw rate (eq. 9) on every sample
+    let mut slowest = f64::INFINITY;
+    let mut sharp: Option<(f64, f64)> = None;
+    for r in window {
+        let [_, d1, d2] = detour.displacement(r.t_s);
+        let v = [r.dx_mps + d1[0], r.dy_mps + d1[1]];
+        let a = [r.ddx_mps2 + d2[0], r.ddy_mps2 + d2[1]];
+        let v2 = v[0] * v[0] + v[1] * v[1];
+        slowest = slowest.min(v2.sqrt());
+        if ((v[0] * a[1] - v[1] * a[0]) / v2.max(1e-12)).abs() > w_max_radps {
+            sharp = Some(sharp.map_or((r.t_s, r.t_s), |(a, _)| (a, r.t_s)));
+        }
+    }
+    (depth <= MAX_DEPTH_M && slowest >= MIN_SPEED_MPS).then_some((detour, sharp))
+}
+fn pos(r: &RefSample) -> [f64; 2] {
+    [r.x_m, r.y_m]
+}
+
+/// The sample indices of the search's steps: every `stride`-th, and the last.
+fn step_indices(n: usize, stride: usize) -> Vec<usize> {
+    let mut s: Vec<usize> = (0..n).step_by(stride.max(1)).collect();
+    if *s.last().expect("n >= 1") != n - 1 {
+        s.push(n - 1);
+    }
+    s
+}
+
+/// The least-cost time-indexed path (module docs): one point per step of
+/// [`step_indices`], or `None`.
+fn search(
+    window: &[RefSample],
+    circles: &[PassCircle],
+    max_offset_m: f64,
+    v_max_mps: f64,
+) -> Option<Vec<[f64; 2]>> {
+    let n = window.len();
+    let steps = step_indices(n, (STEP_S / GRID_S).round() as usize);
+    let centres: Vec<[f64; 2]> = steps.iter().map(|i| pos(&window[*i])).collect();
+    let reach = (v_max_mps * STEP_S / CELL_M).floor() as isize;
+    let pad = max_offset_m + (reach + 2) as f64 * CELL_M;
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for c in &centres {
+        x0 = x0.min(c[0] - pad);
+        y0 = y0.min(c[1] - pad);
+        x1 = x1.max(c[0] + pad);
+        y1 = y1.max(c[1] + pad);
+    }
+    let nx = ((x1 - x0) / CELL_M).ceil() as usize + 1;
+    let ny = ((y1 - y0) / CELL_M).ceil() as usize + 1;
+    let at = |i: usize, j: usize| [x0 + i as f64 * CELL_M, y0 + j as f64 * CELL_M];
+    let cell = |p: [f64; 2]| {
+        let i = ((p[0] - x0) / CELL_M).round() as usize;
+        let j = ((p[1] - y0) / CELL_M).round() as usize;
+        (i.min(nx - 1), j.min(ny - 1))
+    };
+    let mut free = vec![true; nx * ny];
+    for c in circles {
+        let r = c.radius_m + SLACK_M;
+        let (i0, j0) = cell([c.center_m[0] - r, c.center_m[1] - r]);
+        let (i1, j1) = cell([c.center_m[0] + r, c.center_m[1] + r]);
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let p = at(i, j);
+                if (p[0] - c.center_m[0]).hypot(p[1] - c.center_m[1]) <= r {
+                    free[j * nx + i] = false;
+                }
+            }
+        }
+    }
+    // the moves of one step, as flat index offsets: (cell offset, its midpoint's
+    // offset, move vector)
+    let dxy = |c: usize| (c % nx, c / nx);
+    let moves: Vec<(isize, isize, [f64; 2])> = (-reach..=reach)
+        .flat_map(|dj| (-reach..=reach).map(move |di| (di, dj)))
+        .filter(|(di, dj)| {
+            ((di * di + dj * dj) as f64).sqrt() * CELL_M <= v_max_mps * STEP_S + 1e-9
+        })
+        .map(|(di, dj)| {
+            (
+                dj * nx as isize + di,
+                (dj / 2) * nx as isize + di / 2,
+                [di as f64 * CELL_M, dj as f64 * CELL_M],
+            )
+        })
+        .collect();
+    let disc = |k: usize| -> Vec<u32> {
+        let c = centres[k];
+        let (i0, j0) = cell([c[0] - max_offset_m, c[1] - max_offset_m]);
+        let (i1, j1) = cell([c[0] + max_offset_m, c[1] + max_offset_m]);
+        let mut out = Vec::new();
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let p = at(i, j);
+                if free[j * nx + i] && (p[0] - c[0]).hypot(p[1] - c[1]) <= max_offset_m {
+                    out.push((j * nx + i) as u32);
+                }
+            }
+        }
+        out
+    };
+    let start = {
+        let (i, j) = cell(centres[0]);
+        j * nx + i
+    };
+    let end = {
+        let (i, j) = cell(centres[centres.len() - 1]);
+        j * nx + i
+    };
+    if !free[start] || !free[end] {
+        return None;
+    }
+    // per step: candidate cells, their costs and parents (index into the previous step)
+    let mut cands: Vec<Vec<u32>> = vec![vec![start as u32]];
+    let mut costs: Vec<Vec<f32>> = vec![vec![0.0]];
+    let mut parents: Vec<Vec<u32>> = vec![vec![u32::MAX]];
+    let mut slot = vec![u32::MAX; nx * ny]; // cell -> index in the previous step
+    for k in 1..steps.len() {
+        for c in &cands[k - 1] {
+            slot[*c as usize] = u32::MAX;
+        }
+        if k >= 2 {
+            for c in &cands[k - 2] {
+                slot[*c as usize] = u32::MAX;
+            }
+        }
+        for (m, c) in cands[k - 1].iter().enumerate() {
+            if costs[k - 1][m].is_finite() {
+                slot[*c as usize] = m as u32;
+            }
+        }
+        let dt = (steps[k] - steps[k - 1]) as f64 * GRID_S;
+        let lim = v_max_mps * dt + 1e-9;
+        let dp = [
+            centres[k][0] - centres[k - 1][0],
+            centres[k][1] - centres[k - 1][1],
+        ];
+        // this step's moves and their pace cost
+        let step_moves: Vec<(isize, isize, f32)> = moves
+            .iter()
+            .filter(|m| m.2[0].hypot(m.2[1]) <= lim)
+            .map(|(o, mid, v)| {
+                (
+                    *o,
+                    *mid,
+                    (SPEED_WEIGHT * (v[0] - dp[0]).hypot(v[1] - dp[1])) as f32,
+                )
+            })
+            .collect();
+        let here = if k == steps.len() - 1 {
+            vec![end as u32]
+        } else {
+            disc(k)
+        };
+        let prev = &costs[k - 1];
+        let mut ck = Vec::with_capacity(here.len());
+        let mut pk = Vec::with_capacity(here.len());
+        for c in &here {
+            let c = *c as usize;
+            let (i, j) = dxy(c);
+            let p = at(i, j);
+            let own = (p[0] - centres[k][0]).hypot(p[1] - centres[k][1]) as f32;
+            let mut best = (f32::INFINITY, u32::MAX);
+            for (o, mid, w) in &step_moves {
+                // in the grid by construction (its padding covers a move)
+                let m = slot[(c as isize - o) as usize];
+                if m == u32::MAX || !free[(c as isize - mid) as usize] {
+                    continue;
+                }
+                let total = prev[m as usize] + w;
+                if total < best.0 {
+                    best = (total, m);
+                }
+            }
+            ck.push(best.0 + own);
+            pk.push(best.1);
+        }
+        if ck.iter().all(|c| !c.is_finite()) {
+            return None;
+        }
+        cands.push(here);
+        costs.push(ck);
+        parents.push(pk);
+    }
+    let last = steps.len() - 1;
+    if !costs[last][0].is_finite() {
+        return None;
+    }
+    let mut out = vec![[0.0; 2]; steps.len()];
+    let mut m = 0u32;
+    for k in (0..=last).rev() {
+        let c = cands[k][m as usize] as usize;
+        out[k] = at(c % nx, c / nx);
+        m = parents[k][m as usize];
+    }
+    out[0] = centres[0];
+    out[last] = centres[last];
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::{Reference, Segment};
+    use crate::shaping::Shaped;
+
+    /// A lobe of a figure-eight that runs through a cluster of eight circles (suite
+    /// seed 17, case 359): no sideways bend of up to 1.5 m passes it (no chain of
+    /// normal intervals), but a path in the plane does, under the cluster.
+    fn lobe() -> (Reference, Vec<PassCircle>) {
+        let base = Reference::FigureEight {
+            center_m: [1.3412561725771153, 0.03192366346979014],
+            amplitude_m: [4.547811745517479, 1.859589341948093],
+            omega_radps: 0.18613194298326843,
+        };
+        let circles = [
+            ([5.576, -0.155], 0.338),
+            ([6.505, 2.316], 0.341),
+            ([4.474, 0.808], 0.269),
+            ([5.736, 1.040], 0.295),
+            ([4.270, 2.440], 0.433),
+            ([5.199, 1.647], 0.286),
+            ([5.858, 1.495], 0.569),
+            ([4.932, 1.193], 0.541),
+        ]
+        .iter()
+        .map(|(c, r)| PassCircle {
+            center_m: *c,
+            radius_m: r + 0.11,
+        })
+        .collect();
+        (base, circles)
+    }
+
+    fn depth(p: [f64; 2], circles: &[PassCircle]) -> f64 {
+        circles
+            .iter()
+            .map(|c| c.radius_m - (p[0] - c.center_m[0]).hypot(p[1] - c.center_m[1]))
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[test]
+    fn a_lobe_no_sideways_bend_passes_is_planned_in_the_plane_and_keeps_out() {
+        let (base, circles) = lobe();
+        let off = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, None);
+        assert!(
+            off.is_none(),
+            "without the detour the window has a plan: {off:?}"
+        );
+        let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some([2.625, 2.0]))
+            .expect("the detour shapes the window");
+        assert!(s.bumps.is_empty());
+        assert_eq!(s.detours.len(), 1);
+        let d = &s.detours[0];
+        let (mut deepest, mut slowest, mut fastest, mut farthest, mut sharpest) =
+            (f64::NEG_INFINITY, f64::INFINITY, 0.0f64, 0.0f64, 0.0f64);
+        let h = 1e-4;
+        for k in 0..=1200 {
+            let t = k as f64 * 0.01;
+            let r = s.sample(t);
+            deepest = deepest.max(depth([r.x_m, r.y_m], &circles));
+            slowest = slowest.min(r.v_mps);
+            fastest = fastest.max(r.v_mps);
+            if !s.steep_s.iter().any(|(a, b)| t >= *a && t <= *b) {
+                sharpest = sharpest.max(r.w_radps.abs());
+            }
+            let p = base.position(t);
+            farthest = farthest.max((r.x_m - p[0]).hypot(r.y_m - p[1]));
+            // the analytic derivatives are the displacement's
+            let [_, d1, d2] = d.displacement(t);
+            let (a, b) = (d.displacement(t - h), d.displacement(t + h));
+            for c in 0..2 {
+                let fd1 = (b[0][c] - a[0][c]) / (2.0 * h);
+                let fd2 = (b[1][c] - a[1][c]) / (2.0 * h);
+                assert!((fd1 - d1[c]).abs() < 1e-5, "t {t}: D' {} vs {fd1}", d1[c]);
+                assert!((fd2 - d2[c]).abs() < 1e-4, "t {t}: D'' {} vs {fd2}", d2[c]);
+            }
+        }
+        assert!(
+            deepest <= MAX_DEPTH_M,
+            "the detour enters a pass circle by {deepest}"
+        );
+        assert!(slowest >= MIN_SPEED_MPS, "it slows to {slowest} m/s");
+        // outside its steep spans (retimed) it asks no more yaw rate than the cap
+        assert!(sharpest <= 2.0, "it turns at {sharpest} rad/s");
+        // the search's caps, with what smoothing and quantisation add
+        assert!(fastest < 2.625 * 1.2, "it runs at {fastest} m/s");
+        assert!(farthest < 1.5 + 0.2, "it leaves the base by {farthest} m");
+        // before the detour's reach it is the base reference exactly
+        let before = d.lo_s - 0.01;
+        assert_eq!(s.sample(before), base.sample(before), "lo {}", d.lo_s);
+    }
+
+    /// The deepest the shaped path of `s` comes into `circles` over `[0, 15]` s, m.
+    fn deepest(s: &Shaped, circles: &[PassCircle]) -> f64 {
+        (0..=1500)
+            .map(|k| s.position(k as f64 * 0.01))
+            .map(|p| depth(p, circles))
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[test]
+    fn where_the_best_sideways_bend_enters_a_circle_the_detour_keeps_out() {
+        // A figure-eight through 13 circles (suite seed 18, case 425): every chain of
+        // normal intervals the smoothing fits goes through a pass circle somewhere (the
+        // plan the filter would have had to correct), the plane has a clear way.
+        let base = Reference::FigureEight {
+            center_m: [1.7463503533977094, 1.0062308279721752],
+            amplitude_m: [3.811250468473694, 2.7537885676099165],
+            omega_radps: 0.25897663026720147,
+        };
+        let circles: Vec<PassCircle> = [
+            ([4.187, -0.325], 0.356),
+            ([4.463, -0.277], 0.245),
+            ([4.985, 4.155], 0.219),
+            ([3.818, 3.521], 0.236),
+            ([2.180, -1.088], 0.433),
+            ([4.370, 5.164], 0.278),
+            ([4.712, 3.434], 0.227),
+            ([4.252, 4.456], 0.313),
+            ([5.224, 3.015], 0.331),
+            ([5.569, 4.028], 0.273),
+            ([4.503, 3.775], 0.225),
+            ([5.537, 1.411], 0.307),
+            ([5.115, -0.570], 0.250),
+        ]
+        .iter()
+        .map(|(c, r)| PassCircle {
+            center_m: *c,
+            radius_m: r + 0.11,
+        })
+        .collect();
+        let off = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, None).expect("bends");
+        assert!(off.detours.is_empty());
+        let bent = deepest(&off, &circles);
+        assert!(bent > 0.01, "the bends keep out ({bent}): nothing to test");
+        let on = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, Some([2.625, 2.0])).unwrap();
+        assert!(!on.detours.is_empty(), "no detour");
+        let now = deepest(&on, &circles);
+        assert!(
+            now <= MAX_DEPTH_M,
+            "the detour enters a pass circle by {now}"
+        );
+        assert!(
+            on.bumps.len() < off.bumps.len(),
+            "the detour replaces a bump"
+        );
+        // it turns faster than w_max in places: those are steep spans, retimed
+        let d = &on.detours[0];
+        let sharp: Vec<f64> = (0..=1500)
+            .map(|k| k as f64 * 0.01)
+            .filter(|t| *t >= d.lo_s && *t <= d.hi_s && on.sample(*t).w_radps.abs() > 2.0)
+            .collect();
+        assert!(
+            !sharp.is_empty(),
+            "no sharp turn: the retiming is not tested here"
+        );
+        for t in sharp {
+            assert!(
+                on.steep_s.iter().any(|(a, b)| t >= *a && t <= *b),
+                "t {t}: a turn above w_max outside the steep spans {:?}",
+                on.steep_s
+            );
+        }
+    }
+
+    #[test]
+    fn a_wall_that_closes_the_corridor_has_no_detour() {
+        // a straight 1 m/s path into overlapping circles from y = -3 to 3: no path
+        // within 1.5 m of the reference passes, so the window stays unshaped (the
+        // filter stops the robot in front: blocked)
+        let base = Reference::Piecewise {
+            start_m: [0.0, 0.0],
+            segments: vec![Segment {
+                duration_s: f64::INFINITY,
+                velocity_mps: [1.0, 0.0],
+            }],
+            corner_blend_s: 0.0,
+        };
+        let wall: Vec<PassCircle> = (-6..=6)
+            .map(|k| PassCircle {
+                center_m: [5.0, k as f64 * 0.5],
+                radius_m: 0.4,
+            })
+            .collect();
+        let window: Vec<RefSample> = (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect();
+        assert!(plan(&window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
+        assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some([2.625, 2.0])).is_none());
+    }
+}
