@@ -244,13 +244,7 @@ fn search(
     let centres: Vec<[f64; 2]> = steps.iter().map(|i| pos(&window[*i])).collect();
     let reach = (v_max_mps * STEP_S / CELL_M).floor() as isize;
     let pad = max_offset_m + (reach + 2) as f64 * CELL_M;
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for c in &centres {
-        x0 = x0.min(c[0] - pad);
-        y0 = y0.min(c[1] - pad);
-        x1 = x1.max(c[0] + pad);
-        y1 = y1.max(c[1] + pad);
-    }
+    let ([x0, y0], [x1, y1]) = crate::geometry::padded_bounds(&centres, pad);
     let nx = ((x1 - x0) / CELL_M).ceil() as usize + 1;
     let ny = ((y1 - y0) / CELL_M).ceil() as usize + 1;
     let at = |i: usize, j: usize| [x0 + i as f64 * CELL_M, y0 + j as f64 * CELL_M];

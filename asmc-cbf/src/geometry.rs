@@ -116,6 +116,19 @@ impl Obstacle {
     }
 }
 
+/// The box `([x0, y0], [x1, y1])` holding every point of `points` grown by `pad` on
+/// each side (a grid laid over a path and its surroundings).
+pub fn padded_bounds(points: &[[f64; 2]], pad: f64) -> ([f64; 2], [f64; 2]) {
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for p in points {
+        for c in 0..2 {
+            lo[c] = lo[c].min(p[c] - pad);
+            hi[c] = hi[c].max(p[c] + pad);
+        }
+    }
+    (lo, hi)
+}
+
 /// Wrap an angle to `[-pi, pi)`.
 pub fn wrap_angle(a: f64) -> f64 {
     let mut r = (a + PI).rem_euclid(2.0 * PI) - PI;

@@ -59,13 +59,7 @@ struct Grid {
 impl Grid {
     fn new(centres: &[[f64; 2]], obstacles: &[Obstacle], margin_m: f64) -> Self {
         let w = CORRIDOR_HALF_WIDTH_M + 2.0 * CELL_M;
-        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for c in centres {
-            x0 = x0.min(c[0] - w);
-            y0 = y0.min(c[1] - w);
-            x1 = x1.max(c[0] + w);
-            y1 = y1.max(c[1] + w);
-        }
+        let ([x0, y0], [x1, y1]) = asmc_cbf::geometry::padded_bounds(centres, w);
         let nx = ((x1 - x0) / CELL_M).ceil() as usize + 1;
         let ny = ((y1 - y0) / CELL_M).ceil() as usize + 1;
         let mut free = vec![true; nx * ny];
