@@ -32,8 +32,8 @@
 //!
 //! **Sharp turns.** The search does not bound the turn rate, so where the smoothed
 //! path asks a yaw rate above `retime_turn_fraction` of `plant.w_max_radps`, that span
-//! is returned as steep and retimed like a steep passage ([`crate::retime`]). Measured
-//! on the suite (seeds 1-32): rejecting such detours instead fixed 2 stalls, not 5.
+//! is returned as steep and retimed like a steep passage ([`crate::retime`]) rather
+//! than the detour being dropped.
 //!
 //! Nothing else changes: windows with a clear plan keep their bumps, and the filter
 //! stays the guarantee under every reference.
@@ -57,6 +57,10 @@ pub const SPEED_WEIGHT: f64 = 2.0;
 pub const MAX_DEPTH_M: f64 = 0.02;
 /// Slowest the smoothed path may move, m/s.
 pub const MIN_SPEED_MPS: f64 = 0.05;
+/// Longest window a detour is planned for, s: the search's table grows with the
+/// window's steps and the smoothing's kernel with their square (120 s: about 60 MB and
+/// 50 MB). A reference inside the circles for longer is left to the normal planner.
+pub const MAX_WINDOW_S: f64 = 120.0;
 /// Most push-out rounds of the smoothing.
 const FIT_ROUNDS: usize = 300;
 /// Share of a point's miss added to its amplitude per round (beyond the plain
@@ -114,7 +118,7 @@ pub fn plan(
     sigma_s: f64,
 ) -> Option<(Detour, Option<(f64, f64)>)> {
     let n = window.len();
-    if n < 2 {
+    if n < 2 || (n - 1) as f64 * GRID_S > MAX_WINDOW_S {
         return None;
     }
     let q = search(window, circles, max_offset_m, v_max_mps)?;
@@ -315,9 +319,7 @@ fn search(
     let mut parents: Vec<Vec<u32>> = vec![vec![u32::MAX]];
     let mut slot = vec![u32::MAX; nx * ny]; // cell -> index in the previous step
     for k in 1..steps.len() {
-        for c in &cands[k - 1] {
-            slot[*c as usize] = u32::MAX;
-        }
+        // clear the step before's marks (the cells of step k - 1 were never marked)
         if k >= 2 {
             for c in &cands[k - 2] {
                 slot[*c as usize] = u32::MAX;
@@ -412,7 +414,7 @@ mod tests {
             amplitude_m: [4.547811745517479, 1.859589341948093],
             omega_radps: 0.18613194298326843,
         };
-        let circles = [
+        let circles = pass_circles(&[
             ([5.576, -0.155], 0.338),
             ([6.505, 2.316], 0.341),
             ([4.474, 0.808], 0.269),
@@ -421,14 +423,20 @@ mod tests {
             ([5.199, 1.647], 0.286),
             ([5.858, 1.495], 0.569),
             ([4.932, 1.193], 0.541),
-        ]
-        .iter()
-        .map(|(c, r)| PassCircle {
-            center_m: *c,
-            radius_m: r + 0.11,
-        })
-        .collect();
+        ]);
         (base, circles)
+    }
+
+    /// Pass circles of obstacles `(centre, radius)`, the radius grown as the product
+    /// defaults grow it (margin 0.05, look-ahead 0.03, shaping clearance 0.03).
+    fn pass_circles(obstacles: &[([f64; 2], f64)]) -> Vec<PassCircle> {
+        obstacles
+            .iter()
+            .map(|(c, r)| PassCircle {
+                center_m: *c,
+                radius_m: r + 0.11,
+            })
+            .collect()
     }
 
     fn depth(p: [f64; 2], circles: &[PassCircle]) -> f64 {
@@ -508,7 +516,7 @@ mod tests {
             amplitude_m: [3.811250468473694, 2.7537885676099165],
             omega_radps: 0.25897663026720147,
         };
-        let circles: Vec<PassCircle> = [
+        let circles = pass_circles(&[
             ([4.187, -0.325], 0.356),
             ([4.463, -0.277], 0.245),
             ([4.985, 4.155], 0.219),
@@ -522,13 +530,7 @@ mod tests {
             ([4.503, 3.775], 0.225),
             ([5.537, 1.411], 0.307),
             ([5.115, -0.570], 0.250),
-        ]
-        .iter()
-        .map(|(c, r)| PassCircle {
-            center_m: *c,
-            radius_m: r + 0.11,
-        })
-        .collect();
+        ]);
         let off = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, None).expect("bends");
         assert!(off.detours.is_empty());
         let bent = deepest(&off, &circles);

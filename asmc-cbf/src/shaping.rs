@@ -104,7 +104,8 @@ pub struct Shaped {
     /// from [`STEEP_PAD_S`] before the first such sample of a window to as long after
     /// its last. The retiming ([`crate::retime`]) slows the clock there.
     pub steep_s: Vec<(f64, f64)>,
-    /// Windows no chain of normal intervals passes, planned in the plane instead
+    /// Windows no chain of normal intervals passes cleanly (none at all, or each one
+    /// the smoothing fits through a pass circle), planned in the plane instead
     /// ([`crate::detour`]): their displacements add to the bumps' offsets.
     pub detours: Vec<Detour>,
 }
@@ -324,9 +325,6 @@ fn is_steep(delta: &[f64], base: &[(f64, f64)]) -> bool {
         .any(|d| *d > MAX_HEADING_DEV_RAD)
 }
 
-/// The amplitudes of one window's bump (module docs, "Planning"), or `None` when no
-/// passage of at most `max` sideways exists. `base[k]` is the base reference's `(v,
-/// kappa)` at sample `k`.
 /// What a plan is: clear of every pass circle and gentle, clear but steep, or the
 /// least deep of plans that all enter a circle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -336,6 +334,9 @@ enum Fit {
     Deep,
 }
 
+/// The amplitudes of one window's bump and what the plan is (module docs,
+/// "Planning"), or `None` when no passage of at most `max` sideways exists. `base[k]`
+/// is the base reference's `(v, kappa)` at sample `k`.
 fn plan(
     free: &[Vec<(f64, f64)>],
     base: &[(f64, f64)],

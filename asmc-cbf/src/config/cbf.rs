@@ -390,14 +390,17 @@ pub struct ShapingConfig {
     #[serde(default = "one")]
     pub retime_turn_fraction: f64,
     /// Fastest speed the retimed reference asks (catching up included), and the speed
-    /// cap of a detour's search (`detour`), as a fraction of `plant.v_max_mps`. Default 0.75, range [`RETIME_SPEED_FRACTION`]: the robot,
-    /// behind its reference, needs speed beyond the reference's to close the gap.
+    /// cap of a detour's search (`detour`), as a fraction of `plant.v_max_mps`.
+    /// Default 0.75, range [`RETIME_SPEED_FRACTION`]: the robot, behind its reference,
+    /// needs speed beyond the reference's to close the gap.
     #[serde(default = "d_retime_speed")]
     pub retime_speed_fraction: f64,
-    /// Plan a window that no sideways bend passes (no chain of normal intervals) in
-    /// the plane instead ([`crate::detour`]), at up to `retime_speed_fraction` of
-    /// `plant.v_max_mps`; off, such a window stays unshaped and the filter alone finds
-    /// the way. Product default true.
+    /// Plan a window that no sideways bend passes cleanly (no chain of normal
+    /// intervals, or each one the smoothing fits goes through a pass circle) in the
+    /// plane instead ([`crate::detour`]), at up to `retime_speed_fraction` of
+    /// `plant.v_max_mps`; its turns above `retime_turn_fraction` of `plant.w_max_radps`
+    /// are retimed. Off, such a window stays unshaped (or keeps the bend that went
+    /// least deep) and the filter finds the way. Product default true.
     #[serde(default = "yes")]
     pub detour: bool,
 }
