@@ -1,10 +1,12 @@
 //! The passage of last resort (issue 8): a planning window for which the shaping
 //! planner ([`crate::shaping`]) finds no chain of normal intervals at all (a lobe of a
 //! figure-eight inside a cluster, a way round that needs more than a sideways bend),
-//! or only chains whose smoothed curve still goes through a pass circle, is planned in
-//! the plane instead, as a *time-indexed* path, then smoothed. Before, such a window
-//! was left unshaped, or shaped through a circle, and the reactive filter had to find
-//! the way alone; in clutter it often ended in a pocket (suite stalls).
+//! or only chains whose smoothed curve still goes through a pass circle, or only a
+//! steep one (a sideways bend that turns sharply off the path), is planned in the
+//! plane instead, as a *time-indexed* path, then smoothed. Before, such a window was
+//! left unshaped, or shaped through a circle, and the reactive filter had to find the
+//! way alone; in clutter it often ended in a pocket (suite stalls). A steep bend that
+//! gets no detour is kept, and retimed ([`crate::retime`]).
 //!
 //! **Search.** Every [`STEP_S`] of the window the path holds one cell of a
 //! [`CELL_M`] grid: a cell free of every pass circle (grown by [`SLACK_M`]) and within
@@ -33,7 +35,10 @@
 //! **Sharp turns.** The search does not bound the turn rate, so where the smoothed
 //! path asks a yaw rate above `retime_turn_fraction` of `plant.w_max_radps`, that span
 //! is returned as steep and retimed like a steep passage ([`crate::retime`]) rather
-//! than the detour being dropped.
+//! than the detour being dropped. It is looked for wherever the displacement reaches
+//! (6 sigma either side of the window), so a sharp corner of the task's own just
+//! before the detour is slowed with it: a robot that comes out of the corner late
+//! cuts inside the detour, into the pocket it goes round (suite seed 26, case 284).
 //!
 //! Nothing else changes: windows with a clear plan keep their bumps, and the filter
 //! stays the guarantee under every reference.
@@ -106,11 +111,13 @@ impl Detour {
 }
 
 /// The detour through `window` (the base reference's samples, [`GRID_S`] apart, whose
-/// first and last lie outside every circle) and the span, s, in which it turns faster
-/// than `w_max_radps` (if any); `None` when no path exists or its smoothing does not
-/// keep out (module docs).
+/// first and last lie outside every circle) and the span, s, in which the shaped path
+/// turns faster than `w_max_radps` (if any) over `around` (the base's samples from
+/// the Gaussians' reach, 6 sigma, before the window to as far after it); `None` when
+/// no path exists or its smoothing does not keep out (module docs).
 pub fn plan(
     window: &[RefSample],
+    around: &[RefSample],
     circles: &[PassCircle],
     max_offset_m: f64,
     v_max_mps: f64,
@@ -210,12 +217,14 @@ pub fn plan(
     // the shaped reference's speed and yaw rate (eq. 9) on every sample
     let mut slowest = f64::INFINITY;
     let mut sharp: Option<(f64, f64)> = None;
-    for r in window {
+    for r in around {
         let [_, d1, d2] = detour.displacement(r.t_s);
         let v = [r.dx_mps + d1[0], r.dy_mps + d1[1]];
         let a = [r.ddx_mps2 + d2[0], r.ddy_mps2 + d2[1]];
         let v2 = v[0] * v[0] + v[1] * v[1];
-        slowest = slowest.min(v2.sqrt());
+        if (window[0].t_s..=window[n - 1].t_s).contains(&r.t_s) {
+            slowest = slowest.min(v2.sqrt());
+        }
         if ((v[0] * a[1] - v[1] * a[0]) / v2.max(1e-12)).abs() > w_max_radps {
             sharp = Some(sharp.map_or((r.t_s, r.t_s), |(a, _)| (a, r.t_s)));
         }
@@ -585,7 +594,7 @@ mod tests {
             })
             .collect();
         let window: Vec<RefSample> = (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect();
-        assert!(plan(&window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
+        assert!(plan(&window, &window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
         assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some([2.625, 2.0])).is_none());
     }
 }

@@ -2,8 +2,9 @@
 //!
 //! Where the only clear passage the shaping finds turns sharply off the task's path (a
 //! *steep* span, [`crate::shaping::Shaped::steep_s`]: more than
-//! [`crate::shaping::MAX_HEADING_DEV_RAD`] off its direction), the shaped path may ask
-//! a yaw rate the robot does not have at the task's speed. The robot then cuts the bend,
+//! [`crate::shaping::MAX_HEADING_DEV_RAD`] off its direction; or where a detour,
+//! [`crate::detour`], turns faster than the cap), the shaped path may ask a yaw rate
+//! the robot does not have at the task's speed. The robot then cuts the bend,
 //! leaves the passage and ends in a pocket of the obstacles or on their far side (the
 //! suite's stalls). So there, and only there, the reference's clock is slowed until its
 //! yaw rate fits the input box; after it, the clock runs faster until it has caught up

@@ -102,11 +102,14 @@ pub struct Shaped {
     /// Time spans, s, in which the shaped path is *steep*: it turns more than
     /// [`MAX_HEADING_DEV_RAD`] off the base path (a passage only a sharp turn threads),
     /// from [`STEEP_PAD_S`] before the first such sample of a window to as long after
-    /// its last. The retiming ([`crate::retime`]) slows the clock there.
+    /// its last, and the spans round a detour in which the shaped path turns faster
+    /// than the cap ([`crate::detour::plan`]). The retiming ([`crate::retime`]) slows
+    /// the clock there.
     pub steep_s: Vec<(f64, f64)>,
-    /// Windows no chain of normal intervals passes cleanly (none at all, or each one
-    /// the smoothing fits through a pass circle), planned in the plane instead
-    /// ([`crate::detour`]): their displacements add to the bumps' offsets.
+    /// Windows no chain of normal intervals passes cleanly and gently (none at all,
+    /// each one the smoothing fits through a pass circle, or the only clear one
+    /// steep), planned in the plane instead ([`crate::detour`]): their displacements
+    /// add to the bumps' offsets.
     pub detours: Vec<Detour>,
 }
 
@@ -551,7 +554,11 @@ impl Shaped {
             if lo as f64 * GRID_S - 6.0 * sigma > duration_s {
                 continue; // reaches nothing of the run
             }
-            extend(&mut samples, hi);
+            // the detour's displacement reaches 6 sigma past the window: its yaw rate
+            // is checked there too (a sharp turn of the task's just before it is one)
+            let reach = (6.0 * sigma / GRID_S).ceil() as usize;
+            extend(&mut samples, hi + reach);
+            let around = &samples[lo.saturating_sub(reach)..hi + reach];
             let window = &samples[lo..hi];
             let free: Vec<Vec<(f64, f64)>> = window
                 .iter()
@@ -565,12 +572,13 @@ impl Shaped {
                 .map(|r| (r.v_mps, r.w_radps / r.v_mps.max(1e-9)))
                 .collect();
             let planned = plan(&free, &base_vk, max_offset_m, sigma);
-            // no chain at all, or every one the smoothing fits goes through a pass
-            // circle: plan the window in the plane, when allowed ([`crate::detour`])
-            if matches!(planned, None | Some((_, Fit::Deep))) {
-                if let Some((d, sharp)) = detour_limits
-                    .and_then(|[v, w]| detour::plan(window, circles, max_offset_m, v, w, sigma))
-                {
+            // no chain at all, every one the smoothing fits goes through a pass circle,
+            // or the only clear one is steep: plan the window in the plane, when
+            // allowed ([`crate::detour`]; failing that a steep plan is retimed)
+            if matches!(planned, None | Some((_, Fit::Deep | Fit::Steep))) {
+                if let Some((d, sharp)) = detour_limits.and_then(|[v, w]| {
+                    detour::plan(window, around, circles, max_offset_m, v, w, sigma)
+                }) {
                     detours.push(d);
                     if let Some((a, b)) = sharp {
                         steep_s.push((a - STEEP_PAD_S, b + STEEP_PAD_S));

@@ -617,3 +617,67 @@ fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
     assert!(!now.collision && !now.stall.is_stall(), "with it: {now:?}");
     assert!(now.lag_end_m.abs() < 0.5, "{now:?}");
 }
+
+#[test]
+fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
+    // Suite seed 26, case 284: waypoints turn 145 degrees at 1.27 m/s and, a second
+    // later, run into a dead end of eight circles. The only sideways bend round it is
+    // steep, so the window is planned in the plane; the detour starts within its
+    // Gaussians' reach of the corner, and unless the corner is retimed with it the
+    // robot comes out of the corner late, cuts inside the detour and stops in the
+    // pocket between the circles (it stood still for 6.9 s).
+    let mut text = String::from(
+        "[run]\nname = \"corner\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"waypoints\"\n\
+         points_m = [[1.9872664299406604, 0.45987838023344185], \
+         [-0.6432706261106302, -1.6316452944898172], \
+         [3.013857194757621, -6.0894315731617015], \
+         [4.431421741967334, -11.675249449065001]]\n\
+         speed_mps = 1.2685283828816265\ncorner_blend_s = 0.5\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n",
+    );
+    for c in [
+        [0.385609685877325, -4.2508174709296185],
+        [0.8318488924561356, -3.884726834204936],
+        [1.2780880990349464, -3.5186361974802534],
+        [1.724327305613757, -3.152545560755571],
+        [1.2829163339264817, -2.6144960669384263],
+        [-0.05580128580995036, -3.712767977112474],
+        [0.8415053622392065, -2.076446573121282],
+        [-0.49721225749722564, -3.1747184832953295],
+    ] {
+        text += &format!(
+            "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = 0.43351347546969543\n",
+            c[0], c[1]
+        );
+    }
+    let s = asmc_cbf::Scenario::from_toml_str(&text, "corner").unwrap();
+    let shaped = s.shaped().expect("shaped");
+    assert!(!shaped.detours.is_empty(), "no detour: {shaped:?}");
+    // the task's corner (its yaw rate above w_max = 2 rad/s) lies in a steep span
+    let corner: Vec<f64> = (0..400)
+        .map(|k| k as f64 * 0.01)
+        .filter(|t| s.reference().sample(*t).w_radps.abs() > 2.0)
+        .collect();
+    assert!(!corner.is_empty(), "no sharp corner: nothing to test");
+    for t in corner {
+        assert!(
+            shaped.steep_s.iter().any(|(a, b)| t >= *a && t <= *b),
+            "t {t}: the corner is outside the steep spans {:?}",
+            shaped.steep_s
+        );
+    }
+    let case = gen::Case {
+        name: "corner".into(),
+        category: Category::DeadEnd,
+        kind: "waypoints",
+        origin: Origin::Fixed,
+        blocked: true,
+        scenario: s.clone(),
+    };
+    let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+    let sc = score::score(&s, true, &r);
+    assert!(!sc.collision, "{sc:?}");
+    assert!(sc.longest_stop_s < 1.0, "it stood still: {sc:?}");
+    assert!(sc.lag_end_m.abs() < 0.5, "{sc:?}");
+}

@@ -395,12 +395,14 @@ pub struct ShapingConfig {
     /// needs speed beyond the reference's to close the gap.
     #[serde(default = "d_retime_speed")]
     pub retime_speed_fraction: f64,
-    /// Plan a window that no sideways bend passes cleanly (no chain of normal
-    /// intervals, or each one the smoothing fits goes through a pass circle) in the
-    /// plane instead ([`crate::detour`]), at up to `retime_speed_fraction` of
-    /// `plant.v_max_mps`; its turns above `retime_turn_fraction` of `plant.w_max_radps`
-    /// are retimed. Off, such a window stays unshaped (or keeps the bend that went
-    /// least deep) and the filter finds the way. Product default true.
+    /// Plan a window that no sideways bend passes cleanly and gently (no chain of
+    /// normal intervals, each one the smoothing fits goes through a pass circle, or
+    /// the only clear one is steep) in the plane instead ([`crate::detour`]), at up
+    /// to `retime_speed_fraction` of `plant.v_max_mps`; its turns above
+    /// `retime_turn_fraction` of `plant.w_max_radps` (the task's own within the
+    /// detour's reach included) are retimed. Off, such a window keeps its steep bend,
+    /// or the bend that went least deep, or stays unshaped, and the filter finds the
+    /// way. Product default true.
     #[serde(default = "yes")]
     pub detour: bool,
 }
