@@ -458,12 +458,12 @@ mod tests {
     #[test]
     fn a_lobe_no_sideways_bend_passes_is_planned_in_the_plane_and_keeps_out() {
         let (base, circles) = lobe();
-        let off = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, None);
+        let off = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, None, None);
         assert!(
             off.is_none(),
             "without the detour the window has a plan: {off:?}"
         );
-        let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some([2.625, 2.0]))
+        let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some([2.625, 2.0]), None)
             .expect("the detour shapes the window");
         assert!(s.bumps.is_empty());
         assert_eq!(s.detours.len(), 1);
@@ -540,11 +540,11 @@ mod tests {
             ([5.537, 1.411], 0.307),
             ([5.115, -0.570], 0.250),
         ]);
-        let off = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, None).expect("bends");
+        let off = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, None, None).expect("bends");
         assert!(off.detours.is_empty());
         let bent = deepest(&off, &circles);
         assert!(bent > 0.01, "the bends keep out ({bent}): nothing to test");
-        let on = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, Some([2.625, 2.0])).unwrap();
+        let on = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, Some([2.625, 2.0]), None).unwrap();
         assert!(!on.detours.is_empty(), "no detour");
         let now = deepest(&on, &circles);
         assert!(
@@ -595,6 +595,6 @@ mod tests {
             .collect();
         let window: Vec<RefSample> = (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect();
         assert!(plan(&window, &window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
-        assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some([2.625, 2.0])).is_none());
+        assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some([2.625, 2.0]), None).is_none());
     }
 }

@@ -478,7 +478,10 @@ fn gaussians(a: &[f64], sigma: f64) -> Vec<f64> {
 
 impl Shaped {
     /// Shape `base` around `circles` for a run of `duration_s`; `None` when no sample
-    /// of the base path comes inside any circle (nothing to shape).
+    /// of the base path comes inside any circle (nothing to shape). `detour_limits`,
+    /// `[v, w]` caps: plan detours ([`crate::detour`]); `turn_cap_radps`: a bump's span
+    /// in which the shaped reference turns faster than it is steep too
+    /// (`cbf.shaping.retime_yaw_spans`).
     ///
     /// The shaping does not depend on the run's length: the grid runs on past
     /// `duration_s` by [`pad_s`] (and on to the end of a hump still open there), so no
@@ -493,6 +496,7 @@ impl Shaped {
         width_m: f64,
         max_offset_m: f64,
         detour_limits: Option<[f64; 2]>,
+        turn_cap_radps: Option<f64>,
     ) -> Option<Shaped> {
         if circles.is_empty() {
             return None;
@@ -604,12 +608,39 @@ impl Shaped {
                 t_s: ts,
             });
         }
-        (!bumps.is_empty() || !detours.is_empty()).then(|| Shaped {
+        let mut shaped = Shaped {
             base: base.clone(),
             bumps,
             steep_s,
             detours,
-        })
+        };
+        // a bump may turn off the path by less than MAX_HEADING_DEV_RAD and still ask
+        // more yaw rate than the robot has at the task's speed (a 0.5 m bump at 3 m/s):
+        // where the shaped reference turns faster than the cap, the bump's span is steep
+        if let Some(cap) = turn_cap_radps {
+            let spans: Vec<(f64, f64)> = shaped
+                .bumps
+                .iter()
+                .filter_map(|b| shaped.sharp_span(b.lo_s, b.hi_s, cap))
+                .collect();
+            shaped.steep_s.extend(spans);
+        }
+        (!shaped.bumps.is_empty() || !shaped.detours.is_empty()).then_some(shaped)
+    }
+
+    /// From [`STEEP_PAD_S`] before the first sample ([`GRID_S`] apart from `lo_s`, at
+    /// t >= 0) of `[lo_s, hi_s]` at which the shaped reference turns faster than
+    /// `cap_radps` to as long after the last; `None` when it never does.
+    fn sharp_span(&self, lo_s: f64, hi_s: f64, cap_radps: f64) -> Option<(f64, f64)> {
+        let n = ((hi_s - lo_s) / GRID_S).ceil() as usize;
+        let sharp = (0..=n)
+            .map(|k| lo_s + k as f64 * GRID_S)
+            .filter(|t| *t >= 0.0 && self.sample(*t).w_radps.abs() > cap_radps);
+        sharp
+            .fold(None, |s: Option<(f64, f64)>, t| {
+                Some(s.map_or((t, t), |(a, _)| (a, t)))
+            })
+            .map(|(a, b)| (a - STEEP_PAD_S, b + STEEP_PAD_S))
     }
 
     /// `[delta, delta', delta'']` at `t_s`: m, m/s, m/s^2.
@@ -701,7 +732,7 @@ mod tests {
         let runs: Vec<Shaped> = [t_close, 15.0, 40.0]
             .iter()
             .map(|d| {
-                Shaped::build(&base, &c, *d, 0.6, 1.5, Some([2.625, 2.0]))
+                Shaped::build(&base, &c, *d, 0.6, 1.5, Some([2.625, 2.0]), None)
                     .expect("the path enters the circle")
             })
             .collect();
@@ -737,7 +768,7 @@ mod tests {
     /// The reference `y = 0`, `x = t` shaped round `c` for 12 s, checked to keep out of
     /// every pass circle (to the plan's tolerance); the offset `delta` at each `x` of `at`.
     fn shaped_offsets(c: &[PassCircle], at: &[f64]) -> (Shaped, Vec<f64>) {
-        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5, Some([2.625, 2.0]))
+        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5, Some([2.625, 2.0]), None)
             .expect("the path enters a circle");
         let min = (0..=(12.0 / GRID_S) as usize)
             .map(|k| {
@@ -853,8 +884,48 @@ mod tests {
             0.6,
             1.5,
             Some([2.625, 2.0]),
+            None,
         )
         .expect("the path enters the circle");
         assert!(ellipse.steep_s.is_empty(), "{:?}", ellipse.steep_s);
+    }
+
+    #[test]
+    fn with_the_turn_cap_a_bump_that_turns_faster_than_it_is_steep() {
+        // The paper's ellipse round its one obstacle at up to 3 m/s: its bump turns off
+        // the path by less than MAX_HEADING_DEV_RAD (no steep span without the cap) but
+        // asks more than 2 rad/s; with the cap those samples lie in steep spans.
+        let build = |cap| {
+            Shaped::build(
+                &Reference::paper_ellipse(),
+                &[circle(-4.0, 2.0, 0.55)],
+                15.0,
+                0.6,
+                1.5,
+                Some([2.625, 2.0]),
+                cap,
+            )
+            .expect("the path enters the circle")
+        };
+        let (off, on) = (build(None), build(Some(2.0)));
+        assert!(off.steep_s.is_empty(), "{:?}", off.steep_s);
+        let fast: Vec<f64> = (0..=1500)
+            .map(|k| k as f64 * 0.01)
+            .filter(|t| on.bumps.iter().any(|b| *t >= b.lo_s && *t <= b.hi_s))
+            .filter(|t| on.sample(*t).w_radps.abs() > 2.0)
+            .collect();
+        assert!(
+            !fast.is_empty(),
+            "the bump keeps under 2 rad/s: nothing to test"
+        );
+        for t in fast {
+            assert!(
+                on.steep_s.iter().any(|(a, b)| t >= *a && t <= *b),
+                "t {t}: faster than the cap outside the steep spans {:?}",
+                on.steep_s
+            );
+        }
+        // the cap adds steep spans only: the shaped path itself is the same
+        assert_eq!(on.sample(4.5), off.sample(4.5));
     }
 }

@@ -405,6 +405,14 @@ pub struct ShapingConfig {
     /// way. Product default true.
     #[serde(default = "yes")]
     pub detour: bool,
+    /// Also count as steep (so retimed, with `retime`) where a bump's shaped reference
+    /// turns faster than `retime_turn_fraction` of `plant.w_max_radps`, not only where
+    /// it turns more than 0.8 rad off the path: at 3 m/s a gentle-looking bump asks
+    /// 5 rad/s. An experiment, off by default: on the suite it fixes fast S-bends the
+    /// robot loops out of, and makes more runs end over 1.5 m late (README, "Safety
+    /// layer"; `docs/layer/H8-yaw-steep.toml`).
+    #[serde(default)]
+    pub retime_yaw_spans: bool,
 }
 
 fn d_retime_speed() -> f64 {
@@ -432,6 +440,7 @@ impl Default for ShapingConfig {
             retime_turn_fraction: one(),
             retime_speed_fraction: d_retime_speed(),
             detour: true,
+            retime_yaw_spans: false,
         }
     }
 }

@@ -534,6 +534,8 @@ impl RawScenario {
                 f.shaping.retime_speed_fraction * self.plant.v_max_mps,
                 f.shaping.retime_turn_fraction * self.plant.w_max_radps,
             ]),
+            (f.shaping.retime && f.shaping.retime_yaw_spans)
+                .then_some(f.shaping.retime_turn_fraction * self.plant.w_max_radps),
         )
     }
 }
