@@ -44,7 +44,7 @@
 //! stays the guarantee under every reference.
 
 use crate::reference::RefSample;
-use crate::shaping::{PassCircle, GRID_S};
+use crate::shaping::{steep_span, PassCircle, GRID_S};
 use serde::{Deserialize, Serialize};
 
 /// Grid cell edge of the search, m.
@@ -111,8 +111,8 @@ impl Detour {
 }
 
 /// The detour through `window` (the base reference's samples, [`GRID_S`] apart, whose
-/// first and last lie outside every circle) and the span, s, in which the shaped path
-/// turns faster than `w_max_radps` (if any) over `around` (the base's samples from
+/// first and last lie outside every circle) and the steep span, s, in which the shaped
+/// path turns faster than `w_max_radps` (if any; [`steep_span`]) over `around` (the base's samples from
 /// the Gaussians' reach, 6 sigma, before the window to as far after it); `None` when
 /// no path exists or its smoothing does not keep out (module docs).
 pub fn plan(
@@ -215,20 +215,23 @@ pub fn plan(
         .filter_map(|p| miss(*p, 0.0).map(|(d, _)| d))
         .fold(0.0, f64::max);
     // the shaped reference's speed and yaw rate (eq. 9) on every sample
-    let mut slowest = f64::INFINITY;
-    let mut sharp: Option<(f64, f64)> = None;
-    for r in around {
+    let speed_turn = |r: &RefSample| {
         let [_, d1, d2] = detour.displacement(r.t_s);
         let v = [r.dx_mps + d1[0], r.dy_mps + d1[1]];
         let a = [r.ddx_mps2 + d2[0], r.ddy_mps2 + d2[1]];
         let v2 = v[0] * v[0] + v[1] * v[1];
-        if (window[0].t_s..=window[n - 1].t_s).contains(&r.t_s) {
-            slowest = slowest.min(v2.sqrt());
-        }
-        if ((v[0] * a[1] - v[1] * a[0]) / v2.max(1e-12)).abs() > w_max_radps {
-            sharp = Some(sharp.map_or((r.t_s, r.t_s), |(a, _)| (a, r.t_s)));
-        }
-    }
+        (v2.sqrt(), (v[0] * a[1] - v[1] * a[0]) / v2.max(1e-12))
+    };
+    let slowest = window
+        .iter()
+        .map(|r| speed_turn(r).0)
+        .fold(f64::INFINITY, f64::min);
+    let sharp = steep_span(
+        around
+            .iter()
+            .filter(|r| speed_turn(r).1.abs() > w_max_radps)
+            .map(|r| r.t_s),
+    );
     (depth <= MAX_DEPTH_M && slowest >= MIN_SPEED_MPS).then_some((detour, sharp))
 }
 fn pos(r: &RefSample) -> [f64; 2] {

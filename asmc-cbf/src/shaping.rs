@@ -300,6 +300,15 @@ pub const MAX_HEADING_DEV_RAD: f64 = 0.8;
 /// How far before its first steep sample and after its last a steep span reaches, s.
 const STEEP_PAD_S: f64 = 0.5;
 
+/// The steep span of the times `ts` (in order) at which a shaped path breaks a rule
+/// (turns too far off the path, or faster than a cap): from [`STEEP_PAD_S`] before
+/// the first to as long after the last; `None` when it never does.
+pub(crate) fn steep_span(mut ts: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    let first = ts.next()?;
+    let last = ts.last().unwrap_or(first);
+    Some((first - STEEP_PAD_S, last + STEEP_PAD_S))
+}
+
 /// At each sample of a window, the angle between the shaped path `p + delta n` and the
 /// base path's direction, rad: `atan(|delta'| / (v (1 - kappa delta)))`, and `pi / 2`
 /// where the offset curve folds back on itself (`1 - kappa delta <= 0.05`). `base[k]`
@@ -584,9 +593,7 @@ impl Shaped {
                     detour::plan(window, around, circles, max_offset_m, v, w, sigma)
                 }) {
                     detours.push(d);
-                    if let Some((a, b)) = sharp {
-                        steep_s.push((a - STEEP_PAD_S, b + STEEP_PAD_S));
-                    }
+                    steep_s.extend(sharp);
                     continue;
                 }
             }
@@ -595,11 +602,12 @@ impl Shaped {
             };
             let ts: Vec<f64> = window.iter().map(|r| r.t_s).collect();
             let devs = heading_devs(&gaussians(&amp, sigma), &base_vk);
-            let first = devs.iter().position(|d| *d > MAX_HEADING_DEV_RAD);
-            let last = devs.iter().rposition(|d| *d > MAX_HEADING_DEV_RAD);
-            if let (Some(a), Some(b)) = (first, last) {
-                steep_s.push((ts[a] - STEEP_PAD_S, ts[b] + STEEP_PAD_S));
-            }
+            steep_s.extend(steep_span(
+                ts.iter()
+                    .zip(&devs)
+                    .filter(|(_, d)| **d > MAX_HEADING_DEV_RAD)
+                    .map(|(t, _)| *t),
+            ));
             bumps.push(Bump {
                 sigma_s: sigma,
                 lo_s: ts[0] - 6.0 * sigma,
@@ -628,19 +636,16 @@ impl Shaped {
         (!shaped.bumps.is_empty() || !shaped.detours.is_empty()).then_some(shaped)
     }
 
-    /// From [`STEEP_PAD_S`] before the first sample ([`GRID_S`] apart from `lo_s`, at
+    /// The steep span ([`steep_span`]) of the samples ([`GRID_S`] apart from `lo_s`, at
     /// t >= 0) of `[lo_s, hi_s]` at which the shaped reference turns faster than
-    /// `cap_radps` to as long after the last; `None` when it never does.
+    /// `cap_radps`.
     fn sharp_span(&self, lo_s: f64, hi_s: f64, cap_radps: f64) -> Option<(f64, f64)> {
         let n = ((hi_s - lo_s) / GRID_S).ceil() as usize;
-        let sharp = (0..=n)
-            .map(|k| lo_s + k as f64 * GRID_S)
-            .filter(|t| *t >= 0.0 && self.sample(*t).w_radps.abs() > cap_radps);
-        sharp
-            .fold(None, |s: Option<(f64, f64)>, t| {
-                Some(s.map_or((t, t), |(a, _)| (a, t)))
-            })
-            .map(|(a, b)| (a - STEEP_PAD_S, b + STEEP_PAD_S))
+        steep_span(
+            (0..=n)
+                .map(|k| lo_s + k as f64 * GRID_S)
+                .filter(|t| *t >= 0.0 && self.sample(*t).w_radps.abs() > cap_radps),
+        )
     }
 
     /// `[delta, delta', delta'']` at `t_s`: m, m/s, m/s^2.
@@ -716,10 +721,6 @@ mod tests {
         // (which pass it again at + 4 pi s) track exactly the same shaped reference
         // over the common interval.
         let base = Reference::paper_ellipse();
-        let c = [PassCircle {
-            center_m: [-4.0, 2.0],
-            radius_m: 0.55,
-        }];
         let dist = |t: f64| {
             let p = base.position(t);
             (p[0] + 4.0).hypot(p[1] - 2.0)
@@ -728,13 +729,10 @@ mod tests {
             .map(|k| k as f64 * 0.01)
             .min_by(|a, b| dist(*a).total_cmp(&dist(*b)))
             .unwrap();
-        assert!(dist(t_close) < c[0].radius_m);
+        assert!(dist(t_close) < 0.55, "ellipse_shaped's pass circle");
         let runs: Vec<Shaped> = [t_close, 15.0, 40.0]
             .iter()
-            .map(|d| {
-                Shaped::build(&base, &c, *d, 0.6, 1.5, Some([2.625, 2.0]), None)
-                    .expect("the path enters the circle")
-            })
+            .map(|d| ellipse_shaped(*d, None))
             .collect();
         let n = (t_close / 0.01) as usize;
         for k in 0..=n {
@@ -763,6 +761,21 @@ mod tests {
             center_m: [x, y],
             radius_m: r,
         }
+    }
+
+    /// The paper's ellipse shaped round its one obstacle (pass circle 0.55 m) for
+    /// `horizon_s`, with the detour limits of its plant and the turn cap `cap`.
+    fn ellipse_shaped(horizon_s: f64, cap: Option<f64>) -> Shaped {
+        Shaped::build(
+            &Reference::paper_ellipse(),
+            &[circle(-4.0, 2.0, 0.55)],
+            horizon_s,
+            0.6,
+            1.5,
+            Some([2.625, 2.0]),
+            cap,
+        )
+        .expect("the path enters the circle")
     }
 
     /// The reference `y = 0`, `x = t` shaped round `c` for 12 s, checked to keep out of
@@ -877,16 +890,7 @@ mod tests {
             "steep spans {:?}",
             s.steep_s
         );
-        let ellipse = Shaped::build(
-            &Reference::paper_ellipse(),
-            &[circle(-4.0, 2.0, 0.55)],
-            15.0,
-            0.6,
-            1.5,
-            Some([2.625, 2.0]),
-            None,
-        )
-        .expect("the path enters the circle");
+        let ellipse = ellipse_shaped(15.0, None);
         assert!(ellipse.steep_s.is_empty(), "{:?}", ellipse.steep_s);
     }
 
@@ -895,19 +899,7 @@ mod tests {
         // The paper's ellipse round its one obstacle at up to 3 m/s: its bump turns off
         // the path by less than MAX_HEADING_DEV_RAD (no steep span without the cap) but
         // asks more than 2 rad/s; with the cap those samples lie in steep spans.
-        let build = |cap| {
-            Shaped::build(
-                &Reference::paper_ellipse(),
-                &[circle(-4.0, 2.0, 0.55)],
-                15.0,
-                0.6,
-                1.5,
-                Some([2.625, 2.0]),
-                cap,
-            )
-            .expect("the path enters the circle")
-        };
-        let (off, on) = (build(None), build(Some(2.0)));
+        let (off, on) = (ellipse_shaped(15.0, None), ellipse_shaped(15.0, Some(2.0)));
         assert!(off.steep_s.is_empty(), "{:?}", off.steep_s);
         let fast: Vec<f64> = (0..=1500)
             .map(|k| k as f64 * 0.01)
