@@ -391,8 +391,9 @@ pub struct ShapingConfig {
     pub retime_turn_fraction: f64,
     /// Fastest speed the retimed reference asks (catching up included), and the speed
     /// cap of a detour's search (`detour`), as a fraction of `plant.v_max_mps`.
-    /// Default 0.75, range [`RETIME_SPEED_FRACTION`]: the robot, behind its reference,
-    /// needs speed beyond the reference's to close the gap.
+    /// Default 1, range [`RETIME_SPEED_FRACTION`]: the robot, behind its reference,
+    /// needs speed beyond the reference's to close the gap (at 0.75 a clock retimed
+    /// round a 3 m/s reference cannot catch up; README, "Safety layer").
     #[serde(default = "d_retime_speed")]
     pub retime_speed_fraction: f64,
     /// Plan a window that no sideways bend passes cleanly and gently (no chain of
@@ -408,15 +409,15 @@ pub struct ShapingConfig {
     /// Also count as steep (so retimed, with `retime`) where a bump's shaped reference
     /// turns faster than `retime_turn_fraction` of `plant.w_max_radps`, not only where
     /// it turns more than 0.8 rad off the path: at 3 m/s a gentle-looking bump asks
-    /// 5 rad/s. An experiment, off by default: on the suite it fixes fast S-bends the
-    /// robot loops out of, and makes more runs end over 1.5 m late (README, "Safety
-    /// layer"; `docs/layer/H8-yaw-steep.toml`).
-    #[serde(default)]
+    /// 5 rad/s, and the robot loops out of the S-bend. Product default true (since
+    /// 2026-12-22: on the suite it fixes more stalls than it makes, README, "Safety
+    /// layer"; `docs/layer/H8-no-yaw-spans.toml` is the ablation).
+    #[serde(default = "yes")]
     pub retime_yaw_spans: bool,
 }
 
 fn d_retime_speed() -> f64 {
-    0.75
+    1.0
 }
 
 fn d_shape_clear() -> f64 {
@@ -440,7 +441,7 @@ impl Default for ShapingConfig {
             retime_turn_fraction: one(),
             retime_speed_fraction: d_retime_speed(),
             detour: true,
-            retime_yaw_spans: false,
+            retime_yaw_spans: true,
         }
     }
 }
