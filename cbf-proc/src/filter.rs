@@ -53,6 +53,9 @@ pub const VIOLATION_TOL: f64 = 1e-6;
 
 /// Linearise-and-solve rounds for [`CbfFormulation::Paper`].
 pub const PAPER_ITERATIONS: usize = 8;
+/// Backing speed the escape asks for when the robot is wedged (its rows forbid the
+/// turn too), m/s ([`SafetyFilter`]'s escape).
+pub const WEDGE_BACK_MPS: f64 = 0.3;
 
 /// Which step of the filter produced the command: the log's own enum, so the
 /// filter, the lab and the live logger share one definition.
@@ -525,8 +528,13 @@ impl SafetyFilter {
     /// with the largest right-hand side, i.e. the smallest `h`) lies ahead, the problem is solved again with the target
     /// turn rate `w = side w_max`: a full turn away from that obstacle, to the side it
     /// chose first for as long as its row stays violated by the nominal command (no
-    /// dithering between sides). Only the target changes: the rows, and so the
-    /// guarantee, are the same, and a re-solve that cannot meet them is discarded.
+    /// dithering between sides). A robot nosed into the V between two circles is
+    /// *wedged*: the look-ahead point's swing would cut into one row or the other, so
+    /// the turn re-solve stops it again (`|v| < 0.05`, `|w| < w_max / 4`). Then the
+    /// target is [`WEDGE_BACK_MPS`] backwards at the same full turn, kept when it
+    /// turns more (suite seed 17, case 062: it stood 3.6 s in such a V; lab's
+    /// `tests/suite.rs`). Only the target changes: the rows, and so the guarantee,
+    /// are the same, and a re-solve that cannot meet them is discarded.
     fn escape(&mut self, target: Command) -> (Command, FilterPath, bool) {
         let u0 = target.saturate(&self.limits);
         for (side, r) in self.escape_side.iter_mut().zip(&self.rows) {
@@ -551,10 +559,18 @@ impl SafetyFilter {
         let turn = Command::new(target.v_mps, self.escape_side[i] * self.limits.w_max_radps);
         let second = self.solve_rows(turn);
         if second.2 {
-            first
-        } else {
-            second
+            return first;
         }
+        // wedged (a pocket whose rows forbid the turn as well): back off while turning
+        let w_max = self.limits.w_max_radps;
+        if second.0.v_mps.abs() < 0.05 && second.0.w_radps.abs() < 0.25 * w_max {
+            let back = Command::new(-WEDGE_BACK_MPS, self.escape_side[i] * w_max);
+            let third = self.solve_rows(back);
+            if !third.2 && third.0.w_radps.abs() > second.0.w_radps.abs() {
+                return third;
+            }
+        }
+        second
     }
 
     /// The paper's eq. 77 condition, solved locally (module docs).

@@ -681,3 +681,89 @@ fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
     assert!(sc.longest_stop_s < 1.0, "it stood still: {sc:?}");
     assert!(sc.lag_end_m.abs() < 0.5, "{sc:?}");
 }
+
+#[test]
+fn a_robot_wedged_in_a_pocket_backs_out_turning() {
+    // Suite seed 17, case 062: waypoints into a cluster, the reference turning its
+    // corner inside a circle. The robot, nosed into the V between two overlapping
+    // circles, can turn neither way (both rows forbid the look-ahead point's swing),
+    // and the escape's turn re-solve gave the stop again: it stood still 3.6 s. The
+    // escape now backs off while it turns.
+    let mut text = String::from(
+        "[run]\nname = \"wedge\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"waypoints\"\n\
+         points_m = [[-0.8865108648095239, 0.27677171111026855], \
+         [-4.69808199484823, -2.2885922568385513], \
+         [-2.4997397366447913, -6.518295612791629]]\n\
+         speed_mps = 1.0289774143077535\ncorner_blend_s = 0.5\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n",
+    );
+    for (c, r) in [
+        (
+            [-4.8002769785437716, -1.9450695777002809],
+            0.4760160534035895,
+        ),
+        (
+            [-3.034846172117482, -2.5758523046730843],
+            0.22111335399248602,
+        ),
+        (
+            [-3.2649787482402766, -4.390613195419258],
+            0.49942337427750744,
+        ),
+        (
+            [-4.430091866326771, -2.8392052337476796],
+            0.47795254707263046,
+        ),
+        (
+            [-3.9374427776226204, -2.420804194817334],
+            0.5654612225447238,
+        ),
+        (
+            [-2.6561025422820963, -6.277505531940437],
+            0.43213788828939226,
+        ),
+        (
+            [-2.980086536231057, 0.40193480167891193],
+            0.27200916929851227,
+        ),
+        (
+            [-4.0910534523874835, -3.3587881672395814],
+            0.39892448163135763,
+        ),
+        (
+            [-2.4704075085418693, -6.668048680283917],
+            0.44869957521361636,
+        ),
+        ([-5.741924692006785, -3.126732533507458], 0.5007858456346126),
+        (
+            [-4.077743789824619, -5.160936203372374],
+            0.24436853282751514,
+        ),
+        ([-4.563230106627711, -3.233106464234646], 0.473163341948109),
+        (
+            [-3.8272749354145184, -2.6516210138607814],
+            0.40812735218146934,
+        ),
+    ] {
+        text += &format!(
+            "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = {r}\n",
+            c[0], c[1]
+        );
+    }
+    let s = asmc_cbf::Scenario::from_toml_str(&text, "wedge").unwrap();
+    assert!(!gen::is_blocked(&s), "the corridor is open");
+    let case = gen::Case {
+        name: "wedge".into(),
+        category: Category::Mixed,
+        kind: "waypoints",
+        origin: Origin::Fixed,
+        blocked: false,
+        scenario: s.clone(),
+    };
+    let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+    let sc = score::score(&s, false, &r);
+    assert!(!sc.collision, "{sc:?}");
+    assert!(!sc.stall.is_stall(), "{sc:?}");
+    assert!(sc.longest_stop_s < 1.5, "it stood still: {sc:?}");
+}

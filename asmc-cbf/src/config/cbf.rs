@@ -102,7 +102,8 @@ pub struct CbfConfig {
     /// Break the filter's deadlock in front of an obstacle (product default true;
     /// `configs/paper/` false): when the rows take most of the forward speed away and
     /// the binding obstacle lies ahead, the QP's target turn rate becomes a full turn
-    /// away from it, kept to one side while that row binds (cbf-proc `filter.rs`,
+    /// away from it, kept to one side while that row binds, backing off slowly where
+    /// that turn is forbidden too (a V between two circles; cbf-proc `filter.rs`,
     /// "Escape"). The rows still decide what is safe.
     #[serde(default = "yes")]
     pub escape: bool,
