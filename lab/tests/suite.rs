@@ -557,6 +557,32 @@ fn the_passage_statistics_recount_from_the_runs() {
     }
 }
 
+/// A suite case of a hand-written scenario (the fixed cases' origin).
+fn fixed_case(
+    name: &str,
+    category: Category,
+    kind: &'static str,
+    blocked: bool,
+    s: &asmc_cbf::Scenario,
+) -> gen::Case {
+    gen::Case {
+        name: name.into(),
+        category,
+        kind,
+        origin: Origin::Fixed,
+        blocked,
+        scenario: s.clone(),
+    }
+}
+
+/// One `[[obstacles]]` table of a scenario's TOML.
+fn circle(c: [f64; 2], r: f64) -> String {
+    format!(
+        "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = {r}\n",
+        c[0], c[1]
+    )
+}
+
 /// Suite seed 17, case 359: a lobe of a figure-eight through a cluster of eight
 /// circles, with the product defaults (disturbances on, no sensor noise, as the
 /// suite runs it). `detour` is `cbf.shaping.detour`.
@@ -580,10 +606,7 @@ fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
         ([5.858318805420606, 1.49475456279896], 0.5691711922739069),
         ([4.931884025497918, 1.1931034398789704], 0.54115232306718),
     ] {
-        text += &format!(
-            "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = {r}\n",
-            c[0], c[1]
-        );
+        text += &circle(c, r);
     }
     asmc_cbf::Scenario::from_toml_str(&text, "lobe").unwrap()
 }
@@ -596,14 +619,7 @@ fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
     let (off, on) = (lobe_through_a_cluster(false), lobe_through_a_cluster(true));
     assert!(!gen::is_blocked(&on), "the corridor is open");
     let run = |s: &asmc_cbf::Scenario| {
-        let case = gen::Case {
-            name: "lobe".into(),
-            category: Category::Mixed,
-            kind: "figure_eight",
-            origin: Origin::Fixed,
-            blocked: false,
-            scenario: s.clone(),
-        };
+        let case = fixed_case("lobe", Category::Mixed, "figure_eight", false, s);
         let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
         score::score(s, false, &r)
     };
@@ -646,10 +662,7 @@ fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
         [0.8415053622392065, -2.076446573121282],
         [-0.49721225749722564, -3.1747184832953295],
     ] {
-        text += &format!(
-            "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = 0.43351347546969543\n",
-            c[0], c[1]
-        );
+        text += &circle(c, 0.43351347546969543);
     }
     let s = asmc_cbf::Scenario::from_toml_str(&text, "corner").unwrap();
     let shaped = s.shaped().expect("shaped");
@@ -667,14 +680,7 @@ fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
             shaped.steep_s
         );
     }
-    let case = gen::Case {
-        name: "corner".into(),
-        category: Category::DeadEnd,
-        kind: "waypoints",
-        origin: Origin::Fixed,
-        blocked: true,
-        scenario: s.clone(),
-    };
+    let case = fixed_case("corner", Category::DeadEnd, "waypoints", true, &s);
     let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
     let sc = score::score(&s, true, &r);
     assert!(!sc.collision, "{sc:?}");
@@ -698,69 +704,34 @@ fn a_robot_wedged_in_a_pocket_backs_out_turning() {
          speed_mps = 1.0289774143077535\ncorner_blend_s = 0.5\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n",
     );
-    for (c, r) in [
-        (
-            [-4.8002769785437716, -1.9450695777002809],
-            0.4760160534035895,
-        ),
-        (
-            [-3.034846172117482, -2.5758523046730843],
-            0.22111335399248602,
-        ),
-        (
-            [-3.2649787482402766, -4.390613195419258],
-            0.49942337427750744,
-        ),
-        (
-            [-4.430091866326771, -2.8392052337476796],
-            0.47795254707263046,
-        ),
-        (
-            [-3.9374427776226204, -2.420804194817334],
-            0.5654612225447238,
-        ),
-        (
-            [-2.6561025422820963, -6.277505531940437],
-            0.43213788828939226,
-        ),
-        (
-            [-2.980086536231057, 0.40193480167891193],
-            0.27200916929851227,
-        ),
-        (
-            [-4.0910534523874835, -3.3587881672395814],
+    for [x, y, r] in [
+        [-4.8002769785437716, -1.9450695777002809, 0.4760160534035895],
+        [-3.034846172117482, -2.5758523046730843, 0.22111335399248602],
+        [-3.2649787482402766, -4.390613195419258, 0.49942337427750744],
+        [-4.430091866326771, -2.8392052337476796, 0.47795254707263046],
+        [-3.9374427776226204, -2.420804194817334, 0.5654612225447238],
+        [-2.6561025422820963, -6.277505531940437, 0.43213788828939226],
+        [-2.980086536231057, 0.40193480167891193, 0.27200916929851227],
+        [
+            -4.0910534523874835,
+            -3.3587881672395814,
             0.39892448163135763,
-        ),
-        (
-            [-2.4704075085418693, -6.668048680283917],
-            0.44869957521361636,
-        ),
-        ([-5.741924692006785, -3.126732533507458], 0.5007858456346126),
-        (
-            [-4.077743789824619, -5.160936203372374],
-            0.24436853282751514,
-        ),
-        ([-4.563230106627711, -3.233106464234646], 0.473163341948109),
-        (
-            [-3.8272749354145184, -2.6516210138607814],
+        ],
+        [-2.4704075085418693, -6.668048680283917, 0.44869957521361636],
+        [-5.741924692006785, -3.126732533507458, 0.5007858456346126],
+        [-4.077743789824619, -5.160936203372374, 0.24436853282751514],
+        [-4.563230106627711, -3.233106464234646, 0.473163341948109],
+        [
+            -3.8272749354145184,
+            -2.6516210138607814,
             0.40812735218146934,
-        ),
+        ],
     ] {
-        text += &format!(
-            "[[obstacles]]\ncenter_m = [{}, {}]\nradius_m = {r}\n",
-            c[0], c[1]
-        );
+        text += &circle([x, y], r);
     }
     let s = asmc_cbf::Scenario::from_toml_str(&text, "wedge").unwrap();
     assert!(!gen::is_blocked(&s), "the corridor is open");
-    let case = gen::Case {
-        name: "wedge".into(),
-        category: Category::Mixed,
-        kind: "waypoints",
-        origin: Origin::Fixed,
-        blocked: false,
-        scenario: s.clone(),
-    };
+    let case = fixed_case("wedge", Category::Mixed, "waypoints", false, &s);
     let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
     let sc = score::score(&s, false, &r);
     assert!(!sc.collision, "{sc:?}");
