@@ -112,7 +112,8 @@ impl Detour {
 
 /// The detour through `window` (the base reference's samples, [`GRID_S`] apart, whose
 /// first and last lie outside every circle) and the steep span, s, in which the shaped
-/// path turns faster than `w_max_radps` (if any; [`steep_span`]) over `around` (the base's samples from
+/// path turns faster than `w_max_radps` (if any; padded as `shaping::steep_span`
+/// pads) over `around` (the base's samples from
 /// the Gaussians' reach, 6 sigma, before the window to as far after it); `None` when
 /// no path exists or its smoothing does not keep out (module docs).
 pub fn plan(
