@@ -40,6 +40,32 @@
 //! before the detour is slowed with it: a robot that comes out of the corner late
 //! cuts inside the detour, into the pocket it goes round (suite seed 26, case 284).
 //!
+//! **Narrow passages.** The pass circles hold the filter's tangential-pass radius and
+//! the shaping clearance (R + 0.11 m with the product defaults) and the search grows
+//! them by [`SLACK_M`]: a gap of up to about 0.28 m between two obstacles is closed to
+//! the plan, though the filter's own pass discs (`keep_m`, about R + margin + l, the
+//! pass circles without the clearance) leave it room above 0.16 m. A
+//! window with no chain of normal intervals and no detour is planned once more
+//! through such gaps ([`plan_narrow`]): each circle of a pair whose grown pass discs
+//! reach past the middle of the gap their keep discs leave is cut back to leave a
+//! channel of [`NARROW_HALF_M`] either side of that middle ([`narrowed`]); the search
+//! runs on the cut circles eased by [`NARROW_EASE_M`] (never inside a keep disc), and
+//! the smoothing must keep out of the cut circles to [`NARROW_DEPTH_M`]. Within
+//! [`NECK_M`] of each such gap's middle the path must cross square to the gap (its
+//! direction at most [`NECK_MAX_SIN`] off the gap's normal): a robot that turns
+//! inside a gap this narrow swings its look-ahead point into one side and stops
+//! there, and the window is better left to the filter (suite seeds 17, 28 and 32:
+//! the reference turned into gaps of a cluster, and the robot stood in them). The
+//! reference then leads the robot through the gap's middle, where the filter's rows
+//! are furthest from binding; before, the window was left unshaped and the filter
+//! alone met the gap, often at an angle it could not turn out of. A gap the keep
+//! discs close has no plan: the `blocked` outcome stays the filter's safe stop.
+//! `cbf.shaping.narrow` switches this off.
+//!
+//! **The run's start.** A window that opens the run is pinned there: the smoothing
+//! also pulls the displacement at t = 0 back to zero ([`PIN_TOL_M`]), so the shaped
+//! reference starts where the robot does.
+//!
 //! Nothing else changes: windows with a clear plan keep their bumps, and the filter
 //! stays the guarantee under every reference.
 
@@ -60,6 +86,19 @@ pub const SPEED_WEIGHT: f64 = 2.0;
 /// Deepest the smoothed path may come inside a pass circle, m (beyond this the
 /// detour is not used).
 pub const MAX_DEPTH_M: f64 = 0.02;
+/// Half-width of the channel a narrow passage keeps open round a gap's middle, m
+/// ([`narrowed`]).
+pub const NARROW_HALF_M: f64 = 0.01;
+/// How much the narrow search eases the narrowed circles, m, so that the grid's
+/// cells find the channel ([`plan_narrow`]; never inside what the robot keeps).
+pub const NARROW_EASE_M: f64 = 0.02;
+/// Deepest a narrow passage's smoothed path may come inside a narrowed circle, m.
+pub const NARROW_DEPTH_M: f64 = 0.005;
+/// Radius round a narrow gap's middle in which a narrow plan must cross it square, m.
+pub const NECK_M: f64 = 0.3;
+/// Largest sine of the angle between a narrow plan's direction and its gap's line
+/// within [`NECK_M`] of the gap's middle (0.25: about 15 degrees off square).
+pub const NECK_MAX_SIN: f64 = 0.25;
 /// Slowest the smoothed path may move, m/s.
 pub const MIN_SPEED_MPS: f64 = 0.05;
 /// Longest window a detour is planned for, s: the search's table grows with the
@@ -74,8 +113,30 @@ const FIT_ROUNDS: usize = 300;
 const FIT_GAIN: f64 = 3.0;
 /// Grid samples between the smoothing's amplitudes.
 pub const FIT_STRIDE: usize = 5;
+/// How far from the run's start a detour that opens the run may begin, m.
+pub const PIN_TOL_M: f64 = 1e-3;
 /// How far outside a pass circle the push-out aims, m.
 const FIT_AIM_M: f64 = 2e-3;
+
+/// What a detour may ask of the robot ([`crate::shaping::Shaped::build`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetourLimits {
+    /// The search's speed cap, m/s.
+    pub v_max_mps: f64,
+    /// Yaw rate above which the smoothed path's span is steep (retimed), rad/s.
+    pub w_max_radps: f64,
+    /// Plan through narrow passages when nothing else passes ([`plan_narrow`],
+    /// `cbf.shaping.narrow`).
+    pub narrow: bool,
+}
+
+/// The product plant's limits (0.75 v_max, w_max) with narrow passages, for tests.
+#[cfg(test)]
+pub(crate) const TEST_LIMITS: DetourLimits = DetourLimits {
+    v_max_mps: 2.625,
+    w_max_radps: 2.0,
+    narrow: true,
+};
 
 /// One window's detour: `D(t) = sum_j amp_j exp(-((t - t_j) / sigma)^2 / 2)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -125,11 +186,139 @@ pub fn plan(
     w_max_radps: f64,
     sigma_s: f64,
 ) -> Option<(Detour, Option<(f64, f64)>)> {
+    let grown: Vec<PassCircle> = circles
+        .iter()
+        .map(|c| PassCircle {
+            radius_m: c.radius_m + SLACK_M,
+            ..*c
+        })
+        .collect();
+    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    plan_in(window, around, circles, &grown, MAX_DEPTH_M, limits)
+}
+
+/// [`plan`] through the narrow passages of `circles` ([`narrowed`]): the detour of a
+/// window that [`plan`] found none for, threading a gap between two circles whose
+/// pass discs close it through the gap's middle. `None` when no pair of circles is
+/// narrow, or no path exists, or its smoothing does not keep out of the narrowed
+/// circles to [`NARROW_DEPTH_M`].
+pub fn plan_narrow(
+    window: &[RefSample],
+    around: &[RefSample],
+    circles: &[PassCircle],
+    max_offset_m: f64,
+    v_max_mps: f64,
+    w_max_radps: f64,
+    sigma_s: f64,
+) -> Option<(Detour, Option<(f64, f64)>)> {
+    let narrow = narrowed(circles)?;
+    // the search's circles: the narrowed ones eased by NARROW_EASE_M (never inside
+    // what the robot must keep) so that the grid has cells in the passage, the others
+    // grown by the slack as in `plan`
+    let search: Vec<PassCircle> = narrow
+        .iter()
+        .zip(circles)
+        .map(|(n, c)| PassCircle {
+            radius_m: if n.radius_m < c.radius_m {
+                (n.radius_m - NARROW_EASE_M).max(n.keep_m)
+            } else {
+                c.radius_m + SLACK_M
+            },
+            ..*c
+        })
+        .collect();
+    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    let (detour, sharp) = plan_in(window, around, &narrow, &search, NARROW_DEPTH_M, limits)?;
+    // the path must cross each gap it threads square to it: a robot that turns into
+    // a gap this narrow sweeps its look-ahead point into one side and stops there
+    let worst = necks(&narrow, circles)
+        .iter()
+        .map(|(m, u)| {
+            window
+                .iter()
+                .filter_map(|r| {
+                    let [d, d1, _] = detour.displacement(r.t_s);
+                    let p = [r.x_m + d[0] - m[0], r.y_m + d[1] - m[1]];
+                    let v = [r.dx_mps + d1[0], r.dy_mps + d1[1]];
+                    let speed = v[0].hypot(v[1]);
+                    (p[0].hypot(p[1]) <= NECK_M && speed > 0.0)
+                        .then(|| ((v[0] * u[0] + v[1] * u[1]) / speed).abs())
+                })
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    (worst <= NECK_MAX_SIN).then_some((detour, sharp))
+}
+
+/// The narrow gaps of `narrow` (the cut circles of [`narrowed`] beside `circles`):
+/// each pair of cut circles' gap middle and the unit vector along their centres.
+fn necks(narrow: &[PassCircle], circles: &[PassCircle]) -> Vec<([f64; 2], [f64; 2])> {
+    let cut = |k: usize| narrow[k].radius_m < circles[k].radius_m;
+    let mut out = Vec::new();
+    for i in 0..narrow.len() {
+        for j in i + 1..narrow.len() {
+            let (a, b) = (&narrow[i], &narrow[j]);
+            let ab = [b.center_m[0] - a.center_m[0], b.center_m[1] - a.center_m[1]];
+            let d = ab[0].hypot(ab[1]);
+            let g = 0.5 * (d - a.keep_m - b.keep_m);
+            // a pair whose cut discs leave the channel (not two far circles)
+            if !(cut(i) && cut(j) && g > 0.0 && a.radius_m + b.radius_m > d - 4.0 * NARROW_HALF_M) {
+                continue;
+            }
+            let u = [ab[0] / d, ab[1] / d];
+            let s = a.keep_m + g;
+            out.push(([a.center_m[0] + s * u[0], a.center_m[1] + s * u[1]], u));
+        }
+    }
+    out
+}
+
+/// `circles` with every circle shrunk where a neighbour leaves a narrow passage: the
+/// two circles' pass discs, grown by the search's [`SLACK_M`], reach past the middle
+/// of the gap between the discs the robot must keep (`keep_m`), but those leave one
+/// (`g = (|c_i - c_j| - keep_i - keep_j) / 2 > 0`). Each is then cut to `keep + g -
+/// NARROW_HALF_M` (at least `keep + g / 2`), so a channel of `2 NARROW_HALF_M` stays
+/// open round the gap's middle, where the filter's rows are furthest from binding.
+/// `None` when no circle shrinks.
+pub fn narrowed(circles: &[PassCircle]) -> Option<Vec<PassCircle>> {
+    let mut out = circles.to_vec();
+    let mut any = false;
+    for i in 0..circles.len() {
+        for j in i + 1..circles.len() {
+            let (a, b) = (&circles[i], &circles[j]);
+            let d = (a.center_m[0] - b.center_m[0]).hypot(a.center_m[1] - b.center_m[1]);
+            let g = 0.5 * (d - a.keep_m - b.keep_m);
+            if g <= 0.0 {
+                continue; // closed: the robot fits nowhere between them
+            }
+            let cut = (g - NARROW_HALF_M).max(0.5 * g);
+            for k in [i, j] {
+                let c = &circles[k];
+                if c.radius_m + SLACK_M > c.keep_m + g && c.keep_m + cut < out[k].radius_m {
+                    out[k].radius_m = c.keep_m + cut;
+                    any = true;
+                }
+            }
+        }
+    }
+    any.then_some(out)
+}
+
+/// [`plan`] and [`plan_narrow`]: search on `search` (grown already), smooth against
+/// `circles`, keep the result when it enters none of them deeper than `max_depth_m`.
+fn plan_in(
+    window: &[RefSample],
+    around: &[RefSample],
+    circles: &[PassCircle],
+    search_circles: &[PassCircle],
+    max_depth_m: f64,
+    [max_offset_m, v_max_mps, w_max_radps, sigma_s]: [f64; 4],
+) -> Option<(Detour, Option<(f64, f64)>)> {
     let n = window.len();
     if n < 2 || (n - 1) as f64 * GRID_S > MAX_WINDOW_S {
         return None;
     }
-    let q = search(window, circles, max_offset_m, v_max_mps)?;
+    let q = search(window, search_circles, max_offset_m, v_max_mps)?;
     // displacement targets at every sample: the path between its steps, linearly
     let stride = (STEP_S / GRID_S).round() as usize;
     let steps = step_indices(n, stride);
@@ -183,14 +372,26 @@ pub fn plan(
             })
             .max_by(|a, b| a.0.total_cmp(&b.0))
     };
+    // a window that opens the run is pinned to its start: the robot starts on the
+    // task's reference, and a detour whose smoothing leaks back to t = 0 would ask it
+    // to be elsewhere at once (suite seed 38, case 527: 0.43 m off, beside a circle)
+    let pinned = window[0].t_s <= 0.0;
     for _ in 0..FIT_ROUNDS {
         let mut any = false;
-        for (a, p) in smoothed(&amp).iter().enumerate() {
+        let now = smoothed(&amp);
+        for (a, p) in now.iter().enumerate() {
             if let Some((depth, u)) = miss(*p, FIT_AIM_M) {
                 any = true;
                 amp[a][0] += depth * u[0] * unit * FIT_GAIN;
                 amp[a][1] += depth * u[1] * unit * FIT_GAIN;
             }
+        }
+        let start = pos(&window[0]);
+        let off = [now[0][0] - start[0], now[0][1] - start[1]];
+        if pinned && off[0].hypot(off[1]) > PIN_TOL_M {
+            any = true;
+            amp[0][0] -= off[0] * unit * FIT_GAIN;
+            amp[0][1] -= off[1] * unit * FIT_GAIN;
         }
         if !any {
             break;
@@ -233,7 +434,10 @@ pub fn plan(
             .filter(|r| speed_turn(r).1.abs() > w_max_radps)
             .map(|r| r.t_s),
     );
-    (depth <= MAX_DEPTH_M && slowest >= MIN_SPEED_MPS).then_some((detour, sharp))
+    // a pinned start the smoothing did not bring home is not used either
+    let start = detour.displacement(window[0].t_s)[0];
+    let home = !pinned || start[0].hypot(start[1]) <= 10.0 * PIN_TOL_M;
+    (depth <= max_depth_m && slowest >= MIN_SPEED_MPS && home).then_some((detour, sharp))
 }
 fn pos(r: &RefSample) -> [f64; 2] {
     [r.x_m, r.y_m]
@@ -248,8 +452,8 @@ fn step_indices(n: usize, stride: usize) -> Vec<usize> {
     s
 }
 
-/// The least-cost time-indexed path (module docs): one point per step of
-/// [`step_indices`], or `None`.
+/// The least-cost time-indexed path (module docs) outside `circles` (grown by the
+/// caller): one point per step of [`step_indices`], or `None`.
 fn search(
     window: &[RefSample],
     circles: &[PassCircle],
@@ -272,7 +476,7 @@ fn search(
     };
     let mut free = vec![true; nx * ny];
     for c in circles {
-        let r = c.radius_m + SLACK_M;
+        let r = c.radius_m;
         let (i0, j0) = cell([c.center_m[0] - r, c.center_m[1] - r]);
         let (i1, j1) = cell([c.center_m[0] + r, c.center_m[1] + r]);
         for j in j0..=j1 {
@@ -441,13 +645,15 @@ mod tests {
     }
 
     /// Pass circles of obstacles `(centre, radius)`, the radius grown as the product
-    /// defaults grow it (margin 0.05, look-ahead 0.03, shaping clearance 0.03).
+    /// defaults grow it (margin 0.05, look-ahead 0.03, shaping clearance 0.03), the
+    /// keep radius without the clearance.
     fn pass_circles(obstacles: &[([f64; 2], f64)]) -> Vec<PassCircle> {
         obstacles
             .iter()
             .map(|(c, r)| PassCircle {
                 center_m: *c,
                 radius_m: r + 0.11,
+                keep_m: r + 0.08,
             })
             .collect()
     }
@@ -467,7 +673,7 @@ mod tests {
             off.is_none(),
             "without the detour the window has a plan: {off:?}"
         );
-        let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some([2.625, 2.0]), None)
+        let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some(TEST_LIMITS), None)
             .expect("the detour shapes the window");
         assert!(s.bumps.is_empty());
         assert_eq!(s.detours.len(), 1);
@@ -548,7 +754,7 @@ mod tests {
         assert!(off.detours.is_empty());
         let bent = deepest(&off, &circles);
         assert!(bent > 0.01, "the bends keep out ({bent}): nothing to test");
-        let on = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, Some([2.625, 2.0]), None).unwrap();
+        let on = Shaped::build(&base, &circles, 15.0, 0.6, 1.5, Some(TEST_LIMITS), None).unwrap();
         assert!(!on.detours.is_empty(), "no detour");
         let now = deepest(&on, &circles);
         assert!(
@@ -578,6 +784,145 @@ mod tests {
         }
     }
 
+    /// A wall of r 0.4 circles across the straight 1 m/s path `y = 0`, at x = 5, with a
+    /// gap of `gap_m` centred at y = 0.03 (as the suite's `narrow_gap` builds it), the
+    /// pass discs grown as the product defaults grow them (`pass_circles`).
+    fn gap_wall(gap_m: f64) -> (Reference, Vec<PassCircle>) {
+        gap_wall_at(gap_m, 0.0)
+    }
+
+    /// [`gap_wall`] with the wall turned by `angle_rad` about the gap's middle (0: the
+    /// wall runs along y, square to the path).
+    fn gap_wall_at(gap_m: f64, angle_rad: f64) -> (Reference, Vec<PassCircle>) {
+        let base = Reference::Piecewise {
+            start_m: [0.0, 0.0],
+            segments: vec![Segment {
+                duration_s: f64::INFINITY,
+                velocity_mps: [1.0, 0.0],
+            }],
+            corner_blend_s: 0.0,
+        };
+        let r = 0.4;
+        let wall: Vec<([f64; 2], f64)> = (0..4)
+            .flat_map(|k| {
+                let y = gap_m / 2.0 + r + k as f64 * 2.0 * r * 0.95;
+                [y, -y]
+            })
+            .map(|y| ([5.0 - y * angle_rad.sin(), 0.03 + y * angle_rad.cos()], r))
+            .collect();
+        (base, pass_circles(&wall))
+    }
+
+    #[test]
+    fn a_gap_the_path_would_cross_at_a_slant_gets_no_narrow_plan() {
+        // The same 0.20 m gap with the wall turned 45 degrees: a path that keeps near
+        // the reference crosses it slanted, so the robot would have to turn inside the
+        // gap (suite seeds 17, 28, 32: the reference turned into such gaps and the
+        // robot stopped in them). Square to the path it is planned (test above).
+        let window = |base: &Reference| -> Vec<RefSample> {
+            (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect()
+        };
+        let (base, wall) = gap_wall_at(0.20, 0.0);
+        let w = window(&base);
+        assert!(plan_narrow(&w, &w, &wall, 1.5, 2.625, 2.0, 0.6).is_some());
+        let (base, wall) = gap_wall_at(0.20, std::f64::consts::FRAC_PI_4);
+        let w = window(&base);
+        assert!(narrowed(&wall).is_some(), "the slanted gap is narrow too");
+        assert!(plan_narrow(&w, &w, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
+    }
+
+    #[test]
+    fn a_gap_the_pass_discs_close_is_threaded_through_its_middle() {
+        // A 0.20 m gap (suite seed 41, case 626, 0.19 m, stalled in front of it): the
+        // pass discs (R + 0.11, and the search's slack) close it, so neither a
+        // sideways bend nor the plane's detour passes; the filter's own pass discs
+        // (R + 0.08) leave 0.04 m, and the narrow plan threads it through the middle.
+        let (base, wall) = gap_wall(0.20);
+        let window: Vec<RefSample> = (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect();
+        assert!(plan(&window, &window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
+        let s = Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some(TEST_LIMITS), None)
+            .expect("the narrow plan shapes the window");
+        assert_eq!(s.detours.len(), 1, "{s:?}");
+        // every sample keeps what the robot must keep, with the channel's room
+        let keep = (0..=1000)
+            .map(|k| s.position(k as f64 * 0.01))
+            .map(|p| {
+                wall.iter()
+                    .map(|c| (p[0] - c.center_m[0]).hypot(p[1] - c.center_m[1]) - c.keep_m)
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(f64::INFINITY, f64::min);
+        // the gap leaves 0.02 m either side of its middle beyond the keep discs; the
+        // channel is 0.01 either side, the smoothing may enter it by NARROW_DEPTH_M
+        assert!(
+            keep >= 0.02 - NARROW_HALF_M - NARROW_DEPTH_M - 1e-9,
+            "the path comes {keep} m from a keep disc"
+        );
+        // where it crosses the wall's line it is in the channel round the middle
+        let k = (0..=1000)
+            .min_by(|a, b| {
+                let x = |k: &i32| (s.position(*k as f64 * 0.01)[0] - 5.0).abs();
+                x(a).total_cmp(&x(b))
+            })
+            .unwrap();
+        let y = s.position(k as f64 * 0.01)[1];
+        assert!(
+            (y - 0.03).abs() <= NARROW_HALF_M + NARROW_DEPTH_M,
+            "it crosses the wall at y = {y}, the gap's middle is 0.03"
+        );
+    }
+
+    #[test]
+    fn a_gap_narrower_than_the_robots_own_need_has_no_narrow_plan() {
+        // 0.15 m < 2 (margin + l): the filter's own pass discs overlap (it stops the
+        // robot in front), nothing narrows, no plan
+        let (base, wall) = gap_wall(0.15);
+        assert!(narrowed(&wall).is_none());
+        assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some(TEST_LIMITS), None).is_none());
+    }
+
+    #[test]
+    fn a_detour_that_opens_the_run_starts_where_the_task_starts() {
+        // Suite seed 38, case 527: a figure-eight that starts beside the end of a
+        // wall of eight circles; its first window opens at t = 0 and is detoured
+        // under the wall. The smoothing's Gaussians reached back to t = 0 and moved
+        // the shaped start 0.43 m off the robot's start, beside the wall's end circle:
+        // the robot went the other way round and stood at the wall.
+        let base = Reference::FigureEight {
+            center_m: [1.3790757257710005, -0.21046870552024588],
+            amplitude_m: [3.0327213550310215, 2.36915464326614],
+            omega_radps: 0.26931346020826424,
+        };
+        let wall: Vec<([f64; 2], f64)> = [
+            [4.2654716733933595, 2.4206408472473604],
+            [3.6423075853209976, 1.7707989613344466],
+            [4.7244707166325135, 2.899289745025499],
+            [3.183308542081843, 1.292150063556308],
+            [5.183469759871668, 3.3779386428036373],
+            [2.724309498842689, 0.8135011657781694],
+            [5.642468803110822, 3.856587540581776],
+            [2.265310455603535, 0.334852268000031],
+        ]
+        .iter()
+        .map(|c| (*c, 0.3490330485581352))
+        .collect();
+        let circles = pass_circles(&wall);
+        let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some(TEST_LIMITS), None)
+            .expect("shaped");
+        assert!(!s.detours.is_empty(), "no detour: nothing to test");
+        assert!(
+            s.detours.iter().any(|d| d.lo_s < 0.0),
+            "no detour opens the run"
+        );
+        let (p, q) = (s.position(0.0), base.position(0.0));
+        let off = (p[0] - q[0]).hypot(p[1] - q[1]);
+        assert!(
+            off <= PIN_TOL_M,
+            "the shaped start is {off} m off the task's"
+        );
+        assert!(deepest(&s, &circles) <= MAX_DEPTH_M);
+    }
+
     #[test]
     fn a_wall_that_closes_the_corridor_has_no_detour() {
         // a straight 1 m/s path into overlapping circles from y = -3 to 3: no path
@@ -595,10 +940,11 @@ mod tests {
             .map(|k| PassCircle {
                 center_m: [5.0, k as f64 * 0.5],
                 radius_m: 0.4,
+                keep_m: 0.4,
             })
             .collect();
         let window: Vec<RefSample> = (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect();
         assert!(plan(&window, &window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
-        assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some([2.625, 2.0]), None).is_none());
+        assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some(TEST_LIMITS), None).is_none());
     }
 }

@@ -61,7 +61,7 @@
 //! The metrics keep scoring against the *base* reference (the task), and the plant's
 //! disturbance keeps coupling to it; only the controller tracks the shaped one.
 
-use crate::detour::{self, Detour};
+use crate::detour::{self, Detour, DetourLimits};
 use crate::reference::{RefSample, Reference};
 use serde::{Deserialize, Serialize};
 
@@ -118,6 +118,12 @@ pub struct Shaped {
 pub struct PassCircle {
     pub center_m: [f64; 2],
     pub radius_m: f64,
+    /// The radius at which the filter's row lets the robot pass tangentially, m (the
+    /// pass radius without the shaping's clearance: for the look-ahead rows about
+    /// obstacle radius + margin + l); a narrow passage's plan may come this close
+    /// ([`crate::detour::plan_narrow`]), and a gap narrower than two of them is one
+    /// the filter does not let the robot through.
+    pub keep_m: f64,
 }
 
 /// Frame of the base reference at one sample: position, unit tangent, unit normal.
@@ -487,8 +493,8 @@ fn gaussians(a: &[f64], sigma: f64) -> Vec<f64> {
 
 impl Shaped {
     /// Shape `base` around `circles` for a run of `duration_s`; `None` when no sample
-    /// of the base path comes inside any circle (nothing to shape). `detour_limits`,
-    /// `[v, w]` caps: plan detours ([`crate::detour`]); `turn_cap_radps`: a bump's span
+    /// of the base path comes inside any circle (nothing to shape). `detour_limits`:
+    /// plan detours ([`crate::detour`]) within them; `turn_cap_radps`: a bump's span
     /// in which the shaped reference turns faster than it is steep too
     /// (`cbf.shaping.retime_yaw_spans`).
     ///
@@ -504,7 +510,7 @@ impl Shaped {
         duration_s: f64,
         width_m: f64,
         max_offset_m: f64,
-        detour_limits: Option<[f64; 2]>,
+        detour_limits: Option<DetourLimits>,
         turn_cap_radps: Option<f64>,
     ) -> Option<Shaped> {
         if circles.is_empty() {
@@ -587,10 +593,27 @@ impl Shaped {
             let planned = plan(&free, &base_vk, max_offset_m, sigma);
             // no chain at all, every one the smoothing fits goes through a pass circle,
             // or the only clear one is steep: plan the window in the plane, when
-            // allowed ([`crate::detour`]; failing that a steep plan is retimed)
+            // allowed ([`crate::detour`]; failing that a steep plan is retimed); with
+            // no chain at all and no detour either, through a narrow passage last
             if matches!(planned, None | Some((_, Fit::Deep | Fit::Steep))) {
-                if let Some((d, sharp)) = detour_limits.and_then(|[v, w]| {
-                    detour::plan(window, around, circles, max_offset_m, v, w, sigma)
+                if let Some((d, sharp)) = detour_limits.and_then(|lim| {
+                    let (v, w) = (lim.v_max_mps, lim.w_max_radps);
+                    let narrow = lim.narrow && planned.is_none();
+                    detour::plan(window, around, circles, max_offset_m, v, w, sigma).or_else(|| {
+                        narrow
+                            .then(|| {
+                                detour::plan_narrow(
+                                    window,
+                                    around,
+                                    circles,
+                                    max_offset_m,
+                                    v,
+                                    w,
+                                    sigma,
+                                )
+                            })
+                            .flatten()
+                    })
                 }) {
                     detours.push(d);
                     steep_s.extend(sharp);
@@ -760,6 +783,7 @@ mod tests {
         PassCircle {
             center_m: [x, y],
             radius_m: r,
+            keep_m: r,
         }
     }
 
@@ -772,7 +796,7 @@ mod tests {
             horizon_s,
             0.6,
             1.5,
-            Some([2.625, 2.0]),
+            Some(detour::TEST_LIMITS),
             cap,
         )
         .expect("the path enters the circle")
@@ -781,7 +805,7 @@ mod tests {
     /// The reference `y = 0`, `x = t` shaped round `c` for 12 s, checked to keep out of
     /// every pass circle (to the plan's tolerance); the offset `delta` at each `x` of `at`.
     fn shaped_offsets(c: &[PassCircle], at: &[f64]) -> (Shaped, Vec<f64>) {
-        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5, Some([2.625, 2.0]), None)
+        let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5, Some(detour::TEST_LIMITS), None)
             .expect("the path enters a circle");
         let min = (0..=(12.0 / GRID_S) as usize)
             .map(|k| {

@@ -730,11 +730,48 @@ fn a_robot_wedged_in_a_pocket_backs_out_turning() {
         text += &circle([x, y], r);
     }
     let s = asmc_cbf::Scenario::from_toml_str(&text, "wedge").unwrap();
-    assert!(!gen::is_blocked(&s), "the corridor is open");
-    let case = fixed_case("wedge", Category::Mixed, "waypoints", false, &s);
+    runs_through(&s, "wedge", Category::Mixed);
+}
+
+/// The open waypoints scenario `s` runs with the ASMC as the suite runs it: no
+/// collision, no stall, and never standing still for 1.5 s.
+fn runs_through(s: &asmc_cbf::Scenario, name: &str, category: Category) {
+    assert!(!gen::is_blocked(s), "the corridor is open");
+    let case = fixed_case(name, category, "waypoints", false, s);
     let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
-    let sc = score::score(&s, false, &r);
+    let sc = score::score(s, false, &r);
     assert!(!sc.collision, "{sc:?}");
     assert!(!sc.stall.is_stall(), "{sc:?}");
     assert!(sc.longest_stop_s < 1.5, "it stood still: {sc:?}");
+}
+
+#[test]
+fn a_gap_the_pass_discs_close_is_planned_through_and_passed() {
+    // Suite seed 41, case 626: waypoints through a 0.19 m gap in a wall of six
+    // circles, the path turning its corner just before the wall. The pass discs close
+    // the gap, so the window was left unshaped and the filter alone stopped the robot
+    // at the gap (7 s stood, 15.6 m behind at the end). The narrow plan threads the
+    // reference through the gap's middle (`asmc_cbf::detour::plan_narrow`).
+    let mut text = String::from(
+        "[run]\nname = \"gap\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"waypoints\"\n\
+         points_m = [[1.799285949730384, -1.1858016671382896], \
+         [3.978643314316545, -3.3867913427475536], \
+         [7.133906930398355, -2.0826457917555476], \
+         [8.52193023159602, -6.753165152547378]]\n\
+         speed_mps = 1.9521698276504431\ncorner_blend_s = 0.5\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n",
+    );
+    for c in [
+        [8.041778659457052, -3.5733260859763494],
+        [7.024217791071658, -3.8757331817616025],
+        [8.833775125868545, -3.337954071661652],
+        [6.232221324660165, -4.111105196076299],
+        [9.625771592280039, -3.1025820573469547],
+        [5.440224858248673, -4.346477210390997],
+    ] {
+        text += &circle(c, 0.43485865119397216);
+    }
+    let s = asmc_cbf::Scenario::from_toml_str(&text, "gap").unwrap();
+    runs_through(&s, "gap", Category::NarrowGap);
 }

@@ -407,6 +407,15 @@ pub struct ShapingConfig {
     /// way. Product default true.
     #[serde(default = "yes")]
     pub detour: bool,
+    /// With `detour`, plan a window that nothing else passes through the narrow gaps
+    /// between obstacles that the pass circles close but the filter's own pass discs
+    /// (about radius + margin + `lookahead_m`) leave open, through the gap's middle
+    /// and square to it
+    /// ([`crate::detour::plan_narrow`]). Off, such a window stays unshaped and the
+    /// filter alone meets the gap. Product default true (since 2026-12-22;
+    /// `docs/layer/H9-no-narrow.toml` is the ablation).
+    #[serde(default = "yes")]
+    pub narrow: bool,
     /// Also count as steep (so retimed, with `retime`) where a bump's shaped reference
     /// turns faster than `retime_turn_fraction` of `plant.w_max_radps`, not only where
     /// it turns more than 0.8 rad off the path: at 3 m/s a gentle-looking bump asks
@@ -442,6 +451,7 @@ impl Default for ShapingConfig {
             retime_turn_fraction: one(),
             retime_speed_fraction: d_retime_speed(),
             detour: true,
+            narrow: true,
             retime_yaw_spans: true,
         }
     }

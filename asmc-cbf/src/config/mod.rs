@@ -46,6 +46,7 @@ pub use reference::{InitialConfig, RawReference};
 pub use run::{ControllerKind, RunConfig};
 pub use tune::{TuneBounds, TuneConfig};
 
+use crate::detour::DetourLimits;
 use crate::geometry::{InputLimits, Obstacle, Pose};
 use crate::layer::Robustness;
 use crate::reference::{RefSample, Reference};
@@ -519,9 +520,13 @@ impl RawScenario {
         }
         let circles: Vec<PassCircle> = obstacles
             .iter()
-            .map(|o| PassCircle {
-                center_m: [o.center_x_m, o.center_y_m],
-                radius_m: Scenario::pass_radius_m(f, robust, o.radius_m) + f.shaping.clearance_m,
+            .map(|o| {
+                let pass = Scenario::pass_radius_m(f, robust, o.radius_m);
+                PassCircle {
+                    center_m: [o.center_x_m, o.center_y_m],
+                    radius_m: pass + f.shaping.clearance_m,
+                    keep_m: pass,
+                }
             })
             .collect();
         Shaped::build(
@@ -530,10 +535,11 @@ impl RawScenario {
             self.run.duration_s,
             f.shaping.width_m,
             f.shaping.max_offset_m,
-            f.shaping.detour.then_some([
-                f.shaping.retime_speed_fraction * self.plant.v_max_mps,
-                f.shaping.retime_turn_fraction * self.plant.w_max_radps,
-            ]),
+            f.shaping.detour.then_some(DetourLimits {
+                v_max_mps: f.shaping.retime_speed_fraction * self.plant.v_max_mps,
+                w_max_radps: f.shaping.retime_turn_fraction * self.plant.w_max_radps,
+                narrow: f.shaping.narrow,
+            }),
             (f.shaping.retime && f.shaping.retime_yaw_spans)
                 .then_some(f.shaping.retime_turn_fraction * self.plant.w_max_radps),
         )
