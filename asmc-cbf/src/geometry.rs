@@ -129,6 +129,27 @@ pub fn padded_bounds(points: &[[f64; 2]], pad: f64) -> ([f64; 2], [f64; 2]) {
     (lo, hi)
 }
 
+/// Where segment `p0 p1` crosses segment `q0 q1`: the fractions `(a, b)` in `[0, 1)`
+/// along each (`p0 + a (p1 - p0) = q0 + b (q1 - q0)`), or `None` when they do not
+/// cross (parallel segments never do).
+pub fn segments_cross(
+    p0: [f64; 2],
+    p1: [f64; 2],
+    q0: [f64; 2],
+    q1: [f64; 2],
+) -> Option<(f64, f64)> {
+    let r = [p1[0] - p0[0], p1[1] - p0[1]];
+    let s = [q1[0] - q0[0], q1[1] - q0[1]];
+    let den = r[0] * s[1] - r[1] * s[0];
+    if den.abs() < 1e-15 {
+        return None;
+    }
+    let w = [q0[0] - p0[0], q0[1] - p0[1]];
+    let a = (w[0] * s[1] - w[1] * s[0]) / den;
+    let b = (w[0] * r[1] - w[1] * r[0]) / den;
+    ((0.0..1.0).contains(&a) && (0.0..1.0).contains(&b)).then_some((a, b))
+}
+
 /// Wrap an angle to `[-pi, pi)`.
 pub fn wrap_angle(a: f64) -> f64 {
     let mut r = (a + PI).rem_euclid(2.0 * PI) - PI;
@@ -165,6 +186,16 @@ impl BodyError {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn segments_cross_where_they_cross_and_nowhere_else() {
+        let (a, b) = segments_cross([0.0, 0.0], [2.0, 0.0], [1.5, -1.0], [1.5, 3.0]).unwrap();
+        assert!((a - 0.75).abs() < 1e-12 && (b - 0.25).abs() < 1e-12);
+        // apart, parallel, or meeting beyond an end
+        assert!(segments_cross([0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]).is_none());
+        assert!(segments_cross([0.0, 0.0], [1.0, 0.0], [2.0, -1.0], [2.0, 1.0]).is_none());
+        assert!(segments_cross([0.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.4, 0.7]).is_none());
+    }
+
     use super::*;
 
     #[test]

@@ -26,6 +26,14 @@
 //!   behind the task's clock), within the cap, changing by at most [`SLOPE_PER_S`] per
 //!   second.
 //!
+//! - where the reference stands (a loop of the shaped path cut into a turn on the
+//!   spot, [`crate::shaping::Loop`]) its velocity is zero whatever the rate, so the
+//!   rate may change at once and run up to [`MAX_STAND_RATE`], bounded only by the
+//!   turn's cap over the `tau` the next two steps can reach and by half the standing
+//!   left per step (so the clock leaves the stand at the floor rate). The loop took
+//!   the reference seconds to crawl round; this way the robot stands only as long as
+//!   it turns, and the clock, ahead, then runs at the floor rate until the task's
+//!   catches up.
 //! - a steep span is retimed only if, with it, the clock is at most [`MAX_LAG_S`]
 //!   behind the task's [`CATCH_UP_S`] after the span: near the speed limit there is no
 //!   speed left to catch up with, and a lag that stays costs more than the sharp turn.
@@ -64,6 +72,10 @@ pub const MAX_LAG_S: f64 = 0.3;
 
 /// Catch-up gain: the rate aims at `1 + GAIN_PER_S (t - tau)`, per second of lag.
 pub const GAIN_PER_S: f64 = 1.0;
+
+/// Fastest rate of the clock where the reference stands (a loop's turn on the spot,
+/// [`crate::shaping::Loop`]): there only the turn bounds it.
+pub const MAX_STAND_RATE: f64 = 20.0;
 
 /// The input box the retimed reference keeps inside: yaw rate inside the steep spans,
 /// speed everywhere.
@@ -151,20 +163,48 @@ impl Warp {
             let cv = if steep(s.t_s) { cv } else { cv.max(1.0) };
             cw.min(cv)
         };
+        // standing samples (a loop's turn on the spot): the reference does not move,
+        // so the clock may run as fast as the turn allows and change rate at once;
+        // `stand_end[k]`: the tau at which sample k's standing run ends
+        let standing: Vec<bool> = samples
+            .iter()
+            .map(|s| s.dx_mps == 0.0 && s.dy_mps == 0.0)
+            .collect();
+        let mut stand_end = vec![0.0; n_tau];
+        for k in (0..n_tau).rev() {
+            stand_end[k] = if k + 1 < n_tau && standing[k + 1] {
+                stand_end[k + 1]
+            } else {
+                (k + 1) as f64 * h
+            };
+        }
         let mut cap: Vec<f64> = samples.iter().map(cap_of).collect();
         let in_run = ((duration_s / h).ceil() as usize + 1).min(n_tau);
-        if cap[..in_run].iter().all(|c| *c >= 1.0) {
+        if cap[..in_run].iter().all(|c| *c >= 1.0) && !standing[..in_run].contains(&true) {
             return None;
         }
-        for c in cap.iter_mut() {
-            *c = c.clamp(FLOOR, MAX_RATE);
+        for (c, st) in cap.iter_mut().zip(&standing) {
+            *c = c.clamp(FLOOR, if *st { MAX_STAND_RATE } else { MAX_RATE });
         }
         // backward pass: crossing `h` of tau at rate c takes `h / c` of t, in which the
-        // rate may fall by `SLOPE_PER_S h / c`
+        // rate may fall by `SLOPE_PER_S h / c` (not where the reference stands: there
+        // the rate falls at once, before the reference moves again)
         for k in (0..n_tau - 1).rev() {
+            if standing[k] {
+                continue;
+            }
             let next = cap[k + 1];
             cap[k] = cap[k].min(next + SLOPE_PER_S * h / next);
         }
+        let cap_over = |a: f64, b: f64| {
+            let i = ((a / h).max(0.0).floor() as usize).min(n_tau - 1);
+            let j = ((b / h).ceil() as usize).min(n_tau - 1);
+            cap[i..=j].iter().fold(f64::INFINITY, |m, c| m.min(*c))
+        };
+        let stand_at = |tau: f64| {
+            let k = ((tau / h).max(0.0).floor() as usize).min(n_tau - 1);
+            standing[k].then_some(stand_end[k])
+        };
         let cap_at = |tau: f64| {
             let x = (tau / h).max(0.0);
             let k = (x.floor() as usize).min(n_tau - 2);
@@ -178,11 +218,22 @@ impl Warp {
             tau.push(ta);
             rate.push(r);
             let t = n as f64 * h;
-            let goal = (1.0 + GAIN_PER_S * (t - ta))
-                .clamp(FLOOR, MAX_RATE)
-                .min(cap_at(ta));
-            let dr = SLOPE_PER_S * h;
-            let next = goal.clamp(r - dr, r + dr).min(cap_at(ta + h * r));
+            let next = match (stand_at(ta), stand_at(ta + h * r)) {
+                // standing now and a step on: as fast as the turn allows, but never
+                // more than half the standing left per step, so the clock leaves the
+                // stand at the floor rate (the reference's velocity is 0 throughout)
+                // (the turn's cap over all the tau two steps at the fastest rate reach)
+                (Some(end), Some(_)) => cap_over(ta, ta + 2.0 * h * MAX_STAND_RATE)
+                    .min((end - ta) / (2.0 * h))
+                    .max(FLOOR),
+                _ => {
+                    let goal = (1.0 + GAIN_PER_S * (t - ta))
+                        .clamp(FLOOR, MAX_RATE)
+                        .min(cap_at(ta));
+                    let dr = SLOPE_PER_S * h;
+                    goal.clamp(r - dr, r + dr).min(cap_at(ta + h * r))
+                }
+            };
             ta += h * (r + next) / 2.0;
             r = next.max(FLOOR);
         }
@@ -208,6 +259,15 @@ impl Warp {
     pub fn apply(&self, t_s: f64, sample: impl Fn(f64) -> RefSample) -> RefSample {
         let (tau, r, dr) = self.at(t_s);
         let s = sample(tau);
+        if s.dx_mps == 0.0 && s.dy_mps == 0.0 {
+            // standing (a loop's turn on the spot, [`crate::shaping::Loop`]): the
+            // heading is the sample's own, its rate retimed
+            return RefSample {
+                t_s,
+                w_radps: s.w_radps * r,
+                ..s
+            };
+        }
         RefSample::derived(
             t_s,
             [s.x_m, s.y_m],
@@ -295,6 +355,95 @@ mod tests {
             v_max_mps: 3.5,
         };
         assert!(Warp::build(|t| r.sample(t), 12.0, &slow, &[(2.0, 4.0)]).is_none());
+    }
+
+    #[test]
+    fn a_reference_standing_and_turning_keeps_its_heading_and_turns_at_the_retimed_rate() {
+        // a loop's turn on the spot (crate::shaping::Loop): heading tau rad, 1 rad/s
+        let standing = |tau: f64| RefSample {
+            t_s: tau,
+            x_m: 1.0,
+            y_m: 2.0,
+            dx_mps: 0.0,
+            dy_mps: 0.0,
+            ddx_mps2: 0.0,
+            ddy_mps2: 0.0,
+            theta_rad: tau,
+            v_mps: 0.0,
+            w_radps: 1.0,
+        };
+        let r = tight_circle();
+        let w = Warp::build(|t| r.sample(t), 12.0, &LIM, &[(2.0, 2.5)]).expect("a warp");
+        for k in 0..300 {
+            let t = k as f64 * 0.01;
+            let (tau, rate, _) = w.at(t);
+            let s = w.apply(t, standing);
+            assert_eq!((s.t_s, s.x_m, s.y_m, s.v_mps), (t, 1.0, 2.0, 0.0));
+            assert_eq!((s.theta_rad, s.w_radps), (tau, rate), "t {t}");
+        }
+    }
+
+    /// 1 m/s along x, standing at x = 2 from tau = 2 to 5 and turning there by `turn`
+    /// rad and back (a loop's turn on the spot, out and back so the path stays
+    /// straight), then on along x.
+    fn stand(turn: f64) -> impl Fn(f64) -> RefSample {
+        move |tau: f64| {
+            if (2.0..=5.0).contains(&tau) {
+                let u = (tau - 2.0) / 3.0;
+                let (th, w) = (
+                    turn * (std::f64::consts::PI * u).sin(),
+                    turn * std::f64::consts::PI / 3.0 * (std::f64::consts::PI * u).cos(),
+                );
+                return RefSample {
+                    t_s: tau,
+                    x_m: 2.0,
+                    y_m: 0.0,
+                    dx_mps: 0.0,
+                    dy_mps: 0.0,
+                    ddx_mps2: 0.0,
+                    ddy_mps2: 0.0,
+                    theta_rad: th,
+                    v_mps: 0.0,
+                    w_radps: w,
+                };
+            }
+            let x = if tau < 2.0 { tau } else { tau - 3.0 };
+            RefSample::derived(tau, [x, 0.0], [1.0, 0.0], [0.0, 0.0])
+        }
+    }
+
+    #[test]
+    fn where_the_reference_stands_the_clock_runs_through_as_fast_as_the_turn_allows() {
+        for turn in [0.0, 1.5] {
+            let s = stand(turn);
+            let w = Warp::build(&s, 12.0, &LIM, &[(2.0, 5.0)]).expect("a warp");
+            let mut standing_s = 0.0;
+            let mut prev = w.apply(0.0, &s);
+            for k in 1..=1200 {
+                let t = k as f64 * 0.01;
+                let (tau, rate, _) = w.at(t);
+                let r = w.apply(t, &s);
+                if (2.0..5.0).contains(&tau) {
+                    standing_s += 0.01;
+                    assert!(r.w_radps.abs() <= 2.0 + 1e-6, "turn {turn}, t {t}: {r:?}");
+                } else {
+                    // moving: never faster than the clock may run with a moving reference
+                    assert!(rate <= MAX_RATE + 1e-9, "turn {turn}, t {t}: rate {rate}");
+                }
+                // the position never jumps
+                let step = (r.x_m - prev.x_m).hypot(r.y_m - prev.y_m);
+                assert!(step < 0.01 * MAX_RATE + 1e-9, "turn {turn}, t {t}: {step}");
+                prev = r;
+            }
+            // 3 s of standing pass faster: out 1.5 rad and back asks 1.5 s at 2 rad/s
+            // (the rate is held below the cap of the turn 0.4 s of tau ahead); with no
+            // turn, a few steps
+            let most = if turn == 0.0 { 0.3 } else { 2.5 };
+            assert!(standing_s <= most, "turn {turn}: stood {standing_s} s");
+            // and then the clock falls back to the task's
+            let (tau_end, _, _) = w.at(12.0);
+            assert!((tau_end - 12.0).abs() < 0.05, "turn {turn}: tau {tau_end}");
+        }
     }
 
     #[test]

@@ -52,6 +52,28 @@
 //! and gentle). Whatever stays steep is recorded as a span ([`Shaped::steep_s`]), in
 //! which the retiming ([`crate::retime`]) slows the reference's clock.
 //!
+//! **Loops.** An offset on the inside of a bend beyond its radius of curvature folds
+//! the shaped path over itself; the smoothing rounds the fold into a small loop, which
+//! the shaped path runs round at a crawl, turning a whole revolution more than the
+//! task's path does there (the steep span's retiming only slows it). A robot that
+//! follows spins on the spot for seconds, the wrong way round, and comes out of the
+//! spin facing wherever it happens to (suite seeds 10 and 23: stalls).
+//! [`Shaped::untie_loops`] (`cbf.shaping.untie_loops`) finds each such loop as the
+//! outermost pair of the path's segments that cross within [`LOOP_MAX_M`] of path
+//! and between which the path turns more than pi further than the base path, and
+//! cuts it: between the two crossing times the reference stands at the crossing and
+//! turns on the spot, on a smooth step, from the heading it entered with to the one
+//! it leaves with, the short way (the loop's turn less the revolution). Position is
+//! continuous; velocity drops to zero and comes back, as at a corner the robot has
+//! to stop for. The cut span is steep, so the retiming keeps the turn within the
+//! yaw-rate cap and runs the clock through it as fast as the turn allows (the loop
+//! took the reference seconds to crawl round; the robot need not stand that long),
+//! then slower until the task's clock has caught up. Kept: a loop of the task's own
+//! path (its base turns as much), and a crossing that leaves more than a right angle
+//! off the way it came in ([`LOOP_MAX_TURN_RAD`]: a hairpin's, where cutting the tip
+//! would turn the robot back down the return leg; seed 15's `458-mixed-waypoints`
+//! stalled that way in a trial).
+//!
 //! The sum of Gaussians is smooth to every order, so the shaped reference's `vd`, `wd`
 //! (eq. 9) are analytic: with `P = p + delta n`, `n' = -wd t`, `n'' = -wd' t - wd^2 n`
 //! (`wd'` by a central difference of the base reference), `P' = p' + delta' n + delta
@@ -111,6 +133,120 @@ pub struct Shaped {
     /// steep), planned in the plane instead ([`crate::detour`]): their displacements
     /// add to the bumps' offsets.
     pub detours: Vec<Detour>,
+    /// Loops the bumps and detours tied into the path, each replaced by a turn on the
+    /// spot where the path crosses itself ([`Loop`]).
+    pub loops: Vec<Loop>,
+}
+
+/// A loop of the shaped path (module docs, **Loops**): between `t0_s` and `t1_s` the
+/// path runs round a loop from `at_m` back to `at_m`, turning a full revolution more
+/// than the base path does there. There the shaped reference stands at `at_m` and
+/// turns from `theta0_rad` by `turn_rad` (the loop's turn less that revolution), on a
+/// smooth step in time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Loop {
+    pub t0_s: f64,
+    pub t1_s: f64,
+    pub at_m: [f64; 2],
+    pub theta0_rad: f64,
+    pub turn_rad: f64,
+}
+
+impl Loop {
+    /// The reference standing at the crossing and turning, at `t_s` in `[t0, t1]`.
+    fn sample(&self, t_s: f64) -> RefSample {
+        let span = self.t1_s - self.t0_s;
+        let u = ((t_s - self.t0_s) / span).clamp(0.0, 1.0);
+        let theta = self.theta0_rad + self.turn_rad * u * u * (3.0 - 2.0 * u);
+        RefSample {
+            t_s,
+            x_m: self.at_m[0],
+            y_m: self.at_m[1],
+            dx_mps: 0.0,
+            dy_mps: 0.0,
+            ddx_mps2: 0.0,
+            ddy_mps2: 0.0,
+            theta_rad: crate::geometry::wrap_angle(theta),
+            v_mps: 0.0,
+            w_radps: self.turn_rad * 6.0 * u * (1.0 - u) / span,
+        }
+    }
+}
+
+/// Largest turn on the spot a loop is untied into, rad (pi / 2): a crossing that
+/// leaves the loop more than a right angle off the way it came in is a hairpin's (the
+/// path goes out and back), and cutting only its tip would turn the robot back
+/// along the return leg; it is left to the retiming.
+pub const LOOP_MAX_TURN_RAD: f64 = std::f64::consts::FRAC_PI_2;
+
+/// Longest loop [`Shaped::untie_loops`] unties, m of path.
+pub const LOOP_MAX_M: f64 = 2.0;
+
+/// The loops of `path` (samples [`GRID_S`] apart, with the base path's samples
+/// `base` at the same times): the outermost pairs of its segments that cross within
+/// [`LOOP_MAX_M`] of path, where between the crossings the path turns more than pi
+/// further than the base path does (a loop the base path does not have), and whose
+/// turn on the spot is at most [`LOOP_MAX_TURN_RAD`].
+fn find_loops(path: &[RefSample], base: &[RefSample]) -> Vec<Loop> {
+    let n = path.len();
+    let turn_of = |s: &[RefSample]| -> Vec<f64> {
+        let mut acc = vec![0.0; s.len()];
+        for k in 1..s.len() {
+            let d = crate::geometry::wrap_angle(s[k].theta_rad - s[k - 1].theta_rad);
+            acc[k] = acc[k - 1] + d;
+        }
+        acc
+    };
+    let (turn, base_turn) = (turn_of(path), turn_of(base));
+    let p = |k: usize| [path[k].x_m, path[k].y_m];
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 3 < n {
+        let mut len = 0.0;
+        let mut hit: Option<(usize, f64, f64)> = None;
+        for j in i + 2..n - 1 {
+            len += (p(j)[0] - p(j - 1)[0]).hypot(p(j)[1] - p(j - 1)[1]);
+            if len > LOOP_MAX_M {
+                break;
+            }
+            if let Some((a, b)) = crate::geometry::segments_cross(p(i), p(i + 1), p(j), p(j + 1)) {
+                hit = Some((j, a, b));
+            }
+        }
+        let Some((j, a, b)) = hit else {
+            i += 1;
+            continue;
+        };
+        let lerp = |k: usize, f: f64, v: &[f64]| v[k] + f * (v[k + 1] - v[k]);
+        let extra = (lerp(j, b, &turn) - lerp(i, a, &turn))
+            - (lerp(j, b, &base_turn) - lerp(i, a, &base_turn));
+        if extra.abs() <= std::f64::consts::PI {
+            i += 1;
+            continue;
+        }
+        let revs = (extra / std::f64::consts::TAU).round();
+        let turn_rad = lerp(j, b, &turn) - lerp(i, a, &turn) - revs * std::f64::consts::TAU;
+        if turn_rad.abs() > LOOP_MAX_TURN_RAD {
+            i += 1;
+            continue;
+        }
+        let t0 = path[i].t_s + a * (path[i + 1].t_s - path[i].t_s);
+        let t1 = path[j].t_s + b * (path[j + 1].t_s - path[j].t_s);
+        let th0 = path[i].theta_rad
+            + a * crate::geometry::wrap_angle(path[i + 1].theta_rad - path[i].theta_rad);
+        out.push(Loop {
+            t0_s: t0,
+            t1_s: t1,
+            at_m: [
+                p(i)[0] + a * (p(i + 1)[0] - p(i)[0]),
+                p(i)[1] + a * (p(i + 1)[1] - p(i)[1]),
+            ],
+            theta0_rad: th0,
+            turn_rad,
+        });
+        i = j + 1;
+    }
+    out
 }
 
 /// A circle the shaped path must keep out of: centre and pass radius, m.
@@ -644,6 +780,7 @@ impl Shaped {
             bumps,
             steep_s,
             detours,
+            loops: Vec::new(),
         };
         // a bump may turn off the path by less than MAX_HEADING_DEV_RAD and still ask
         // more yaw rate than the robot has at the task's speed (a 0.5 m bump at 3 m/s):
@@ -657,6 +794,44 @@ impl Shaped {
             shaped.steep_s.extend(spans);
         }
         (!shaped.bumps.is_empty() || !shaped.detours.is_empty()).then_some(shaped)
+    }
+
+    /// Untie the loops the bumps and detours tied into the path
+    /// (`cbf.shaping.untie_loops`): look for them wherever a bump or detour moves the
+    /// path, and where one is found (`find_loops`) stand at the crossing and turn on
+    /// the spot instead ([`Loop`]); each such span is steep too, so the retiming keeps
+    /// the turn within the yaw-rate cap. Calling it again changes nothing.
+    pub fn untie_loops(&mut self) {
+        self.loops.clear();
+        let mut reach: Vec<(f64, f64)> = self
+            .bumps
+            .iter()
+            .map(|b| (b.lo_s, b.hi_s))
+            .chain(self.detours.iter().map(|d| (d.lo_s, d.hi_s)))
+            .map(|(a, b)| (a.max(0.0), b))
+            .filter(|(a, b)| a < b)
+            .collect();
+        reach.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut merged: Vec<(f64, f64)> = Vec::new();
+        for (a, b) in reach {
+            match merged.last_mut() {
+                Some(m) if a <= m.1 => m.1 = m.1.max(b),
+                _ => merged.push((a, b)),
+            }
+        }
+        for (a, b) in merged {
+            let k = ((b - a) / GRID_S).ceil() as usize;
+            let ts: Vec<f64> = (0..=k).map(|j| a + j as f64 * GRID_S).collect();
+            let path: Vec<RefSample> = ts.iter().map(|t| self.sample(*t)).collect();
+            let on_base: Vec<RefSample> = ts.iter().map(|t| self.base.sample(*t)).collect();
+            self.loops.extend(find_loops(&path, &on_base));
+        }
+        // a loop is crossed at the retimed pace: its turn on the spot is steep
+        for span in self.loops.iter().map(|l| (l.t0_s, l.t1_s)) {
+            if !self.steep_s.contains(&span) {
+                self.steep_s.push(span);
+            }
+        }
     }
 
     /// The steep span ([`steep_span`]) of the samples ([`GRID_S`] apart from `lo_s`, at
@@ -692,6 +867,9 @@ impl Shaped {
 
     /// The shaped reference at `t_s` (module docs).
     pub fn sample(&self, t_s: f64) -> RefSample {
+        if let Some(l) = self.loops.iter().find(|l| t_s > l.t0_s && t_s < l.t1_s) {
+            return l.sample(t_s);
+        }
         let r = self.base.sample(t_s);
         let [d0, d1, d2] = self.delta(t_s);
         let moved = self.detours.iter().any(|d| t_s >= d.lo_s && t_s <= d.hi_s);
@@ -943,5 +1121,123 @@ mod tests {
         }
         // the cap adds steep spans only: the shaped path itself is the same
         assert_eq!(on.sample(4.5), off.sample(4.5));
+    }
+
+    /// A trochoid `(a (t - b sin t), -a b cos t)`, `b > 1`, on `[-pi, pi]`: one loop
+    /// round `t = 0`, sampled every `GRID_S`; with a straight base path at the same
+    /// times, and the time `t1` at which it crosses itself (`sin t1 / t1 = 1 / b`,
+    /// also at `-t1`).
+    fn trochoid(a: f64, b: f64) -> (Vec<RefSample>, Vec<RefSample>, f64) {
+        let n = (2.0 * std::f64::consts::PI / GRID_S) as usize;
+        let ts: Vec<f64> = (0..=n)
+            .map(|k| -std::f64::consts::PI + k as f64 * GRID_S)
+            .collect();
+        let path = ts
+            .iter()
+            .map(|&t| {
+                RefSample::derived(
+                    t,
+                    [a * (t - b * t.sin()), -a * b * t.cos()],
+                    [a * (1.0 - b * t.cos()), a * b * t.sin()],
+                    [a * b * t.sin(), a * b * t.cos()],
+                )
+            })
+            .collect();
+        let base = ts
+            .iter()
+            .map(|&t| RefSample::derived(t, [a * t, 0.0], [a, 0.0], [0.0, 0.0]))
+            .collect();
+        let (mut lo, mut hi) = (1e-3, std::f64::consts::PI);
+        for _ in 0..100 {
+            let m = (lo + hi) / 2.0;
+            if m.sin() / m > 1.0 / b {
+                lo = m;
+            } else {
+                hi = m;
+            }
+        }
+        (path, base, lo)
+    }
+
+    #[test]
+    fn a_loop_the_base_path_does_not_have_is_cut_at_its_crossing_into_a_short_turn() {
+        let (b, a) = (4.0, 0.08); // a loop of 1.6 m, crossing at 62 degrees
+        let (path, base, t1) = trochoid(a, b);
+        let loops = find_loops(&path, &base);
+        assert_eq!(loops.len(), 1, "{loops:?}");
+        let l = &loops[0];
+        // the crossing, by symmetry on x = 0, at t = -t1 and t1
+        assert!(l.at_m[0].abs() < 1e-3, "{l:?}");
+        assert!((l.at_m[1] + a * b * t1.cos()).abs() < 1e-3, "{l:?}");
+        assert!(
+            (l.t0_s + t1).abs() < 0.01 && (l.t1_s - t1).abs() < 0.01,
+            "{l:?}"
+        );
+        // enters at -phi, leaves at +phi: the loop turns 2 phi - 2 pi (clockwise), the
+        // turn on the spot 2 phi (the short way, as the straight base path turns 0)
+        let phi = (b * t1.sin()).atan2(1.0 - b * t1.cos());
+        assert!((l.theta0_rad + phi).abs() < 0.01, "{l:?}");
+        assert!((l.turn_rad - 2.0 * phi).abs() < 0.01, "{l:?}");
+        // standing there, the reference turns smoothly from theta0 by turn, at the
+        // rate its heading changes at
+        let (mut prev, mut turned) = (l.sample(l.t0_s), 0.0);
+        assert!((prev.theta_rad - l.theta0_rad).abs() < 1e-12);
+        let k = 1000;
+        for j in 1..=k {
+            let t = l.t0_s + (l.t1_s - l.t0_s) * j as f64 / k as f64;
+            let s = l.sample(t);
+            assert_eq!(
+                [s.x_m, s.y_m, s.v_mps, s.dx_mps, s.dy_mps],
+                [l.at_m[0], l.at_m[1], 0.0, 0.0, 0.0]
+            );
+            let d = crate::geometry::wrap_angle(s.theta_rad - prev.theta_rad);
+            assert!(d >= 0.0, "the turn goes one way: t {t}, step {d}");
+            let h = (l.t1_s - l.t0_s) / k as f64;
+            assert!(
+                (d - h * (s.w_radps + prev.w_radps) / 2.0).abs() < 1e-6,
+                "t {t}"
+            );
+            turned += d;
+            prev = s;
+        }
+        assert!(
+            (turned - l.turn_rad).abs() < 1e-9,
+            "{turned} of {}",
+            l.turn_rad
+        );
+    }
+
+    #[test]
+    fn a_loop_of_the_base_path_itself_a_long_one_or_a_hairpin_is_kept() {
+        // the task's own loop: the shaped path turns as the base path does
+        let (path, base, _) = trochoid(0.08, 4.0);
+        assert!(find_loops(&path, &path).is_empty());
+        assert!(find_loops(&base, &base).is_empty());
+        // four times as large: 6.4 m of loop, beyond LOOP_MAX_M
+        let (path, base, _) = trochoid(0.32, 4.0);
+        assert!(find_loops(&path, &base).is_empty());
+        // b = 2 crosses at 98 degrees: the turn on the spot would be 1.7 rad, a
+        // hairpin's more than LOOP_MAX_TURN_RAD (with a 1.6 m loop too)
+        let (path, base, _) = trochoid(0.25, 2.0);
+        assert!(find_loops(&path, &base).is_empty());
+    }
+
+    #[test]
+    fn a_shaped_reference_stands_in_its_loops_and_is_itself_elsewhere() {
+        let (path, base, _) = trochoid(0.08, 4.0);
+        let l = find_loops(&path, &base).remove(0);
+        let shaped = Shaped {
+            base: line(),
+            bumps: Vec::new(),
+            steep_s: Vec::new(),
+            detours: Vec::new(),
+            loops: vec![l.clone()],
+        };
+        let mid = (l.t0_s + l.t1_s) / 2.0;
+        assert_eq!(shaped.sample(mid), l.sample(mid));
+        assert_eq!(shaped.sample(l.t1_s + 0.1), line().sample(l.t1_s + 0.1));
+        let mut again = shaped.clone();
+        again.untie_loops(); // nothing to untie on a straight line: the loop goes
+        assert!(again.loops.is_empty() && again.steep_s.is_empty());
     }
 }

@@ -775,3 +775,74 @@ fn a_gap_the_pass_discs_close_is_planned_through_and_passed() {
     let s = asmc_cbf::Scenario::from_toml_str(&text, "gap").unwrap();
     runs_through(&s, "gap", Category::NarrowGap);
 }
+
+/// Suite seed 23, case 645: an ellipse whose left end runs through a cluster; its
+/// only passage bends the path 1.5 m to the inside of the end's tight bend, and there
+/// the shaped path folds over itself into a loop. `untie` is
+/// `cbf.shaping.untie_loops`.
+fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
+    let mut text = format!(
+        "[run]\nname = \"loop\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"ellipse\"\n\
+         center_m = [-1.758080526999036, 1.067063433157557]\n\
+         semi_axes_m = [3.6093689955690658, 2.184931548340935]\n\
+         omega_radps = -0.24602066879452417\nphase_rad = 3.694081620062113\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf.shaping]\nuntie_loops = {untie}\n"
+    );
+    for (c, r) in [
+        ([-3.593013007175866, 3.305677760095436], 0.30399558512755925),
+        (
+            [-3.2808472887517035, 3.0473764795772307],
+            0.24326678015516748,
+        ),
+        (
+            [-1.2282522441856718, 1.9250256610583203],
+            0.5896472248127796,
+        ),
+        (
+            [-1.4452437039951866, 2.974650455936853],
+            0.26573966261305254,
+        ),
+        ([-0.3536284971456654, 2.867779631800438], 0.2699851050647347),
+        (
+            [-5.112701909348992, 1.8160626723058424],
+            0.33358026530797263,
+        ),
+        ([-0.8194429196565103, 2.596619504950174], 0.4125430961837508),
+        ([-5.01916657768567, 3.631719914384777], 0.4239686714996741),
+        ([-5.242778062724749, 2.6204569637290778], 0.3453404256847408),
+        ([-6.465676605697146, 1.7034676324969373], 0.2206281147541967),
+        ([-4.719637606669707, 2.849613254603065], 0.5783253884944851),
+        ([-4.377149588486615, 1.609474505831911], 0.5346236289344114),
+    ] {
+        text += &circle(c, r);
+    }
+    asmc_cbf::Scenario::from_toml_str(&text, "loop").unwrap()
+}
+
+#[test]
+fn a_loop_the_shaping_ties_is_untied_into_a_turn_on_the_spot() {
+    // With the loop, the shaped reference creeps round it (0.01-0.05 m/s) turning
+    // 5 rad clockwise; the robot, 0.45 m behind, backs and turns along the circle
+    // beside it and stands (a stall, 4.7 m behind at the end). Untied, the reference
+    // stands at the crossing and turns 1 rad the other way, and the robot follows it.
+    let (kept, untied) = (
+        ellipse_end_in_a_cluster(false),
+        ellipse_end_in_a_cluster(true),
+    );
+    assert!(!gen::is_blocked(&untied), "the corridor is open");
+    let run = |s: &asmc_cbf::Scenario| {
+        let case = fixed_case("loop", Category::Mixed, "ellipse", false, s);
+        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+        score::score(s, false, &r)
+    };
+    assert!(kept.shaped().unwrap().loops.is_empty());
+    let loops = &untied.shaped().unwrap().loops;
+    assert_eq!(loops.len(), 1, "{loops:?}");
+    assert!(loops[0].turn_rad.abs() < std::f64::consts::PI, "{loops:?}");
+    let (was, now) = (run(&kept), run(&untied));
+    assert!(was.stall.is_stall(), "with the loop: {was:?}");
+    assert!(!now.collision && !now.stall.is_stall(), "untied: {now:?}");
+    assert!(now.longest_stop_s < 1.5, "it stood still: {now:?}");
+}

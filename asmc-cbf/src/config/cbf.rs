@@ -416,6 +416,18 @@ pub struct ShapingConfig {
     /// `docs/layer/H9-no-narrow.toml` is the ablation).
     #[serde(default = "yes")]
     pub narrow: bool,
+    /// Untie the loops the shaping ties into the path: where an offset on the inside
+    /// of a bend folds the shaped path over itself and it crosses itself within 2 m
+    /// of path, turning a revolution more than the task's path does there, the
+    /// shaped reference stands at the crossing instead and turns on the spot to the
+    /// heading it leaves the loop with ([`crate::shaping::Loop`]; a crossing that
+    /// leaves more than a right angle off the way in, a hairpin's, is kept), and
+    /// the retiming runs the clock through that stand as fast as the turn allows.
+    /// Off, it runs round the loop, and the robot that follows spins at the crossing.
+    /// Product default true (since 2026-12-23; `docs/layer/H10-loops-kept.toml` is
+    /// the ablation).
+    #[serde(default = "yes")]
+    pub untie_loops: bool,
     /// Also count as steep (so retimed, with `retime`) where a bump's shaped reference
     /// turns faster than `retime_turn_fraction` of `plant.w_max_radps`, not only where
     /// it turns more than 0.8 rad off the path: at 3 m/s a gentle-looking bump asks
@@ -452,6 +464,7 @@ impl Default for ShapingConfig {
             retime_speed_fraction: d_retime_speed(),
             detour: true,
             narrow: true,
+            untie_loops: true,
             retime_yaw_spans: true,
         }
     }

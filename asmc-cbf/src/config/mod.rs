@@ -543,6 +543,12 @@ impl RawScenario {
             (f.shaping.retime && f.shaping.retime_yaw_spans)
                 .then_some(f.shaping.retime_turn_fraction * self.plant.w_max_radps),
         )
+        .map(|mut sh| {
+            if f.shaping.untie_loops {
+                sh.untie_loops();
+            }
+            sh
+        })
     }
 }
 
