@@ -16,11 +16,23 @@ fn shared_asmc_vectors() -> Vec<hil_gateway::vectors::AsmcVector> {
 }
 
 fn connect(em: &Emulator, params: &hil_gateway::wire::AsmcParams) -> Link {
-    let mut link = Link::open(
-        em.pty().to_str().unwrap(),
-        hil_gateway::budget::DEFAULT_BAUD,
-    )
-    .unwrap();
+    // The tests of this binary run in parallel and start emulators: a child forked
+    // while a link of another test is open holds that link's fd (and its exclusive
+    // flock) until it execs, so reopening a pty just closed can find it busy for a
+    // moment (seen once in CI). Busy is retried for up to 2 s; any other error fails.
+    let mut tries = 0;
+    let mut link = loop {
+        match Link::open(
+            em.pty().to_str().unwrap(),
+            hil_gateway::budget::DEFAULT_BAUD,
+        ) {
+            Err(LinkError::Busy { .. }) if tries < 40 => {
+                tries += 1;
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            other => break other.unwrap(),
+        }
+    };
     link.handshake(
         params,
         1,
