@@ -150,6 +150,18 @@ pub fn segments_cross(
     ((0.0..1.0).contains(&a) && (0.0..1.0).contains(&b)).then_some((a, b))
 }
 
+/// Unwrap an angle sequence so consecutive values differ by less than pi.
+pub fn unwrap_angles(a: impl IntoIterator<Item = f64>) -> Vec<f64> {
+    let mut out: Vec<f64> = Vec::new();
+    for v in a {
+        match out.last() {
+            Some(&p) if p.is_finite() && v.is_finite() => out.push(p + wrap_angle(v - p)),
+            _ => out.push(v),
+        }
+    }
+    out
+}
+
 /// Wrap an angle to `[-pi, pi)`.
 pub fn wrap_angle(a: f64) -> f64 {
     let mut r = (a + PI).rem_euclid(2.0 * PI) - PI;

@@ -219,10 +219,10 @@ impl Warp {
             rate.push(r);
             let t = n as f64 * h;
             let next = match (stand_at(ta), stand_at(ta + h * r)) {
-                // standing now and a step on: as fast as the turn allows, but never
-                // more than half the standing left per step, so the clock leaves the
-                // stand at the floor rate (the reference's velocity is 0 throughout)
-                // (the turn's cap over all the tau two steps at the fastest rate reach)
+                // standing now and a step on (the reference's velocity is 0 throughout):
+                // within the turn's cap over all the tau two steps at the fastest rate
+                // reach, and never more than half the standing left per step, so the
+                // clock leaves the stand at the floor rate
                 (Some(end), Some(_)) => cap_over(ta, ta + 2.0 * h * MAX_STAND_RATE)
                     .min((end - ta) / (2.0 * h))
                     .max(FLOOR),

@@ -54,7 +54,7 @@
 //!
 //! **Loops.** An offset on the inside of a bend beyond its radius of curvature folds
 //! the shaped path over itself; the smoothing rounds the fold into a small loop, which
-//! the shaped path runs round at a crawl, turning a whole revolution more than the
+//! the shaped path runs round at a crawl, turning most of a revolution more than the
 //! task's path does there (the steep span's retiming only slows it). A robot that
 //! follows spins on the spot for seconds, the wrong way round, and comes out of the
 //! spin facing wherever it happens to (suite seeds 10 and 23: stalls).
@@ -139,10 +139,10 @@ pub struct Shaped {
 }
 
 /// A loop of the shaped path (module docs, **Loops**): between `t0_s` and `t1_s` the
-/// path runs round a loop from `at_m` back to `at_m`, turning a full revolution more
-/// than the base path does there. There the shaped reference stands at `at_m` and
-/// turns from `theta0_rad` by `turn_rad` (the loop's turn less that revolution), on a
-/// smooth step in time.
+/// path runs round a loop from `at_m` back to `at_m`, turning more than half a
+/// revolution more than the base path does there. There the shaped reference stands
+/// at `at_m` and turns from `theta0_rad` by `turn_rad` (the loop's turn less a
+/// revolution), on a smooth step in time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Loop {
     pub t0_s: f64,
@@ -188,16 +188,10 @@ pub const LOOP_MAX_M: f64 = 2.0;
 /// further than the base path does (a loop the base path does not have), and whose
 /// turn on the spot is at most [`LOOP_MAX_TURN_RAD`].
 fn find_loops(path: &[RefSample], base: &[RefSample]) -> Vec<Loop> {
+    use crate::geometry::unwrap_angles;
     let n = path.len();
-    let turn_of = |s: &[RefSample]| -> Vec<f64> {
-        let mut acc = vec![0.0; s.len()];
-        for k in 1..s.len() {
-            let d = crate::geometry::wrap_angle(s[k].theta_rad - s[k - 1].theta_rad);
-            acc[k] = acc[k - 1] + d;
-        }
-        acc
-    };
-    let (turn, base_turn) = (turn_of(path), turn_of(base));
+    let turn = unwrap_angles(path.iter().map(|s| s.theta_rad));
+    let base_turn = unwrap_angles(base.iter().map(|s| s.theta_rad));
     let p = |k: usize| [path[k].x_m, path[k].y_m];
     let mut out = Vec::new();
     let mut i = 0;
@@ -232,8 +226,6 @@ fn find_loops(path: &[RefSample], base: &[RefSample]) -> Vec<Loop> {
         }
         let t0 = path[i].t_s + a * (path[i + 1].t_s - path[i].t_s);
         let t1 = path[j].t_s + b * (path[j + 1].t_s - path[j].t_s);
-        let th0 = path[i].theta_rad
-            + a * crate::geometry::wrap_angle(path[i + 1].theta_rad - path[i].theta_rad);
         out.push(Loop {
             t0_s: t0,
             t1_s: t1,
@@ -241,7 +233,7 @@ fn find_loops(path: &[RefSample], base: &[RefSample]) -> Vec<Loop> {
                 p(i)[0] + a * (p(i + 1)[0] - p(i)[0]),
                 p(i)[1] + a * (p(i + 1)[1] - p(i)[1]),
             ],
-            theta0_rad: th0,
+            theta0_rad: crate::geometry::wrap_angle(lerp(i, a, &turn)),
             turn_rad,
         });
         i = j + 1;

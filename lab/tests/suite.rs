@@ -823,10 +823,10 @@ fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
 
 #[test]
 fn a_loop_the_shaping_ties_is_untied_into_a_turn_on_the_spot() {
-    // With the loop, the shaped reference creeps round it (0.01-0.05 m/s) turning
-    // 5 rad clockwise; the robot, 0.45 m behind, backs and turns along the circle
-    // beside it and stands (a stall, 4.7 m behind at the end). Untied, the reference
-    // stands at the crossing and turns 1 rad the other way, and the robot follows it.
+    // With the loop, the shaped reference crawls round it, turning most of a
+    // revolution clockwise; the robot behind it backs and turns along the circle
+    // beside it and stands (a stall). Untied, the reference stands at the crossing
+    // and turns less than pi the other way, and the robot follows it.
     let (kept, untied) = (
         ellipse_end_in_a_cluster(false),
         ellipse_end_in_a_cluster(true),

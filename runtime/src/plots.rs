@@ -9,6 +9,7 @@
 //! system font library is needed.
 
 use asmc_cbf::config::Scenario;
+pub use asmc_cbf::geometry::unwrap_angles;
 use asmc_cbf::log::LogRow;
 use asmc_cbf::Obstacle;
 use plotters::chart::MeshStyle;
@@ -344,20 +345,6 @@ fn figure(path: &Path, ps: &[(&str, &str, Vec<Line>)]) -> Result<(), PlotError> 
         })
         .collect();
     panels(path, &ps)
-}
-
-/// Unwrap an angle sequence so consecutive values differ by less than pi.
-pub fn unwrap_angles(a: impl IntoIterator<Item = f64>) -> Vec<f64> {
-    let mut out: Vec<f64> = Vec::new();
-    for v in a {
-        match out.last() {
-            Some(&p) if p.is_finite() && v.is_finite() => {
-                out.push(p + asmc_cbf::geometry::wrap_angle(v - p));
-            }
-            _ => out.push(v),
-        }
-    }
-    out
 }
 
 fn ts(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {

@@ -418,7 +418,7 @@ pub struct ShapingConfig {
     pub narrow: bool,
     /// Untie the loops the shaping ties into the path: where an offset on the inside
     /// of a bend folds the shaped path over itself and it crosses itself within 2 m
-    /// of path, turning a revolution more than the task's path does there, the
+    /// of path, turning more than half a revolution more than the task's path, the
     /// shaped reference stands at the crossing instead and turns on the spot to the
     /// heading it leaves the loop with ([`crate::shaping::Loop`]; a crossing that
     /// leaves more than a right angle off the way in, a hairpin's, is kept), and
