@@ -66,6 +66,14 @@
 //! also pulls the displacement at t = 0 back to zero ([`PIN_TOL_M`]), so the shaped
 //! reference starts where the robot does.
 //!
+//! **Paced search.** The search keeps close to the base reference at each step, so
+//! it may swing round a circle and back faster than the smoothing's `sigma` can
+//! follow, and the smoothed path then cuts through the circle (more so from a pinned
+//! start beside it). When [`plan`] (and [`plan_narrow`]) give nothing, [`plan_paced`]
+//! searches again with the pace mismatch weighed 4 and then 16 times as much
+//! ([`PACED_WEIGHTS`]): the displacement then changes more slowly, the path falling
+//! behind or running ahead of the task instead, back on it by the window's end.
+//!
 //! Nothing else changes: windows with a clear plan keep their bumps, and the filter
 //! stays the guarantee under every reference.
 
@@ -83,6 +91,8 @@ pub const SLACK_M: f64 = 0.03;
 /// Weight of a step's pace mismatch (its move minus the reference's move, m) against
 /// its distance from the reference, m.
 pub const SPEED_WEIGHT: f64 = 2.0;
+/// The heavier pace weights [`plan_paced`] searches with, in order.
+pub const PACED_WEIGHTS: [f64; 2] = [4.0 * SPEED_WEIGHT, 16.0 * SPEED_WEIGHT];
 /// Deepest the smoothed path may come inside a pass circle, m (beyond this the
 /// detour is not used).
 pub const MAX_DEPTH_M: f64 = 0.02;
@@ -186,15 +196,57 @@ pub fn plan(
     w_max_radps: f64,
     sigma_s: f64,
 ) -> Option<(Detour, Option<(f64, f64)>)> {
-    let grown: Vec<PassCircle> = circles
+    let grown = grown(circles);
+    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    plan_in(
+        window,
+        around,
+        circles,
+        &grown,
+        MAX_DEPTH_M,
+        limits,
+        &[SPEED_WEIGHT],
+    )
+}
+
+/// [`plan`] searched again at a pace closer to the task's ([`PACED_WEIGHTS`]): a path
+/// that goes round a circle and back faster than the smoothing's `sigma` can follow
+/// is smoothed through that circle, and [`plan`] drops it; the same search with the
+/// pace mismatch weighed more goes round more slowly, falling behind or running
+/// ahead of the task instead (suite seed 25, case 546: a window that opens the run
+/// beside a circle, whose pinned start leaves no room for a quick swing round it).
+/// The shaping tries it after [`plan`] and [`plan_narrow`].
+pub fn plan_paced(
+    window: &[RefSample],
+    around: &[RefSample],
+    circles: &[PassCircle],
+    max_offset_m: f64,
+    v_max_mps: f64,
+    w_max_radps: f64,
+    sigma_s: f64,
+) -> Option<(Detour, Option<(f64, f64)>)> {
+    let grown = grown(circles);
+    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    plan_in(
+        window,
+        around,
+        circles,
+        &grown,
+        MAX_DEPTH_M,
+        limits,
+        &PACED_WEIGHTS,
+    )
+}
+
+/// `circles` grown by the search's [`SLACK_M`].
+fn grown(circles: &[PassCircle]) -> Vec<PassCircle> {
+    circles
         .iter()
         .map(|c| PassCircle {
             radius_m: c.radius_m + SLACK_M,
             ..*c
         })
-        .collect();
-    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
-    plan_in(window, around, circles, &grown, MAX_DEPTH_M, limits)
+        .collect()
 }
 
 /// [`plan`] through the narrow passages of `circles` ([`narrowed`]): the detour of a
@@ -228,7 +280,15 @@ pub fn plan_narrow(
         })
         .collect();
     let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
-    let (detour, sharp) = plan_in(window, around, &narrow, &search, NARROW_DEPTH_M, limits)?;
+    let (detour, sharp) = plan_in(
+        window,
+        around,
+        &narrow,
+        &search,
+        NARROW_DEPTH_M,
+        limits,
+        &[SPEED_WEIGHT],
+    )?;
     // the path must cross each gap it threads square to it: a robot that turns into
     // a gap this narrow sweeps its look-ahead point into one side and stops there
     let worst = necks(&narrow, circles)
@@ -313,12 +373,29 @@ fn plan_in(
     search_circles: &[PassCircle],
     max_depth_m: f64,
     [max_offset_m, v_max_mps, w_max_radps, sigma_s]: [f64; 4],
+    speed_weights: &[f64],
 ) -> Option<(Detour, Option<(f64, f64)>)> {
     let n = window.len();
     if n < 2 || (n - 1) as f64 * GRID_S > MAX_WINDOW_S {
         return None;
     }
-    let q = search(window, search_circles, max_offset_m, v_max_mps)?;
+    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    speed_weights.iter().find_map(|w| {
+        let q = search(window, search_circles, max_offset_m, v_max_mps, *w)?;
+        smooth_detour(window, around, circles, &q, max_depth_m, limits)
+    })
+}
+
+/// The smoothed detour of the searched path `q` ([`plan_in`]), when it keeps out.
+fn smooth_detour(
+    window: &[RefSample],
+    around: &[RefSample],
+    circles: &[PassCircle],
+    q: &[[f64; 2]],
+    max_depth_m: f64,
+    [_, _, w_max_radps, sigma_s]: [f64; 4],
+) -> Option<(Detour, Option<(f64, f64)>)> {
+    let n = window.len();
     // displacement targets at every sample: the path between its steps, linearly
     let stride = (STEP_S / GRID_S).round() as usize;
     let steps = step_indices(n, stride);
@@ -459,6 +536,7 @@ fn search(
     circles: &[PassCircle],
     max_offset_m: f64,
     v_max_mps: f64,
+    speed_weight: f64,
 ) -> Option<Vec<[f64; 2]>> {
     let n = window.len();
     let steps = step_indices(n, (STEP_S / GRID_S).round() as usize);
@@ -561,7 +639,7 @@ fn search(
                 (
                     *o,
                     *mid,
-                    (SPEED_WEIGHT * (v[0] - dp[0]).hypot(v[1] - dp[1])) as f32,
+                    (speed_weight * (v[0] - dp[0]).hypot(v[1] - dp[1])) as f32,
                 )
             })
             .collect();

@@ -108,21 +108,40 @@ impl Warp {
         lim: &RetimeLimits,
         spans: &[(f64, f64)],
     ) -> Option<Warp> {
+        Self::build_from(sample, duration_s, lim, spans, 0.0)
+    }
+
+    /// [`Self::build`] with the clock starting at `tau0_s <= 0` at `t = 0` (a turn on
+    /// the spot before the run, [`crate::shaping::Shaped::turn_at_start`]: `sample`
+    /// stands over `(tau0_s, 0)`). The spans that end by 0 are always kept; the
+    /// clock then catches up the `-tau0_s` it starts behind the task's.
+    pub fn build_from(
+        sample: impl Fn(f64) -> RefSample,
+        duration_s: f64,
+        lim: &RetimeLimits,
+        spans: &[(f64, f64)],
+        tau0_s: f64,
+    ) -> Option<Warp> {
+        let tau0 = tau0_s.min(0.0);
         let mut spans = spans.to_vec();
         spans.sort_by(|a, b| a.0.total_cmp(&b.0));
         let horizon = spans
             .iter()
             .map(|s| s.1 + CATCH_UP_S)
             .fold(duration_s, f64::max);
-        // tau runs at most MAX_RATE times as fast as t
-        let n_tau = ((horizon + WARP_PAD_S) * MAX_RATE / WARP_STEP_S).ceil() as usize + 2;
-        let samples: Vec<RefSample> = (0..n_tau).map(|k| sample(k as f64 * WARP_STEP_S)).collect();
-        let mut kept: Vec<(f64, f64)> = Vec::new();
-        let mut warp = None;
+        // tau runs at most MAX_RATE times as fast as t, from tau0
+        let n_tau = ((horizon + WARP_PAD_S - tau0) * MAX_RATE / WARP_STEP_S).ceil() as usize + 2;
+        let samples: Vec<RefSample> = (0..n_tau)
+            .map(|k| sample(tau0 + k as f64 * WARP_STEP_S))
+            .collect();
+        let (mut kept, spans): (Vec<_>, Vec<_>) = spans.into_iter().partition(|s| s.1 <= 0.0);
+        let mut warp = (!kept.is_empty())
+            .then(|| Self::with_spans(&samples, tau0, duration_s, horizon, lim, &kept))
+            .flatten();
         for span in spans {
             let mut trial = kept.clone();
             trial.push(span);
-            let Some(w) = Self::with_spans(&samples, duration_s, horizon, lim, &trial) else {
+            let Some(w) = Self::with_spans(&samples, tau0, duration_s, horizon, lim, &trial) else {
                 continue;
             };
             let t = span.1 + CATCH_UP_S;
@@ -135,9 +154,10 @@ impl Warp {
     }
 
     /// [`Self::build`] with every span of `spans` kept, on a grid to `horizon_s` plus
-    /// [`WARP_PAD_S`]; `samples[k]` is the reference at `tau = k WARP_STEP_S`.
+    /// [`WARP_PAD_S`]; `samples[k]` is the reference at `tau = tau0 + k WARP_STEP_S`.
     fn with_spans(
         samples: &[RefSample],
+        tau0: f64,
         duration_s: f64,
         horizon_s: f64,
         lim: &RetimeLimits,
@@ -175,11 +195,11 @@ impl Warp {
             stand_end[k] = if k + 1 < n_tau && standing[k + 1] {
                 stand_end[k + 1]
             } else {
-                (k + 1) as f64 * h
+                tau0 + (k + 1) as f64 * h
             };
         }
         let mut cap: Vec<f64> = samples.iter().map(cap_of).collect();
-        let in_run = ((duration_s / h).ceil() as usize + 1).min(n_tau);
+        let in_run = (((duration_s - tau0) / h).ceil() as usize + 1).min(n_tau);
         if cap[..in_run].iter().all(|c| *c >= 1.0) && !standing[..in_run].contains(&true) {
             return None;
         }
@@ -197,23 +217,23 @@ impl Warp {
             cap[k] = cap[k].min(next + SLOPE_PER_S * h / next);
         }
         let cap_over = |a: f64, b: f64| {
-            let i = ((a / h).max(0.0).floor() as usize).min(n_tau - 1);
-            let j = ((b / h).ceil() as usize).min(n_tau - 1);
+            let i = (((a - tau0) / h).max(0.0).floor() as usize).min(n_tau - 1);
+            let j = (((b - tau0) / h).ceil() as usize).min(n_tau - 1);
             cap[i..=j].iter().fold(f64::INFINITY, |m, c| m.min(*c))
         };
         let stand_at = |tau: f64| {
-            let k = ((tau / h).max(0.0).floor() as usize).min(n_tau - 1);
+            let k = (((tau - tau0) / h).max(0.0).floor() as usize).min(n_tau - 1);
             standing[k].then_some(stand_end[k])
         };
         let cap_at = |tau: f64| {
-            let x = (tau / h).max(0.0);
+            let x = ((tau - tau0) / h).max(0.0);
             let k = (x.floor() as usize).min(n_tau - 2);
             let f = (x - k as f64).min(1.0);
             cap[k] + f * (cap[k + 1] - cap[k])
         };
         let mut tau = Vec::with_capacity(n_t);
         let mut rate = Vec::with_capacity(n_t);
-        let (mut ta, mut r) = (0.0f64, cap_at(0.0).min(1.0));
+        let (mut ta, mut r) = (tau0, cap_at(tau0).min(1.0));
         for n in 0..n_t {
             tau.push(ta);
             rate.push(r);
@@ -444,6 +464,54 @@ mod tests {
             let (tau_end, _, _) = w.at(12.0);
             assert!((tau_end - 12.0).abs() < 0.05, "turn {turn}: tau {tau_end}");
         }
+    }
+
+    #[test]
+    fn a_clock_that_starts_early_turns_first_then_catches_up() {
+        // standing at the origin over tau in [-1, 0), turning from 0 to 1.2 rad on a
+        // smooth step (a turn at the start, `Shaped::turn_at_start`), then 1 m/s
+        // along 1.2 rad
+        let s = |tau: f64| {
+            let th1 = 1.2f64;
+            if tau < 0.0 {
+                let u = (tau + 1.0).clamp(0.0, 1.0);
+                return RefSample {
+                    t_s: tau,
+                    x_m: 0.0,
+                    y_m: 0.0,
+                    dx_mps: 0.0,
+                    dy_mps: 0.0,
+                    ddx_mps2: 0.0,
+                    ddy_mps2: 0.0,
+                    theta_rad: th1 * u * u * (3.0 - 2.0 * u),
+                    v_mps: 0.0,
+                    w_radps: th1 * 6.0 * u * (1.0 - u),
+                };
+            }
+            let d = [th1.cos(), th1.sin()];
+            RefSample::derived(tau, [tau * d[0], tau * d[1]], d, [0.0, 0.0])
+        };
+        let w = Warp::build_from(s, 12.0, &LIM, &[(-1.0, 0.0)], -1.0).expect("a warp");
+        let first = w.apply(0.0, s);
+        assert_eq!(w.at(0.0).0, -1.0);
+        assert!(
+            first.theta_rad.abs() < 1e-9 && first.v_mps == 0.0,
+            "{first:?}"
+        );
+        let mut turning_s = 0.0;
+        for k in 0..1200 {
+            let t = k as f64 * 0.01;
+            let r = w.apply(t, s);
+            if w.at(t).0 < 0.0 {
+                turning_s += 0.01;
+                assert!(r.w_radps.abs() <= 2.0 + 1e-6, "t {t}: {r:?}");
+            }
+        }
+        // 1.2 rad at 2 rad/s at most takes 0.6 s; the rate is held below the cap of
+        // the turn ahead, so a little more
+        assert!((0.6..1.5).contains(&turning_s), "turned for {turning_s} s");
+        let (tau_end, _, _) = w.at(12.0);
+        assert!((tau_end - 12.0).abs() < 0.05, "tau {tau_end}");
     }
 
     #[test]

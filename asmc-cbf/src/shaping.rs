@@ -74,6 +74,16 @@
 //! would turn the robot back down the return leg; seed 15's `458-mixed-waypoints`
 //! stalled that way in a trial).
 //!
+//! **The run's start.** The robot starts on the task's reference (or off it by the
+//! start offset), and a window that opens the run is planned from there: a bump whose
+//! smoothing leaks back to t = 0 by more than [`START_LEAK_M`] (it moves the shaped
+//! start off the robot, often with a circle between: suite seed 25, case 546, 0.61 m)
+//! is planned as a detour instead, which is pinned to the start ([`crate::detour`]).
+//! A start the shaping leaves more than [`MAX_HEADING_DEV_RAD`] off the robot's
+//! heading gets a turn on the spot before the run ([`Shaped::turn_at_start`],
+//! `cbf.shaping.turn_at_start`): setting off at the reference's speed along its own
+//! heading, the robot is carried past the turn (seed 27, case 619).
+//!
 //! The sum of Gaussians is smooth to every order, so the shaped reference's `vd`, `wd`
 //! (eq. 9) are analytic: with `P = p + delta n`, `n' = -wd t`, `n'' = -wd' t - wd^2 n`
 //! (`wd'` by a central difference of the base reference), `P' = p' + delta' n + delta
@@ -136,6 +146,11 @@ pub struct Shaped {
     /// Loops the bumps and detours tied into the path, each replaced by a turn on the
     /// spot where the path crosses itself ([`Loop`]).
     pub loops: Vec<Loop>,
+    /// A turn on the spot before the run ([`Shaped::turn_at_start`]): at `t < 0` (from
+    /// its `t0_s < 0`) the reference stands at its start and turns from the robot's
+    /// heading to its own.
+    #[serde(default)]
+    pub lead: Option<Loop>,
 }
 
 /// A loop of the shaped path (module docs, **Loops**): between `t0_s` and `t1_s` the
@@ -426,6 +441,10 @@ fn fit_band(band: &[(f64, f64)], sigma: f64) -> Vec<f64> {
     }
     a
 }
+
+/// How far a bump of a window that opens the run may move the shaped reference's
+/// start off the task's before the window is planned as a (pinned) detour instead, m.
+pub const START_LEAK_M: f64 = 0.01;
 
 /// Largest angle the shaped path may turn off the base path's direction without
 /// counting as *steep*, rad (about 46 degrees).
@@ -719,29 +738,33 @@ impl Shaped {
                 .map(|r| (r.v_mps, r.w_radps / r.v_mps.max(1e-9)))
                 .collect();
             let planned = plan(&free, &base_vk, max_offset_m, sigma);
+            // a window that opens the run and whose bump leaks back to t = 0 moves the
+            // shaped reference's start off the task's, where the robot is: it starts
+            // beside its reference, often with a circle between (suite seed 25, case
+            // 546: 0.61 m off, on the far side of a circle). The detour is pinned there
+            let leaks = lo == 0
+                && planned
+                    .as_ref()
+                    .is_some_and(|(amp, _)| gaussians(amp, sigma)[0].abs() > START_LEAK_M);
             // no chain at all, every one the smoothing fits goes through a pass circle,
-            // or the only clear one is steep: plan the window in the plane, when
-            // allowed ([`crate::detour`]; failing that a steep plan is retimed); with
-            // no chain at all and no detour either, through a narrow passage last
-            if matches!(planned, None | Some((_, Fit::Deep | Fit::Steep))) {
+            // the only clear one is steep, or the bump leaks to the start: plan the
+            // window in the plane, when allowed ([`crate::detour`]: with no chain at
+            // all and no detour, through a narrow passage; then at a pace closer to
+            // the task's; failing all that the bump is kept, a steep one retimed)
+            if leaks || matches!(planned, None | Some((_, Fit::Deep | Fit::Steep))) {
                 if let Some((d, sharp)) = detour_limits.and_then(|lim| {
                     let (v, w) = (lim.v_max_mps, lim.w_max_radps);
                     let narrow = lim.narrow && planned.is_none();
-                    detour::plan(window, around, circles, max_offset_m, v, w, sigma).or_else(|| {
-                        narrow
-                            .then(|| {
-                                detour::plan_narrow(
-                                    window,
-                                    around,
-                                    circles,
-                                    max_offset_m,
-                                    v,
-                                    w,
-                                    sigma,
-                                )
-                            })
-                            .flatten()
-                    })
+                    detour::plan(window, around, circles, max_offset_m, v, w, sigma)
+                        .or_else(|| {
+                            let (a, c, m) = (around, circles, max_offset_m);
+                            narrow
+                                .then(|| detour::plan_narrow(window, a, c, m, v, w, sigma))
+                                .flatten()
+                        })
+                        .or_else(|| {
+                            detour::plan_paced(window, around, circles, max_offset_m, v, w, sigma)
+                        })
                 }) {
                     detours.push(d);
                     steep_s.extend(sharp);
@@ -773,6 +796,7 @@ impl Shaped {
             steep_s,
             detours,
             loops: Vec::new(),
+            lead: None,
         };
         // a bump may turn off the path by less than MAX_HEADING_DEV_RAD and still ask
         // more yaw rate than the robot has at the task's speed (a 0.5 m bump at 3 m/s):
@@ -826,6 +850,53 @@ impl Shaped {
         }
     }
 
+    /// Turn on the spot before the run where the shaping turns the reference's start
+    /// off the robot's heading `theta0_rad` by more than [`MAX_HEADING_DEV_RAD`]
+    /// (`cbf.shaping.turn_at_start`): a window that opens the run can leave the start
+    /// at a steep angle, and a robot that sets off along its own heading at the
+    /// reference's speed is carried past the turn, often into the circle the shaped
+    /// path turns away from (suite seed 27, case 619: 1.3 rad at 1.5 m/s, beside a
+    /// circle). The reference then stands at its start over `t` in `(-T, 0)` and
+    /// turns from `theta0_rad` to its own start heading, the short way, on a smooth
+    /// step ([`Loop`]); `T = 1.5 |turn| / turn_cap_radps` (the smooth step's peak rate
+    /// is 1.5 times its mean, so the stand at rate 1 keeps inside the cap). The span
+    /// is steep: the retiming ([`crate::retime::Warp::build_from`]) starts its clock
+    /// at `-T`, crosses the stand as fast as the cap allows and then catches up with
+    /// the task's clock. A start the shaping leaves on the task's heading gets no
+    /// lead: how the robot meets a start offset of the task's own is the
+    /// controller's business. Calling it again replaces the lead.
+    pub fn turn_at_start(&mut self, theta0_rad: f64, turn_cap_radps: f64) {
+        if let Some(l) = self.lead.take() {
+            self.steep_s.retain(|s| *s != (l.t0_s, l.t1_s));
+        }
+        let start = self.sample(0.0);
+        let task = self.base.sample(0.0).theta_rad;
+        let own = start.theta_rad;
+        let turn = crate::geometry::wrap_angle(own - theta0_rad);
+        let moved = crate::geometry::wrap_angle(own - task).abs() > 1e-6;
+        if !moved
+            || turn.abs() <= MAX_HEADING_DEV_RAD
+            || turn_cap_radps.is_nan()
+            || turn_cap_radps <= 0.0
+        {
+            return;
+        }
+        let lead = Loop {
+            t0_s: -1.5 * turn.abs() / turn_cap_radps,
+            t1_s: 0.0,
+            at_m: [start.x_m, start.y_m],
+            theta0_rad,
+            turn_rad: turn,
+        };
+        self.steep_s.push((lead.t0_s, lead.t1_s));
+        self.lead = Some(lead);
+    }
+
+    /// Where the retimed clock starts, s: at the lead's start (at or before 0).
+    pub fn clock_start_s(&self) -> f64 {
+        self.lead.as_ref().map_or(0.0, |l| l.t0_s)
+    }
+
     /// The steep span ([`steep_span`]) of the samples ([`GRID_S`] apart from `lo_s`, at
     /// t >= 0) of `[lo_s, hi_s]` at which the shaped reference turns faster than
     /// `cap_radps`.
@@ -859,6 +930,9 @@ impl Shaped {
 
     /// The shaped reference at `t_s` (module docs).
     pub fn sample(&self, t_s: f64) -> RefSample {
+        if let Some(l) = self.lead.as_ref().filter(|_| t_s < 0.0) {
+            return l.sample(t_s);
+        }
         if let Some(l) = self.loops.iter().find(|l| t_s > l.t0_s && t_s < l.t1_s) {
             return l.sample(t_s);
         }
@@ -973,7 +1047,8 @@ mod tests {
     }
 
     /// The reference `y = 0`, `x = t` shaped round `c` for 12 s, checked to keep out of
-    /// every pass circle (to the plan's tolerance); the offset `delta` at each `x` of `at`.
+    /// every pass circle (to the plan's tolerance); the shaped path's `y` at each
+    /// `t = x` of `at`.
     fn shaped_offsets(c: &[PassCircle], at: &[f64]) -> (Shaped, Vec<f64>) {
         let s = Shaped::build(&line(), c, 12.0, 0.6, 1.5, Some(detour::TEST_LIMITS), None)
             .expect("the path enters a circle");
@@ -989,7 +1064,8 @@ mod tests {
             min > -PLAN_TOL_M,
             "the shaped path enters a pass circle by {min}"
         );
-        let d = at.iter().map(|x| s.delta(*x)[0]).collect();
+        // sideways: the bumps' offset, or a detour's displacement
+        let d = at.iter().map(|x| s.position(*x)[1]).collect();
         (s, d)
     }
 
@@ -1072,7 +1148,30 @@ mod tests {
             .map(|k| circle(5.0, 0.7 - 0.8 * k as f64, 0.45))
             .collect();
         c.extend((0..3).map(|k| circle(5.0, 2.0 + 0.8 * k as f64, 0.45)));
-        let (s, d) = shaped_offsets(&c, &[5.0]);
+        // with detours, the steep bump is planned again in the plane: the detour
+        // threads the gap too, falling behind the task's pace to turn within the cap
+        let (planar, _) = shaped_offsets(&c, &[]);
+        assert_eq!(planar.detours.len(), 1, "{planar:?}");
+        let at_wall = (0..1200)
+            .map(|k| planar.position(k as f64 * 0.01))
+            .find(|p| p[0] >= 5.0)
+            .expect("it reaches the wall");
+        assert!(
+            at_wall[1] > 1.15 && at_wall[1] < 1.55,
+            "the wall is crossed at {at_wall:?}"
+        );
+        let fast = (0..=1200)
+            .map(|k| k as f64 * 0.01)
+            .filter(|t| planar.sample(*t).w_radps.abs() > 2.0);
+        for t in fast {
+            assert!(
+                planar.steep_s.iter().any(|(a, b)| t >= *a && t <= *b),
+                "t {t}"
+            );
+        }
+        // the bump alone (no detours)
+        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5, None, None).expect("shaped");
+        let d = [s.delta(5.0)[0]];
         assert!(
             d[0] > 1.15 && d[0] < 1.55,
             "the wall is crossed at {}",
@@ -1214,6 +1313,51 @@ mod tests {
         assert!(find_loops(&path, &base).is_empty());
     }
 
+    /// The unit line with one bump of `amp` m centred at `t` s (sigma 0.5 s).
+    fn line_bumped(amp: f64, t: f64) -> Shaped {
+        Shaped {
+            base: line(),
+            bumps: vec![Bump {
+                sigma_s: 0.5,
+                t_s: vec![t],
+                amp_m: vec![amp],
+                lo_s: t - 3.0,
+                hi_s: t + 3.0,
+            }],
+            steep_s: Vec::new(),
+            detours: Vec::new(),
+            loops: Vec::new(),
+            lead: None,
+        }
+    }
+
+    #[test]
+    fn a_start_the_shaping_turns_steeply_gets_a_turn_on_the_spot_first() {
+        // delta'(0) = 2 e^(-1/2) / 0.5 = 2.43 m/s at 1 m/s: the start leaves 1.18 rad
+        // off the line
+        let mut sh = line_bumped(2.0, 0.5);
+        let own = sh.sample(0.0).theta_rad;
+        assert!((own - 2.43f64.atan()).abs() < 0.01, "{own}");
+        sh.turn_at_start(0.0, 2.0);
+        let lead = sh.lead.clone().expect("a lead");
+        assert!((lead.t0_s + 1.5 * own / 2.0).abs() < 1e-9, "{lead:?}");
+        assert!(sh.steep_s.contains(&(lead.t0_s, 0.0)));
+        // it stands at the start, from the robot's heading to the reference's
+        let (a, b) = (sh.sample(lead.t0_s), sh.sample(-1e-9));
+        assert!(a.theta_rad.abs() < 1e-9 && (b.theta_rad - own).abs() < 1e-6);
+        let start = sh.sample(0.0);
+        for r in [a, b] {
+            assert!(r.v_mps == 0.0 && r.x_m == start.x_m && r.y_m == start.y_m);
+        }
+        // a robot that already faces the reference's way gets none (and the span goes)
+        sh.turn_at_start(own - 0.5, 2.0);
+        assert!(sh.lead.is_none() && sh.steep_s.is_empty(), "{sh:?}");
+        // nor one on a start the shaping leaves alone, however the robot faces
+        let mut later = line_bumped(2.0, 5.0);
+        later.turn_at_start(2.0, 2.0);
+        assert!(later.lead.is_none());
+    }
+
     #[test]
     fn a_shaped_reference_stands_in_its_loops_and_is_itself_elsewhere() {
         let (path, base, _) = trochoid(0.08, 4.0);
@@ -1224,6 +1368,7 @@ mod tests {
             steep_s: Vec::new(),
             detours: Vec::new(),
             loops: vec![l.clone()],
+            lead: None,
         };
         let mid = (l.t0_s + l.t1_s) / 2.0;
         assert_eq!(shaped.sample(mid), l.sample(mid));

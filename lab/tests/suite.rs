@@ -779,7 +779,9 @@ fn a_gap_the_pass_discs_close_is_planned_through_and_passed() {
 /// Suite seed 23, case 645: an ellipse whose left end runs through a cluster; its
 /// only passage bends the path 1.5 m to the inside of the end's tight bend, and there
 /// the shaped path folds over itself into a loop. `untie` is
-/// `cbf.shaping.untie_loops`.
+/// `cbf.shaping.untie_loops`. Detours are off: with them (since the detour search
+/// is tried again at a slower-changing pace when its first smoothing cuts through a
+/// circle) the window is planned in the plane, without a loop; a bump is what loops.
 fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"loop\"\nduration_s = 12.0\n\
@@ -788,7 +790,7 @@ fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
          semi_axes_m = [3.6093689955690658, 2.184931548340935]\n\
          omega_radps = -0.24602066879452417\nphase_rad = 3.694081620062113\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
-         [cbf.shaping]\nuntie_loops = {untie}\n"
+         [cbf.shaping]\nuntie_loops = {untie}\ndetour = false\n"
     );
     for (c, r) in [
         ([-3.593013007175866, 3.305677760095436], 0.30399558512755925),
@@ -845,4 +847,139 @@ fn a_loop_the_shaping_ties_is_untied_into_a_turn_on_the_spot() {
     assert!(was.stall.is_stall(), "with the loop: {was:?}");
     assert!(!now.collision && !now.stall.is_stall(), "untied: {now:?}");
     assert!(now.longest_stop_s < 1.5, "it stood still: {now:?}");
+}
+
+/// Suite seed 27, case 619: the paper's line from the origin into a cluster of six
+/// circles, the largest just beside the start; the only way round leaves the start
+/// 1.3 rad off the line. `turn` is `cbf.shaping.turn_at_start`.
+fn start_beside_a_cluster(turn: bool) -> asmc_cbf::Scenario {
+    let mut text = format!(
+        "[run]\nname = \"start\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"paper_line\"\ncorner_blend_s = 0.7213220870596193\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf.shaping]\nturn_at_start = {turn}\n"
+    );
+    for (c, r) in [
+        ([2.0529451377915833, 0.9941097244168332], 0.263566687907973),
+        ([1.5336974108296364, 1.046126425927665], 0.2093552878274467),
+        (
+            [0.9598001509780975, 0.8459134779212211],
+            0.37575987483287276,
+        ),
+        (
+            [0.8164512820931629, -0.042077667593589774],
+            0.47507885807964106,
+        ),
+        (
+            [0.5580891970237367, 0.8111143397792667],
+            0.33083897942898444,
+        ),
+        ([1.0352456481614742, 1.3744176326178321], 0.3661432852145241),
+    ] {
+        text += &circle(c, r);
+    }
+    asmc_cbf::Scenario::from_toml_str(&text, "start").unwrap()
+}
+
+#[test]
+fn a_reference_that_leaves_the_start_steeply_waits_while_the_robot_turns() {
+    // The window round the cluster opens the run, so its detour is pinned to the
+    // start, but it leaves 1.3 rad off the line at 1.5 m/s. Setting off along the
+    // line, the robot is carried past the turn into the gap above the circle beside
+    // it and stands there (a stall). With the turn at the start, the reference
+    // stands at the start first and turns to its own heading, and the robot follows.
+    let (off, on) = (start_beside_a_cluster(false), start_beside_a_cluster(true));
+    assert!(!gen::is_blocked(&on), "the corridor is open");
+    let run = |s: &asmc_cbf::Scenario| {
+        let case = fixed_case("start", Category::Cluster, "paper_line", false, s);
+        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+        score::score(s, false, &r)
+    };
+    assert!(off.shaped().unwrap().lead.is_none());
+    let lead = on
+        .shaped()
+        .unwrap()
+        .lead
+        .clone()
+        .expect("a turn at the start");
+    assert!(lead.t0_s < 0.0 && lead.turn_rad.abs() > 1.0, "{lead:?}");
+    // the tracked reference starts where the robot does, facing the way it does
+    let (start, robot) = (on.tracked_sample(0.0), on.initial());
+    assert!((start.x_m - robot.x_m).hypot(start.y_m - robot.y_m) < 0.01);
+    assert!(asmc_cbf::geometry::wrap_angle(start.theta_rad - robot.theta_rad).abs() < 0.01);
+    let (was, now) = (run(&off), run(&on));
+    assert!(was.stall.is_stall(), "setting off at once: {was:?}");
+    assert!(
+        !now.collision && !now.stall.is_stall(),
+        "turning first: {now:?}"
+    );
+    assert!(now.longest_stop_s < 1.5, "it stood still: {now:?}");
+}
+
+#[test]
+fn a_window_that_opens_the_run_starts_where_the_robot_does() {
+    // Suite seed 25, case 546: a line that starts 0.3 m outside the pass circle of
+    // the circle it grazes first, and runs on through a cluster. The sideways bump
+    // round it passed that circle on the far side and leaked back to the start,
+    // 0.61 m off the robot; the robot, turning to its reference, was turned by the
+    // filter into the narrow gap above the circle and stood there (a stall). Now
+    // such a window is planned as a detour, pinned to the start; its first search
+    // went round the circle faster than the smoothing can follow (the smoothed
+    // path cut through the circle), so it was searched again keeping closer to the
+    // task's pace.
+    let mut text = String::from(
+        "[run]\nname = \"leak\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"line\"\n\
+         start_m = [-1.1058112304002834, -1.1184446563718842]\n\
+         velocity_mps = [-0.5429358320718211, 0.13682341597426415]\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n",
+    );
+    for (c, r) in [
+        (
+            [-2.4666345759456183, -0.10282795559015345],
+            0.5954093248376604,
+        ),
+        (
+            [-4.888210407863188, -0.1803032557142292],
+            0.24865630216572837,
+        ),
+        ([-5.229081085517658, 0.6208685410154217], 0.4662104343299343),
+        ([-6.082992886201352, 0.4860278507599674], 0.3628772428596815),
+        (
+            [-4.996838959905607, -1.0237869982540682],
+            0.34257507894477573,
+        ),
+        (
+            [-2.0740780091876956, -1.3862846579793178],
+            0.5895000032976574,
+        ),
+        (
+            [-4.426862993673915, 0.046500515713333246],
+            0.42235500206077004,
+        ),
+        (
+            [-3.6514801716708827, -0.4510519472975017],
+            0.4860943746809935,
+        ),
+        (
+            [-3.7834567286362115, 0.9040901395523723],
+            0.41111398157581125,
+        ),
+        (
+            [-3.637406696306261, -0.48685725521309753],
+            0.25707522404285826,
+        ),
+    ] {
+        text += &circle(c, r);
+    }
+    let s = asmc_cbf::Scenario::from_toml_str(&text, "leak").unwrap();
+    let sh = s.shaped().unwrap();
+    assert!(sh.bumps.is_empty() && sh.detours.len() == 1, "{sh:?}");
+    let (start, robot) = (s.tracked_sample(0.0), s.initial());
+    let off = (start.x_m - robot.x_m).hypot(start.y_m - robot.y_m);
+    assert!(
+        off < 0.01,
+        "the tracked reference starts {off} m off the robot"
+    );
+    runs_through(&s, "leak", Category::Mixed);
 }

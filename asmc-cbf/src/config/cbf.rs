@@ -428,6 +428,16 @@ pub struct ShapingConfig {
     /// the ablation).
     #[serde(default = "yes")]
     pub untie_loops: bool,
+    /// Where the shaping turns the reference's start more than 0.8 rad off the
+    /// robot's start heading (a window that opens the run and leaves the start at a
+    /// steep angle), stand at the start and turn on the spot to the reference's
+    /// heading before setting off ([`crate::shaping::Shaped::turn_at_start`]; the
+    /// retimed clock starts that much early and catches up). Needs `retime`. Off,
+    /// the robot sets off along its own heading and is carried past the turn.
+    /// Product default true (since 2026-12-23; `docs/layer/H11-no-start-turn.toml`
+    /// is the ablation).
+    #[serde(default = "yes")]
+    pub turn_at_start: bool,
     /// Also count as steep (so retimed, with `retime`) where a bump's shaped reference
     /// turns faster than `retime_turn_fraction` of `plant.w_max_radps`, not only where
     /// it turns more than 0.8 rad off the path: at 3 m/s a gentle-looking bump asks
@@ -465,6 +475,7 @@ impl Default for ShapingConfig {
             detour: true,
             narrow: true,
             untie_loops: true,
+            turn_at_start: true,
             retime_yaw_spans: true,
         }
     }

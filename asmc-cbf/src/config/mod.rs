@@ -463,7 +463,14 @@ impl RawScenario {
         let (Some(reference), Some(initial)) = (reference, initial) else {
             unreachable!("a missing reference or start pose was reported as an error above");
         };
-        let shaped = self.shaped(&reference, &obstacles, &robust);
+        let shaped = self.shaped(&reference, &obstacles, &robust).map(|mut sh| {
+            let f = &self.cbf.shaping;
+            if f.turn_at_start && f.retime {
+                let cap = f.retime_turn_fraction * self.plant.w_max_radps;
+                sh.turn_at_start(initial.theta_rad, cap);
+            }
+            sh
+        });
         let warp = self.warp(shaped.as_ref());
         Ok(Scenario {
             raw: self.clone(),
@@ -503,7 +510,13 @@ impl RawScenario {
             w_max_radps: f.retime_turn_fraction * self.plant.w_max_radps,
             v_max_mps: f.retime_speed_fraction * self.plant.v_max_mps,
         };
-        Warp::build(|t| sh.sample(t), self.run.duration_s, &lim, &sh.steep_s)
+        Warp::build_from(
+            |t| sh.sample(t),
+            self.run.duration_s,
+            &lim,
+            &sh.steep_s,
+            sh.clock_start_s(),
+        )
     }
 
     /// The reference shaped around the obstacles, when `[cbf.shaping]` is on and there
