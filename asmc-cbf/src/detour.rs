@@ -196,17 +196,8 @@ pub fn plan(
     w_max_radps: f64,
     sigma_s: f64,
 ) -> Option<(Detour, Option<(f64, f64)>)> {
-    let grown = grown(circles);
     let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
-    plan_in(
-        window,
-        around,
-        circles,
-        &grown,
-        MAX_DEPTH_M,
-        limits,
-        &[SPEED_WEIGHT],
-    )
+    plan_weighted(window, around, circles, limits, &[SPEED_WEIGHT])
 }
 
 /// [`plan`] searched again at a pace closer to the task's ([`PACED_WEIGHTS`]): a path
@@ -225,8 +216,19 @@ pub fn plan_paced(
     w_max_radps: f64,
     sigma_s: f64,
 ) -> Option<(Detour, Option<(f64, f64)>)> {
-    let grown = grown(circles);
     let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    plan_weighted(window, around, circles, limits, &PACED_WEIGHTS)
+}
+
+/// [`plan`] with the search's pace weights `speed_weights`, tried in order.
+fn plan_weighted(
+    window: &[RefSample],
+    around: &[RefSample],
+    circles: &[PassCircle],
+    limits: [f64; 4],
+    speed_weights: &[f64],
+) -> Option<(Detour, Option<(f64, f64)>)> {
+    let grown = grown(circles);
     plan_in(
         window,
         around,
@@ -234,7 +236,7 @@ pub fn plan_paced(
         &grown,
         MAX_DEPTH_M,
         limits,
-        &PACED_WEIGHTS,
+        speed_weights,
     )
 }
 
