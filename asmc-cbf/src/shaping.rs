@@ -35,9 +35,14 @@
 //! a sigma either side and the next cheapest chain is planned (at most [`MAX_PLANS`]),
 //! then the chain that goes round everything on one side, and failing all of those the
 //! plan that went least deep (the filter is the guarantee). If no chain exists at all
-//! (more than `max_offset_m` of bend needed, or the corridor closed) the window is left
-//! unshaped: the filter then stops the robot in front of the obstacles (`blocked`),
-//! which is the only correct outcome when the corridor is closed.
+//! (more than `max_offset_m` of bend needed, or the corridor closed) and no detour
+//! either ([`crate::detour`]), the window is left unshaped: the filter then stops the
+//! robot in front of the obstacles (`blocked`), which is the only correct outcome when
+//! the corridor is closed. A window of several humps that plans as nothing is first
+//! split at its widest gap between humps (in the gap's middle, outside every circle)
+//! and each part planned again on its own, down to single humps, so that a closed
+//! wall does not leave the circles before it unshaped too (suite seed 30, case 194:
+//! a waypoint's corner between three circles, merged with a wall 2 s on).
 //!
 //! **Steep passages.** A clear plan whose curve turns more than
 //! [`MAX_HEADING_DEV_RAD`] (0.8 rad, about 46 degrees) off the base path's direction
@@ -638,6 +643,101 @@ fn gaussians(a: &[f64], sigma: f64) -> Vec<f64> {
         .collect()
 }
 
+/// What a window's planning needs besides its samples ([`plan_window`]).
+struct WindowCtx<'a> {
+    circles: &'a [PassCircle],
+    max_offset_m: f64,
+    detour_limits: Option<DetourLimits>,
+}
+
+/// How one planning window is shaped ([`plan_window`]).
+enum WindowPlan {
+    /// Planned in the plane, with the span its smoothed path turns faster than the cap.
+    Detour(Detour, Option<(f64, f64)>),
+    /// A sideways bump, with its steep spans.
+    Bump(Bump, Option<(f64, f64)>),
+    /// No chain of normal intervals and no detour: left unshaped.
+    Open,
+}
+
+/// Shape the window `samples[lo..hi]` (with `reach` samples either side extended
+/// already): the normal planner's bump, or a detour where that has none, goes through
+/// a pass circle, is steep, or leaks to the run's start ([`Shaped::build`]).
+fn plan_window(
+    samples: &[RefSample],
+    lo: usize,
+    hi: usize,
+    reach: usize,
+    sigma: f64,
+    ctx: &WindowCtx,
+) -> WindowPlan {
+    let (circles, max_offset_m) = (ctx.circles, ctx.max_offset_m);
+    let around = &samples[lo.saturating_sub(reach)..hi + reach];
+    let window = &samples[lo..hi];
+    let free: Vec<Vec<(f64, f64)>> = window
+        .iter()
+        .map(|r| {
+            let (p, t, nn) = frame(r);
+            free_intervals(p, t, nn, circles, max_offset_m)
+        })
+        .collect();
+    let base_vk: Vec<(f64, f64)> = window
+        .iter()
+        .map(|r| (r.v_mps, r.w_radps / r.v_mps.max(1e-9)))
+        .collect();
+    let planned = plan(&free, &base_vk, max_offset_m, sigma);
+    // a window that opens the run and whose bump leaks back to t = 0 moves the
+    // shaped reference's start off the task's, where the robot is: it starts
+    // beside its reference, often with a circle between (suite seed 25, case
+    // 546: 0.61 m off, on the far side of a circle). The detour is pinned there
+    let leaks = lo == 0
+        && planned
+            .as_ref()
+            .is_some_and(|(amp, _)| gaussians(amp, sigma)[0].abs() > START_LEAK_M);
+    // no chain at all, every one the smoothing fits goes through a pass circle,
+    // the only clear one is steep, or the bump leaks to the start: plan the
+    // window in the plane, when allowed ([`crate::detour`]: with no chain at
+    // all and no detour, through a narrow passage; then at a pace closer to
+    // the task's; failing all that the bump is kept, a steep one retimed)
+    if leaks || matches!(planned, None | Some((_, Fit::Deep | Fit::Steep))) {
+        if let Some((d, sharp)) = ctx.detour_limits.and_then(|lim| {
+            let (v, w) = (lim.v_max_mps, lim.w_max_radps);
+            let narrow = lim.narrow && planned.is_none();
+            detour::plan(window, around, circles, max_offset_m, v, w, sigma)
+                .or_else(|| {
+                    let (a, c, m) = (around, circles, max_offset_m);
+                    narrow
+                        .then(|| detour::plan_narrow(window, a, c, m, v, w, sigma))
+                        .flatten()
+                })
+                .or_else(|| detour::plan_paced(window, around, circles, max_offset_m, v, w, sigma))
+        }) {
+            return WindowPlan::Detour(d, sharp);
+        }
+    }
+    let Some((amp, _)) = planned else {
+        return WindowPlan::Open;
+    };
+    let ts: Vec<f64> = window.iter().map(|r| r.t_s).collect();
+    let devs = heading_devs(&gaussians(&amp, sigma), &base_vk);
+    let steep = steep_span(
+        ts.iter()
+            .zip(&devs)
+            .filter(|(_, d)| **d > MAX_HEADING_DEV_RAD)
+            .map(|(t, _)| *t),
+    );
+    WindowPlan::Bump(
+        Bump {
+            sigma_s: sigma,
+            lo_s: ts[0] - 6.0 * sigma,
+            hi_s: ts[ts.len() - 1] + 6.0 * sigma,
+            amp_m: amp,
+            t_s: ts,
+        },
+        steep,
+    )
+}
+
 impl Shaped {
     /// Shape `base` around `circles` for a run of `duration_s`; `None` when no sample
     /// of the base path comes inside any circle (nothing to shape). `detour_limits`:
@@ -693,30 +793,34 @@ impl Shaped {
         }
         // planning windows: each hump widened by `WINDOW_SIGMAS` sigma either side (where
         // the curve may start bending: a passage round a group can need to leave the
-        // path before the path enters a circle), overlapping windows merged
-        let sigma_of = |samples: &[RefSample], (j0, j1): (usize, usize)| {
-            let v = samples[j0..j1].iter().map(|r| r.v_mps).sum::<f64>() / (j1 - j0) as f64;
-            width_m / v.max(1e-3)
+        // path before the path enters a circle), overlapping windows merged; a window
+        // holds the humps `h0..h1`
+        let sigma_of = |samples: &[RefSample], humps: &[(usize, usize)]| {
+            let (v, count) = humps.iter().fold((0.0, 0usize), |(v, c), &(j0, j1)| {
+                let s: f64 = samples[j0..j1].iter().map(|r| r.v_mps).sum();
+                (v + s, c + (j1 - j0))
+            });
+            width_m / (v / count as f64).max(1e-3)
         };
-        let mut windows: Vec<(usize, usize, f64, f64)> = Vec::new(); // lo, hi, sum v, count
-        for &(j0, j1) in &humps {
-            let reach = (WINDOW_SIGMAS * sigma_of(&samples, (j0, j1)) / GRID_S).ceil() as usize;
+        let mut windows: Vec<(usize, usize, usize, usize)> = Vec::new(); // lo, hi, h0, h1
+        for (h, &(j0, j1)) in humps.iter().enumerate() {
+            let reach = (WINDOW_SIGMAS * sigma_of(&samples, &[(j0, j1)]) / GRID_S).ceil() as usize;
             let (lo, hi) = (j0.saturating_sub(reach), j1 + reach);
-            let v: f64 = samples[j0..j1].iter().map(|r| r.v_mps).sum();
             match windows.last_mut() {
                 Some(w) if lo <= w.1 => {
                     w.1 = w.1.max(hi);
-                    w.2 += v;
-                    w.3 += (j1 - j0) as f64;
+                    w.3 = h + 1;
                 }
-                _ => windows.push((lo, hi, v, (j1 - j0) as f64)),
+                _ => windows.push((lo, hi, h, h + 1)),
             }
         }
         let mut bumps = Vec::new();
         let mut steep_s = Vec::new();
         let mut detours = Vec::new();
-        for (lo, hi, v_sum, count) in windows {
-            let sigma = width_m / (v_sum / count).max(1e-3);
+        // each window, and the parts of one that plans as nothing at all (below)
+        let mut todo: Vec<(usize, usize, usize, usize)> = windows.into_iter().rev().collect();
+        while let Some((lo, hi, h0, h1)) = todo.pop() {
+            let sigma = sigma_of(&samples, &humps[h0..h1]);
             if lo as f64 * GRID_S - 6.0 * sigma > duration_s {
                 continue; // reaches nothing of the run
             }
@@ -724,71 +828,39 @@ impl Shaped {
             // is checked there too (a sharp turn of the task's just before it is one)
             let reach = (6.0 * sigma / GRID_S).ceil() as usize;
             extend(&mut samples, hi + reach);
-            let around = &samples[lo.saturating_sub(reach)..hi + reach];
-            let window = &samples[lo..hi];
-            let free: Vec<Vec<(f64, f64)>> = window
-                .iter()
-                .map(|r| {
-                    let (p, t, nn) = frame(r);
-                    free_intervals(p, t, nn, circles, max_offset_m)
-                })
-                .collect();
-            let base_vk: Vec<(f64, f64)> = window
-                .iter()
-                .map(|r| (r.v_mps, r.w_radps / r.v_mps.max(1e-9)))
-                .collect();
-            let planned = plan(&free, &base_vk, max_offset_m, sigma);
-            // a window that opens the run and whose bump leaks back to t = 0 moves the
-            // shaped reference's start off the task's, where the robot is: it starts
-            // beside its reference, often with a circle between (suite seed 25, case
-            // 546: 0.61 m off, on the far side of a circle). The detour is pinned there
-            let leaks = lo == 0
-                && planned
-                    .as_ref()
-                    .is_some_and(|(amp, _)| gaussians(amp, sigma)[0].abs() > START_LEAK_M);
-            // no chain at all, every one the smoothing fits goes through a pass circle,
-            // the only clear one is steep, or the bump leaks to the start: plan the
-            // window in the plane, when allowed ([`crate::detour`]: with no chain at
-            // all and no detour, through a narrow passage; then at a pace closer to
-            // the task's; failing all that the bump is kept, a steep one retimed)
-            if leaks || matches!(planned, None | Some((_, Fit::Deep | Fit::Steep))) {
-                if let Some((d, sharp)) = detour_limits.and_then(|lim| {
-                    let (v, w) = (lim.v_max_mps, lim.w_max_radps);
-                    let narrow = lim.narrow && planned.is_none();
-                    detour::plan(window, around, circles, max_offset_m, v, w, sigma)
-                        .or_else(|| {
-                            let (a, c, m) = (around, circles, max_offset_m);
-                            narrow
-                                .then(|| detour::plan_narrow(window, a, c, m, v, w, sigma))
-                                .flatten()
-                        })
-                        .or_else(|| {
-                            detour::plan_paced(window, around, circles, max_offset_m, v, w, sigma)
-                        })
-                }) {
+            let ctx = WindowCtx {
+                circles,
+                max_offset_m,
+                detour_limits,
+            };
+            match plan_window(&samples, lo, hi, reach, sigma, &ctx) {
+                WindowPlan::Detour(d, sharp) => {
                     detours.push(d);
                     steep_s.extend(sharp);
-                    continue;
                 }
+                WindowPlan::Bump(b, steep) => {
+                    bumps.push(b);
+                    steep_s.extend(steep);
+                }
+                // a window merged from several humps of which one cannot be passed
+                // (the corridor is closed there, or no path in it keeps within
+                // `max_offset_m` of the task's) plans as nothing, and the humps
+                // before and after it were left unshaped with it (suite seed 30,
+                // case 194: a waypoint's corner between three circles, unshaped
+                // because a wall of circles 2 s later closed the whole window). It is
+                // split at its widest gap between humps, in the gap's middle (outside
+                // every circle), and each part is planned on its own
+                WindowPlan::Open if h1 - h0 > 1 => {
+                    let (k, _) = (h0 + 1..h1)
+                        .map(|k| (k, humps[k].0 - humps[k - 1].1))
+                        .max_by_key(|&(k, gap)| (gap, std::cmp::Reverse(k)))
+                        .expect("two humps or more");
+                    let mid = (humps[k - 1].1 + humps[k].0) / 2;
+                    todo.push((mid, hi, k, h1));
+                    todo.push((lo, mid, h0, k));
+                }
+                WindowPlan::Open => {}
             }
-            let Some((amp, _)) = planned else {
-                continue;
-            };
-            let ts: Vec<f64> = window.iter().map(|r| r.t_s).collect();
-            let devs = heading_devs(&gaussians(&amp, sigma), &base_vk);
-            steep_s.extend(steep_span(
-                ts.iter()
-                    .zip(&devs)
-                    .filter(|(_, d)| **d > MAX_HEADING_DEV_RAD)
-                    .map(|(t, _)| *t),
-            ));
-            bumps.push(Bump {
-                sigma_s: sigma,
-                lo_s: ts[0] - 6.0 * sigma,
-                hi_s: ts[ts.len() - 1] + 6.0 * sigma,
-                amp_m: amp,
-                t_s: ts,
-            });
         }
         let mut shaped = Shaped {
             base: base.clone(),
@@ -1121,6 +1193,36 @@ mod tests {
             d[0] < -0.15 && d[0] > -1.2,
             "the wall is crossed at {}",
             d[0]
+        );
+    }
+
+    #[test]
+    fn a_circle_before_a_closed_wall_is_still_gone_round() {
+        // A circle on the path at x = 3 and, 2.5 m on, a wall of overlapping circles
+        // across it, wider than any bend of 1.5 m: their windows merge, and the wall
+        // leaves the merged window no plan at all. Its part before the wall is planned
+        // on its own and goes round the circle; the wall is left to the filter's stop.
+        let first = circle(3.0, 0.1, 0.4);
+        let mut c = vec![first];
+        c.extend((0..11).map(|k| circle(5.5, -2.0 + 0.4 * k as f64, 0.3)));
+        let s = Shaped::build(&line(), &c, 12.0, 0.6, 1.5, Some(detour::TEST_LIMITS), None)
+            .expect("the part before the wall is shaped");
+        let depth = |p: [f64; 2]| first.radius_m - (p[0] - 3.0).hypot(p[1] - 0.1);
+        assert!(
+            depth(line().position(3.0)) > 0.3,
+            "the path runs into the circle"
+        );
+        let deepest = (0..=(2.0 / GRID_S) as usize)
+            .map(|k| depth(s.position(2.0 + k as f64 * GRID_S)))
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            deepest < PLAN_TOL_M,
+            "the shaped path enters the circle by {deepest}"
+        );
+        let at_wall = s.position(5.5);
+        assert!(
+            at_wall[1].abs() < 0.05 && (at_wall[0] - 5.5).abs() < 0.05,
+            "the wall is not shaped round: {at_wall:?}"
         );
     }
 
