@@ -748,10 +748,19 @@ mod tests {
     #[test]
     fn a_lobe_no_sideways_bend_passes_is_planned_in_the_plane_and_keeps_out() {
         let (base, circles) = lobe();
+        // without the detour no bend passes the cluster: a part of the window outside
+        // it may be bent (its windows split), but the path still runs through it
         let off = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, None, None);
+        let through = (0..=1200)
+            .map(|k| {
+                let t = k as f64 * 0.01;
+                let p = off.as_ref().map_or(base.position(t), |s| s.position(t));
+                depth(p, &circles)
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
         assert!(
-            off.is_none(),
-            "without the detour the window has a plan: {off:?}"
+            through > 0.1,
+            "without the detour the cluster is passed (depth {through}): {off:?}"
         );
         let s = Shaped::build(&base, &circles, 12.0, 0.6, 1.5, Some(TEST_LIMITS), None)
             .expect("the detour shapes the window");

@@ -613,8 +613,9 @@ fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
 
 #[test]
 fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
-    // Without the detour the window is left unshaped, and the filter alone steers the
-    // robot over the cluster into a pocket: it ends more than 1.5 m behind (a stall).
+    // Without the detour the cluster is left unshaped (a part of its window outside it
+    // may be bent), and the filter alone steers the robot over the cluster into a
+    // pocket: it ends more than 1.5 m behind (a stall).
     // With it, the reference is planned under the cluster, and the robot follows.
     let (off, on) = (lobe_through_a_cluster(false), lobe_through_a_cluster(true));
     assert!(!gen::is_blocked(&on), "the corridor is open");
@@ -625,8 +626,8 @@ fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
     };
     let (was, now) = (run(&off), run(&on));
     assert!(
-        off.shaped().is_none(),
-        "without the detour nothing is shaped"
+        off.shaped().is_none_or(|s| s.detours.is_empty()),
+        "without the detour nothing is planned in the plane"
     );
     assert!(was.stall.is_stall(), "without the detour: {was:?}");
     assert!(!on.shaped().unwrap().detours.is_empty());
