@@ -374,14 +374,14 @@ fn plan_in(
     circles: &[PassCircle],
     search_circles: &[PassCircle],
     max_depth_m: f64,
-    [max_offset_m, v_max_mps, w_max_radps, sigma_s]: [f64; 4],
+    limits: [f64; 4],
     speed_weights: &[f64],
 ) -> Option<(Detour, Option<(f64, f64)>)> {
     let n = window.len();
     if n < 2 || (n - 1) as f64 * GRID_S > MAX_WINDOW_S {
         return None;
     }
-    let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
+    let [max_offset_m, v_max_mps, ..] = limits;
     speed_weights.iter().find_map(|w| {
         let q = search(window, search_circles, max_offset_m, v_max_mps, *w)?;
         smooth_detour(window, around, circles, &q, max_depth_m, limits)

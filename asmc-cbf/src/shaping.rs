@@ -819,6 +819,11 @@ impl Shaped {
         let mut detours = Vec::new();
         // each window, and the parts of one that plans as nothing at all (below)
         let mut todo: Vec<(usize, usize, usize, usize)> = windows.into_iter().rev().collect();
+        let ctx = WindowCtx {
+            circles,
+            max_offset_m,
+            detour_limits,
+        };
         while let Some((lo, hi, h0, h1)) = todo.pop() {
             let sigma = sigma_of(&samples, &humps[h0..h1]);
             if lo as f64 * GRID_S - 6.0 * sigma > duration_s {
@@ -828,11 +833,6 @@ impl Shaped {
             // is checked there too (a sharp turn of the task's just before it is one)
             let reach = (6.0 * sigma / GRID_S).ceil() as usize;
             extend(&mut samples, hi + reach);
-            let ctx = WindowCtx {
-                circles,
-                max_offset_m,
-                detour_limits,
-            };
             match plan_window(&samples, lo, hi, reach, sigma, &ctx) {
                 WindowPlan::Detour(d, sharp) => {
                     detours.push(d);
