@@ -142,6 +142,19 @@ pub const HEADING_SOFTNESS: f64 = 0.15;
 /// tightened row can be met in the box at `h = 0` iff
 /// `|a_v| v_max + |a_w| w_max >= kappa`; [`heading_unrejectable`] checks that over every
 /// heading at load time.
+///
+/// **Per obstacle.** That check, and so the robust guarantee, is for one row at a time.
+/// Two rows can be unmeetable together: between two circles, one ahead (`c` near -1,
+/// the row asks `v` to fall) and one beside and behind (`c` a little above 0, where the
+/// turning lever `L |Psi'|` is small and the sideways push must be met by driving on),
+/// the rows' `(a_v, a_w)` point nearly opposite ways, and with both tightened no input in
+/// the box meets both. The QP then takes its slack, the step is reported `infeasible`,
+/// and the push may carry the robot in (cbf-proc `tests/robust.rs`, the wedge test:
+/// 2.5 cm into a circle in 12 s in the body frame, 4.2 cm in the error frame). The
+/// look-ahead rows do not have this: they
+/// act on one fully actuated point, so their half-planes in that point's velocity
+/// share a side unless the two normals oppose, the squeeze the filter relaxes. One
+/// reason the heading rows are a candidate, not the default.
 pub fn heading(pose: &crate::Pose, center_m: [f64; 2], r_c: f64, lever_m: f64) -> HeadingBarrier {
     let (s, co) = pose.theta_rad.sin_cos();
     let w = [pose.x_m - center_m[0], pose.y_m - center_m[1]];

@@ -10,7 +10,9 @@
 //! default lever, and the paper's error frame, where the reference point stays within
 //! `robust.error_bound_m` of the robot (the range the guarantee covers there) and the
 //! look-ahead lever is [`ERROR_FRAME_LEVER_M`]. The robot centre never enters an
-//! obstacle, checked at every substep.
+//! obstacle, checked at every substep. The heading rows' guarantee is per obstacle
+//! (`asmc_cbf::layer::heading`): with several obstacles they may enter, but never
+//! before the filter has reported a step infeasible.
 
 mod common;
 
@@ -95,8 +97,17 @@ fn disturbance(push: Push, obstacles: &[Obstacle], x: &[f64; 3], r: [f64; 2]) ->
     }
 }
 
-/// The loop for `steps` periods; the smallest robot-centre clearance seen, m.
-fn min_clearance(
+/// What one closed loop did.
+#[derive(Clone, Copy, Debug)]
+struct Outcome {
+    /// The smallest robot-centre clearance seen, m.
+    min_m: f64,
+    /// The robot entered an obstacle with no period before it reporting `infeasible`.
+    entered_unreported: bool,
+}
+
+/// The loop for `steps` periods.
+fn closed_loop(
     cfg: &CbfConfig,
     obstacles: &[Obstacle],
     start: Pose,
@@ -104,7 +115,7 @@ fn min_clearance(
     push: Push,
     ref_offset: [f64; 2],
     steps: usize,
-) -> f64 {
+) -> Outcome {
     let mut f = SafetyFilter::new(cfg, obstacles, LIM).unwrap();
     // a zero offset is the body frame: e = 0, nothing couples
     let body = ref_offset == [0.0; 2];
@@ -115,22 +126,30 @@ fn min_clearance(
     });
     let mut x = [start.x_m, start.y_m, start.theta_rad];
     let mut min = f64::INFINITY;
+    let mut reported = false;
+    let mut entered_unreported = false;
     for k in 0..steps {
         let pose = Pose::new(x[0], x[1], x[2]);
         // the reference point rides at a fixed offset from the robot (|offset| <= E)
         let r = [x[0] + ref_offset[0], x[1] + ref_offset[1]];
         let out = f.filter_tracking(&pose, Some(r), nominal(k, &pose));
         assert!(out.u.is_finite() && out.u.within(&LIM));
+        reported |= out.infeasible;
         let d = disturbance(push, obstacles, &x, r);
         let h = DT_S / SUBSTEPS as f64;
         for _ in 0..SUBSTEPS {
             x = rk4(&x, out.u, d, r, h);
             for o in obstacles {
-                min = min.min(o.clearance_m(x[0], x[1]));
+                let c = o.clearance_m(x[0], x[1]);
+                entered_unreported |= c < 0.0 && !reported;
+                min = min.min(c);
             }
         }
     }
-    min
+    Outcome {
+        min_m: min,
+        entered_unreported,
+    }
 }
 
 fn arb_push() -> impl Strategy<Value = Push> {
@@ -178,8 +197,74 @@ proptest! {
                 Command::new(u.0, u.1)
             }
         };
-        let min = min_clearance(&cfg, &obstacles, start, nominal, push, r_off, 200);
-        prop_assert!(min > 0.0, "entered an obstacle: min clearance {min} m");
+        let run = closed_loop(&cfg, &obstacles, start, nominal, push, r_off, 200);
+        if heading && obstacles.len() > 1 {
+            // The heading rows' guarantee is per obstacle (asmc_cbf::layer::heading,
+            // "Per obstacle"): two of them can be unmeetable together, and then the
+            // filter must have said so (`infeasible`) before the robot enters.
+            prop_assert!(
+                !run.entered_unreported,
+                "entered an obstacle unreported: min clearance {} m",
+                run.min_m
+            );
+        } else {
+            prop_assert!(run.min_m > 0.0, "entered an obstacle: min clearance {} m", run.min_m);
+        }
+    }
+}
+
+/// The wedge the random property found (a fresh-clone CI run, 2026-12-24; its seed is
+/// in `robust.proptest-regressions`): two circles whose margin discs overlap, a goal
+/// beyond them, the adversarial push. The robot ends between them, one circle ahead,
+/// the other beside and behind it.
+fn wedge(heading: bool, offset: [f64; 2]) -> Outcome {
+    let o = [
+        Obstacle {
+            center_x_m: 1.609,
+            center_y_m: 0.800,
+            radius_m: 0.774,
+        },
+        Obstacle {
+            center_x_m: 0.251,
+            center_y_m: 1.586,
+            radius_m: 0.738,
+        },
+    ];
+    let goal = [0.0, 1.027];
+    let nominal = |_k: usize, p: &Pose| {
+        let e =
+            asmc_cbf::geometry::wrap_angle((goal[1] - p.y_m).atan2(goal[0] - p.x_m) - p.theta_rad);
+        Command::new(1.356 * e.cos().max(0.0), 3.0 * e)
+    };
+    let start = Pose::new(2.626, 2.331, 0.0);
+    let cfg = product(heading, offset == [0.0; 2]);
+    closed_loop(&cfg, &o, start, nominal, Push::Adversarial, offset, 600)
+}
+
+#[test]
+fn a_wedge_the_heading_rows_cannot_hold_is_held_by_the_look_ahead_rows() {
+    // The look-ahead rows (the default) act on one fully actuated point and keep the
+    // margin in both frames. The heading rows, per obstacle only, lose it here and
+    // enter the circle, but only after the filter has reported a step infeasible.
+    for offset in [[0.454, 0.0], [0.0; 2]] {
+        let look = wedge(false, offset);
+        assert!(
+            look.min_m > CbfConfig::default().margin_m - 1e-3,
+            "look-ahead, offset {offset:?}: min clearance {} m",
+            look.min_m
+        );
+        let head = wedge(true, offset);
+        assert!(
+            !head.entered_unreported,
+            "heading, offset {offset:?}: entered unreported (min {} m)",
+            head.min_m
+        );
+        assert!(
+            head.min_m < 0.0,
+            "heading, offset {offset:?}: held the wedge (min {} m); if the heading rows \
+             now hold wedges, say so in asmc_cbf::layer::heading",
+            head.min_m
+        );
     }
 }
 
@@ -200,7 +285,7 @@ fn ten_seconds_commanded_into_an_obstacle_with_adversarial_push_stays_outside() 
             center_y_m: 0.0,
             radius_m: 0.5,
         }];
-        let min = min_clearance(
+        let min = closed_loop(
             &product(heading, off == [0.0; 2]),
             &o,
             Pose::new(0.0, y0, 0.0),
@@ -208,7 +293,8 @@ fn ten_seconds_commanded_into_an_obstacle_with_adversarial_push_stays_outside() 
             Push::Adversarial,
             off,
             500,
-        );
+        )
+        .min_m;
         assert!(
             min > 0.0,
             "heading {heading}, start y {y0}, offset {off:?}: min clearance {min} m"
