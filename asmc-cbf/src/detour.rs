@@ -56,6 +56,11 @@
 //! inside a gap this narrow swings its look-ahead point into one side and stops
 //! there, and the window is better left to the filter (suite seeds 17, 28 and 32:
 //! the reference turned into gaps of a cluster, and the robot stood in them). The
+//! search and the smoothing already turn a path square to a slanted gap before it
+//! and back after it, and a path that curves round one circle of its gap crosses it
+//! a little skewed: the limit lets those through (a wall turned 60 degrees from
+//! square to the path is planned) and refuses a path that turns in the gap itself (a
+//! 60 degree corner of the reference at the gap's middle is not; both in the tests). The
 //! reference then leads the robot through the gap's middle, where the filter's rows
 //! are furthest from binding; before, the window was left unshaped and the filter
 //! alone met the gap, often at an angle it could not turn out of. A gap the keep
@@ -107,8 +112,9 @@ pub const NARROW_DEPTH_M: f64 = 0.005;
 /// Radius round a narrow gap's middle in which a narrow plan must cross it square, m.
 pub const NECK_M: f64 = 0.3;
 /// Largest sine of the angle between a narrow plan's direction and its gap's line
-/// within [`NECK_M`] of the gap's middle (0.25: about 15 degrees off square).
-pub const NECK_MAX_SIN: f64 = 0.25;
+/// within [`NECK_M`] of the gap's middle (0.4: about 24 degrees off square; 0.25
+/// before 2026-12-24).
+pub const NECK_MAX_SIN: f64 = 0.4;
 /// Slowest the smoothed path may move, m/s.
 pub const MIN_SPEED_MPS: f64 = 0.05;
 /// Longest window a detour is planned for, s: the search's table grows with the
@@ -903,20 +909,37 @@ mod tests {
     }
 
     #[test]
-    fn a_gap_the_path_would_cross_at_a_slant_gets_no_narrow_plan() {
-        // The same 0.20 m gap with the wall turned 45 degrees: a path that keeps near
-        // the reference crosses it slanted, so the robot would have to turn inside the
-        // gap (suite seeds 17, 28, 32: the reference turned into such gaps and the
-        // robot stopped in them). Square to the path it is planned (test above).
+    fn a_gap_slanted_to_the_path_is_crossed_square_and_a_turn_inside_it_gets_no_plan() {
+        // The same 0.20 m gap with the wall turned 60 degrees: the plan still crosses it
+        // within NECK_MAX_SIN of square (the search and the smoothing turn the path
+        // before the gap and back after it; lab/tests/suite.rs runs this wall).
         let window = |base: &Reference| -> Vec<RefSample> {
             (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect()
         };
-        let (base, wall) = gap_wall_at(0.20, 0.0);
-        let w = window(&base);
-        assert!(plan_narrow(&w, &w, &wall, 1.5, 2.625, 2.0, 0.6).is_some());
-        let (base, wall) = gap_wall_at(0.20, std::f64::consts::FRAC_PI_4);
+        let (base, wall) = gap_wall_at(0.20, 60f64.to_radians());
         let w = window(&base);
         assert!(narrowed(&wall).is_some(), "the slanted gap is narrow too");
+        assert!(plan_narrow(&w, &w, &wall, 1.5, 2.625, 2.0, 0.6).is_some());
+        // A reference that turns 60 degrees in the gap's middle of the square wall: a
+        // plan near it would turn inside the gap, where a robot swings into one side and
+        // stops (suite seeds 17, 28, 32, before the neck check). None is kept.
+        let (_, wall) = gap_wall_at(0.20, 0.0);
+        let a = 60f64.to_radians();
+        let corner = Reference::Piecewise {
+            start_m: [0.0, 0.03],
+            segments: vec![
+                Segment {
+                    duration_s: 5.0,
+                    velocity_mps: [1.0, 0.0],
+                },
+                Segment {
+                    duration_s: f64::INFINITY,
+                    velocity_mps: [a.cos(), a.sin()],
+                },
+            ],
+            corner_blend_s: 0.5,
+        };
+        let w = window(&corner);
         assert!(plan_narrow(&w, &w, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
     }
 

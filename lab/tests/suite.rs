@@ -635,6 +635,46 @@ fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
     assert!(now.lag_end_m.abs() < 0.5, "{now:?}");
 }
 
+/// A straight 1 m/s path at y = 0 into a wall of eight r 0.4 circles turned 60
+/// degrees from square, a 0.20 m gap between their edges at (5, 0.03); the product
+/// defaults but `cbf.shaping.narrow`.
+fn slanted_gap(narrow: bool) -> asmc_cbf::Scenario {
+    let mut text = format!(
+        "[run]\nname = \"slant\"\nduration_s = 10.0\n\
+         [reference]\nkind = \"waypoints\"\npoints_m = [[0.0, 0.0], [10.0, 0.0]]\n\
+         speed_mps = 1.0\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf.shaping]\nnarrow = {narrow}\n"
+    );
+    let (r, a) = (0.4, 60f64.to_radians());
+    for k in 0..4 {
+        let y = 0.1 + r + k as f64 * 2.0 * r * 0.95;
+        for y in [y, -y] {
+            text += &circle([5.0 - y * a.sin(), 0.03 + y * a.cos()], r);
+        }
+    }
+    asmc_cbf::Scenario::from_toml_str(&text, "slant").unwrap()
+}
+
+#[test]
+fn a_narrow_gap_slanted_to_the_path_is_threaded_square_through_its_middle() {
+    // The narrow plan turns the path before the gap, crosses it square and turns back:
+    // the robot passes on time. Without it the filter alone meets the wall at 60
+    // degrees, and the robot slides along it, away from the gap (a stall).
+    let run = |s: &asmc_cbf::Scenario| {
+        let case = fixed_case("slant", Category::NarrowGap, "line", false, s);
+        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+        score::score(s, false, &r)
+    };
+    let (off, on) = (slanted_gap(false), slanted_gap(true));
+    assert!(!gen::is_blocked(&on), "the corridor is open");
+    assert!(!on.shaped().unwrap().detours.is_empty(), "no narrow plan");
+    let (was, now) = (run(&off), run(&on));
+    assert!(was.stall.is_stall(), "without the narrow plan: {was:?}");
+    assert!(!now.collision && !now.stall.is_stall(), "with it: {now:?}");
+    assert!(now.lag_end_m.abs() < 0.5, "{now:?}");
+}
+
 #[test]
 fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
     // Suite seed 26, case 284: waypoints turn 145 degrees at 1.27 m/s and, a second
