@@ -58,9 +58,10 @@
 //! the reference turned into gaps of a cluster, and the robot stood in them). The
 //! search and the smoothing already turn a path square to a slanted gap before it
 //! and back after it, and a path that curves round one circle of its gap crosses it
-//! a little skewed: the limit lets those through (a wall turned 60 degrees from
-//! square to the path is planned) and refuses a path that turns in the gap itself (a
-//! 60 degree corner of the reference at the gap's middle is not; both in the tests). The
+//! a little skewed, up to about 26 degrees in a cluster of the suite (seed 63's
+//! 227): the limit lets those through (a wall turned 60 degrees from square to the
+//! path is planned) and refuses a path that turns in the gap itself (a 60 degree
+//! corner of the reference at the gap's middle is not; both in the tests). The
 //! reference then leads the robot through the gap's middle, where the filter's rows
 //! are furthest from binding; before, the window was left unshaped and the filter
 //! alone met the gap, often at an angle it could not turn out of. A gap the keep
@@ -112,9 +113,9 @@ pub const NARROW_DEPTH_M: f64 = 0.005;
 /// Radius round a narrow gap's middle in which a narrow plan must cross it square, m.
 pub const NECK_M: f64 = 0.3;
 /// Largest sine of the angle between a narrow plan's direction and its gap's line
-/// within [`NECK_M`] of the gap's middle (0.4: about 24 degrees off square; 0.25
-/// before 2026-12-24).
-pub const NECK_MAX_SIN: f64 = 0.4;
+/// within [`NECK_M`] of the gap's middle (0.5: 30 degrees off square; 0.25 and then
+/// 0.4 before, both 2026-12-24).
+pub const NECK_MAX_SIN: f64 = 0.5;
 /// Slowest the smoothed path may move, m/s.
 pub const MIN_SPEED_MPS: f64 = 0.05;
 /// Longest window a detour is planned for, s: the search's table grows with the

@@ -661,18 +661,82 @@ fn a_narrow_gap_slanted_to_the_path_is_threaded_square_through_its_middle() {
     // The narrow plan turns the path before the gap, crosses it square and turns back:
     // the robot passes on time. Without it the filter alone meets the wall at 60
     // degrees, and the robot slides along it, away from the gap (a stall).
+    let case = |s: &asmc_cbf::Scenario| fixed_case("slant", Category::NarrowGap, "line", false, s);
+    passes_with_a_narrow_plan_only(&slanted_gap(false), &slanted_gap(true), case);
+}
+
+/// `on` (`cbf.shaping.narrow` on) gets a narrow plan and the robot passes on time, with
+/// no collision; `off` stalls. `case` makes the suite case of a scenario.
+fn passes_with_a_narrow_plan_only(
+    off: &asmc_cbf::Scenario,
+    on: &asmc_cbf::Scenario,
+    case: impl Fn(&asmc_cbf::Scenario) -> gen::Case,
+) {
     let run = |s: &asmc_cbf::Scenario| {
-        let case = fixed_case("slant", Category::NarrowGap, "line", false, s);
-        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+        let r = lab::suite::run_case(&case(s), ControllerKind::Asmc, false).unwrap();
         score::score(s, false, &r)
     };
-    let (off, on) = (slanted_gap(false), slanted_gap(true));
-    assert!(!gen::is_blocked(&on), "the corridor is open");
+    assert!(!gen::is_blocked(on), "the corridor is open");
     assert!(!on.shaped().unwrap().detours.is_empty(), "no narrow plan");
-    let (was, now) = (run(&off), run(&on));
+    let (was, now) = (run(off), run(on));
     assert!(was.stall.is_stall(), "without the narrow plan: {was:?}");
     assert!(!now.collision && !now.stall.is_stall(), "with it: {now:?}");
     assert!(now.lag_end_m.abs() < 0.5, "{now:?}");
+}
+
+/// Suite seed 63, case 227: a figure-eight lobe into a cluster of thirteen circles
+/// whose only way through is a narrow gap between the cluster and a circle below it;
+/// the product defaults but `cbf.shaping.narrow`.
+fn cluster_gap(narrow: bool) -> asmc_cbf::Scenario {
+    let mut text = format!(
+        "[run]\nname = \"neck\"\nduration_s = 12.0\n\
+         [reference]\nkind = \"figure_eight\"\n\
+         center_m = [-1.464506386198051, 1.4012076284414783]\n\
+         amplitude_m = [3.9400242017376295, 2.470010016789185]\n\
+         omega_radps = 0.13586322292947683\n\
+         [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf.shaping]\nnarrow = {narrow}\n"
+    );
+    for (c, r) in [
+        ([2.2426603171952206, 2.8228404475521844], 0.4885208328985746),
+        (
+            [-0.14136240169675635, 2.258321606826519],
+            0.4404849953266896,
+        ),
+        ([1.9736271135592027, 2.131910654380095], 0.3498328876876227),
+        ([0.385647341678661, 5.039721937152395], 0.5076722191621361),
+        (
+            [0.9715310543922279, 3.8463484004977313],
+            0.24846609435274708,
+        ),
+        ([0.3961888208629903, 3.399572721394258], 0.3737919108812484),
+        ([1.1635986069503605, 2.695527743888271], 0.34336119967744216),
+        ([0.372655974419682, 3.4482619225807434], 0.3193591428989879),
+        ([0.9649299872935275, 3.811536989004322], 0.24865579293475082),
+        ([0.6652071660771258, 4.078148560226564], 0.4977761169426494),
+        ([0.9296568496113128, 3.469239757726997], 0.27639829289999646),
+        (
+            [0.3970664803915348, 3.4563408636007438],
+            0.34872328094812044,
+        ),
+        (
+            [-0.3043695642520855, 3.6713887593028955],
+            0.24165752269038454,
+        ),
+    ] {
+        text += &circle(c, r);
+    }
+    asmc_cbf::Scenario::from_toml_str(&text, "neck").unwrap()
+}
+
+#[test]
+fn a_cluster_gap_the_plan_crosses_26_degrees_off_square_is_threaded() {
+    // The narrow plan through the gap crosses it about 26 degrees off square (sine
+    // 0.445, inside NECK_M of its middle): refused under the 24 degree limit, the
+    // window was left unshaped and the robot stopped at the cluster (lag 2.2 m).
+    let case =
+        |s: &asmc_cbf::Scenario| fixed_case("neck", Category::Mixed, "figure_eight", false, s);
+    passes_with_a_narrow_plan_only(&cluster_gap(false), &cluster_gap(true), case);
 }
 
 #[test]
