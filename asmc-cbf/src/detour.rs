@@ -58,8 +58,8 @@
 //! the reference turned into gaps of a cluster, and the robot stood in them). The
 //! search and the smoothing already turn a path square to a slanted gap before it
 //! and back after it, and a path that curves round one circle of its gap crosses it
-//! a little skewed, up to about 26 degrees in a cluster of the suite (seed 63's
-//! 227): the limit lets those through (a wall turned 60 degrees from square to the
+//! a little skewed, 24 to 30 degrees in a cluster of the suite (seed 63's 227,
+//! in lab/tests/suite.rs): the limit lets those through (a wall turned 60 degrees from square to the
 //! path is planned) and refuses a path that turns in the gap itself (a 60 degree
 //! corner of the reference at the gap's middle is not; both in the tests). The
 //! reference then leads the robot through the gap's middle, where the filter's rows

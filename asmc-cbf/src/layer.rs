@@ -150,7 +150,7 @@ pub const HEADING_SOFTNESS: f64 = 0.15;
 /// the rows' `(a_v, a_w)` point nearly opposite ways, and with both tightened no input in
 /// the box meets both. The QP then takes its slack, the step is reported `infeasible`,
 /// and the push may carry the robot in (cbf-proc `tests/robust.rs`, the wedge test:
-/// 2.5 cm into a circle in 12 s in the body frame, 4.2 cm in the error frame). The
+/// inside a circle within 12 s, in the body frame and in the error frame). The
 /// look-ahead rows do not have this: they
 /// act on one fully actuated point, so their half-planes in that point's velocity
 /// share a side unless the two normals oppose, the squeeze the filter relaxes. One

@@ -661,19 +661,20 @@ fn a_narrow_gap_slanted_to_the_path_is_threaded_square_through_its_middle() {
     // The narrow plan turns the path before the gap, crosses it square and turns back:
     // the robot passes on time. Without it the filter alone meets the wall at 60
     // degrees, and the robot slides along it, away from the gap (a stall).
-    let case = |s: &asmc_cbf::Scenario| fixed_case("slant", Category::NarrowGap, "line", false, s);
-    passes_with_a_narrow_plan_only(&slanted_gap(false), &slanted_gap(true), case);
+    let (off, on) = (slanted_gap(false), slanted_gap(true));
+    passes_with_a_narrow_plan_only(&off, &on, ("slant", Category::NarrowGap, "line"));
 }
 
 /// `on` (`cbf.shaping.narrow` on) gets a narrow plan and the robot passes on time, with
-/// no collision; `off` stalls. `case` makes the suite case of a scenario.
+/// no collision; `off` stalls. `case`: the fixed case's name, category and kind.
 fn passes_with_a_narrow_plan_only(
     off: &asmc_cbf::Scenario,
     on: &asmc_cbf::Scenario,
-    case: impl Fn(&asmc_cbf::Scenario) -> gen::Case,
+    (name, category, kind): (&str, Category, &'static str),
 ) {
     let run = |s: &asmc_cbf::Scenario| {
-        let r = lab::suite::run_case(&case(s), ControllerKind::Asmc, false).unwrap();
+        let case = fixed_case(name, category, kind, false, s);
+        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
         score::score(s, false, &r)
     };
     assert!(!gen::is_blocked(on), "the corridor is open");
@@ -730,13 +731,12 @@ fn cluster_gap(narrow: bool) -> asmc_cbf::Scenario {
 }
 
 #[test]
-fn a_cluster_gap_the_plan_crosses_26_degrees_off_square_is_threaded() {
-    // The narrow plan through the gap crosses it about 26 degrees off square (sine
-    // 0.445, inside NECK_M of its middle): refused under the 24 degree limit, the
-    // window was left unshaped and the robot stopped at the cluster (lag 2.2 m).
-    let case =
-        |s: &asmc_cbf::Scenario| fixed_case("neck", Category::Mixed, "figure_eight", false, s);
-    passes_with_a_narrow_plan_only(&cluster_gap(false), &cluster_gap(true), case);
+fn a_cluster_gap_the_plan_crosses_24_to_30_degrees_off_square_is_threaded() {
+    // The narrow plan through the gap crosses it between 24 and 30 degrees off square
+    // (inside NECK_M of its middle): refused under the 24 degree limit (NECK_MAX_SIN
+    // 0.4), the window was left unshaped and the robot stopped at the cluster.
+    let (off, on) = (cluster_gap(false), cluster_gap(true));
+    passes_with_a_narrow_plan_only(&off, &on, ("neck", Category::Mixed, "figure_eight"));
 }
 
 #[test]
