@@ -184,6 +184,39 @@ fn lockstep_live_run_equals_lab_sim() {
 }
 
 #[test]
+fn a_governed_lockstep_live_run_equals_lab_sim() {
+    // tests/data/late-579.toml: the filter brakes the robot at a circle and the
+    // reference governor (asmc-cbf `govern`, on in that file) slows the tracked clock
+    // until it is back; controller-proc runs the same governor on the same measured
+    // poses.
+    let d = scratch("governed");
+    let cfg = repo().join("tests/data/late-579.toml");
+    let args = [
+        cfg.to_str().unwrap(),
+        "--clock",
+        "lockstep",
+        "--rate-hz",
+        "0",
+    ];
+    let (st, out) = run_to_end(&args, &d.join("live"));
+    assert_eq!(st.code(), Some(0), "{out}");
+    lab_sim(&cfg, &d.join("lab"));
+    assert_logs_equal(&d.join("lab/log.csv"), &d.join("live/log.csv"), 600, 1e-9);
+    // the governor acted: without it the same run tracks another reference
+    let off = d.join("off.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("govern = true"));
+    std::fs::write(&off, text.replace("govern = true", "govern = false")).unwrap();
+    lab_sim(&off, &d.join("lab-off"));
+    let (a, b) = (
+        std::fs::read_to_string(d.join("lab/log.csv")).unwrap(),
+        std::fs::read_to_string(d.join("lab-off/log.csv")).unwrap(),
+    );
+    assert_ne!(a, b, "the governor never acted");
+    assert_clean_end(&d);
+}
+
+#[test]
 fn realtime_live_run_equals_lab_sim_until_the_first_miss() {
     let d = scratch("realtime");
     // One config for both executors, with the run's length in the file (the preview

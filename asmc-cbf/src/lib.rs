@@ -10,6 +10,7 @@ pub mod bridge;
 pub mod config;
 pub mod detour;
 pub mod geometry;
+pub mod govern;
 pub mod layer;
 pub mod layout;
 pub mod log;

@@ -35,6 +35,7 @@ pub use mpc::Mpc;
 pub use pd::{Pd, PdMemory};
 
 use asmc_cbf::config::ControllerKind;
+use asmc_cbf::govern::Governor;
 use asmc_cbf::msg::{Nominal, State};
 use asmc_cbf::{Command, Pose, RefSample, Scenario};
 
@@ -98,12 +99,13 @@ impl Controller {
 
     /// The live stage's answer to `state` (what `controller-proc` publishes, and what
     /// `lab replay` recomputes): the controller learns whether its last command was
-    /// overridden (from tick 1 on), tracks the scenario's shaped reference, and the
-    /// answer carries the scenario's own reference for the filter and the log. The
-    /// stamps are the stage loop's to fill.
-    pub fn answer(&mut self, s: &Scenario, state: &State) -> Nominal {
+    /// overridden (from tick 1 on), tracks the scenario's shaped reference as
+    /// `governor` (the run's own, [`Scenario::governor`]) times it for the measured
+    /// pose, and the answer carries the scenario's own reference for the filter and
+    /// the log. The stamps are the stage loop's to fill.
+    pub fn answer(&mut self, s: &Scenario, governor: &mut Governor, state: &State) -> Nominal {
         let r = s.reference().sample(state.t_s);
-        let tracked = s.tracked_sample(state.t_s);
+        let tracked = governor.tracked(s, state.t_s, &state.pose());
         if state.seq > 0 {
             self.observe_applied(state.applied());
         }

@@ -30,6 +30,7 @@ fn main() -> std::process::ExitCode {
             c.set_gains([g[0], g[1]]);
             eprintln!("controller-proc: starting with gains {g:?}");
         }
-        run_controller(&run, |state| Ok(Some(c.answer(&s, state))))
+        let mut governor = s.governor();
+        run_controller(&run, |state| Ok(Some(c.answer(&s, &mut governor, state))))
     })
 }

@@ -66,12 +66,14 @@ fn main() -> std::process::ExitCode {
         let mut periods = 0u64;
         let freeze = s.controllers().asmc.freeze_when_overridden;
         let mut last_u: Option<Command> = None;
+        let mut governor = s.governor();
         let r = run_controller(&run, |state| {
             let r = s.reference().sample(state.t_s);
-            // The board tracks the shaped reference (the safety layer's preview), and
+            // The board tracks the shaped reference (the safety layer's preview), its
+            // clock governed on the host side as controller-proc's is, and
             // skips its adaptation update when its last command was overridden (the
             // filter bound or the box clipped), as controller-proc's ASMC does.
-            let tracked = s.tracked_sample(state.t_s);
+            let tracked = governor.tracked(&s, state.t_s, &state.pose());
             if state.seq > 0 {
                 g.observe_applied(state.applied());
             }

@@ -8,8 +8,9 @@
 //!
 //! 1. `t = k * dt`
 //! 2. `meas = plant.measure()` (true pose at `t - delay`, plus seeded noise)
-//! 3. `r = scenario.reference.sample(t)`; `rc = scenario.tracked_sample(t)` (the
-//!    reference shaped around the obstacles, when configured; else `r`)
+//! 3. `r = scenario.reference.sample(t)`; `rc = governor.tracked(scenario, t, &meas)`
+//!    (the reference shaped around the obstacles, when configured, else `r`; its clock
+//!    governed by how far the measured robot is behind it, [`asmc_cbf::govern`])
 //! 4. for `k > 0`: `controller.observe_applied(applied_{k-1})`; then
 //!    `out = controller.step(&rc, &meas, dt)` (nominal command, gains used, sliding vars)
 //! 5. `f = filter.filter_tracking(&meas, Some(r position), out.u)` (safe command,
@@ -116,11 +117,12 @@ pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult
         filter_ns: Vec::with_capacity(s.steps()),
         total_ns: Vec::with_capacity(s.steps()),
     });
+    let mut governor = s.governor();
     for k in 0..s.steps() {
         let t = s.t_of(k);
         let meas = plant.measure();
         let r = s.reference().sample(t);
-        let rc = s.tracked_sample(t);
+        let rc = governor.tracked(s, t, &meas);
         let rxy = Some([r.x_m, r.y_m]);
         if k > 0 {
             controller.observe_applied(plant.last_applied());

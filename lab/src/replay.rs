@@ -32,6 +32,7 @@
 
 use anyhow::{bail, Context, Result};
 use asmc_cbf::config::{ClockMode, MAX_OBSTACLES};
+use asmc_cbf::govern::Governor;
 use asmc_cbf::log::{csv_header, csv_line, LogRow};
 use asmc_cbf::msg::{CommandSource, Fault, Nominal, Record, Safe, State};
 use asmc_cbf::Scenario;
@@ -74,8 +75,9 @@ pub struct Replay {
 
 /// Where the nominal commands come from.
 enum Nominals {
-    /// The lab's controller, stepped as the live one was.
-    Recompute(Controller),
+    /// The lab's controller and the run's reference governor, stepped as the live
+    /// ones were.
+    Recompute(Controller, Governor),
     /// The board's, from the record (HIL).
     Board(Vec<LogRow>),
 }
@@ -178,7 +180,7 @@ pub fn replay(dir: &Path) -> Result<Replay> {
             .with_context(|| format!("reading {}", dir.join(LOG_FILE).display()))?;
         Nominals::Board(rows)
     } else {
-        Nominals::Recompute(Controller::from_scenario(&s))
+        Nominals::Recompute(Controller::from_scenario(&s), s.governor())
     };
     let mut filter = SafetyFilter::from_scenario(&s)
         .map_err(|e| anyhow::anyhow!("building the safety filter: {e}"))?;
@@ -216,7 +218,7 @@ pub fn replay(dir: &Path) -> Result<Replay> {
                 stepped = Some(j);
                 let state = &states[j as usize];
                 let n = match &mut nominals {
-                    Nominals::Recompute(c) => c.answer(&s, state),
+                    Nominals::Recompute(c, g) => c.answer(&s, g, state),
                     Nominals::Board(rows) => {
                         let row = &rows[j as usize];
                         if live[j as usize].source != CommandSource::Fresh {

@@ -1088,3 +1088,45 @@ fn a_window_that_opens_the_run_starts_where_the_robot_does() {
     );
     runs_through(&s, "leak", Category::Mixed);
 }
+
+/// `tests/data/late-<case>.toml`: suite seed 2, case 579 (`mixed`, an ellipse
+/// clockwise among sixteen circles) or seed 21, case 040 (`mixed`, the paper's ellipse
+/// at up to 3 m/s among fifteen), the product defaults but `cbf.shaping.govern` (an
+/// experiment, off by default).
+fn late_robot(case: &str, govern: bool) -> asmc_cbf::Scenario {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../tests/data/late-{case}.toml"));
+    let s = asmc_cbf::Scenario::load(&path).unwrap();
+    s.with(|raw| raw.cbf.shaping.govern = govern).unwrap()
+}
+
+#[test]
+fn a_robot_the_filter_made_late_follows_its_passage_when_the_clock_waits_for_it() {
+    // 579: braked at a circle, the robot cut across to where its reference was, passed
+    // a circle on the side the reference does not and stopped in a pocket. 040: at 3
+    // m/s, late after a dip the filter widened, it ran along the chord to its
+    // reference and came round the far side of a circle, 1.9 m behind at the end. With
+    // the governor, both follow their passage and end on time.
+    for case in ["579", "040"] {
+        let kind = if case == "579" {
+            "ellipse"
+        } else {
+            "paper_ellipse"
+        };
+        let run = |s: &asmc_cbf::Scenario| {
+            let c = fixed_case(case, Category::Mixed, kind, false, s);
+            let r = lab::suite::run_case(&c, ControllerKind::Asmc, false).unwrap();
+            score::score(s, false, &r)
+        };
+        let (off, on) = (late_robot(case, false), late_robot(case, true));
+        assert!(!gen::is_blocked(&on), "{case}: the corridor is open");
+        assert!(on.governed() && !off.governed());
+        let (was, now) = (run(&off), run(&on));
+        assert!(was.stall.is_stall(), "{case} ungoverned: {was:?}");
+        assert!(
+            !now.collision && !now.stall.is_stall(),
+            "{case} governed: {now:?}"
+        );
+        assert!(now.lag_end_m.abs() < 1.0, "{case}: {now:?}");
+    }
+}

@@ -473,14 +473,16 @@ fn xy_plot(path: &Path, s: &Scenario, rows: &[LogRow]) -> Result<(), PlotError> 
     };
     let mut lines = vec![reference];
     // The reference the controller tracked, where the config shapes it round the
-    // obstacles (the metrics still score against the scenario's reference).
+    // obstacles (the metrics still score against the scenario's reference): its
+    // governor run again over the logged measurements, as the controller ran it.
     if s.shaped().is_some() {
+        let mut governor = s.governor();
         lines.push(
             Line::new(
                 "shaped reference (tracked)",
                 rows.iter()
                     .map(|r| {
-                        let t = s.tracked_sample(r.t_s);
+                        let t = governor.tracked(s, r.t_s, &r.measured);
                         (t.x_m, t.y_m)
                     })
                     .collect(),

@@ -446,6 +446,19 @@ pub struct ShapingConfig {
     /// layer"; `docs/layer/H8-no-yaw-spans.toml` is the ablation).
     #[serde(default = "yes")]
     pub retime_yaw_spans: bool,
+    /// Govern the tracked reference's clock ([`crate::govern`]): where the robot is more
+    /// than 0.25 m behind its tracked sample along the track (the filter braked it at a
+    /// circle, a turn cost it ground), the reference slows, down to a quarter of its
+    /// pace, and catches up once the robot is back (at most twice its pace and
+    /// `retime_speed_fraction` of `v_max`), so a late robot follows the passage in
+    /// order instead of cutting across to where the reference is now. A robot that
+    /// never falls that far behind tracks exactly the ungoverned reference. Default
+    /// false, an experiment (since 2026-12-24): on the suite it fixes wrong-side stalls
+    /// but makes more lag stalls on fast references, whose robot follows its passage
+    /// and cannot win the time back (README, "Safety layer";
+    /// `docs/layer/H12-governor.toml` turns it on).
+    #[serde(default)]
+    pub govern: bool,
 }
 
 fn d_retime_speed() -> f64 {
@@ -477,6 +490,7 @@ impl Default for ShapingConfig {
             untie_loops: true,
             turn_at_start: true,
             retime_yaw_spans: true,
+            govern: false,
         }
     }
 }

@@ -318,6 +318,20 @@ impl Scenario {
         })
     }
 
+    /// The tracked reference's clock is governed ([`crate::govern`]): the safety
+    /// layer's preview is on (`cbf.enabled`, `cbf.shaping.enabled`, a formulation
+    /// other than `paper`) and `cbf.shaping.govern`.
+    pub fn governed(&self) -> bool {
+        let f = &self.raw.cbf;
+        f.enabled && f.shaping.enabled && f.formulation != CbfFormulation::Paper && f.shaping.govern
+    }
+
+    /// A fresh governor of this scenario's tracked reference ([`crate::govern`]): each
+    /// run's executor keeps one and asks it for the sample to track each period.
+    pub fn governor(&self) -> crate::govern::Governor {
+        crate::govern::Governor::of(self)
+    }
+
     /// The reference sample the controller tracks at `t_s`: the shaped reference when
     /// there is one (retimed in its steep spans, [`crate::retime`]), else the
     /// scenario's reference.

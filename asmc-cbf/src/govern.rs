@@ -1,0 +1,305 @@
+//! The reference governor (issue 8): the tracked reference's clock waits for a robot
+//! that has fallen behind it along the track, and catches up once the robot is back.
+//!
+//! **Why.** The shaping ([`crate::shaping`]) and its retiming ([`crate::retime`]) are
+//! planned once, at load time, for a robot that is on its reference. When the safety
+//! filter brakes the robot at a circle, or a turn costs it ground, the robot falls
+//! behind; a time-indexed tracking law then drives it at the speed limit along the
+//! chord to where the reference is *now*, and on a shaped reference that chord cuts the
+//! passage: the robot turns wider than the bend it is late for, reaches the far side of
+//! a circle or a pocket the reference goes round, and stalls there (the suite's fast
+//! `paper_ellipse` loop-outs and its wrong-side pockets). The governor keeps the
+//! reference the robot tracks near the robot instead, so the robot follows the passage
+//! in order; the time it loses is then won back where the reference and the speed limit
+//! leave room for it.
+//!
+//! **Off by default** (`cbf.shaping.govern`, an experiment). On the suite it fixes
+//! stalls of that kind, and makes more of another: on a reference near the speed limit
+//! (the paper's ellipse runs at up to 3 m/s against `v_max` 3.5) the clock cannot win
+//! back what it waited, so a robot that follows its passage ends more than 1.5 m
+//! behind, where the ungoverned robot had caught up along a clear chord (README,
+//! "Safety layer", for the counts).
+//!
+//! **The law** (once per control period `dt`, deterministic, from what the controller
+//! stage has: the time `t` and the measured pose `p`). The governor keeps a lag `L >= 0`
+//! of its clock behind the task's, 0 at the start, and a clock rate `g`, 1 at the start.
+//! The tracked sample is the shaped (and retimed) reference `R` at `t - L`, its
+//! velocity times `g` and its acceleration times `g^2`. With `e` the robot's distance
+//! behind that sample along its tangent (`(R - p) . (cos thd, sin thd)`):
+//! - catch-up goal `up = min(1 + GAIN_PER_S L, MAX_RATE, v_max / vd)`, at least
+//!   `FLOOR` (the retiming's constants, [`crate::retime`]: the clock runs at most twice
+//!   as fast as the task's and never asks more than `v_max`);
+//! - if `e > DEAD_BAND_M`, the goal is `min(up, max(FLOOR, 1 - SLOW_PER_M (e -
+//!   DEAD_BAND_M)))`: the further behind, the slower the reference moves on, down to a
+//!   quarter of its pace (it never stands: a robot the filter holds at a wall still
+//!   sees its reference leave, and a blocked run still ends, as it must);
+//! - `g` moves towards the goal by at most `SLOPE_PER_S dt` per period, and `L` grows
+//!   by `dt (1 - (g_old + g_new) / 2)` (the trapezoid of the rate).
+//!
+//! When the lag is back below 1e-9 s with the rate within 1e-9 of 1, both snap back to
+//! exactly 0 and 1: outside its episodes the governed reference *is* the ungoverned one,
+//! bit for bit (a run whose robot never falls `DEAD_BAND_M` behind is unchanged). A
+//! period whose time is more than one `dt` after the last one's (a live tick the stage
+//! missed) advances the clock by the missed periods at the last rate first.
+//!
+//! **The guarantee is untouched.** The governor changes only the reference the nominal
+//! controller tracks; the safety filter's rows, and so its forward invariance
+//! ([`crate::layer`]), do not depend on it. The metrics keep scoring against the task's
+//! reference: a governed run's lag counts.
+//!
+//! **Where it runs.** Every executor that tracks the shaped reference runs the same
+//! governor on the same inputs: the lab loop, the controller stage (`controller-proc`,
+//! so a lockstep live run equals `lab sim` bit for bit), `lab replay`, and the HIL
+//! gateway (on the host side: the board tracks the sample the host sends). The plots
+//! run it again over the log's measured poses to draw the reference as it was tracked.
+
+use crate::geometry::Pose;
+use crate::reference::RefSample;
+use crate::retime::{FLOOR, GAIN_PER_S, MAX_RATE, SLOPE_PER_S};
+use crate::Scenario;
+
+/// How far the robot may be behind its tracked sample along the track before the
+/// governed clock slows, m.
+pub const DEAD_BAND_M: f64 = 0.25;
+
+/// How much the clock slows per metre behind beyond [`DEAD_BAND_M`], 1/m (so at 0.625 m
+/// behind it runs at [`FLOOR`]).
+pub const SLOW_PER_M: f64 = 2.0;
+
+/// Lag and rate this close to 0 and 1 snap back to exactly 0 and 1.
+const SNAP: f64 = 1e-9;
+
+/// The governed clock of one run (module docs). [`Governor::off`] passes the scenario's
+/// tracked reference through unchanged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Governor {
+    on: bool,
+    dt_s: f64,
+    v_max_mps: f64,
+    /// How far the governed clock is behind the task's, s.
+    lag_s: f64,
+    /// Its rate.
+    rate: f64,
+    /// The time of the last period, s.
+    last_t_s: Option<f64>,
+}
+
+impl Governor {
+    /// The governor of `s`: on when `s` tracks a governed reference
+    /// ([`Scenario::governed`]), with `s`'s period and its speed cap
+    /// (`cbf.shaping.retime_speed_fraction` of `plant.v_max_mps`).
+    pub fn of(s: &Scenario) -> Governor {
+        Governor {
+            on: s.governed(),
+            dt_s: s.dt_s(),
+            v_max_mps: s.cbf().shaping.retime_speed_fraction * s.plant().v_max_mps,
+            lag_s: 0.0,
+            rate: 1.0,
+            last_t_s: None,
+        }
+    }
+
+    /// A governor that never changes the clock.
+    pub fn off(s: &Scenario) -> Governor {
+        Governor {
+            on: false,
+            ..Governor::of(s)
+        }
+    }
+
+    /// How far the governed clock is behind the task's, s (0 when off).
+    pub fn lag_s(&self) -> f64 {
+        self.lag_s
+    }
+
+    /// The governed clock's rate (1 when off).
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
+    /// The sample the controller tracks in the period at `t_s`, for the robot measured
+    /// at `measured`, and the governor's step to the next period (module docs). Off:
+    /// [`Scenario::tracked_sample`]`(t_s)`.
+    pub fn tracked(&mut self, s: &Scenario, t_s: f64, measured: &Pose) -> RefSample {
+        if !self.on {
+            return s.tracked_sample(t_s);
+        }
+        let dt = self.dt_s;
+        // periods missed since the last call run on at the last rate
+        if let Some(last) = self.last_t_s {
+            let missed = ((t_s - last) / dt).round() - 1.0;
+            if missed >= 1.0 && missed.is_finite() {
+                self.lag_s += missed * dt * (1.0 - self.rate);
+            }
+        }
+        self.last_t_s = Some(t_s);
+        let (lag, g) = (self.lag_s, self.rate);
+        let a = s.tracked_sample(t_s - lag);
+        let (sin, cos) = a.theta_rad.sin_cos();
+        let behind = (a.x_m - measured.x_m) * cos + (a.y_m - measured.y_m) * sin;
+        let behind = if behind.is_finite() { behind } else { 0.0 };
+        let cap = if a.v_mps > 1e-6 {
+            self.v_max_mps / a.v_mps
+        } else {
+            MAX_RATE
+        };
+        let up = (1.0 + GAIN_PER_S * lag).min(MAX_RATE).min(cap).max(FLOOR);
+        let goal = if behind > DEAD_BAND_M {
+            up.min((1.0 - SLOW_PER_M * (behind - DEAD_BAND_M)).clamp(FLOOR, 1.0))
+        } else {
+            up
+        };
+        let sample = if lag == 0.0 && g == 1.0 {
+            a // the task's clock: the ungoverned sample itself
+        } else if a.dx_mps == 0.0 && a.dy_mps == 0.0 {
+            // standing (a loop's turn on the spot): the heading is the sample's own
+            RefSample {
+                t_s,
+                w_radps: a.w_radps * g,
+                ..a
+            }
+        } else {
+            RefSample::derived(
+                t_s,
+                [a.x_m, a.y_m],
+                [a.dx_mps * g, a.dy_mps * g],
+                [a.ddx_mps2 * g * g, a.ddy_mps2 * g * g],
+            )
+        };
+        let next = if goal.is_finite() {
+            goal.clamp(g - SLOPE_PER_S * dt, g + SLOPE_PER_S * dt)
+        } else {
+            g
+        };
+        self.lag_s += dt * (1.0 - (g + next) / 2.0);
+        self.rate = next;
+        if self.lag_s.abs() < SNAP && (self.rate - 1.0).abs() < SNAP {
+            self.lag_s = 0.0;
+            self.rate = 1.0;
+        }
+        sample
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 1 m/s line for 60 s, the product defaults but `cbf.shaping.govern`.
+    fn line(govern: bool) -> Scenario {
+        Scenario::from_toml_str(
+            &format!(
+                "[run]\nname = \"g\"\nduration_s = 60.0\n\
+                 [reference]\nkind = \"waypoints\"\npoints_m = [[0.0, 0.0], [80.0, 0.0]]\n\
+                 speed_mps = 1.0\n[cbf.shaping]\ngovern = {govern}\n"
+            ),
+            "g",
+        )
+        .unwrap()
+    }
+
+    fn at(r: &RefSample) -> Pose {
+        Pose::new(r.x_m, r.y_m, r.theta_rad)
+    }
+
+    #[test]
+    fn a_robot_on_its_reference_tracks_the_ungoverned_reference_bit_for_bit() {
+        let s = line(true);
+        let mut g = s.governor();
+        for k in 0..s.steps() {
+            let t = s.t_of(k);
+            let want = s.tracked_sample(t);
+            // 0.2 m behind: inside the dead band
+            let pose = Pose::new(want.x_m - 0.2, want.y_m, want.theta_rad);
+            assert_eq!(g.tracked(&s, t, &pose), want, "t = {t}");
+        }
+        assert_eq!((g.lag_s(), g.rate()), (0.0, 1.0));
+    }
+
+    #[test]
+    fn off_it_passes_the_tracked_reference_through() {
+        let s = line(false);
+        assert!(!s.governed());
+        let mut g = s.governor();
+        let held = Pose::new(0.0, 0.0, 0.0);
+        for k in 0..s.steps() {
+            let t = s.t_of(k);
+            assert_eq!(g.tracked(&s, t, &held), s.tracked_sample(t));
+        }
+        assert_eq!(g.lag_s(), 0.0);
+    }
+
+    #[test]
+    fn a_held_robot_sees_its_reference_slow_to_the_floor_then_catch_up_once_it_is_back() {
+        let s = line(true);
+        let (dt, v_max) = (s.dt_s(), s.plant().v_max_mps);
+        let mut g = s.governor();
+        let held = Pose::new(0.0, 0.0, 0.0);
+        let mut last_rate = 1.0;
+        // held at the start for 5 s: the clock slows, never below the floor
+        for k in 0..250 {
+            let r = g.tracked(&s, s.t_of(k), &held);
+            assert!((g.rate() - last_rate).abs() <= SLOPE_PER_S * dt + 1e-12);
+            assert!(g.rate() >= FLOOR - 1e-12);
+            assert!(
+                r.v_mps <= last_rate * 1.0 + 1e-9,
+                "t {}: {}",
+                r.t_s,
+                r.v_mps
+            );
+            last_rate = g.rate();
+        }
+        assert_eq!(g.rate(), FLOOR);
+        let lag = g.lag_s();
+        // past the dead band the reference moved on at a quarter pace: the lag is
+        // short of the 5 s (1 - FLOOR) it would be at the floor throughout
+        assert!(lag > 3.0 && lag < 5.0 * (1.0 - FLOOR), "{lag}");
+        // then on the sample each period: the clock runs faster, within 2x and v_max,
+        // and the lag comes back to exactly 0 (the catch-up closes it exponentially,
+        // at GAIN_PER_S, so the snap comes some 20 s on)
+        let mut k = 250;
+        let mut fastest: f64 = 0.0;
+        let mut pose = held;
+        while g.lag_s() != 0.0 {
+            assert!(k < s.steps(), "no catch-up: lag {}", g.lag_s());
+            let r = g.tracked(&s, s.t_of(k), &pose);
+            pose = at(&r);
+            assert!((g.rate() - last_rate).abs() <= SLOPE_PER_S * dt + 1e-12);
+            assert!(r.v_mps <= v_max + 1e-9);
+            fastest = fastest.max(g.rate());
+            last_rate = g.rate();
+            k += 1;
+        }
+        assert!(fastest > 1.5 && fastest <= MAX_RATE, "{fastest}");
+        assert_eq!(g.rate(), 1.0);
+        let (t, r) = (s.t_of(k), g.tracked(&s, s.t_of(k), &pose));
+        assert_eq!(r, s.tracked_sample(t));
+    }
+
+    #[test]
+    fn a_missed_period_advances_the_clock_at_the_last_rate() {
+        let s = line(true);
+        let dt = s.dt_s();
+        let mut g = s.governor();
+        let held = Pose::new(0.0, 0.0, 0.0);
+        for k in 0..200 {
+            g.tracked(&s, s.t_of(k), &held);
+        }
+        assert_eq!(g.rate(), FLOOR);
+        let lag = g.lag_s();
+        g.tracked(&s, s.t_of(201), &held); // period 200 missed
+        let want = lag + 2.0 * dt * (1.0 - FLOOR);
+        assert!((g.lag_s() - want).abs() < 1e-12, "{} vs {want}", g.lag_s());
+    }
+
+    #[test]
+    fn a_non_finite_pose_leaves_the_clock_as_it_was_and_the_sample_finite() {
+        let s = line(true);
+        let mut g = s.governor();
+        for k in 0..100 {
+            let r = g.tracked(&s, s.t_of(k), &Pose::new(f64::NAN, 0.0, f64::INFINITY));
+            assert!(r.x_m.is_finite() && r.v_mps.is_finite());
+        }
+        assert_eq!((g.lag_s(), g.rate()), (0.0, 1.0));
+    }
+}
