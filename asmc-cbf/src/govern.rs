@@ -69,8 +69,8 @@ pub const SLOW_PER_M: f64 = 2.0;
 /// Lag and rate this close to 0 and 1 snap back to exactly 0 and 1.
 const SNAP: f64 = 1e-9;
 
-/// The governed clock of one run (module docs). [`Governor::off`] passes the scenario's
-/// tracked reference through unchanged.
+/// The governed clock of one run (module docs). Off (`cbf.shaping.govern` false, the
+/// default), it passes the scenario's tracked reference through unchanged.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Governor {
     on: bool,
@@ -96,14 +96,6 @@ impl Governor {
             lag_s: 0.0,
             rate: 1.0,
             last_t_s: None,
-        }
-    }
-
-    /// A governor that never changes the clock.
-    pub fn off(s: &Scenario) -> Governor {
-        Governor {
-            on: false,
-            ..Governor::of(s)
         }
     }
 
