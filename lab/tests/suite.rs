@@ -665,6 +665,16 @@ fn a_narrow_gap_slanted_to_the_path_is_threaded_square_through_its_middle() {
     passes_with_a_narrow_plan_only(&off, &on, ("slant", Category::NarrowGap, "line"));
 }
 
+/// `s` run as an open fixed case `(name, category, kind)` with the ASMC, scored.
+fn run_fixed(
+    s: &asmc_cbf::Scenario,
+    (name, category, kind): (&str, Category, &'static str),
+) -> score::Score {
+    let case = fixed_case(name, category, kind, false, s);
+    let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
+    score::score(s, false, &r)
+}
+
 /// `on` (`cbf.shaping.narrow` on) gets a narrow plan and the robot passes on time, with
 /// no collision; `off` stalls. `case`: the fixed case's name, category and kind.
 fn passes_with_a_narrow_plan_only(
@@ -672,11 +682,7 @@ fn passes_with_a_narrow_plan_only(
     on: &asmc_cbf::Scenario,
     (name, category, kind): (&str, Category, &'static str),
 ) {
-    let run = |s: &asmc_cbf::Scenario| {
-        let case = fixed_case(name, category, kind, false, s);
-        let r = lab::suite::run_case(&case, ControllerKind::Asmc, false).unwrap();
-        score::score(s, false, &r)
-    };
+    let run = |s: &asmc_cbf::Scenario| run_fixed(s, (name, category, kind));
     assert!(!gen::is_blocked(on), "the corridor is open");
     assert!(!on.shaped().unwrap().detours.is_empty(), "no narrow plan");
     let (was, now) = (run(off), run(on));
@@ -1113,11 +1119,7 @@ fn a_robot_the_filter_made_late_follows_its_passage_when_the_clock_waits_for_it(
         } else {
             "paper_ellipse"
         };
-        let run = |s: &asmc_cbf::Scenario| {
-            let c = fixed_case(case, Category::Mixed, kind, false, s);
-            let r = lab::suite::run_case(&c, ControllerKind::Asmc, false).unwrap();
-            score::score(s, false, &r)
-        };
+        let run = |s: &asmc_cbf::Scenario| run_fixed(s, (case, Category::Mixed, kind));
         let (off, on) = (late_robot(case, false), late_robot(case, true));
         assert!(!gen::is_blocked(&on), "{case}: the corridor is open");
         assert!(on.governed() && !off.governed());

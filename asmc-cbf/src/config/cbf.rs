@@ -522,6 +522,13 @@ impl ShapingConfig {
 }
 
 impl CbfConfig {
+    /// The safety layer's preview runs: the filter on, `[cbf.shaping]` on, and a
+    /// formulation other than `paper` (the shaping's pass radii, and the governor that
+    /// times its reference, need the layer's own rows).
+    pub fn previews(&self) -> bool {
+        self.enabled && self.shaping.enabled && self.formulation != CbfFormulation::Paper
+    }
+
     /// Range checks of `[cbf]` and `[cbf.shaping]` (`[cbf.robust]` reads the plant and
     /// the obstacles too: [`RobustConfig::check`]).
     pub fn check(&self, c: &mut Checker) {

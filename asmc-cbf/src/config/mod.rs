@@ -319,11 +319,9 @@ impl Scenario {
     }
 
     /// The tracked reference's clock is governed ([`crate::govern`]): the safety
-    /// layer's preview is on (`cbf.enabled`, `cbf.shaping.enabled`, a formulation
-    /// other than `paper`) and `cbf.shaping.govern`.
+    /// layer's preview runs ([`CbfConfig::previews`]) and `cbf.shaping.govern`.
     pub fn governed(&self) -> bool {
-        let f = &self.raw.cbf;
-        f.enabled && f.shaping.enabled && f.formulation != CbfFormulation::Paper && f.shaping.govern
+        self.raw.cbf.previews() && self.raw.cbf.shaping.govern
     }
 
     /// A fresh governor of this scenario's tracked reference ([`crate::govern`]): each
@@ -542,7 +540,7 @@ impl RawScenario {
         robust: &Robustness,
     ) -> Option<Shaped> {
         let f = &self.cbf;
-        if !(f.enabled && f.shaping.enabled && f.formulation != CbfFormulation::Paper) {
+        if !f.previews() {
             return None;
         }
         let circles: Vec<PassCircle> = obstacles
