@@ -183,14 +183,12 @@ fn lockstep_live_run_equals_lab_sim() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
-#[test]
-fn a_governed_lockstep_live_run_equals_lab_sim() {
-    // tests/data/late-579.toml: the filter brakes the robot at a circle and the
-    // reference governor (asmc-cbf `govern`, on in that file) slows the tracked clock
-    // until it is back; controller-proc runs the same governor on the same measured
-    // poses.
-    let d = scratch("governed");
-    let cfg = repo().join("tests/data/late-579.toml");
+/// `tests/data/<file>` run lockstep live equals `lab sim` of it, period for period, and
+/// the part of the tracked reference its line `on` switches on acted: with `on` turned
+/// off the same run tracks another reference.
+fn lockstep_equals_lab_sim_and_acts(name: &str, file: &str, on: &str) {
+    let d = scratch(name);
+    let cfg = repo().join("tests/data").join(file);
     let args = [
         cfg.to_str().unwrap(),
         "--clock",
@@ -202,18 +200,34 @@ fn a_governed_lockstep_live_run_equals_lab_sim() {
     assert_eq!(st.code(), Some(0), "{out}");
     lab_sim(&cfg, &d.join("lab"));
     assert_logs_equal(&d.join("lab/log.csv"), &d.join("live/log.csv"), 600, 1e-9);
-    // the governor acted: without it the same run tracks another reference
     let off = d.join("off.toml");
     let text = std::fs::read_to_string(&cfg).unwrap();
-    assert!(text.contains("govern = true"));
-    std::fs::write(&off, text.replace("govern = true", "govern = false")).unwrap();
+    assert!(text.contains(on), "{file} has no line {on}");
+    std::fs::write(&off, text.replace(on, &on.replace("true", "false"))).unwrap();
     lab_sim(&off, &d.join("lab-off"));
     let (a, b) = (
         std::fs::read_to_string(d.join("lab/log.csv")).unwrap(),
         std::fs::read_to_string(d.join("lab-off/log.csv")).unwrap(),
     );
-    assert_ne!(a, b, "the governor never acted");
+    assert_ne!(a, b, "{on}: it never acted");
     assert_clean_end(&d);
+}
+
+#[test]
+fn a_governed_lockstep_live_run_equals_lab_sim() {
+    // tests/data/late-579.toml: the filter brakes the robot at a circle and the
+    // reference governor (asmc-cbf `govern`, on in that file) slows the tracked clock
+    // until it is back; controller-proc runs the same governor on the same measured
+    // poses.
+    lockstep_equals_lab_sim_and_acts("governed", "late-579.toml", "govern = true");
+}
+
+#[test]
+fn a_replanning_lockstep_live_run_equals_lab_sim() {
+    // tests/data/late-216.toml: the robot leaves its passage and the governor replans
+    // from where it is (asmc-cbf `govern`, `cbf.shaping.replan`, on in that file), in
+    // controller-proc as in the lab loop, on the same measured poses.
+    lockstep_equals_lab_sim_and_acts("replanned", "late-216.toml", "replan = true");
 }
 
 #[test]

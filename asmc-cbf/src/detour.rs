@@ -80,6 +80,13 @@
 //! ([`PACED_WEIGHTS`]): the displacement then changes more slowly, the path falling
 //! behind or running ahead of the task instead, back on it by the window's end.
 //!
+//! **Replans from the robot** ([`replan`], run by the governor while the robot drives,
+//! [`crate::govern`]): the same search and smoothing over a window of the tracked
+//! reference, but from the robot's position instead of the window's first sample,
+//! with the bend limit widened round the start to take the robot in
+//! ([`REPLAN_SLACK_M`]), the displacement pinned to the robot's offset at the start,
+//! and the pass circles the robot is already inside shrunk to leave it outside.
+//!
 //! Nothing else changes: windows with a clear plan keep their bumps, and the filter
 //! stays the guarantee under every reference.
 
@@ -116,6 +123,9 @@ pub const NECK_M: f64 = 0.3;
 /// within [`NECK_M`] of the gap's middle (0.5: 30 degrees off square; 0.25 and then
 /// 0.4 before, both 2026-12-24).
 pub const NECK_MAX_SIN: f64 = 0.5;
+/// How far beyond the robot's distance from its sample a replan's bend limit starts,
+/// m ([`replan`]).
+pub const REPLAN_SLACK_M: f64 = 0.5;
 /// Slowest the smoothed path may move, m/s.
 pub const MIN_SPEED_MPS: f64 = 0.05;
 /// Longest window a detour is planned for, s: the search's table grows with the
@@ -225,6 +235,54 @@ pub fn plan_paced(
 ) -> Option<(Detour, Option<(f64, f64)>)> {
     let limits = [max_offset_m, v_max_mps, w_max_radps, sigma_s];
     plan_weighted(window, around, circles, limits, &PACED_WEIGHTS)
+}
+
+/// A path in the plane from `from` (the robot, at `window`'s start) back onto
+/// `window` (the tracked reference's samples, [`GRID_S`] apart, whose last lies
+/// outside every circle) at its end, round `circles`, smoothed as [`plan`] smooths
+/// (sigma `sigma_s`), its displacement from the window pinned at the start to the
+/// robot's offset (`D(t0) = from - p(t0)`, within [`PIN_TOL_M`]) and zero at the end;
+/// `None` when no path exists or its smoothing does not keep out
+/// ([`crate::govern`]). A circle the robot is already inside (the filter lets it
+/// closer than a pass circle) is shrunk to leave it outside, so a robot the filter
+/// holds beside a circle has a way out.
+pub fn replan(
+    window: &[RefSample],
+    circles: &[PassCircle],
+    from: [f64; 2],
+    max_offset_m: f64,
+    v_max_mps: f64,
+    sigma_s: f64,
+) -> Option<Detour> {
+    let n = window.len();
+    if n < 2
+        || (n - 1) as f64 * GRID_S > MAX_WINDOW_S
+        || !(from[0].is_finite() && from[1].is_finite())
+    {
+        return None;
+    }
+    let circles: Vec<PassCircle> = circles
+        .iter()
+        .map(|c| {
+            let d = (from[0] - c.center_m[0]).hypot(from[1] - c.center_m[1]);
+            PassCircle {
+                radius_m: c.radius_m.min(d - SLACK_M - CELL_M).max(0.0),
+                ..*c
+            }
+        })
+        .collect();
+    let p0 = pos(&window[0]);
+    let pin = [from[0] - p0[0], from[1] - p0[1]];
+    let q = search(
+        window,
+        &grown(&circles),
+        max_offset_m,
+        v_max_mps,
+        SPEED_WEIGHT,
+        Some(from),
+    )?;
+    let limits = [max_offset_m, v_max_mps, f64::INFINITY, sigma_s];
+    smooth_detour(window, window, &circles, &q, MAX_DEPTH_M, limits, Some(pin)).map(|(d, _)| d)
 }
 
 /// [`plan`] with the search's pace weights `speed_weights`, tried in order.
@@ -390,8 +448,8 @@ fn plan_in(
     }
     let [max_offset_m, v_max_mps, ..] = limits;
     speed_weights.iter().find_map(|w| {
-        let q = search(window, search_circles, max_offset_m, v_max_mps, *w)?;
-        smooth_detour(window, around, circles, &q, max_depth_m, limits)
+        let q = search(window, search_circles, max_offset_m, v_max_mps, *w, None)?;
+        smooth_detour(window, around, circles, &q, max_depth_m, limits, None)
     })
 }
 
@@ -403,6 +461,7 @@ fn smooth_detour(
     q: &[[f64; 2]],
     max_depth_m: f64,
     [_, _, w_max_radps, sigma_s]: [f64; 4],
+    pin: Option<[f64; 2]>,
 ) -> Option<(Detour, Option<(f64, f64)>)> {
     let n = window.len();
     // displacement targets at every sample: the path between its steps, linearly
@@ -419,7 +478,8 @@ fn smooth_detour(
             }
         }
     }
-    target[0] = [0.0; 2];
+    let pin_m = pin.unwrap_or([0.0; 2]);
+    target[0] = pin_m;
     target[n - 1] = [0.0; 2];
     // amplitudes on every FIT_STRIDE-th sample (and the last): sigma spans tens of them
     let idx = step_indices(n, FIT_STRIDE);
@@ -461,7 +521,7 @@ fn smooth_detour(
     // a window that opens the run is pinned to its start: the robot starts on the
     // task's reference, and a detour whose smoothing leaks back to t = 0 would ask it
     // to be elsewhere at once (suite seed 38, case 527: 0.43 m off, beside a circle)
-    let pinned = window[0].t_s <= 0.0;
+    let pinned = pin.is_some() || window[0].t_s <= 0.0;
     for _ in 0..FIT_ROUNDS {
         let mut any = false;
         let now = smoothed(&amp);
@@ -473,7 +533,10 @@ fn smooth_detour(
             }
         }
         let start = pos(&window[0]);
-        let off = [now[0][0] - start[0], now[0][1] - start[1]];
+        let off = [
+            now[0][0] - start[0] - pin_m[0],
+            now[0][1] - start[1] - pin_m[1],
+        ];
         if pinned && off[0].hypot(off[1]) > PIN_TOL_M {
             any = true;
             amp[0][0] -= off[0] * unit * FIT_GAIN;
@@ -522,7 +585,8 @@ fn smooth_detour(
     );
     // a pinned start the smoothing did not bring home is not used either
     let start = detour.displacement(window[0].t_s)[0];
-    let home = !pinned || start[0].hypot(start[1]) <= 10.0 * PIN_TOL_M;
+    let (ox, oy) = (start[0] - pin_m[0], start[1] - pin_m[1]);
+    let home = !pinned || ox.hypot(oy) <= 10.0 * PIN_TOL_M;
     (depth <= max_depth_m && slowest >= MIN_SPEED_MPS && home).then_some((detour, sharp))
 }
 fn pos(r: &RefSample) -> [f64; 2] {
@@ -539,19 +603,32 @@ fn step_indices(n: usize, stride: usize) -> Vec<usize> {
 }
 
 /// The least-cost time-indexed path (module docs) outside `circles` (grown by the
-/// caller): one point per step of [`step_indices`], or `None`.
+/// caller): one point per step of [`step_indices`], or `None`. From `from` instead of
+/// the window's first sample ([`replan`]), the bend limit at step `k` is widened to
+/// `d0 + REPLAN_SLACK_M - v_max t_k / 2` (`d0` the robot's distance from that sample,
+/// `t_k` the step's time into the window), so the robot's start is inside it and the
+/// limit closes in on `max_offset_m` at half the speed cap.
 fn search(
     window: &[RefSample],
     circles: &[PassCircle],
     max_offset_m: f64,
     v_max_mps: f64,
     speed_weight: f64,
+    from: Option<[f64; 2]>,
 ) -> Option<Vec<[f64; 2]>> {
     let n = window.len();
     let steps = step_indices(n, (STEP_S / GRID_S).round() as usize);
     let centres: Vec<[f64; 2]> = steps.iter().map(|i| pos(&window[*i])).collect();
     let reach = (v_max_mps * STEP_S / CELL_M).floor() as isize;
-    let pad = max_offset_m + (reach + 2) as f64 * CELL_M;
+    let d0 = from.map_or(0.0, |f| (f[0] - centres[0][0]).hypot(f[1] - centres[0][1]));
+    let limit = |k: usize| {
+        let t = (steps[k] - steps[0]) as f64 * GRID_S;
+        match from {
+            Some(_) => max_offset_m.max(d0 + REPLAN_SLACK_M - 0.5 * v_max_mps * t),
+            None => max_offset_m,
+        }
+    };
+    let pad = limit(0) + (reach + 2) as f64 * CELL_M;
     let ([x0, y0], [x1, y1]) = crate::geometry::padded_bounds(&centres, pad);
     let nx = ((x1 - x0) / CELL_M).ceil() as usize + 1;
     let ny = ((y1 - y0) / CELL_M).ceil() as usize + 1;
@@ -593,6 +670,7 @@ fn search(
         .collect();
     let disc = |k: usize| -> Vec<u32> {
         let c = centres[k];
+        let max_offset_m = limit(k);
         let (i0, j0) = cell([c[0] - max_offset_m, c[1] - max_offset_m]);
         let (i1, j1) = cell([c[0] + max_offset_m, c[1] + max_offset_m]);
         let mut out = Vec::new();
@@ -607,7 +685,7 @@ fn search(
         out
     };
     let start = {
-        let (i, j) = cell(centres[0]);
+        let (i, j) = cell(from.unwrap_or(centres[0]));
         j * nx + i
     };
     let end = {
@@ -698,7 +776,7 @@ fn search(
         out[k] = at(c % nx, c / nx);
         m = parents[k][m as usize];
     }
-    out[0] = centres[0];
+    out[0] = from.unwrap_or(centres[0]);
     out[last] = centres[last];
     Some(out)
 }

@@ -42,6 +42,29 @@
 //! period whose time is more than one `dt` after the last one's (a live tick the stage
 //! missed) advances the clock by the missed periods at the last rate first.
 //!
+//! **Replans from the robot** (`cbf.shaping.replan`, off by default, an experiment;
+//! with it on, the clock above is not used). The shaping plans once, from the task's
+//! reference; a robot the filter made late or pushed aside is then somewhere the plan
+//! never looked from, and tracking a sample that has moved on drives it along the
+//! straight line to it, round the near side of whatever is in between (the suite's
+//! wrong-side pockets and loop-outs). So, in a period in which the measured robot is
+//! more than [`REPLAN_TRIGGER_M`] from its tracked sample (and [`REPLAN_COOLDOWN_S`]
+//! after the last attempt), the governor plans a path in the plane from where the
+//! robot is back onto the tracked reference: the window runs from now to the first
+//! sample at least [`REPLAN_MIN_S`] on (longer for a robot far behind: long enough to
+//! close the distance at half the speed cap) that lies clear of every pass circle, at
+//! most [`REPLAN_MAX_S`]; [`crate::detour::replan`] searches it as a detour is searched
+//! (the pass circles, the speed cap, the bend limit widened to reach the robot) with
+//! the start at the robot, and smooths it with the displacement pinned to the robot's
+//! offset at the start and to zero at the end. Until the window's Gaussians have died
+//! out, the robot tracks the tracked reference plus that displacement; then the
+//! tracked reference again. The sample at the replan's period is the robot's position
+//! (within the pin's tolerance), so the error the controller sees drops to about zero
+//! there. No path (the corridor closed, the robot boxed in) leaves the last one in
+//! place. A robot that never gets that far from its sample tracks the tracked
+//! reference bit for bit. The search is the cost: it runs in the period it is
+//! triggered in (`cargo bench -p controller-proc --bench replan`).
+//!
 //! **The guarantee is untouched.** The governor changes only the reference the nominal
 //! controller tracks; the safety filter's rows, and so its forward invariance
 //! ([`crate::layer`]), do not depend on it. The metrics keep scoring against the task's
@@ -53,9 +76,11 @@
 //! gateway (on the host side: the board tracks the sample the host sends). The plots
 //! run it again over the log's measured poses to draw the reference as it was tracked.
 
+use crate::detour::{self, Detour};
 use crate::geometry::Pose;
 use crate::reference::RefSample;
 use crate::retime::{FLOOR, GAIN_PER_S, MAX_RATE, SLOPE_PER_S};
+use crate::shaping::{PassCircle, GRID_S};
 use crate::Scenario;
 
 /// How far the robot may be behind its tracked sample along the track before the
@@ -65,6 +90,24 @@ pub const DEAD_BAND_M: f64 = 0.25;
 /// How much the clock slows per metre behind beyond [`DEAD_BAND_M`], 1/m (so at 0.625 m
 /// behind it runs at [`FLOOR`]).
 pub const SLOW_PER_M: f64 = 2.0;
+
+/// How far the measured robot may be from its tracked sample before a replan, m.
+pub const REPLAN_TRIGGER_M: f64 = 0.5;
+
+/// Farthest the robot may be from the tracked reference's sample for a replan, m (the
+/// search's cost grows with the square of it; a robot further off is held at a wall,
+/// or lost).
+pub const REPLAN_MAX_OFF_M: f64 = 3.0;
+
+/// Least time between two replans, s; after a replan that found no path the wait
+/// doubles, up to [`REPLAN_MAX_WAIT_S`], and a replan that finds one resets it.
+pub const REPLAN_COOLDOWN_S: f64 = 1.0;
+pub const REPLAN_MAX_WAIT_S: f64 = 8.0;
+
+/// Shortest and longest replan window, s: it ends at the first sample at least
+/// [`REPLAN_MIN_S`] on that lies outside every pass circle.
+pub const REPLAN_MIN_S: f64 = 2.0;
+pub const REPLAN_MAX_S: f64 = 10.0;
 
 /// Lag and rate this close to 0 and 1 snap back to exactly 0 and 1.
 const SNAP: f64 = 1e-9;
@@ -82,6 +125,95 @@ pub struct Governor {
     rate: f64,
     /// The time of the last period, s.
     last_t_s: Option<f64>,
+    /// The replans from the robot (`cbf.shaping.replan`), when on.
+    replan: Option<Box<Replanner>>,
+}
+
+/// The replans of one run (module docs).
+#[derive(Debug, Clone, PartialEq)]
+struct Replanner {
+    circles: Vec<PassCircle>,
+    width_m: f64,
+    max_offset_m: f64,
+    v_max_mps: f64,
+    /// The displacement of the tracked reference the last replan gave.
+    active: Option<Detour>,
+    /// No replan before this time, s.
+    next_s: f64,
+    /// The wait after the next attempt, s.
+    wait_s: f64,
+    /// Replans so far.
+    count: usize,
+}
+
+impl Replanner {
+    /// The tracked reference at `t_s` with the active replan's displacement.
+    fn sample(&self, s: &Scenario, t_s: f64) -> RefSample {
+        let base = s.tracked_sample(t_s);
+        let Some(d) = &self.active else {
+            return base;
+        };
+        if t_s > d.hi_s {
+            return base;
+        }
+        let [d0, d1, d2] = d.displacement(t_s);
+        let v = [base.dx_mps + d1[0], base.dy_mps + d1[1]];
+        if v[0] == 0.0 && v[1] == 0.0 {
+            return RefSample {
+                x_m: base.x_m + d0[0],
+                y_m: base.y_m + d0[1],
+                ..base
+            };
+        }
+        RefSample::derived(
+            t_s,
+            [base.x_m + d0[0], base.y_m + d0[1]],
+            v,
+            [base.ddx_mps2 + d2[0], base.ddy_mps2 + d2[1]],
+        )
+    }
+
+    /// Plan from the robot at `p` at `t_s` (module docs); `None` when no path exists.
+    fn plan(&self, s: &Scenario, t_s: f64, p: [f64; 2]) -> Option<Detour> {
+        // the search's end cell must be free of its grown circles
+        let outside = |r: &RefSample| {
+            self.circles.iter().all(|c| {
+                (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1])
+                    > c.radius_m + detour::SLACK_M + detour::CELL_M
+            })
+        };
+        // long enough to close the distance at half the speed cap
+        let r0 = s.tracked_sample(t_s);
+        let off = (p[0] - r0.x_m).hypot(p[1] - r0.y_m);
+        if off > REPLAN_MAX_OFF_M {
+            return None;
+        }
+        let least = REPLAN_MIN_S.max(off / (0.5 * self.v_max_mps));
+        let min = (least / GRID_S).round() as usize;
+        let max = (REPLAN_MAX_S / GRID_S).round() as usize;
+        let mut window = Vec::with_capacity(max + 1);
+        for i in 0..=max {
+            let r = s.tracked_sample(t_s + i as f64 * GRID_S);
+            let done = i >= min && outside(&r);
+            window.push(r);
+            if done {
+                break;
+            }
+        }
+        if !outside(window.last()?) {
+            return None;
+        }
+        let vbar = window.iter().map(|r| r.v_mps).sum::<f64>() / window.len() as f64;
+        let sigma = self.width_m / vbar.max(0.1);
+        detour::replan(
+            &window,
+            &self.circles,
+            p,
+            self.max_offset_m,
+            self.v_max_mps,
+            sigma,
+        )
+    }
 }
 
 impl Governor {
@@ -90,13 +222,30 @@ impl Governor {
     /// (`cbf.shaping.retime_speed_fraction` of `plant.v_max_mps`).
     pub fn of(s: &Scenario) -> Governor {
         Governor {
-            on: s.governed(),
+            on: s.governed() || s.replans(),
             dt_s: s.dt_s(),
             v_max_mps: s.cbf().shaping.retime_speed_fraction * s.plant().v_max_mps,
             lag_s: 0.0,
             rate: 1.0,
             last_t_s: None,
+            replan: s.replans().then(|| {
+                Box::new(Replanner {
+                    circles: Scenario::pass_circles(s.cbf(), &s.robust(), s.obstacles()),
+                    width_m: s.cbf().shaping.width_m,
+                    max_offset_m: s.cbf().shaping.max_offset_m,
+                    v_max_mps: s.cbf().shaping.retime_speed_fraction * s.plant().v_max_mps,
+                    active: None,
+                    next_s: f64::NEG_INFINITY,
+                    wait_s: REPLAN_COOLDOWN_S,
+                    count: 0,
+                })
+            }),
         }
+    }
+
+    /// How many times the governor replanned from the robot (0 when off).
+    pub fn replans(&self) -> usize {
+        self.replan.as_ref().map_or(0, |r| r.count)
     }
 
     /// How far the governed clock is behind the task's, s (0 when off).
@@ -115,6 +264,25 @@ impl Governor {
     pub fn tracked(&mut self, s: &Scenario, t_s: f64, measured: &Pose) -> RefSample {
         if !self.on {
             return s.tracked_sample(t_s);
+        }
+        if let Some(rp) = &mut self.replan {
+            let sample = rp.sample(s, t_s);
+            let p = [measured.x_m, measured.y_m];
+            let off = (sample.x_m - p[0]).hypot(sample.y_m - p[1]);
+            if off.is_finite() && off > REPLAN_TRIGGER_M && t_s >= rp.next_s {
+                if let Some(d) = rp.plan(s, t_s, p) {
+                    rp.active = Some(d);
+                    rp.count += 1;
+                    rp.wait_s = REPLAN_COOLDOWN_S;
+                    rp.next_s = t_s + rp.wait_s;
+                    return rp.sample(s, t_s);
+                }
+                // no path: try again later, later each time (a robot held at a wall
+                // whose reference runs on has none for as long as it is held)
+                rp.next_s = t_s + rp.wait_s;
+                rp.wait_s = (2.0 * rp.wait_s).min(REPLAN_MAX_WAIT_S);
+            }
+            return sample;
         }
         let dt = self.dt_s;
         // periods missed since the last call run on at the last rate
@@ -192,6 +360,102 @@ mod tests {
 
     fn at(r: &RefSample) -> Pose {
         Pose::new(r.x_m, r.y_m, r.theta_rad)
+    }
+
+    /// A 1 m/s line for 30 s past a circle of radius 0.4 at x = 12, on the path, with
+    /// replans from the robot on or off.
+    fn line_past_a_circle(replan: bool) -> Scenario {
+        Scenario::from_toml_str(
+            &format!(
+                "[run]\nname = \"r\"\nduration_s = 30.0\n\
+                 [reference]\nkind = \"waypoints\"\npoints_m = [[0.0, 0.0], [80.0, 0.0]]\n\
+                 speed_mps = 1.0\n[cbf.shaping]\nreplan = {replan}\n\
+                 [[obstacles]]\ncenter_m = [12.0, 0.0]\nradius_m = 0.4\n"
+            ),
+            "r",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_robot_on_its_reference_never_replans() {
+        let s = line_past_a_circle(true);
+        assert!(s.replans() && !s.governed());
+        let mut g = s.governor();
+        for k in 0..s.steps() {
+            let t = s.t_of(k);
+            let want = s.tracked_sample(t);
+            // 0.4 m off to the side: inside the trigger
+            let pose = Pose::new(want.x_m, want.y_m - 0.4, want.theta_rad);
+            assert_eq!(g.tracked(&s, t, &pose), want, "t = {t}");
+        }
+        assert_eq!(g.replans(), 0);
+    }
+
+    #[test]
+    fn a_robot_far_from_its_sample_gets_a_path_from_where_it_is_round_the_circle_and_back() {
+        let s = line_past_a_circle(true);
+        let mut g = s.governor();
+        let circles = Scenario::pass_circles(s.cbf(), &s.robust(), s.obstacles());
+        // at t = 10 the sample is at x = 10; the robot is 1.2 m behind and 0.3 m to the
+        // side, on the far side of nothing yet: the straight way back to the shaped
+        // reference is clear, the way on goes round the circle
+        for k in 0..500 {
+            let t = s.t_of(k);
+            let r = s.tracked_sample(t);
+            assert_eq!(g.tracked(&s, t, &at(&r)), r);
+        }
+        let t0 = s.t_of(500);
+        let robot = Pose::new(8.8, -0.3, 0.0);
+        let r0 = g.tracked(&s, t0, &robot);
+        assert_eq!(g.replans(), 1);
+        let miss = (r0.x_m - robot.x_m).hypot(r0.y_m - robot.y_m);
+        assert!(miss < 0.02, "the replan starts at the robot: {miss} m off");
+        // followed exactly, it keeps out of every pass circle (within the smoothing's
+        // depth) and rejoins the shaped reference; no second replan
+        let mut rejoined = None;
+        for k in 501..s.steps() {
+            let t = s.t_of(k);
+            let r = g.tracked(&s, t, &at(&s.tracked_sample(t)));
+            let r = if rejoined.is_none() {
+                r
+            } else {
+                s.tracked_sample(t)
+            };
+            assert!(r.x_m.is_finite() && r.v_mps.is_finite());
+            for c in &circles {
+                let d = (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1]);
+                assert!(
+                    d > c.radius_m - detour::MAX_DEPTH_M - 1e-9,
+                    "t {t}: {d} m from the centre"
+                );
+            }
+            if rejoined.is_none() && r == s.tracked_sample(t) {
+                rejoined = Some(t);
+            }
+        }
+        let rejoined = rejoined.expect("the replan rejoins the shaped reference");
+        assert!(rejoined > t0 + REPLAN_MIN_S, "{rejoined}");
+        assert_eq!(g.replans(), 1);
+    }
+
+    #[test]
+    fn replans_wait_out_their_cooldown_and_a_non_finite_pose_starts_none() {
+        let s = line_past_a_circle(true);
+        let mut g = s.governor();
+        for k in 0..100 {
+            let t = s.t_of(k);
+            let r = g.tracked(&s, t, &Pose::new(f64::NAN, 0.0, 0.0));
+            assert!(r.x_m.is_finite() && r.v_mps.is_finite());
+        }
+        assert_eq!(g.replans(), 0);
+        // held 1 m to the side of its start for 1.9 s: one replan at once, one more
+        // after the cooldown, however far the sample runs off meanwhile
+        let held = Pose::new(2.0, -1.0, 0.0);
+        for k in 100..195 {
+            g.tracked(&s, s.t_of(k), &held);
+        }
+        assert_eq!(g.replans(), 2);
     }
 
     #[test]

@@ -1132,3 +1132,26 @@ fn a_robot_the_filter_made_late_follows_its_passage_when_the_clock_waits_for_it(
         assert!(now.lag_end_m.abs() < 1.0, "{case}: {now:?}");
     }
 }
+
+#[test]
+fn a_robot_off_its_passage_is_replanned_from_where_it_is_and_passes() {
+    // Suite seed 47, case 216 (`tests/data/late-216.toml`, a line through sixteen
+    // circles): late and low after the first circles, the robot ran under a cluster the
+    // shaped reference goes over and stopped in a pocket, 10 m behind at the end. With
+    // replans from the robot (`cbf.shaping.replan`, an experiment, off by default) it
+    // gets a path from where it is each time it is 0.5 m off, goes over the cluster and
+    // ends on time.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/late-216.toml");
+    let on = asmc_cbf::Scenario::load(&path).unwrap();
+    let off = on.with(|raw| raw.cbf.shaping.replan = false).unwrap();
+    assert!(on.replans() && !off.replans());
+    assert!(!gen::is_blocked(&on), "the corridor is open");
+    let run = |s: &asmc_cbf::Scenario| run_fixed(s, ("216", Category::Mixed, "line"));
+    let (was, now) = (run(&off), run(&on));
+    assert!(was.stall.is_stall(), "without replans: {was:?}");
+    assert!(
+        !now.collision && !now.stall.is_stall(),
+        "with them: {now:?}"
+    );
+    assert!(now.lag_end_m.abs() < 1.0, "{now:?}");
+}

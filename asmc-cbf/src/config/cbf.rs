@@ -459,6 +459,16 @@ pub struct ShapingConfig {
     /// `docs/layer/H12-governor.toml` turns it on).
     #[serde(default)]
     pub govern: bool,
+    /// Replan from the robot ([`crate::govern`]): in a period in which the measured
+    /// robot is more than 0.5 m (and at most 3 m) from its tracked sample, plan a path
+    /// in the plane from where it is back onto the tracked reference, round the pass
+    /// circles (the detour search, [`crate::detour::replan`]), and track that until it
+    /// rejoins; at most once a second, less often while no path is found. A robot
+    /// that never gets 0.5 m from its sample tracks the tracked reference exactly.
+    /// With it on, `govern`'s clock is not used. Default false, an experiment (since
+    /// 2026-12-24; README, "Safety layer"; `docs/layer/H13-replan.toml` turns it on).
+    #[serde(default)]
+    pub replan: bool,
 }
 
 fn d_retime_speed() -> f64 {
@@ -491,6 +501,7 @@ impl Default for ShapingConfig {
             turn_at_start: true,
             retime_yaw_spans: true,
             govern: false,
+            replan: false,
         }
     }
 }

@@ -324,6 +324,12 @@ impl Scenario {
         self.raw.cbf.previews() && self.raw.cbf.shaping.govern
     }
 
+    /// The governor replans from the robot ([`crate::govern`]): the preview runs and
+    /// `cbf.shaping.replan`.
+    pub fn replans(&self) -> bool {
+        self.raw.cbf.previews() && self.raw.cbf.shaping.replan
+    }
+
     /// A fresh governor of this scenario's tracked reference ([`crate::govern`]): each
     /// run's executor keeps one and asks it for the sample to track each period.
     pub fn governor(&self) -> crate::govern::Governor {
@@ -353,6 +359,27 @@ impl Scenario {
             CbfFormulation::Heading => rc + crate::layer::heading_tangent_offset_m(l),
             _ => (rc * rc + 2.0 * l * rc).sqrt(),
         }
+    }
+
+    /// The circles the preview plans round ([`crate::shaping`], and the governor's
+    /// replans, [`crate::govern`]): each obstacle's pass radius plus
+    /// `cbf.shaping.clearance_m`, keeping the pass radius as `keep_m`.
+    pub fn pass_circles(
+        cbf: &CbfConfig,
+        robust: &Robustness,
+        obstacles: &[Obstacle],
+    ) -> Vec<PassCircle> {
+        obstacles
+            .iter()
+            .map(|o| {
+                let pass = Scenario::pass_radius_m(cbf, robust, o.radius_m);
+                PassCircle {
+                    center_m: [o.center_x_m, o.center_y_m],
+                    radius_m: pass + cbf.shaping.clearance_m,
+                    keep_m: pass,
+                }
+            })
+            .collect()
     }
 
     /// Read, parse and validate a TOML file.
@@ -543,17 +570,7 @@ impl RawScenario {
         if !f.previews() {
             return None;
         }
-        let circles: Vec<PassCircle> = obstacles
-            .iter()
-            .map(|o| {
-                let pass = Scenario::pass_radius_m(f, robust, o.radius_m);
-                PassCircle {
-                    center_m: [o.center_x_m, o.center_y_m],
-                    radius_m: pass + f.shaping.clearance_m,
-                    keep_m: pass,
-                }
-            })
-            .collect();
+        let circles = Scenario::pass_circles(f, robust, obstacles);
         Shaped::build(
             reference,
             &circles,
