@@ -43,7 +43,7 @@
 //! missed) advances the clock by the missed periods at the last rate first.
 //!
 //! **Replans from the robot** (`cbf.shaping.replan`, off by default, an experiment;
-//! with it on, the clock above is not used). The shaping plans once, from the task's
+//! not with the clock above: a config error). The shaping plans once, from the task's
 //! reference; a robot the filter made late or pushed aside is then somewhere the plan
 //! never looked from, and tracking a sample that has moved on drives it along the
 //! straight line to it, round the near side of whatever is in between (the suite's

@@ -465,7 +465,7 @@ pub struct ShapingConfig {
     /// circles (the detour search, [`crate::detour::replan`]), and track that until it
     /// rejoins; at most once a second, less often while no path is found. A robot
     /// that never gets 0.5 m from its sample tracks the tracked reference exactly.
-    /// With it on, `govern`'s clock is not used. Default false, an experiment (since
+    /// Not with `govern` (a config error). Default false, an experiment (since
     /// 2026-12-24; README, "Safety layer"; `docs/layer/H13-replan.toml` turns it on).
     #[serde(default)]
     pub replan: bool,
@@ -508,6 +508,14 @@ impl Default for ShapingConfig {
 
 impl ShapingConfig {
     pub fn check(&self, c: &mut Checker) {
+        if self.govern && self.replan {
+            c.fail(
+                "cbf.shaping.govern",
+                "the governor's clock and the replans from the robot are two answers to a \
+                 robot off its reference, and only one runs: set cbf.shaping.replan = \
+                 false to use govern = true",
+            );
+        }
         c.within(
             "cbf.shaping.clearance_m",
             self.clearance_m,

@@ -718,6 +718,20 @@ kind = "paper_ellipse"
     }
 
     #[test]
+    fn the_governor_and_the_replans_are_refused_together() {
+        let text = format!("{MIN}\n[cbf.shaping]\ngovern = true\nreplan = true\n");
+        let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
+        assert!(
+            e.contains("cbf.shaping.govern") && e.contains("replan = false"),
+            "{e}"
+        );
+        for (g, r) in [(true, false), (false, true)] {
+            let text = format!("{MIN}\n[cbf.shaping]\ngovern = {g}\nreplan = {r}\n");
+            assert!(Scenario::from_toml_str(&text, "x").is_ok(), "{g} {r}");
+        }
+    }
+
+    #[test]
     fn several_errors_are_reported_together() {
         let text = format!("{MIN}\n[plant]\nv_max_mps = -1\nw_max_radps = 0\n");
         let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
