@@ -241,8 +241,8 @@ pub fn plan_paced(
 /// `window` (the tracked reference's samples, [`GRID_S`] apart, whose last lies
 /// outside every circle) at its end, round `circles`, smoothed as [`plan`] smooths
 /// (sigma `sigma_s`), its displacement from the window pinned at the start to the
-/// robot's offset (`D(t0) = from - p(t0)`, within [`PIN_TOL_M`]) and zero at the end;
-/// `None` when no path exists or its smoothing does not keep out
+/// robot's offset (`D(t0) = from - p(t0)`, within ten [`PIN_TOL_M`]) and zero at the
+/// end; `None` when no path exists or its smoothing does not keep out
 /// ([`crate::govern`]). A circle the robot is already inside (the filter lets it
 /// closer than a pass circle) is shrunk to leave it outside, so a robot the filter
 /// holds beside a circle has a way out.
