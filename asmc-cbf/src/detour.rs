@@ -449,7 +449,12 @@ fn plan_in(
     let [max_offset_m, v_max_mps, ..] = limits;
     speed_weights.iter().find_map(|w| {
         let q = search(window, search_circles, max_offset_m, v_max_mps, *w, None)?;
-        smooth_detour(window, around, circles, &q, max_depth_m, limits, None)
+        // a window that opens the run is pinned to its start: the robot starts on the
+        // task's reference, and a detour whose smoothing leaks back to t = 0 would ask
+        // it to be elsewhere at once (suite seed 38, case 527: 0.43 m off, beside a
+        // circle)
+        let pin = (window[0].t_s <= 0.0).then_some([0.0; 2]);
+        smooth_detour(window, around, circles, &q, max_depth_m, limits, pin)
     })
 }
 
@@ -518,10 +523,9 @@ fn smooth_detour(
             })
             .max_by(|a, b| a.0.total_cmp(&b.0))
     };
-    // a window that opens the run is pinned to its start: the robot starts on the
-    // task's reference, and a detour whose smoothing leaks back to t = 0 would ask it
-    // to be elsewhere at once (suite seed 38, case 527: 0.43 m off, beside a circle)
-    let pinned = pin.is_some() || window[0].t_s <= 0.0;
+    // a pinned window's displacement starts at `pin`: 0 for a window that opens the
+    // run ([`plan_in`]), the robot's offset for a replan ([`replan`])
+    let pinned = pin.is_some();
     for _ in 0..FIT_ROUNDS {
         let mut any = false;
         let now = smoothed(&amp);

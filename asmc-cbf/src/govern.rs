@@ -132,10 +132,8 @@ pub struct Governor {
 /// The replans of one run (module docs).
 #[derive(Debug, Clone, PartialEq)]
 struct Replanner {
+    /// The scenario's pass circles ([`Scenario::pass_circles`]), built once.
     circles: Vec<PassCircle>,
-    width_m: f64,
-    max_offset_m: f64,
-    v_max_mps: f64,
     /// The displacement of the tracked reference the last replan gave.
     active: Option<Detour>,
     /// No replan before this time, s.
@@ -173,8 +171,9 @@ impl Replanner {
         )
     }
 
-    /// Plan from the robot at `p` at `t_s` (module docs); `None` when no path exists.
-    fn plan(&self, s: &Scenario, t_s: f64, p: [f64; 2]) -> Option<Detour> {
+    /// Plan from the robot at `p` at `t_s` under the speed cap `v_max_mps` (module
+    /// docs); `None` when no path exists.
+    fn plan(&self, s: &Scenario, t_s: f64, p: [f64; 2], v_max_mps: f64) -> Option<Detour> {
         // the search's end cell must be free of its grown circles
         let outside = |r: &RefSample| {
             self.circles.iter().all(|c| {
@@ -188,11 +187,12 @@ impl Replanner {
         if off > REPLAN_MAX_OFF_M {
             return None;
         }
-        let least = REPLAN_MIN_S.max(off / (0.5 * self.v_max_mps));
+        let least = REPLAN_MIN_S.max(off / (0.5 * v_max_mps));
         let min = (least / GRID_S).round() as usize;
         let max = (REPLAN_MAX_S / GRID_S).round() as usize;
         let mut window = Vec::with_capacity(max + 1);
-        for i in 0..=max {
+        window.push(r0);
+        for i in 1..=max {
             let r = s.tracked_sample(t_s + i as f64 * GRID_S);
             let done = i >= min && outside(&r);
             window.push(r);
@@ -204,13 +204,14 @@ impl Replanner {
             return None;
         }
         let vbar = window.iter().map(|r| r.v_mps).sum::<f64>() / window.len() as f64;
-        let sigma = self.width_m / vbar.max(0.1);
+        let shaping = &s.cbf().shaping;
+        let sigma = shaping.width_m / vbar.max(0.1);
         detour::replan(
             &window,
             &self.circles,
             p,
-            self.max_offset_m,
-            self.v_max_mps,
+            shaping.max_offset_m,
+            v_max_mps,
             sigma,
         )
     }
@@ -231,9 +232,6 @@ impl Governor {
             replan: s.replans().then(|| {
                 Box::new(Replanner {
                     circles: Scenario::pass_circles(s.cbf(), &s.robust(), s.obstacles()),
-                    width_m: s.cbf().shaping.width_m,
-                    max_offset_m: s.cbf().shaping.max_offset_m,
-                    v_max_mps: s.cbf().shaping.retime_speed_fraction * s.plant().v_max_mps,
                     active: None,
                     next_s: f64::NEG_INFINITY,
                     wait_s: REPLAN_COOLDOWN_S,
@@ -265,12 +263,13 @@ impl Governor {
         if !self.on {
             return s.tracked_sample(t_s);
         }
+        let v_max = self.v_max_mps;
         if let Some(rp) = &mut self.replan {
             let sample = rp.sample(s, t_s);
             let p = [measured.x_m, measured.y_m];
             let off = (sample.x_m - p[0]).hypot(sample.y_m - p[1]);
             if off.is_finite() && off > REPLAN_TRIGGER_M && t_s >= rp.next_s {
-                if let Some(d) = rp.plan(s, t_s, p) {
+                if let Some(d) = rp.plan(s, t_s, p, v_max) {
                     rp.active = Some(d);
                     rp.count += 1;
                     rp.wait_s = REPLAN_COOLDOWN_S;

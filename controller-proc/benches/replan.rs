@@ -1,7 +1,8 @@
 //! One replan from the robot (`cbf.shaping.replan`, [`asmc_cbf::govern`]): the period
 //! in which the governor plans a path from the robot back onto its reference, on suite
 //! seed 47's case 216 (`tests/data/late-216.toml`, sixteen circles), 3.06 s in, the
-//! robot 0.5 m off its sample, as in that run's first replan. Against it, a period
+//! robot where it was at that run's first replan, just past the trigger (the bench
+//! asserts that this period replans). Against it, a period
 //! that does not replan (the robot on its sample). The controller stage answers in
 //! the period it replans in, so this is the time that period's answer waits for.
 //!

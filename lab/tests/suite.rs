@@ -675,20 +675,34 @@ fn run_fixed(
     score::score(s, false, &r)
 }
 
+/// The open fixed case `case` (name, category, kind) stalls as `off` and passes as
+/// `on`: no collision, no stall, and at most `lag_m` behind (or ahead) at the end.
+fn stalls_off_passes_on(
+    off: &asmc_cbf::Scenario,
+    on: &asmc_cbf::Scenario,
+    case: (&str, Category, &'static str),
+    lag_m: f64,
+) {
+    let name = case.0;
+    assert!(!gen::is_blocked(on), "{name}: the corridor is open");
+    let (was, now) = (run_fixed(off, case), run_fixed(on, case));
+    assert!(was.stall.is_stall(), "{name} off: {was:?}");
+    assert!(
+        !now.collision && !now.stall.is_stall(),
+        "{name} on: {now:?}"
+    );
+    assert!(now.lag_end_m.abs() < lag_m, "{name}: {now:?}");
+}
+
 /// `on` (`cbf.shaping.narrow` on) gets a narrow plan and the robot passes on time, with
 /// no collision; `off` stalls. `case`: the fixed case's name, category and kind.
 fn passes_with_a_narrow_plan_only(
     off: &asmc_cbf::Scenario,
     on: &asmc_cbf::Scenario,
-    (name, category, kind): (&str, Category, &'static str),
+    case: (&str, Category, &'static str),
 ) {
-    let run = |s: &asmc_cbf::Scenario| run_fixed(s, (name, category, kind));
-    assert!(!gen::is_blocked(on), "the corridor is open");
     assert!(!on.shaped().unwrap().detours.is_empty(), "no narrow plan");
-    let (was, now) = (run(off), run(on));
-    assert!(was.stall.is_stall(), "without the narrow plan: {was:?}");
-    assert!(!now.collision && !now.stall.is_stall(), "with it: {now:?}");
-    assert!(now.lag_end_m.abs() < 0.5, "{now:?}");
+    stalls_off_passes_on(off, on, case, 0.5);
 }
 
 /// Suite seed 63, case 227: a figure-eight lobe into a cluster of thirteen circles
@@ -1119,17 +1133,9 @@ fn a_robot_the_filter_made_late_follows_its_passage_when_the_clock_waits_for_it(
         } else {
             "paper_ellipse"
         };
-        let run = |s: &asmc_cbf::Scenario| run_fixed(s, (case, Category::Mixed, kind));
         let (off, on) = (late_robot(case, false), late_robot(case, true));
-        assert!(!gen::is_blocked(&on), "{case}: the corridor is open");
         assert!(on.governed() && !off.governed());
-        let (was, now) = (run(&off), run(&on));
-        assert!(was.stall.is_stall(), "{case} ungoverned: {was:?}");
-        assert!(
-            !now.collision && !now.stall.is_stall(),
-            "{case} governed: {now:?}"
-        );
-        assert!(now.lag_end_m.abs() < 1.0, "{case}: {now:?}");
+        stalls_off_passes_on(&off, &on, (case, Category::Mixed, kind), 1.0);
     }
 }
 
@@ -1145,13 +1151,5 @@ fn a_robot_off_its_passage_is_replanned_from_where_it_is_and_passes() {
     let on = asmc_cbf::Scenario::load(&path).unwrap();
     let off = on.with(|raw| raw.cbf.shaping.replan = false).unwrap();
     assert!(on.replans() && !off.replans());
-    assert!(!gen::is_blocked(&on), "the corridor is open");
-    let run = |s: &asmc_cbf::Scenario| run_fixed(s, ("216", Category::Mixed, "line"));
-    let (was, now) = (run(&off), run(&on));
-    assert!(was.stall.is_stall(), "without replans: {was:?}");
-    assert!(
-        !now.collision && !now.stall.is_stall(),
-        "with them: {now:?}"
-    );
-    assert!(now.lag_end_m.abs() < 1.0, "{now:?}");
+    stalls_off_passes_on(&off, &on, ("216", Category::Mixed, "line"), 1.0);
 }
