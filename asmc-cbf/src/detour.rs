@@ -85,7 +85,14 @@
 //! reference, but from the robot's position instead of the window's first sample,
 //! with the bend limit widened round the start to take the robot in
 //! ([`REPLAN_SLACK_M`]), the displacement pinned to the robot's offset at the start,
-//! and the pass circles the robot is already inside shrunk to leave it outside.
+//! and the pass circles the robot is already inside shrunk to leave it outside. Its
+//! moves keep inside the cone of headings the robot can have turned to by then (its
+//! measured heading, plus or minus its turn rate times the time, widened by
+//! [`HEADING_TOL_RAD`] and half a cell across the move for the grid): a robot that
+//! heads away from its reference at speed cannot turn to it on the spot, and a path
+//! that asks it to is one it overshoots, out to the far side of the next circle
+//! (suite seeds 41, 42 and 54, cases 106, 040 and 040: fast `paper_ellipse` runs
+//! that stalled with replans that planned positions alone, and pass now).
 //!
 //! Nothing else changes: windows with a clear plan keep their bumps, and the filter
 //! stays the guarantee under every reference.
@@ -93,6 +100,7 @@
 use crate::reference::RefSample;
 use crate::shaping::{steep_span, PassCircle, GRID_S};
 use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
 
 /// Grid cell edge of the search, m.
 pub const CELL_M: f64 = 0.04;
@@ -126,6 +134,10 @@ pub const NECK_MAX_SIN: f64 = 0.5;
 /// How far beyond the robot's distance from its sample a replan's bend limit starts,
 /// m ([`replan`]).
 pub const REPLAN_SLACK_M: f64 = 0.5;
+/// A replan's moves keep within the cone of headings the robot can turn to
+/// ([`replan`]), widened by this (and by half a cell across each move) for the
+/// grid's rounding, rad.
+pub const HEADING_TOL_RAD: f64 = 0.2;
 /// Slowest the smoothed path may move, m/s.
 pub const MIN_SPEED_MPS: f64 = 0.05;
 /// Longest window a detour is planned for, s: the search's table grows with the
@@ -245,11 +257,14 @@ pub fn plan_paced(
 /// end; `None` when no path exists or its smoothing does not keep out
 /// ([`crate::govern`]). A circle the robot is already inside (the filter lets it
 /// closer than a pass circle) is shrunk to leave it outside, so a robot the filter
-/// holds beside a circle has a way out.
+/// holds beside a circle has a way out. `heading` is the robot's measured heading and
+/// the fastest it turns (rad, rad/s): the search's moves keep inside the cone of
+/// headings it can have turned to (module docs); a non-finite one leaves them free.
 pub fn replan(
     window: &[RefSample],
     circles: &[PassCircle],
     from: [f64; 2],
+    heading: (f64, f64),
     max_offset_m: f64,
     v_max_mps: f64,
     sigma_s: f64,
@@ -279,7 +294,7 @@ pub fn replan(
         max_offset_m,
         v_max_mps,
         SPEED_WEIGHT,
-        Some(from),
+        Some((from, heading)),
     )?;
     let limits = [max_offset_m, v_max_mps, f64::INFINITY, sigma_s];
     smooth_detour(window, window, &circles, &q, MAX_DEPTH_M, limits, Some(pin)).map(|(d, _)| d)
@@ -611,15 +626,21 @@ fn step_indices(n: usize, stride: usize) -> Vec<usize> {
 /// the window's first sample ([`replan`]), the bend limit at step `k` is widened to
 /// `d0 + REPLAN_SLACK_M - v_max t_k / 2` (`d0` the robot's distance from that sample,
 /// `t_k` the step's time into the window), so the robot's start is inside it and the
-/// limit closes in on `max_offset_m` at half the speed cap.
+/// limit closes in on `max_offset_m` at half the speed cap; and with a finite heading
+/// `(th, w)` beside `from`, a move ending at `t_k` points at most `w t_k` (plus the
+/// rounding allowance) off `th`.
 fn search(
     window: &[RefSample],
     circles: &[PassCircle],
     max_offset_m: f64,
     v_max_mps: f64,
     speed_weight: f64,
-    from: Option<[f64; 2]>,
+    from: Option<([f64; 2], (f64, f64))>,
 ) -> Option<Vec<[f64; 2]>> {
+    let heading = from
+        .map(|f| f.1)
+        .filter(|(th, w)| th.is_finite() && w.is_finite());
+    let from = from.map(|f| f.0);
     let n = window.len();
     let steps = step_indices(n, (STEP_S / GRID_S).round() as usize);
     let centres: Vec<[f64; 2]> = steps.iter().map(|i| pos(&window[*i])).collect();
@@ -723,9 +744,23 @@ fn search(
             centres[k][1] - centres[k - 1][1],
         ];
         // this step's moves and their pace cost
+        // from a robot heading `th` that turns at most `w`: a move that ends `t` into
+        // the window points at most `w t` off `th` (its chord lies inside the cone
+        // the headings sweep), give or take the grid's rounding: HEADING_TOL_RAD,
+        // and half a cell across the move
+        let t = (steps[k] - steps[0]) as f64 * GRID_S;
         let step_moves: Vec<(isize, isize, f32)> = moves
             .iter()
             .filter(|m| m.2[0].hypot(m.2[1]) <= lim)
+            .filter(|m| {
+                let len = m.2[0].hypot(m.2[1]);
+                heading.is_none_or(|(th, w)| {
+                    let b = w * t + HEADING_TOL_RAD + (0.5 * CELL_M / len).atan();
+                    len == 0.0
+                        || b >= PI
+                        || (m.2[0] * th.cos() + m.2[1] * th.sin()) >= b.cos() * len
+                })
+            })
             .map(|(o, mid, v)| {
                 (
                     *o,
@@ -1141,5 +1176,62 @@ mod tests {
         let window: Vec<RefSample> = (0..1000).map(|k| base.sample(k as f64 * 0.01)).collect();
         assert!(plan(&window, &window, &wall, 1.5, 2.625, 2.0, 0.6).is_none());
         assert!(Shaped::build(&base, &wall, 10.0, 0.6, 1.5, Some(TEST_LIMITS), None).is_none());
+    }
+
+    #[test]
+    fn a_replan_sets_off_the_way_the_robot_heads_and_turns_no_faster_than_it_can() {
+        // a 1 m/s line along x; the robot 0.8 m below its sample, heading straight
+        // down, away from it. Its heading turns at most 2 rad/s, so for the first
+        // steps the path goes on down and only then turns back up; a path that went
+        // straight for the reference would ask the robot to turn on the spot
+        let base = Reference::Piecewise {
+            start_m: [0.0, 0.0],
+            segments: vec![Segment {
+                duration_s: f64::INFINITY,
+                velocity_mps: [1.0, 0.0],
+            }],
+            corner_blend_s: 0.0,
+        };
+        let window: Vec<RefSample> = (0..=300).map(|k| base.sample(k as f64 * 0.01)).collect();
+        let from = [0.0, -0.8];
+        let (th, w) = (-std::f64::consts::FRAC_PI_2, 2.0);
+        let q = search(
+            &window,
+            &[],
+            1.5,
+            2.625,
+            SPEED_WEIGHT,
+            Some((from, (th, w))),
+        )
+        .expect("a path in the open");
+        // (from the second step: the first starts at the robot, off the grid)
+        for k in 2..q.len() {
+            let t = k as f64 * STEP_S;
+            let m = [q[k][0] - q[k - 1][0], q[k][1] - q[k - 1][1]];
+            let len = m[0].hypot(m[1]);
+            let b = w * t + HEADING_TOL_RAD + (0.5 * CELL_M / len).atan();
+            if len > 0.0 && b < PI {
+                let off = (m[0] * th.cos() + m[1] * th.sin()) / len;
+                assert!(off >= b.cos() - 1e-9, "step {k}: {:?}", &q[..4]);
+            }
+        }
+        // it may stand and turn, but it does not make for the reference until it has
+        // turned: 0.3 s in, it is no higher than where it started (give or take a cell)
+        assert!(q[3][1] <= from[1] + CELL_M, "{:?}", &q[..4]);
+        // without a heading the same search makes for the reference at once
+        let q = search(
+            &window,
+            &[],
+            1.5,
+            2.625,
+            SPEED_WEIGHT,
+            Some((from, (f64::NAN, w))),
+        )
+        .expect("a path in the open");
+        assert!(q[3][1] > from[1] + 0.2, "{:?}", &q[..4]);
+        // and the smoothed replan exists and starts at the robot
+        let d = replan(&window, &[], from, (th, w), 1.5, 2.625, 0.6).expect("a replan");
+        let d0 = d.displacement(0.0)[0];
+        assert!((d0[0] - from[0]).hypot(d0[1] - from[1]) < 10.0 * PIN_TOL_M);
     }
 }

@@ -55,15 +55,21 @@
 //! close the distance at half the speed cap) that lies clear of every pass circle, at
 //! most [`REPLAN_MAX_S`]; [`crate::detour::replan`] searches it as a detour is searched
 //! (the pass circles, the speed cap, the bend limit widened to reach the robot) with
-//! the start at the robot, and smooths it with the displacement pinned to the robot's
-//! offset at the start and to zero at the end. Until the window's Gaussians have died
-//! out, the robot tracks the tracked reference plus that displacement; then the
-//! tracked reference again. The sample at the replan's period is the robot's position
-//! (within the pin's tolerance), so the error the controller sees drops to about zero
-//! there. No path (the corridor closed, the robot boxed in) leaves the last one in
-//! place. A robot that never gets that far from its sample tracks the tracked
-//! reference bit for bit. The search is the cost: it runs in the period it is
-//! triggered in (`cargo bench -p controller-proc --bench replan`).
+//! the start at the robot and its moves inside the cone of headings the robot can
+//! turn to from its own (`retime_turn_fraction` of `plant.w_max_radps`), and smooths
+//! it with the displacement pinned to the robot's offset at the start and to zero at
+//! the end. The search runs on a thread of its own and is taken up in the first
+//! period [`REPLAN_DELAY_S`] after the one that started it (five periods at 50 Hz):
+//! the period that starts it answers on time, and every executor takes it up in the
+//! same period, so they stay equal (a realtime stage whose search is not done by
+//! then waits for it, a late answer the plant's failsafe covers; the search takes
+//! tens of ms, `cargo bench -p controller-proc --bench replan`). Until the window's
+//! Gaussians have died out, the robot tracks the tracked reference plus that
+//! displacement; then the tracked reference again. The sample in the period it is
+//! taken up is where the path has the robot by then, which it left from
+//! [`REPLAN_DELAY_S`] before. No path (the corridor closed, the robot boxed in)
+//! leaves the last one in place. A robot that never gets that far from its sample
+//! tracks the tracked reference bit for bit.
 //!
 //! **The guarantee is untouched.** The governor changes only the reference the nominal
 //! controller tracks; the safety filter's rows, and so its forward invariance
@@ -82,6 +88,8 @@ use crate::reference::RefSample;
 use crate::retime::{FLOOR, GAIN_PER_S, MAX_RATE, SLOPE_PER_S};
 use crate::shaping::{PassCircle, GRID_S};
 use crate::Scenario;
+use std::sync::Arc;
+use std::thread::JoinHandle;
 
 /// How far the robot may be behind its tracked sample along the track before the
 /// governed clock slows, m.
@@ -104,6 +112,12 @@ pub const REPLAN_MAX_OFF_M: f64 = 3.0;
 pub const REPLAN_COOLDOWN_S: f64 = 1.0;
 pub const REPLAN_MAX_WAIT_S: f64 = 8.0;
 
+/// How long after the period it starts in a replan is taken up, s: the search runs
+/// on a thread of its own meanwhile, so the period that starts it answers on time,
+/// and every executor takes it up in the same period (five 50 Hz periods; the
+/// search takes tens of ms, `cargo bench -p controller-proc --bench replan`).
+pub const REPLAN_DELAY_S: f64 = 0.1;
+
 /// Shortest and longest replan window, s: it ends at the first sample at least
 /// [`REPLAN_MIN_S`] on that lies outside every pass circle.
 pub const REPLAN_MIN_S: f64 = 2.0;
@@ -114,7 +128,7 @@ const SNAP: f64 = 1e-9;
 
 /// The governed clock of one run (module docs). Off (`cbf.shaping.govern` false, the
 /// default), it passes the scenario's tracked reference through unchanged.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 pub struct Governor {
     on: bool,
     dt_s: f64,
@@ -130,18 +144,53 @@ pub struct Governor {
 }
 
 /// The replans of one run (module docs).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 struct Replanner {
     /// The scenario's pass circles ([`Scenario::pass_circles`]), built once.
-    circles: Vec<PassCircle>,
+    circles: Arc<[PassCircle]>,
     /// The displacement of the tracked reference the last replan gave.
     active: Option<Detour>,
+    /// The replan under way, if any.
+    pending: Option<Pending>,
     /// No replan before this time, s.
     next_s: f64,
     /// The wait after the next attempt, s.
     wait_s: f64,
     /// Replans so far.
     count: usize,
+}
+
+/// A replan started in the period at `start_s`, taken up in the first period at or
+/// after `apply_s` ([`REPLAN_DELAY_S`] on).
+#[derive(Debug)]
+struct Pending {
+    start_s: f64,
+    apply_s: f64,
+    /// The search on its own thread; `None` once taken.
+    job: Option<JoinHandle<Option<Detour>>>,
+    /// Its answer, when the thread could not be started and it ran here.
+    done: Option<Option<Detour>>,
+}
+
+impl Pending {
+    /// The search's answer, waiting for it if it is still running (a search that
+    /// panicked counts as no path).
+    fn take(&mut self) -> Option<Detour> {
+        match self.job.take() {
+            Some(job) => job.join().ok().flatten(),
+            None => self.done.take().flatten(),
+        }
+    }
+}
+
+impl Drop for Pending {
+    /// A run that ends with a replan under way waits for it, so no search outlives
+    /// its governor.
+    fn drop(&mut self) {
+        if let Some(job) = self.job.take() {
+            let _ = job.join();
+        }
+    }
 }
 
 impl Replanner {
@@ -171,9 +220,13 @@ impl Replanner {
         )
     }
 
-    /// Plan from the robot at `p` at `t_s` under the speed cap `v_max_mps` (module
-    /// docs); `None` when no path exists.
-    fn plan(&self, s: &Scenario, t_s: f64, p: [f64; 2], v_max_mps: f64) -> Option<Detour> {
+    /// Start a plan from the robot at `at` at `t_s` under the speed cap `v_max_mps`
+    /// (module docs): the window is taken here, the search runs on a thread of its own
+    /// (or here, when no thread can be started) and is taken up [`REPLAN_DELAY_S`]
+    /// on. `false` when there is nothing to search (the robot too far off, or no
+    /// window end clear of the circles).
+    fn start(&mut self, s: &Scenario, t_s: f64, at: &Pose, v_max_mps: f64) -> bool {
+        let p = [at.x_m, at.y_m];
         // the search's end cell must be free of its grown circles
         let outside = |r: &RefSample| {
             self.circles.iter().all(|c| {
@@ -185,7 +238,7 @@ impl Replanner {
         let r0 = s.tracked_sample(t_s);
         let off = (p[0] - r0.x_m).hypot(p[1] - r0.y_m);
         if off > REPLAN_MAX_OFF_M {
-            return None;
+            return false;
         }
         let least = REPLAN_MIN_S.max(off / (0.5 * v_max_mps));
         let min = (least / GRID_S).round() as usize;
@@ -200,20 +253,62 @@ impl Replanner {
                 break;
             }
         }
-        if !outside(window.last()?) {
-            return None;
+        if !window.last().is_some_and(outside) {
+            return false;
         }
         let vbar = window.iter().map(|r| r.v_mps).sum::<f64>() / window.len() as f64;
         let shaping = &s.cbf().shaping;
         let sigma = shaping.width_m / vbar.max(0.1);
-        detour::replan(
-            &window,
-            &self.circles,
-            p,
-            shaping.max_offset_m,
-            v_max_mps,
-            sigma,
-        )
+        let heading = (
+            at.theta_rad,
+            shaping.retime_turn_fraction * s.plant().w_max_radps,
+        );
+        let max_offset = shaping.max_offset_m;
+        let circles = Arc::clone(&self.circles);
+        let search =
+            move || detour::replan(&window, &circles, p, heading, max_offset, v_max_mps, sigma);
+        let (job, done) = match std::thread::Builder::new()
+            .name("replan".into())
+            .spawn(search.clone())
+        {
+            Ok(job) => (Some(job), None),
+            Err(_) => (None, Some(search())),
+        };
+        self.pending = Some(Pending {
+            start_s: t_s,
+            apply_s: t_s + REPLAN_DELAY_S,
+            job,
+            done,
+        });
+        true
+    }
+
+    /// Take up the replan under way if its time has come (`t_s` at or after its
+    /// `apply_s`): a path becomes the active displacement and resets the wait, no
+    /// path doubles it.
+    fn collect(&mut self, t_s: f64) {
+        let due = self
+            .pending
+            .as_ref()
+            .is_some_and(|p| t_s >= p.apply_s - 1e-9);
+        if !due {
+            return;
+        }
+        let mut pending = self.pending.take().expect("due");
+        match pending.take() {
+            Some(d) => {
+                self.active = Some(d);
+                self.count += 1;
+                self.wait_s = REPLAN_COOLDOWN_S;
+                self.next_s = pending.start_s + self.wait_s;
+            }
+            None => {
+                // no path: try again later, later each time (a robot held at a wall
+                // whose reference runs on has none for as long as it is held)
+                self.next_s = pending.start_s + self.wait_s;
+                self.wait_s = (2.0 * self.wait_s).min(REPLAN_MAX_WAIT_S);
+            }
+        }
     }
 }
 
@@ -231,8 +326,9 @@ impl Governor {
             last_t_s: None,
             replan: s.replans().then(|| {
                 Box::new(Replanner {
-                    circles: Scenario::pass_circles(s.cbf(), &s.robust(), s.obstacles()),
+                    circles: Scenario::pass_circles(s.cbf(), &s.robust(), s.obstacles()).into(),
                     active: None,
+                    pending: None,
                     next_s: f64::NEG_INFINITY,
                     wait_s: REPLAN_COOLDOWN_S,
                     count: 0,
@@ -265,19 +361,17 @@ impl Governor {
         }
         let v_max = self.v_max_mps;
         if let Some(rp) = &mut self.replan {
+            rp.collect(t_s);
             let sample = rp.sample(s, t_s);
             let p = [measured.x_m, measured.y_m];
             let off = (sample.x_m - p[0]).hypot(sample.y_m - p[1]);
-            if off.is_finite() && off > REPLAN_TRIGGER_M && t_s >= rp.next_s {
-                if let Some(d) = rp.plan(s, t_s, p, v_max) {
-                    rp.active = Some(d);
-                    rp.count += 1;
-                    rp.wait_s = REPLAN_COOLDOWN_S;
-                    rp.next_s = t_s + rp.wait_s;
-                    return rp.sample(s, t_s);
-                }
-                // no path: try again later, later each time (a robot held at a wall
-                // whose reference runs on has none for as long as it is held)
+            if off.is_finite()
+                && off > REPLAN_TRIGGER_M
+                && t_s >= rp.next_s
+                && rp.pending.is_none()
+                && !rp.start(s, t_s, measured, v_max)
+            {
+                // nothing to search: as a search that found no path
                 rp.next_s = t_s + rp.wait_s;
                 rp.wait_s = (2.0 * rp.wait_s).min(REPLAN_MAX_WAIT_S);
             }
@@ -404,16 +498,31 @@ mod tests {
             let r = s.tracked_sample(t);
             assert_eq!(g.tracked(&s, t, &at(&r)), r);
         }
+        // the replan starts at t0 and is taken up REPLAN_DELAY_S on: until then the
+        // robot tracks the shaped reference
         let t0 = s.t_of(500);
         let robot = Pose::new(8.8, -0.3, 0.0);
-        let r0 = g.tracked(&s, t0, &robot);
+        let delay = (REPLAN_DELAY_S / s.dt_s()).round() as usize;
+        for k in 500..500 + delay {
+            let t = s.t_of(k);
+            assert_eq!(g.tracked(&s, t, &robot), s.tracked_sample(t));
+            assert_eq!(g.replans(), 0, "t = {t}");
+        }
+        let t1 = s.t_of(500 + delay);
+        let r1 = g.tracked(&s, t1, &robot);
         assert_eq!(g.replans(), 1);
-        let miss = (r0.x_m - robot.x_m).hypot(r0.y_m - robot.y_m);
-        assert!(miss < 0.02, "the replan starts at the robot: {miss} m off");
+        // the path starts at the robot at t0 and moves on from it at no more than the
+        // speed cap
+        let v_max = s.cbf().shaping.retime_speed_fraction * s.plant().v_max_mps;
+        let miss = (r1.x_m - robot.x_m).hypot(r1.y_m - robot.y_m);
+        assert!(
+            miss < v_max * (t1 - t0) + 0.02,
+            "the replan starts at the robot: {miss} m off"
+        );
         // followed exactly, it keeps out of every pass circle (within the smoothing's
         // depth) and rejoins the shaped reference; no second replan
         let mut rejoined = None;
-        for k in 501..s.steps() {
+        for k in 501 + delay..s.steps() {
             let t = s.t_of(k);
             let r = g.tracked(&s, t, &at(&s.tracked_sample(t)));
             let r = if rejoined.is_none() {

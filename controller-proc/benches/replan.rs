@@ -1,15 +1,20 @@
-//! One replan from the robot (`cbf.shaping.replan`, [`asmc_cbf::govern`]): the period
-//! in which the governor plans a path from the robot back onto its reference, on suite
+//! One replan from the robot (`cbf.shaping.replan`, [`asmc_cbf::govern`]) on suite
 //! seed 47's case 216 (`tests/data/late-216.toml`, sixteen circles), 3.06 s in, the
-//! robot where it was at that run's first replan, just past the trigger (the bench
-//! asserts that this period replans). Against it, a period
-//! that does not replan (the robot on its sample). The controller stage answers in
-//! the period it replans in, so this is the time that period's answer waits for.
+//! robot where it was at that run's first replan, just past the trigger:
+//! - `starts_a_replan`: the period that starts it (the window taken, the search's
+//!   thread started); the controller stage answers after this;
+//! - `whole_replan`: that period and the one [`REPLAN_DELAY_S`] on that takes the
+//!   replan up, waiting for the search: the search's own time, which must stay well
+//!   inside the delay for the realtime stage never to wait on it;
+//! - `on_its_sample`: a period that does not replan (the robot on its sample).
+//!
+//! The bench asserts that its replan finds a path.
 //!
 //! Run: `cargo bench -p controller-proc --bench replan`.
 
+use asmc_cbf::govern::REPLAN_DELAY_S;
 use asmc_cbf::{Pose, Scenario};
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use std::hint::black_box;
 use std::path::Path;
 
@@ -18,24 +23,45 @@ fn replan(c: &mut Criterion) {
     let s = Scenario::load(&path).expect("tests/data/late-216.toml");
     let t = 3.06;
     let robot = Pose::new(-3.655_547_498_988_034, -0.203_429_736_504_325, 3.0);
-    let fresh = s.governor();
-    let mut once = fresh.clone();
+    let mut once = s.governor();
     once.tracked(&s, t, &robot);
-    assert_eq!(once.replans(), 1, "the bench's period must replan");
+    once.tracked(&s, t + REPLAN_DELAY_S, &robot);
+    assert_eq!(once.replans(), 1, "the bench's replan must find a path");
     let on = s.tracked_sample(t);
     let on = Pose::new(on.x_m, on.y_m, on.theta_rad);
     let mut g = c.benchmark_group("governor_period");
-    g.bench_function("replans", |b| {
-        b.iter(|| {
-            let mut gov = fresh.clone();
-            gov.tracked(black_box(&s), black_box(t), black_box(&robot))
-        })
+    // the governors are returned, so the wait for their searches (when a governor
+    // is dropped) falls outside the timing
+    g.bench_function("starts_a_replan", |b| {
+        b.iter_batched(
+            || s.governor(),
+            |mut gov| {
+                gov.tracked(black_box(&s), black_box(t), black_box(&robot));
+                gov
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    g.bench_function("whole_replan", |b| {
+        b.iter_batched(
+            || s.governor(),
+            |mut gov| {
+                gov.tracked(black_box(&s), black_box(t), black_box(&robot));
+                gov.tracked(black_box(&s), black_box(t + REPLAN_DELAY_S), &robot);
+                gov
+            },
+            BatchSize::SmallInput,
+        )
     });
     g.bench_function("on_its_sample", |b| {
-        b.iter(|| {
-            let mut gov = fresh.clone();
-            gov.tracked(black_box(&s), black_box(t), black_box(&on))
-        })
+        b.iter_batched(
+            || s.governor(),
+            |mut gov| {
+                gov.tracked(black_box(&s), black_box(t), black_box(&on));
+                gov
+            },
+            BatchSize::SmallInput,
+        )
     });
     g.finish();
 }
