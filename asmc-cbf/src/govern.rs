@@ -42,8 +42,9 @@
 //! period whose time is more than one `dt` after the last one's (a live tick the stage
 //! missed) advances the clock by the missed periods at the last rate first.
 //!
-//! **Replans from the robot** (`cbf.shaping.replan`, off by default, an experiment;
-//! not with the clock above: a config error). The shaping plans once, from the task's
+//! **Replans from the robot** (`cbf.shaping.replan`, on by default since 2026-12-24:
+//! on the suite's seeds 1 to 64 they fix three stalls and make one, README, "Safety
+//! layer"; not with the clock above: a config error). The shaping plans once, from the task's
 //! reference; a robot the filter made late or pushed aside is then somewhere the plan
 //! never looked from, and tracking a sample that has moved on drives it along the
 //! straight line to it, round the near side of whatever is in between (the suite's
@@ -126,8 +127,9 @@ pub const REPLAN_MAX_S: f64 = 10.0;
 /// Lag and rate this close to 0 and 1 snap back to exactly 0 and 1.
 const SNAP: f64 = 1e-9;
 
-/// The governed clock of one run (module docs). Off (`cbf.shaping.govern` false, the
-/// default), it passes the scenario's tracked reference through unchanged.
+/// The governed clock of one run, and its replans from the robot (module docs). With
+/// both off (`cbf.shaping.govern` and `cbf.shaping.replan` false, or no preview), it
+/// passes the scenario's tracked reference through unchanged.
 #[derive(Debug)]
 pub struct Governor {
     on: bool,
@@ -438,13 +440,14 @@ impl Governor {
 mod tests {
     use super::*;
 
-    /// A 1 m/s line for 60 s, the product defaults but `cbf.shaping.govern`.
+    /// A 1 m/s line for 60 s, the product defaults but `cbf.shaping.govern`, and no
+    /// replans from the robot (the clock's tests).
     fn line(govern: bool) -> Scenario {
         Scenario::from_toml_str(
             &format!(
                 "[run]\nname = \"g\"\nduration_s = 60.0\n\
                  [reference]\nkind = \"waypoints\"\npoints_m = [[0.0, 0.0], [80.0, 0.0]]\n\
-                 speed_mps = 1.0\n[cbf.shaping]\ngovern = {govern}\n"
+                 speed_mps = 1.0\n[cbf.shaping]\ngovern = {govern}\nreplan = false\n"
             ),
             "g",
         )

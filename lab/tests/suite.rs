@@ -585,7 +585,8 @@ fn circle(c: [f64; 2], r: f64) -> String {
 
 /// Suite seed 17, case 359: a lobe of a figure-eight through a cluster of eight
 /// circles, with the product defaults (disturbances on, no sensor noise, as the
-/// suite runs it). `detour` is `cbf.shaping.detour`.
+/// suite runs it), without the replans from the robot (they would rescue it without
+/// the detour too: this is the detour's test). `detour` is `cbf.shaping.detour`.
 fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"lobe\"\nduration_s = 12.0\n\
@@ -594,7 +595,7 @@ fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
          amplitude_m = [4.547811745517479, 1.859589341948093]\n\
          omega_radps = 0.18613194298326843\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
-         [cbf.shaping]\ndetour = {detour}\n"
+         [cbf.shaping]\ndetour = {detour}\nreplan = false\n"
     );
     for (c, r) in [
         ([5.576023466488451, -0.1548355374101166], 0.338368831456026),
@@ -907,6 +908,7 @@ fn a_gap_the_pass_discs_close_is_planned_through_and_passed() {
 /// `cbf.shaping.untie_loops`. Detours are off: with them (since the detour search
 /// is tried again at a slower-changing pace when its first smoothing cuts through a
 /// circle) the window is planned in the plane, without a loop; a bump is what loops.
+/// So are the replans from the robot, which would rescue the kept loop too.
 fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"loop\"\nduration_s = 12.0\n\
@@ -915,7 +917,7 @@ fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
          semi_axes_m = [3.6093689955690658, 2.184931548340935]\n\
          omega_radps = -0.24602066879452417\nphase_rad = 3.694081620062113\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
-         [cbf.shaping]\nuntie_loops = {untie}\ndetour = false\n"
+         [cbf.shaping]\nuntie_loops = {untie}\ndetour = false\nreplan = false\n"
     );
     for (c, r) in [
         ([-3.593013007175866, 3.305677760095436], 0.30399558512755925),
@@ -1112,7 +1114,8 @@ fn a_window_that_opens_the_run_starts_where_the_robot_does() {
 /// `tests/data/late-<case>.toml`: suite seed 2, case 579 (`mixed`, an ellipse
 /// clockwise among sixteen circles) or seed 21, case 040 (`mixed`, the paper's ellipse
 /// at up to 3 m/s among fifteen), the product defaults but `cbf.shaping.govern` (an
-/// experiment, off by default).
+/// experiment, off by default) and no replans from the robot (the files say
+/// `replan = false`: the governor is their alternative).
 fn late_robot(case: &str, govern: bool) -> asmc_cbf::Scenario {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../tests/data/late-{case}.toml"));
@@ -1144,7 +1147,7 @@ fn a_robot_off_its_passage_is_replanned_from_where_it_is_and_passes() {
     // Suite seed 47, case 216 (`tests/data/late-216.toml`, a line through sixteen
     // circles): late and low after the first circles, the robot ran under a cluster the
     // shaped reference goes over and stopped in a pocket, 10 m behind at the end. With
-    // replans from the robot (`cbf.shaping.replan`, an experiment, off by default) it
+    // replans from the robot (`cbf.shaping.replan`, on by default) it
     // gets a path from where it is each time it is 0.5 m off, goes over the cluster and
     // ends on time.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/late-216.toml");

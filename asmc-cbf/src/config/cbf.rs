@@ -461,13 +461,15 @@ pub struct ShapingConfig {
     pub govern: bool,
     /// Replan from the robot ([`crate::govern`]): in a period in which the measured
     /// robot is more than 0.5 m (and at most 3 m) from its tracked sample, plan a path
-    /// in the plane from where it is back onto the tracked reference, round the pass
-    /// circles (the detour search, [`crate::detour::replan`]), and track that until it
-    /// rejoins; at most once a second, less often while no path is found. A robot
-    /// that never gets 0.5 m from its sample tracks the tracked reference exactly.
-    /// Not with `govern` (a config error). Default false, an experiment (since
-    /// 2026-12-24; README, "Safety layer"; `docs/layer/H13-replan.toml` turns it on).
-    #[serde(default)]
+    /// in the plane from where it is, the way it heads, back onto the tracked
+    /// reference, round the pass circles (the detour search, [`crate::detour::replan`],
+    /// on a thread of its own, taken up 0.1 s on), and track that until it rejoins; at
+    /// most once a second, less often while no path is found. A robot that never gets
+    /// 0.5 m from its sample tracks the tracked reference exactly. Not with `govern`
+    /// (a config error: `govern = true` needs `replan = false`). Default true (since
+    /// 2026-12-24: on the suite it fixes stalls and makes none, README, "Safety
+    /// layer"; `docs/layer/H13-no-replan.toml` is the ablation).
+    #[serde(default = "yes")]
     pub replan: bool,
 }
 
@@ -501,7 +503,7 @@ impl Default for ShapingConfig {
             turn_at_start: true,
             retime_yaw_spans: true,
             govern: false,
-            replan: false,
+            replan: true,
         }
     }
 }
