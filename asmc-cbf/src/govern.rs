@@ -148,6 +148,8 @@ pub struct Governor {
 /// The replans of one run (module docs).
 #[derive(Debug)]
 struct Replanner {
+    /// The scenario, shared with the searches' threads.
+    scenario: Arc<Scenario>,
     /// The scenario's pass circles ([`Scenario::pass_circles`]), built once.
     circles: Arc<[PassCircle]>,
     /// The displacement of the tracked reference the last replan gave.
@@ -223,52 +225,11 @@ impl Replanner {
     }
 
     /// Start a plan from the robot at `at` at `t_s` under the speed cap `v_max_mps`
-    /// (module docs): the window is taken here, the search runs on a thread of its own
-    /// (or here, when no thread can be started) and is taken up [`REPLAN_DELAY_S`]
-    /// on. `false` when there is nothing to search (the robot too far off, or no
-    /// window end clear of the circles).
-    fn start(&mut self, s: &Scenario, t_s: f64, at: &Pose, v_max_mps: f64) -> bool {
-        let p = [at.x_m, at.y_m];
-        // the search's end cell must be free of its grown circles
-        let outside = |r: &RefSample| {
-            self.circles.iter().all(|c| {
-                (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1])
-                    > c.radius_m + detour::SLACK_M + detour::CELL_M
-            })
-        };
-        // long enough to close the distance at half the speed cap
-        let r0 = s.tracked_sample(t_s);
-        let off = (p[0] - r0.x_m).hypot(p[1] - r0.y_m);
-        if off > REPLAN_MAX_OFF_M {
-            return false;
-        }
-        let least = REPLAN_MIN_S.max(off / (0.5 * v_max_mps));
-        let min = (least / GRID_S).round() as usize;
-        let max = (REPLAN_MAX_S / GRID_S).round() as usize;
-        let mut window = Vec::with_capacity(max + 1);
-        window.push(r0);
-        for i in 1..=max {
-            let r = s.tracked_sample(t_s + i as f64 * GRID_S);
-            let done = i >= min && outside(&r);
-            window.push(r);
-            if done {
-                break;
-            }
-        }
-        if !window.last().is_some_and(outside) {
-            return false;
-        }
-        let vbar = window.iter().map(|r| r.v_mps).sum::<f64>() / window.len() as f64;
-        let shaping = &s.cbf().shaping;
-        let sigma = shaping.width_m / vbar.max(0.1);
-        let heading = (
-            at.theta_rad,
-            shaping.retime_turn_fraction * s.plant().w_max_radps,
-        );
-        let max_offset = shaping.max_offset_m;
-        let circles = Arc::clone(&self.circles);
-        let search =
-            move || detour::replan(&window, &circles, p, heading, max_offset, v_max_mps, sigma);
+    /// ([`plan_from`]) on a thread of its own (or here, when no thread can be
+    /// started), to be taken up [`REPLAN_DELAY_S`] on.
+    fn start(&mut self, t_s: f64, at: &Pose, v_max_mps: f64) {
+        let (s, circles, at) = (Arc::clone(&self.scenario), Arc::clone(&self.circles), *at);
+        let search = move || plan_from(&s, &circles, t_s, &at, v_max_mps);
         let (job, done) = match std::thread::Builder::new()
             .name("replan".into())
             .spawn(search.clone())
@@ -282,7 +243,6 @@ impl Replanner {
             job,
             done,
         });
-        true
     }
 
     /// Take up the replan under way if its time has come (`t_s` at or after its
@@ -314,6 +274,65 @@ impl Replanner {
     }
 }
 
+/// The replan from the robot at `at` at `t_s` under the speed cap `v_max_mps`
+/// (module docs): its window of `s`'s tracked reference, searched and smoothed round
+/// `circles` ([`detour::replan`]); `None` when the robot is too far off, no window end
+/// is clear of the circles, or no path exists.
+fn plan_from(
+    s: &Scenario,
+    circles: &[PassCircle],
+    t_s: f64,
+    at: &Pose,
+    v_max_mps: f64,
+) -> Option<Detour> {
+    let p = [at.x_m, at.y_m];
+    // the search's end cell must be free of its grown circles
+    let outside = |r: &RefSample| {
+        circles.iter().all(|c| {
+            (r.x_m - c.center_m[0]).hypot(r.y_m - c.center_m[1])
+                > c.radius_m + detour::SLACK_M + detour::CELL_M
+        })
+    };
+    // long enough to close the distance at half the speed cap
+    let r0 = s.tracked_sample(t_s);
+    let off = (p[0] - r0.x_m).hypot(p[1] - r0.y_m);
+    if off > REPLAN_MAX_OFF_M {
+        return None;
+    }
+    let least = REPLAN_MIN_S.max(off / (0.5 * v_max_mps));
+    let min = (least / GRID_S).round() as usize;
+    let max = (REPLAN_MAX_S / GRID_S).round() as usize;
+    let mut window = Vec::with_capacity(max + 1);
+    window.push(r0);
+    for i in 1..=max {
+        let r = s.tracked_sample(t_s + i as f64 * GRID_S);
+        let done = i >= min && outside(&r);
+        window.push(r);
+        if done {
+            break;
+        }
+    }
+    if !outside(window.last()?) {
+        return None;
+    }
+    let vbar = window.iter().map(|r| r.v_mps).sum::<f64>() / window.len() as f64;
+    let shaping = &s.cbf().shaping;
+    let sigma = shaping.width_m / vbar.max(0.1);
+    let heading = (
+        at.theta_rad,
+        shaping.retime_turn_fraction * s.plant().w_max_radps,
+    );
+    detour::replan(
+        &window,
+        circles,
+        p,
+        heading,
+        shaping.max_offset_m,
+        v_max_mps,
+        sigma,
+    )
+}
+
 impl Governor {
     /// The governor of `s`: on when `s` tracks a governed reference
     /// ([`Scenario::governed`]), with `s`'s period and its speed cap
@@ -328,6 +347,7 @@ impl Governor {
             last_t_s: None,
             replan: s.replans().then(|| {
                 Box::new(Replanner {
+                    scenario: Arc::new(s.clone()),
                     circles: Scenario::pass_circles(s.cbf(), &s.robust(), s.obstacles()).into(),
                     active: None,
                     pending: None,
@@ -367,15 +387,9 @@ impl Governor {
             let sample = rp.sample(s, t_s);
             let p = [measured.x_m, measured.y_m];
             let off = (sample.x_m - p[0]).hypot(sample.y_m - p[1]);
-            if off.is_finite()
-                && off > REPLAN_TRIGGER_M
-                && t_s >= rp.next_s
-                && rp.pending.is_none()
-                && !rp.start(s, t_s, measured, v_max)
+            if off.is_finite() && off > REPLAN_TRIGGER_M && t_s >= rp.next_s && rp.pending.is_none()
             {
-                // nothing to search: as a search that found no path
-                rp.next_s = t_s + rp.wait_s;
-                rp.wait_s = (2.0 * rp.wait_s).min(REPLAN_MAX_WAIT_S);
+                rp.start(t_s, measured, v_max);
             }
             return sample;
         }

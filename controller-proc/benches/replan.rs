@@ -1,8 +1,8 @@
 //! One replan from the robot (`cbf.shaping.replan`, [`asmc_cbf::govern`]) on suite
 //! seed 47's case 216 (`tests/data/late-216.toml`, sixteen circles), 3.06 s in, the
 //! robot where it was at that run's first replan, just past the trigger:
-//! - `starts_a_replan`: the period that starts it (the window taken, the search's
-//!   thread started); the controller stage answers after this;
+//! - `starts_a_replan`: the period that starts it (the search's thread started; the
+//!   window is taken on that thread); the controller stage answers after this;
 //! - `whole_replan`: that period and the one [`REPLAN_DELAY_S`] on that takes the
 //!   replan up, waiting for the search: the search's own time, which must stay well
 //!   inside the delay for the realtime stage never to wait on it;
