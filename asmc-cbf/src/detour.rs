@@ -637,9 +637,11 @@ fn search(
     speed_weight: f64,
     from: Option<([f64; 2], (f64, f64))>,
 ) -> Option<Vec<[f64; 2]>> {
+    // the cone's axis (cos, sin) and turn rate, once
     let heading = from
         .map(|f| f.1)
-        .filter(|(th, w)| th.is_finite() && w.is_finite());
+        .filter(|(th, w)| th.is_finite() && w.is_finite())
+        .map(|(th, w)| (th.cos(), th.sin(), w));
     let from = from.map(|f| f.0);
     let n = window.len();
     let steps = step_indices(n, (STEP_S / GRID_S).round() as usize);
@@ -751,15 +753,13 @@ fn search(
         let t = (steps[k] - steps[0]) as f64 * GRID_S;
         let step_moves: Vec<(isize, isize, f32)> = moves
             .iter()
-            .filter(|m| m.2[0].hypot(m.2[1]) <= lim)
             .filter(|m| {
                 let len = m.2[0].hypot(m.2[1]);
-                heading.is_none_or(|(th, w)| {
-                    let b = w * t + HEADING_TOL_RAD + (0.5 * CELL_M / len).atan();
-                    len == 0.0
-                        || b >= PI
-                        || (m.2[0] * th.cos() + m.2[1] * th.sin()) >= b.cos() * len
-                })
+                len <= lim
+                    && heading.is_none_or(|(c, s, w)| {
+                        let b = w * t + HEADING_TOL_RAD + (0.5 * CELL_M / len).atan();
+                        len == 0.0 || b >= PI || m.2[0] * c + m.2[1] * s >= b.cos() * len
+                    })
             })
             .map(|(o, mid, v)| {
                 (
@@ -1153,19 +1153,24 @@ mod tests {
         assert!(deepest(&s, &circles) <= MAX_DEPTH_M);
     }
 
-    #[test]
-    fn a_wall_that_closes_the_corridor_has_no_detour() {
-        // a straight 1 m/s path into overlapping circles from y = -3 to 3: no path
-        // within 1.5 m of the reference passes, so the window stays unshaped (the
-        // filter stops the robot in front: blocked)
-        let base = Reference::Piecewise {
+    /// A straight 1 m/s path along x from the origin.
+    fn line_along_x() -> Reference {
+        Reference::Piecewise {
             start_m: [0.0, 0.0],
             segments: vec![Segment {
                 duration_s: f64::INFINITY,
                 velocity_mps: [1.0, 0.0],
             }],
             corner_blend_s: 0.0,
-        };
+        }
+    }
+
+    #[test]
+    fn a_wall_that_closes_the_corridor_has_no_detour() {
+        // a straight 1 m/s path into overlapping circles from y = -3 to 3: no path
+        // within 1.5 m of the reference passes, so the window stays unshaped (the
+        // filter stops the robot in front: blocked)
+        let base = line_along_x();
         let wall: Vec<PassCircle> = (-6..=6)
             .map(|k| PassCircle {
                 center_m: [5.0, k as f64 * 0.5],
@@ -1184,26 +1189,22 @@ mod tests {
         // down, away from it. Its heading turns at most 2 rad/s, so for the first
         // steps the path goes on down and only then turns back up; a path that went
         // straight for the reference would ask the robot to turn on the spot
-        let base = Reference::Piecewise {
-            start_m: [0.0, 0.0],
-            segments: vec![Segment {
-                duration_s: f64::INFINITY,
-                velocity_mps: [1.0, 0.0],
-            }],
-            corner_blend_s: 0.0,
-        };
+        let base = line_along_x();
         let window: Vec<RefSample> = (0..=300).map(|k| base.sample(k as f64 * 0.01)).collect();
         let from = [0.0, -0.8];
         let (th, w) = (-std::f64::consts::FRAC_PI_2, 2.0);
-        let q = search(
-            &window,
-            &[],
-            1.5,
-            2.625,
-            SPEED_WEIGHT,
-            Some((from, (th, w))),
-        )
-        .expect("a path in the open");
+        let from_heading = |th: f64| {
+            search(
+                &window,
+                &[],
+                1.5,
+                2.625,
+                SPEED_WEIGHT,
+                Some((from, (th, w))),
+            )
+            .expect("a path in the open")
+        };
+        let q = from_heading(th);
         // (from the second step: the first starts at the robot, off the grid)
         for k in 2..q.len() {
             let t = k as f64 * STEP_S;
@@ -1219,15 +1220,7 @@ mod tests {
         // turned: 0.3 s in, it is no higher than where it started (give or take a cell)
         assert!(q[3][1] <= from[1] + CELL_M, "{:?}", &q[..4]);
         // without a heading the same search makes for the reference at once
-        let q = search(
-            &window,
-            &[],
-            1.5,
-            2.625,
-            SPEED_WEIGHT,
-            Some((from, (f64::NAN, w))),
-        )
-        .expect("a path in the open");
+        let q = from_heading(f64::NAN);
         assert!(q[3][1] > from[1] + 0.2, "{:?}", &q[..4]);
         // and the smoothed replan exists and starts at the robot
         let d = replan(&window, &[], from, (th, w), 1.5, 2.625, 0.6).expect("a replan");

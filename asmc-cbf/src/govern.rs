@@ -170,19 +170,24 @@ struct Replanner {
 struct Pending {
     start_s: f64,
     apply_s: f64,
-    /// The search on its own thread; `None` once taken.
-    job: Option<JoinHandle<Option<Detour>>>,
-    /// Its answer, when the thread could not be started and it ran here.
-    done: Option<Option<Detour>>,
+    job: Job,
+}
+
+/// A replan's search: on its own thread, or its answer when no thread could be
+/// started and it ran in the period, or taken.
+#[derive(Debug)]
+enum Job {
+    Thread(JoinHandle<Option<Detour>>),
+    Done(Option<Detour>),
 }
 
 impl Pending {
     /// The search's answer, waiting for it if it is still running (a search that
     /// panicked counts as no path).
     fn take(&mut self) -> Option<Detour> {
-        match self.job.take() {
-            Some(job) => job.join().ok().flatten(),
-            None => self.done.take().flatten(),
+        match std::mem::replace(&mut self.job, Job::Done(None)) {
+            Job::Thread(job) => job.join().ok().flatten(),
+            Job::Done(d) => d,
         }
     }
 }
@@ -191,9 +196,7 @@ impl Drop for Pending {
     /// A run that ends with a replan under way waits for it, so no search outlives
     /// its governor.
     fn drop(&mut self) {
-        if let Some(job) = self.job.take() {
-            let _ = job.join();
-        }
+        self.take();
     }
 }
 
@@ -230,18 +233,17 @@ impl Replanner {
     fn start(&mut self, t_s: f64, at: &Pose, v_max_mps: f64) {
         let (s, circles, at) = (Arc::clone(&self.scenario), Arc::clone(&self.circles), *at);
         let search = move || plan_from(&s, &circles, t_s, &at, v_max_mps);
-        let (job, done) = match std::thread::Builder::new()
+        let job = match std::thread::Builder::new()
             .name("replan".into())
             .spawn(search.clone())
         {
-            Ok(job) => (Some(job), None),
-            Err(_) => (None, Some(search())),
+            Ok(job) => Job::Thread(job),
+            Err(_) => Job::Done(search()),
         };
         self.pending = Some(Pending {
             start_s: t_s,
             apply_s: t_s + REPLAN_DELAY_S,
             job,
-            done,
         });
     }
 

@@ -30,39 +30,25 @@ fn replan(c: &mut Criterion) {
     let on = s.tracked_sample(t);
     let on = Pose::new(on.x_m, on.y_m, on.theta_rad);
     let mut g = c.benchmark_group("governor_period");
-    // the governors are returned, so the wait for their searches (when a governor
-    // is dropped) falls outside the timing
-    g.bench_function("starts_a_replan", |b| {
-        b.iter_batched(
-            || s.governor(),
-            |mut gov| {
-                gov.tracked(black_box(&s), black_box(t), black_box(&robot));
-                gov
-            },
-            BatchSize::SmallInput,
-        )
-    });
-    g.bench_function("whole_replan", |b| {
-        b.iter_batched(
-            || s.governor(),
-            |mut gov| {
-                gov.tracked(black_box(&s), black_box(t), black_box(&robot));
-                gov.tracked(black_box(&s), black_box(t + REPLAN_DELAY_S), &robot);
-                gov
-            },
-            BatchSize::SmallInput,
-        )
-    });
-    g.bench_function("on_its_sample", |b| {
-        b.iter_batched(
-            || s.governor(),
-            |mut gov| {
-                gov.tracked(black_box(&s), black_box(t), black_box(&on));
-                gov
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    // fresh governors each stepped through `periods`; they are returned, so the wait
+    // for their searches (when a governor is dropped) falls outside the timing
+    let mut bench = |name: &str, periods: &[(f64, Pose)]| {
+        g.bench_function(name, |b| {
+            b.iter_batched(
+                || s.governor(),
+                |mut gov| {
+                    for (t, pose) in periods {
+                        gov.tracked(black_box(&s), black_box(*t), black_box(pose));
+                    }
+                    gov
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    };
+    bench("starts_a_replan", &[(t, robot)]);
+    bench("whole_replan", &[(t, robot), (t + REPLAN_DELAY_S, robot)]);
+    bench("on_its_sample", &[(t, on)]);
     g.finish();
 }
 
