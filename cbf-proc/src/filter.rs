@@ -533,8 +533,15 @@ impl SafetyFilter {
     /// the turn re-solve stops it again (`|v| < 0.05`, `|w| < w_max / 4`). Then the
     /// target is [`WEDGE_BACK_MPS`] backwards at the same full turn, kept when it
     /// turns more (suite seed 17, case 062: it stood 3.6 s in such a V; lab's
-    /// `tests/suite.rs`). Only the target changes: the rows, and so the guarantee,
-    /// are the same, and a re-solve that cannot meet them is discarded.
+    /// `tests/suite.rs`). Backing is the mirror image: a nominal that backs at more
+    /// than 0.1 m/s, held to less than half of that by an obstacle behind, gets the
+    /// full turn that swings the rear away from it (and, wedged, pulls forward at
+    /// [`WEDGE_BACK_MPS`] while turning). A tracking law whose reference lies straight
+    /// behind the robot backs it at full speed, and its heading error sits at its
+    /// wrap (`+-pi`), so its turn rate changes sign from period to period and the held
+    /// robot stands; the turn takes it off the wrap, and the law turns it round
+    /// (suite seed 55, case 656). Only the target changes: the rows, and so the
+    /// guarantee, are the same, and a re-solve that cannot meet them is discarded.
     fn escape(&mut self, target: Command) -> (Command, FilterPath, bool) {
         let u0 = target.saturate(&self.limits);
         for (side, r) in self.escape_side.iter_mut().zip(&self.rows) {
@@ -543,17 +550,27 @@ impl SafetyFilter {
             }
         }
         let first = self.solve_rows(target);
-        let v_goal = u0.v_mps;
-        if !self.cfg.escape || first.2 || v_goal <= 0.1 || first.0.v_mps > 0.5 * v_goal {
+        // the way the nominal drives: +1 forwards, -1 backwards
+        let dir = u0.v_mps.signum();
+        let v_goal = u0.v_mps.abs();
+        if !self.cfg.escape || first.2 || v_goal <= 0.1 || dir * first.0.v_mps > 0.5 * v_goal {
             return first;
         }
-        // the most demanding row, `b = -alpha h + kappa` (normalised): smallest `h`
+        // the most demanding row ahead (behind, backing), `b = -alpha h + kappa`
+        // (normalised): smallest `h`
         let binding = (0..self.rows.len())
-            .filter(|&i| self.rows[i].residual(u0) < 0.0 && self.bearing[i][0] > 0.0)
+            .filter(|&i| self.rows[i].residual(u0) < 0.0 && dir * self.bearing[i][0] > 0.0)
             .max_by(|&i, &j| self.rows[i].b.total_cmp(&self.rows[j].b));
+        if std::env::var("DBG").is_ok() {
+            eprintln!(
+                "esc first {:?} binding {:?} bearings {:?} side {:?}",
+                first, binding, self.bearing, self.escape_side
+            );
+        }
         let Some(i) = binding else { return first };
         if self.escape_side[i] == 0.0 {
-            let away = -self.bearing[i][1];
+            // the front turns away from an obstacle ahead, the rear from one behind
+            let away = -dir * self.bearing[i][1];
             self.escape_side[i] = if away == 0.0 { 1.0 } else { away };
         }
         let turn = Command::new(target.v_mps, self.escape_side[i] * self.limits.w_max_radps);
@@ -561,10 +578,11 @@ impl SafetyFilter {
         if second.2 {
             return first;
         }
-        // wedged (a pocket whose rows forbid the turn as well): back off while turning
+        // wedged (a pocket whose rows forbid the turn as well): back off (or, backing,
+        // pull forward) while turning
         let w_max = self.limits.w_max_radps;
         if second.0.v_mps.abs() < 0.05 && second.0.w_radps.abs() < 0.25 * w_max {
-            let back = Command::new(-WEDGE_BACK_MPS, self.escape_side[i] * w_max);
+            let back = Command::new(-dir * WEDGE_BACK_MPS, self.escape_side[i] * w_max);
             let third = self.solve_rows(back);
             if !third.2 && third.0.w_radps.abs() > second.0.w_radps.abs() {
                 return third;

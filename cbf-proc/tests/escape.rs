@@ -3,16 +3,38 @@
 //! it (the stop is a stable equilibrium of pursuit and filter). With the escape the
 //! filter turns away, the robot goes round and reaches the goal, and it never enters
 //! the obstacle; without it the robot is still in front of the obstacle at the end.
+//! Backing into an obstacle behind it, the robot turns with the escape (a tracking law
+//! whose reference lies straight behind dithers at the heading error's wrap there, and
+//! the turn breaks that; suite seed 55, case 656 in lab's `tests/suite.rs`), and stands
+//! without it.
 
 mod common;
 
 use asmc_cbf::config::CbfConfig;
-use asmc_cbf::{Obstacle, Pose};
+use asmc_cbf::{Command, Obstacle, Pose};
 use cbf_proc::SafetyFilter;
 use common::{advance, goal_pursuit, DT_S, LIM, SUBSTEPS};
 
+/// Pursuit of `goal` backwards at `v_mps`: the robot's rear is steered at the goal.
+fn backing_pursuit(goal: [f64; 2], p: &Pose, v_mps: f64) -> Command {
+    let rear = Pose::new(p.x_m, p.y_m, p.theta_rad + std::f64::consts::PI);
+    let ahead = goal_pursuit(goal, &rear, v_mps);
+    Command::new(-ahead.v_mps, ahead.w_radps)
+}
+
 /// 10 s of pursuit of `goal` from `start`; the final pose and the smallest clearance.
 fn pursue(escape: bool, start: Pose, goal: [f64; 2], o: &Obstacle) -> (Pose, f64) {
+    drive(escape, start, o, |p| goal_pursuit(goal, p, 2.0))
+}
+
+/// 10 s of `nominal` from `start` through the filter; the final pose and the smallest
+/// clearance.
+fn drive(
+    escape: bool,
+    start: Pose,
+    o: &Obstacle,
+    nominal: impl Fn(&Pose) -> Command,
+) -> (Pose, f64) {
     let cfg = CbfConfig {
         escape,
         ..CbfConfig::default()
@@ -20,7 +42,7 @@ fn pursue(escape: bool, start: Pose, goal: [f64; 2], o: &Obstacle) -> (Pose, f64
     let mut f = SafetyFilter::new(&cfg, std::slice::from_ref(o), LIM).unwrap();
     let (mut p, mut min) = (start, f64::INFINITY);
     for _ in 0..500 {
-        let out = f.filter(&p, goal_pursuit(goal, &p, 2.0));
+        let out = f.filter(&p, nominal(&p));
         p = advance(&p, out.u, DT_S, SUBSTEPS, |q| {
             min = min.min(o.clearance_m(q.x_m, q.y_m));
         });
@@ -28,13 +50,15 @@ fn pursue(escape: bool, start: Pose, goal: [f64; 2], o: &Obstacle) -> (Pose, f64
     (p, min)
 }
 
+const OBSTACLE: Obstacle = Obstacle {
+    center_x_m: 0.0,
+    center_y_m: 0.0,
+    radius_m: 0.5,
+};
+
 #[test]
 fn a_robot_held_head_on_in_front_of_an_obstacle_turns_away_and_goes_round() {
-    let o = Obstacle {
-        center_x_m: 0.0,
-        center_y_m: 0.0,
-        radius_m: 0.5,
-    };
+    let o = OBSTACLE;
     // dead on the axis, and a little to either side of it
     for y0 in [0.0, 0.02, -0.03] {
         let (start, goal) = (Pose::new(-3.0, y0, 0.0), [3.0, 0.0]);
@@ -54,6 +78,34 @@ fn a_robot_held_head_on_in_front_of_an_obstacle_turns_away_and_goes_round() {
             held.x_m < o.center_x_m,
             "y0 {y0}: without the escape the robot passed ({held:?}): the case does not \
              test the deadlock"
+        );
+    }
+}
+
+#[test]
+fn a_robot_backing_head_on_into_an_obstacle_turns_away_instead_of_standing() {
+    let o = OBSTACLE;
+    for y0 in [0.0, 0.02, -0.03] {
+        // facing away from the goal, which lies straight behind the obstacle
+        let start = Pose::new(-3.0, y0, std::f64::consts::PI);
+        let back = |p: &Pose| backing_pursuit([3.0, 0.0], p, 2.0);
+        let turned = |p: &Pose| asmc_cbf::geometry::wrap_angle(p.theta_rad - start.theta_rad).abs();
+        let (end, min) = drive(true, start, &o, back);
+        assert!(
+            min > 0.0,
+            "y0 {y0}: entered the obstacle (clearance {min} m)"
+        );
+        assert!(
+            turned(&end) > 0.5,
+            "y0 {y0}: with the escape, it turned only {} rad ({end:?})",
+            turned(&end)
+        );
+        let (held, min) = drive(false, start, &o, back);
+        assert!(min > 0.0, "y0 {y0}: without the escape, clearance {min} m");
+        assert!(
+            held.x_m < o.center_x_m && turned(&held) < 0.1,
+            "y0 {y0}: without the escape the robot was not held facing away ({held:?}): \
+             the case does not test the deadlock"
         );
     }
 }

@@ -1156,3 +1156,16 @@ fn a_robot_off_its_passage_is_replanned_from_where_it_is_and_passes() {
     assert!(on.replans() && !off.replans());
     stalls_off_passes_on(&off, &on, ("216", Category::Mixed, "line"), 1.0);
 }
+
+#[test]
+fn a_robot_backing_into_a_circle_behind_it_turns_round_and_runs_through() {
+    // Suite seed 55, case 656 (`tests/data/backing-656.toml`, waypoints through
+    // sixteen circles): the robot stood at a cluster facing away from its reference;
+    // eq. 43 then backed it towards the reference at up to 3.5 m/s, a circle behind it
+    // held it, and its heading dithered at the heading error's wrap (e_theta = +-pi),
+    // 5 m behind at the end. The escape now turns a robot held backing too, and the
+    // ASMC, off the wrap, turns it round and drives it on.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/backing-656.toml");
+    let s = asmc_cbf::Scenario::load(&path).unwrap();
+    runs_through(&s, "656", Category::Mixed);
+}

@@ -104,7 +104,8 @@ pub struct CbfConfig {
     /// the binding obstacle lies ahead, the QP's target turn rate becomes a full turn
     /// away from it, kept to one side while that row binds, backing off slowly where
     /// that turn is forbidden too (a V between two circles; cbf-proc `filter.rs`,
-    /// "Escape"). The rows still decide what is safe.
+    /// "Escape"). A robot held backing into an obstacle behind it turns the same way,
+    /// its rear away from the obstacle. The rows still decide what is safe.
     #[serde(default = "yes")]
     pub escape: bool,
     /// Let the robot through a gap that the untightened rows fit through but the robust
