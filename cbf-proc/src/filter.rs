@@ -533,7 +533,7 @@ impl SafetyFilter {
     /// the turn re-solve stops it again (`|v| < 0.05`, `|w| < w_max / 4`). Then the
     /// target is [`WEDGE_BACK_MPS`] backwards at the same full turn, kept when it
     /// turns more (suite seed 17, case 062: it stood 3.6 s in such a V; lab's
-    /// `tests/suite.rs`). Backing is the mirror image: a nominal that backs at more
+    /// `tests/suite.rs`). Backing is the mirror image (`cbf.escape_backing`): a nominal that backs at more
     /// than 0.1 m/s, held to less than half of that by an obstacle behind, gets the
     /// full turn that swings the rear away from it (and, wedged, pulls forward at
     /// [`WEDGE_BACK_MPS`] while turning). A tracking law whose reference lies straight
@@ -553,7 +553,12 @@ impl SafetyFilter {
         // the way the nominal drives: +1 forwards, -1 backwards
         let dir = u0.v_mps.signum();
         let v_goal = u0.v_mps.abs();
-        if !self.cfg.escape || first.2 || v_goal <= 0.1 || dir * first.0.v_mps > 0.5 * v_goal {
+        if !self.cfg.escape
+            || (dir < 0.0 && !self.cfg.escape_backing)
+            || first.2
+            || v_goal <= 0.1
+            || dir * first.0.v_mps > 0.5 * v_goal
+        {
             return first;
         }
         // the most demanding row ahead (behind, backing), `b = -alpha h + kappa`

@@ -6,7 +6,7 @@
 //! Backing into an obstacle behind it, the robot turns with the escape (a tracking law
 //! whose reference lies straight behind dithers at the heading error's wrap there, and
 //! the turn breaks that; suite seed 55, case 656 in lab's `tests/suite.rs`), and stands
-//! without it.
+//! without it (`cbf.escape_backing = false`).
 
 mod common;
 
@@ -24,22 +24,22 @@ fn backing_pursuit(goal: [f64; 2], p: &Pose, v_mps: f64) -> Command {
 
 /// 10 s of pursuit of `goal` from `start`; the final pose and the smallest clearance.
 fn pursue(escape: bool, start: Pose, goal: [f64; 2], o: &Obstacle) -> (Pose, f64) {
-    drive(escape, start, o, |p| goal_pursuit(goal, p, 2.0))
+    let cfg = CbfConfig {
+        escape,
+        ..CbfConfig::default()
+    };
+    drive(&cfg, start, o, |p| goal_pursuit(goal, p, 2.0))
 }
 
 /// 10 s of `nominal` from `start` through the filter; the final pose and the smallest
 /// clearance.
 fn drive(
-    escape: bool,
+    cfg: &CbfConfig,
     start: Pose,
     o: &Obstacle,
     nominal: impl Fn(&Pose) -> Command,
 ) -> (Pose, f64) {
-    let cfg = CbfConfig {
-        escape,
-        ..CbfConfig::default()
-    };
-    let mut f = SafetyFilter::new(&cfg, std::slice::from_ref(o), LIM).unwrap();
+    let mut f = SafetyFilter::new(cfg, std::slice::from_ref(o), LIM).unwrap();
     let (mut p, mut min) = (start, f64::INFINITY);
     for _ in 0..500 {
         let out = f.filter(&p, nominal(&p));
@@ -90,7 +90,7 @@ fn a_robot_backing_head_on_into_an_obstacle_turns_away_instead_of_standing() {
         let start = Pose::new(-3.0, y0, std::f64::consts::PI);
         let back = |p: &Pose| backing_pursuit([3.0, 0.0], p, 2.0);
         let turned = |p: &Pose| asmc_cbf::geometry::wrap_angle(p.theta_rad - start.theta_rad).abs();
-        let (end, min) = drive(true, start, &o, back);
+        let (end, min) = drive(&CbfConfig::default(), start, &o, back);
         assert!(
             min > 0.0,
             "y0 {y0}: entered the obstacle (clearance {min} m)"
@@ -100,11 +100,18 @@ fn a_robot_backing_head_on_into_an_obstacle_turns_away_instead_of_standing() {
             "y0 {y0}: with the escape, it turned only {} rad ({end:?})",
             turned(&end)
         );
-        let (held, min) = drive(false, start, &o, back);
-        assert!(min > 0.0, "y0 {y0}: without the escape, clearance {min} m");
+        let forwards_only = CbfConfig {
+            escape_backing: false,
+            ..CbfConfig::default()
+        };
+        let (held, min) = drive(&forwards_only, start, &o, back);
+        assert!(
+            min > 0.0,
+            "y0 {y0}: escaping forwards only, clearance {min} m"
+        );
         assert!(
             held.x_m < o.center_x_m && turned(&held) < 0.1,
-            "y0 {y0}: without the escape the robot was not held facing away ({held:?}): \
+            "y0 {y0}: escaping forwards only, the robot was not held facing away ({held:?}): \
              the case does not test the deadlock"
         );
     }

@@ -175,7 +175,7 @@ fn the_summary_names_the_collisions_and_the_stalls() {
     suite.cases[w].blocked = false;
     let open = score::score(&suite.cases[w].scenario, false, &r);
     assert!(open.stall.is_stall());
-    let lag = open.lag_end_m;
+    let (lag, kind) = (open.lag_end_m, open.stall.name());
     let k = suite
         .runs
         .iter()
@@ -196,7 +196,7 @@ fn the_summary_names_the_collisions_and_the_stalls() {
         "{after}"
     );
     assert!(
-        after.contains(&format!("wall-7 (lag_and_stopped, lag {lag:.2} m")),
+        after.contains(&format!("wall-7 ({kind}, lag {lag:.2} m")),
         "{after}"
     );
     let stalls: usize = suite
@@ -595,6 +595,7 @@ fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
          amplitude_m = [4.547811745517479, 1.859589341948093]\n\
          omega_radps = 0.18613194298326843\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf]\nescape_backing = false\n\
          [cbf.shaping]\ndetour = {detour}\nreplan = false\n"
     );
     for (c, r) in [
@@ -618,6 +619,8 @@ fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
     // may be bent), and the filter alone steers the robot over the cluster into a
     // pocket: it ends more than 1.5 m behind (a stall).
     // With it, the reference is planned under the cluster, and the robot follows.
+    // (Both run without the replans from the robot and the escape for a robot held
+    // backing, each of which rescues the robot without the detour too.)
     let (off, on) = (lobe_through_a_cluster(false), lobe_through_a_cluster(true));
     assert!(!gen::is_blocked(&on), "the corridor is open");
     let run = |s: &asmc_cbf::Scenario| {
@@ -638,13 +641,15 @@ fn a_lobe_no_sideways_bend_passes_is_tracked_through_by_the_detour() {
 
 /// A straight 1 m/s path at y = 0 into a wall of eight r 0.4 circles turned 60
 /// degrees from square, a 0.20 m gap between their edges at (5, 0.03); the product
-/// defaults but `cbf.shaping.narrow`.
+/// defaults but `cbf.shaping.narrow`, and without the escape for a robot held backing
+/// (which finds the gap without the narrow plan too).
 fn slanted_gap(narrow: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"slant\"\nduration_s = 10.0\n\
          [reference]\nkind = \"waypoints\"\npoints_m = [[0.0, 0.0], [10.0, 0.0]]\n\
          speed_mps = 1.0\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf]\nescape_backing = false\n\
          [cbf.shaping]\nnarrow = {narrow}\n"
     );
     let (r, a) = (0.4, 60f64.to_radians());
@@ -908,7 +913,8 @@ fn a_gap_the_pass_discs_close_is_planned_through_and_passed() {
 /// `cbf.shaping.untie_loops`. Detours are off: with them (since the detour search
 /// is tried again at a slower-changing pace when its first smoothing cuts through a
 /// circle) the window is planned in the plane, without a loop; a bump is what loops.
-/// So are the replans from the robot, which would rescue the kept loop too.
+/// So are the replans from the robot and the escape for a robot held backing, each of
+/// which would rescue the kept loop too.
 fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"loop\"\nduration_s = 12.0\n\
@@ -917,6 +923,7 @@ fn ellipse_end_in_a_cluster(untie: bool) -> asmc_cbf::Scenario {
          semi_axes_m = [3.6093689955690658, 2.184931548340935]\n\
          omega_radps = -0.24602066879452417\nphase_rad = 3.694081620062113\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
+         [cbf]\nescape_backing = false\n\
          [cbf.shaping]\nuntie_loops = {untie}\ndetour = false\nreplan = false\n"
     );
     for (c, r) in [
@@ -1163,9 +1170,12 @@ fn a_robot_backing_into_a_circle_behind_it_turns_round_and_runs_through() {
     // sixteen circles): the robot stood at a cluster facing away from its reference;
     // eq. 43 then backed it towards the reference at up to 3.5 m/s, a circle behind it
     // held it, and its heading dithered at the heading error's wrap (e_theta = +-pi),
-    // 5 m behind at the end. The escape now turns a robot held backing too, and the
-    // ASMC, off the wrap, turns it round and drives it on.
+    // 5 m behind at the end (as without `cbf.escape_backing`). The escape now turns a
+    // robot held backing too, and the ASMC, off the wrap, turns it round and drives it
+    // on.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/backing-656.toml");
-    let s = asmc_cbf::Scenario::load(&path).unwrap();
-    runs_through(&s, "656", Category::Mixed);
+    let on = asmc_cbf::Scenario::load(&path).unwrap();
+    let off = on.with(|raw| raw.cbf.escape_backing = false).unwrap();
+    runs_through(&on, "656", Category::Mixed);
+    stalls_off_passes_on(&off, &on, ("656", Category::Mixed, "waypoints"), 0.5);
 }

@@ -104,10 +104,17 @@ pub struct CbfConfig {
     /// the binding obstacle lies ahead, the QP's target turn rate becomes a full turn
     /// away from it, kept to one side while that row binds, backing off slowly where
     /// that turn is forbidden too (a V between two circles; cbf-proc `filter.rs`,
-    /// "Escape"). A robot held backing into an obstacle behind it turns the same way,
-    /// its rear away from the obstacle. The rows still decide what is safe.
+    /// "Escape"). The rows still decide what is safe.
     #[serde(default = "yes")]
     pub escape: bool,
+    /// The escape for a robot held backing (product default true; `configs/paper/`
+    /// false; only with `escape`): when the rows take most of the backing speed away
+    /// and the binding obstacle lies behind, the full turn swings the rear away from
+    /// it, pulling forward slowly where that turn is forbidden too. A tracking law
+    /// whose reference lies straight behind the robot backs it, its heading error
+    /// sitting at the wrap, and held there it stood (cbf-proc `filter.rs`, "Escape").
+    #[serde(default = "yes")]
+    pub escape_backing: bool,
     /// Let the robot through a gap that the untightened rows fit through but the robust
     /// ones do not (`2 (margin + l) < gap < 2 (margin + l + kappa / alpha)`, 0.16 to
     /// 0.17 m with the defaults), where the robust rows would hold it in front: the two
@@ -150,6 +157,7 @@ impl CbfConfig {
             lookahead_m: 0.3,
             distance_barrier: false,
             escape: false,
+            escape_backing: false,
             relax_squeezes: false,
             robust: RobustConfig {
                 enabled: false,
@@ -176,6 +184,7 @@ impl Default for CbfConfig {
             slack_weight: d_slack(),
             distance_barrier: true,
             escape: true,
+            escape_backing: true,
             relax_squeezes: true,
             robust: RobustConfig::default(),
             shaping: ShapingConfig::default(),
