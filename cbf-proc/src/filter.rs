@@ -533,14 +533,14 @@ impl SafetyFilter {
     /// the turn re-solve stops it again (`|v| < 0.05`, `|w| < w_max / 4`). Then the
     /// target is [`WEDGE_BACK_MPS`] backwards at the same full turn, kept when it
     /// turns more (suite seed 17, case 062: it stood 3.6 s in such a V; lab's
-    /// `tests/suite.rs`). Backing is the mirror image (`cbf.escape_backing`): a nominal that backs at more
-    /// than 0.1 m/s, held to less than half of that by an obstacle behind, gets the
-    /// full turn that swings the rear away from it (and, wedged, pulls forward at
-    /// [`WEDGE_BACK_MPS`] while turning). A tracking law whose reference lies straight
-    /// behind the robot backs it at full speed, and its heading error sits at its
-    /// wrap (`+-pi`), so its turn rate changes sign from period to period and the held
-    /// robot stands; the turn takes it off the wrap, and the law turns it round
-    /// (suite seed 55, case 656). Only the target changes: the rows, and so the
+    /// `tests/suite.rs`). Backing is the mirror image (`cbf.escape_backing`): a
+    /// nominal that backs at more than 0.1 m/s, held to less than half of that by an
+    /// obstacle behind, gets the full turn that swings the rear away from it (and,
+    /// wedged, pulls forward at [`WEDGE_BACK_MPS`] while turning). A tracking law
+    /// whose reference lies straight behind the robot backs it at full speed, and its
+    /// heading error sits at its wrap (`+-pi`), so its turn rate changes sign from
+    /// period to period and the held robot stands; the turn takes it off the wrap, and
+    /// the law turns it round (suite seed 55, case 656). Only the target changes: the rows, and so the
     /// guarantee, are the same, and a re-solve that cannot meet them is discarded.
     fn escape(&mut self, target: Command) -> (Command, FilterPath, bool) {
         let u0 = target.saturate(&self.limits);
@@ -566,12 +566,6 @@ impl SafetyFilter {
         let binding = (0..self.rows.len())
             .filter(|&i| self.rows[i].residual(u0) < 0.0 && dir * self.bearing[i][0] > 0.0)
             .max_by(|&i, &j| self.rows[i].b.total_cmp(&self.rows[j].b));
-        if std::env::var("DBG").is_ok() {
-            eprintln!(
-                "esc first {:?} binding {:?} bearings {:?} side {:?}",
-                first, binding, self.bearing, self.escape_side
-            );
-        }
         let Some(i) = binding else { return first };
         if self.escape_side[i] == 0.0 {
             // the front turns away from an obstacle ahead, the rear from one behind
