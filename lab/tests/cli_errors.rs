@@ -192,3 +192,34 @@ fn unknown_controller_flag_is_refused_by_the_argument_parser() {
     assert!(stderr.contains("unknown controller `lqr`"), "{stderr}");
     assert!(!made);
 }
+
+#[test]
+fn a_suite_whose_settings_refuse_every_case_says_why() {
+    // The paper's error frame couples the yaw disturbance to the tracking error, and the
+    // default look-ahead (0.03 m) cannot reject that bound: every case is refused, and
+    // the error names the first refusal and what would fix it, not a missing category.
+    let dir = scratch("suite-refused");
+    let out_dir = dir.join("suite");
+    let out = Command::new(env!("CARGO_BIN_EXE_lab"))
+        .args(["suite", "--count", "6", "--controller", "asmc", "--quiet"])
+        .args(["--no-timing", "--no-plots", "--no-configs"])
+        .args(["--disturbance-frame", "error"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .expect("running lab");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let made = out_dir.exists();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    for n in [
+        "refuse every case",
+        "cbf.robust.disturbance_bound",
+        "lookahead_m >= 0.0440",
+    ] {
+        assert!(stderr.contains(n), "`{n}` not in stderr:\n{stderr}");
+    }
+    assert!(!stderr.contains("--only"), "{stderr}");
+    assert!(!made, "a suite folder was written for a refused suite");
+}

@@ -237,29 +237,48 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         // compare.
         let before = cases.len();
         let mut kept = Vec::with_capacity(before);
+        // The first refusal's reason, so a setting every case refuses says why.
+        let mut first_refusal: Option<String> = None;
         for mut c in cases {
-            let layered = o.layer.as_ref().is_none_or(|l| l.apply(&mut c).is_ok());
-            let framed = if o.frame.is_none() && !o.noise {
-                Some(c.scenario.clone())
-            } else {
-                c.scenario
-                    .with(|raw| {
-                        if let Some(f) = o.frame {
-                            raw.plant.disturbance.frame = f;
-                        }
-                        raw.plant.noise.enabled |= o.noise;
-                    })
-                    .ok()
-            };
-            if let (true, Some(s)) = (layered, framed) {
-                c.scenario = s;
-                kept.push(c);
+            let settled = o
+                .layer
+                .as_ref()
+                .map_or(Ok(()), |l| l.apply(&mut c))
+                .and_then(|()| {
+                    if o.frame.is_none() && !o.noise {
+                        return Ok(c.scenario.clone());
+                    }
+                    c.scenario
+                        .with(|raw| {
+                            if let Some(f) = o.frame {
+                                raw.plant.disturbance.frame = f;
+                            }
+                            raw.plant.noise.enabled |= o.noise;
+                        })
+                        .with_context(|| {
+                            format!("{} with the --disturbance-frame / --noise settings", c.name)
+                        })
+                });
+            match settled {
+                Ok(s) => {
+                    c.scenario = s;
+                    kept.push(c);
+                }
+                Err(e) => {
+                    first_refusal.get_or_insert_with(|| format!("{e:#}"));
+                }
             }
         }
-        if kept.len() < before {
+        if let Some(why) = &first_refusal {
+            if kept.is_empty() {
+                anyhow::bail!(
+                    "the --layer / --disturbance-frame / --noise settings refuse every case; \
+                     the first, {why}"
+                );
+            }
             eprintln!(
                 "lab suite: the --layer / --disturbance-frame / --noise settings refuse {} of \
-                 {before} cases (left out)",
+                 {before} cases (left out); the first, {why}",
                 before - kept.len()
             );
         }
