@@ -20,6 +20,7 @@ use asmc_cbf::config::{InitialConfig, ObstacleConfig, RawReference, RawScenario}
 use asmc_cbf::{RefSample, Scenario};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
 use std::path::Path;
@@ -206,14 +207,41 @@ pub fn is_blocked(s: &Scenario) -> bool {
 /// The whole suite: the shipped configs of `configs` (if given), the fixed cases, then
 /// `count` generated cases of `seed`.
 pub fn suite(count: usize, seed: u64, configs: Option<&Path>) -> anyhow::Result<Vec<Case>> {
+    suite_with(count, seed, configs, &|_| true, &|| {})
+}
+
+/// The category of generated case `index` (known before it is drawn).
+pub fn category_of(index: usize) -> Category {
+    Category::GENERATED[index % Category::GENERATED.len()]
+}
+
+/// [`suite`], drawing only the generated cases whose category `keep` accepts (a case
+/// keeps its number, so it is the same case as in the whole suite; the shipped and
+/// fixed cases are all returned) and calling `tick` once per case drawn, from rayon's
+/// threads. The cases are drawn in parallel: each has its own random stream
+/// ([`generate`]), so the result is the same as drawn one after the other.
+pub fn suite_with(
+    count: usize,
+    seed: u64,
+    configs: Option<&Path>,
+    keep: &(dyn Fn(Category) -> bool + Sync),
+    tick: &(dyn Fn() + Sync),
+) -> anyhow::Result<Vec<Case>> {
     let mut cases = match configs {
         Some(dir) => shipped(dir)?,
         None => Vec::new(),
     };
     cases.extend(fixed());
-    for i in 0..count {
-        cases.push(generate(seed, i)?);
-    }
+    let drawn: anyhow::Result<Vec<Case>> = (0..count)
+        .into_par_iter()
+        .filter(|&i| keep(category_of(i)))
+        .map(|i| {
+            let c = generate(seed, i);
+            tick();
+            c
+        })
+        .collect();
+    cases.extend(drawn?);
     Ok(cases)
 }
 
@@ -326,7 +354,7 @@ pub fn fixed() -> Vec<Case> {
 /// Generated case `index` of `seed` (see the module docs).
 pub fn generate(seed: u64, index: usize) -> anyhow::Result<Case> {
     let kind = KINDS[index % KINDS.len()];
-    let category = Category::GENERATED[index % Category::GENERATED.len()];
+    let category = category_of(index);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index as u64);
     let name = format!("{index:03}-{category}-{kind}");
@@ -676,6 +704,13 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     if obs.is_empty() || obs.len() > MAX_GENERATED_OBSTACLES {
         return None;
     }
+    // Blockedness first: it needs only the reference and the circles, while validating
+    // the scenario plans its shaped reference, the most of a draw's time.
+    let circles: Vec<_> = obs.iter().map(|o| o.obstacle()).collect();
+    let blocked = corridor::blocked(s0.reference(), s0.duration_s(), &circles, d.margin);
+    if want_blocked.is_some_and(|w| w != blocked) {
+        return None;
+    }
     raw.obstacles = obs;
     raw.initial = initial;
     let s = raw.validate().ok()?;
@@ -686,10 +721,7 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     if !safe_start {
         return None;
     }
-    let blocked = is_blocked(&s);
-    if want_blocked.is_some_and(|w| w != blocked) {
-        return None;
-    }
+    debug_assert_eq!(blocked, is_blocked(&s));
     Some((s, blocked))
 }
 
@@ -703,5 +735,35 @@ mod tests {
         let b = generate(7, 13).unwrap();
         assert_eq!(a.scenario.raw(), b.scenario.raw());
         assert_ne!(generate(8, 13).unwrap().scenario.raw(), a.scenario.raw());
+    }
+
+    #[test]
+    fn drawing_in_parallel_gives_the_cases_drawn_one_by_one_and_keep_draws_only_its_categories() {
+        let n = 2 * Category::GENERATED.len();
+        let ticks = std::sync::atomic::AtomicUsize::new(0);
+        let tick = || {
+            ticks.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        };
+        let all = suite_with(n, 3, None, &|_| true, &tick).unwrap();
+        let fixed_n = fixed().len();
+        assert_eq!(all.len(), fixed_n + n);
+        assert_eq!(ticks.load(std::sync::atomic::Ordering::Relaxed), n);
+        for (i, c) in all[fixed_n..].iter().enumerate() {
+            let one = generate(3, i).unwrap();
+            assert_eq!(c.name, one.name);
+            assert_eq!(c.scenario.raw(), one.scenario.raw(), "case {i}");
+            assert_eq!(c.blocked, one.blocked, "case {i}");
+        }
+        let heads = suite_with(n, 3, None, &|c| c == Category::HeadOn, &|| {}).unwrap();
+        let drawn = &heads[fixed_n..];
+        assert_eq!(drawn.len(), 2);
+        for c in drawn {
+            assert_eq!(c.category, Category::HeadOn);
+            let twin = all
+                .iter()
+                .find(|a| a.name == c.name)
+                .expect("the same case");
+            assert_eq!(c.scenario.raw(), twin.scenario.raw());
+        }
     }
 }

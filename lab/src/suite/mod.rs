@@ -23,8 +23,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// Default `--count`: ten full rounds of the generator's (kind, category) pairs; with
-/// the fixed and shipped scenarios and four controllers about 100 s of CPU, i.e. about
-/// a minute on two idle cores (README `lab suite`).
+/// the fixed and shipped scenarios and four controllers about 340 s of CPU, three
+/// minutes on two cores (README `lab suite`).
 pub const DEFAULT_COUNT: u64 = 660;
 
 /// `lab suite`.
@@ -38,8 +38,9 @@ within 1 m of the reference, obstacles inflated by cbf.margin_m) never count sta
 Excess clearance: min clearance - margin, per obstacle the reference itself enters.
 Excess clearance is aggregated over the open runs that did not stall.
 Writes DIR/suite.json, DIR/suite.csv and DIR/suite.png; the README (`lab suite`)
-defines every field. The default (670 scenarios x 4 controllers) takes about 100 s of
-CPU; the wall time is printed.
+defines every field. The default (670 scenarios x 4 controllers) takes about 340 s of
+CPU, three minutes on two cores (drawing the scenarios, a progress bar of its own,
+then the runs); both wall times are printed.
 
 Examples:
   lab suite                                   the benchmark, all four controllers
@@ -141,18 +142,12 @@ impl LayerOverride {
         toml::from_str(&text).with_context(|| format!("parsing --layer {}", path.display()))
     }
 
-    /// `case` with these settings, validated again.
-    pub fn apply(&self, case: &mut gen::Case) -> anyhow::Result<()> {
-        case.scenario = case
-            .scenario
-            .with(|raw| {
-                raw.cbf = self.cbf.clone();
-                if let Some(c) = &self.controller {
-                    raw.controller.asmc = c.asmc.clone();
-                }
-            })
-            .with_context(|| format!("{} with the --layer settings", case.name))?;
-        Ok(())
+    /// Put these settings into `raw`.
+    pub fn change(&self, raw: &mut asmc_cbf::config::RawScenario) {
+        raw.cbf = self.cbf.clone();
+        if let Some(c) = &self.controller {
+            raw.controller.asmc = c.asmc.clone();
+        }
     }
 }
 
@@ -207,6 +202,10 @@ pub struct Suite {
     pub runs: Vec<RunResult>,
     /// Wall time of the runs (generation excluded), s.
     pub wall_s: f64,
+    /// Wall time of drawing the generated scenarios, checking every case's
+    /// blockedness and applying `--layer` and the like (validating a scenario plans its
+    /// shaped reference), s.
+    pub draw_s: f64,
     pub threads: usize,
 }
 
@@ -227,45 +226,72 @@ pub fn run_case(
     .with_context(|| format!("running {} with {controller}", case.name))
 }
 
+/// A bar over `len` items named `what` when `show`, else a hidden one.
+fn progress_bar(show: bool, len: usize, what: &str) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(len as u64);
+    b.set_style(
+        ProgressStyle::with_template(&format!(
+            "suite [{{elapsed_precise}}] {{bar:40}} {{pos}}/{{len}} {what}  eta {{eta}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    b
+}
+
 /// Generate the suite and run it.
 pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
-    let mut cases = gen::suite(o.count, o.seed, o.configs.as_deref())?;
+    let keep = |c: gen::Category| o.only.is_empty() || o.only.contains(&c);
+    let to_draw = (0..o.count).filter(|&i| keep(gen::category_of(i))).count();
+    let drawing = progress_bar(o.progress, to_draw, "scenarios drawn");
+    let draw_start = Instant::now();
+    let mut cases = gen::suite_with(o.count, o.seed, o.configs.as_deref(), &keep, &|| {
+        drawing.inc(1)
+    })?;
+    drawing.finish_and_clear();
     if o.layer.is_some() || o.frame.is_some() || o.noise {
         // A case the settings refuse (e.g. a start inside the larger inflated circle of
         // a longer look-ahead or of the noise margin, or a bound the layer cannot
         // reject in the error frame) is left out and counted, so candidates still
         // compare.
         let before = cases.len();
+        // One validation per case (it plans the shaped reference again), in parallel;
+        // collected in order, so the first refusal is the first case's.
+        let settled: Vec<Result<gen::Case, String>> = cases
+            .into_par_iter()
+            .map(|mut c| {
+                let s = c
+                    .scenario
+                    .with(|raw| {
+                        if let Some(l) = &o.layer {
+                            l.change(raw);
+                        }
+                        if let Some(f) = o.frame {
+                            raw.plant.disturbance.frame = f;
+                        }
+                        raw.plant.noise.enabled |= o.noise;
+                    })
+                    .with_context(|| {
+                        format!(
+                            "{} with the --layer / --disturbance-frame / --noise settings",
+                            c.name
+                        )
+                    })
+                    .map_err(|e| format!("{e:#}"))?;
+                c.scenario = s;
+                Ok(c)
+            })
+            .collect();
         let mut kept = Vec::with_capacity(before);
         // The first refusal's reason, so a setting every case refuses says why.
         let mut first_refusal: Option<String> = None;
-        for mut c in cases {
-            let settled = o
-                .layer
-                .as_ref()
-                .map_or(Ok(()), |l| l.apply(&mut c))
-                .and_then(|()| {
-                    if o.frame.is_none() && !o.noise {
-                        return Ok(c.scenario.clone());
-                    }
-                    c.scenario
-                        .with(|raw| {
-                            if let Some(f) = o.frame {
-                                raw.plant.disturbance.frame = f;
-                            }
-                            raw.plant.noise.enabled |= o.noise;
-                        })
-                        .with_context(|| {
-                            format!("{} with the --disturbance-frame / --noise settings", c.name)
-                        })
-                });
-            match settled {
-                Ok(s) => {
-                    c.scenario = s;
-                    kept.push(c);
-                }
-                Err(e) => {
-                    first_refusal.get_or_insert_with(|| format!("{e:#}"));
+        for r in settled {
+            match r {
+                Ok(c) => kept.push(c),
+                Err(why) => {
+                    first_refusal.get_or_insert(why);
                 }
             }
         }
@@ -284,6 +310,7 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         }
         cases = kept;
     }
+    let draw_s = draw_start.elapsed().as_secs_f64();
     cases.retain(|c| o.only.is_empty() || o.only.contains(&c.category));
     if cases.is_empty() {
         anyhow::bail!("no scenario of the categories given to --only (raise --count?)");
@@ -291,18 +318,7 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
     let jobs: Vec<(usize, ControllerKind)> = (0..cases.len())
         .flat_map(|i| o.controllers.iter().map(move |&c| (i, c)))
         .collect();
-    let bar = if o.progress {
-        let b = ProgressBar::new(jobs.len() as u64);
-        b.set_style(
-            ProgressStyle::with_template(
-                "suite [{elapsed_precise}] {bar:40} {pos}/{len} runs  eta {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        b
-    } else {
-        ProgressBar::hidden()
-    };
+    let bar = progress_bar(o.progress, jobs.len(), "runs");
     let start = Instant::now();
     let runs: anyhow::Result<Vec<RunResult>> = jobs
         .par_iter()
@@ -327,6 +343,7 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         cases,
         runs: runs?,
         wall_s,
+        draw_s,
         threads: rayon::current_num_threads(),
     })
 }
@@ -382,12 +399,14 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
     let files = output::write(&suite, &dir, !a.no_plots)?;
     print!("{}", output::summary(&suite));
     println!(
-        "{} runs ({} scenarios x {} controllers) in {:.1} s wall time on {} rayon threads",
+        "{} runs ({} scenarios x {} controllers) in {:.1} s wall time on {} rayon threads, \
+         after {:.1} s drawing the scenarios",
         suite.runs.len(),
         suite.cases.len(),
         o.controllers.len(),
         suite.wall_s,
-        suite.threads
+        suite.threads,
+        suite.draw_s
     );
     for f in files {
         println!("  {}", f.display());
