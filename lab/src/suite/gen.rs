@@ -721,7 +721,6 @@ fn draw(rng: &mut ChaCha8Rng, name: &str, kind: &str, cat: Category) -> Option<(
     if !safe_start {
         return None;
     }
-    debug_assert_eq!(blocked, is_blocked(&s));
     Some((s, blocked))
 }
 

@@ -251,6 +251,9 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         drawing.inc(1)
     })?;
     drawing.finish_and_clear();
+    // The shipped and fixed cases of other categories, before the settings validate
+    // them again.
+    cases.retain(|c| keep(c.category));
     if o.layer.is_some() || o.frame.is_some() || o.noise {
         // A case the settings refuse (e.g. a start inside the larger inflated circle of
         // a longer look-ahead or of the noise margin, or a bound the layer cannot
@@ -311,7 +314,6 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         cases = kept;
     }
     let draw_s = draw_start.elapsed().as_secs_f64();
-    cases.retain(|c| o.only.is_empty() || o.only.contains(&c.category));
     if cases.is_empty() {
         anyhow::bail!("no scenario of the categories given to --only (raise --count?)");
     }
