@@ -36,7 +36,9 @@
 //! whatever the tracking error, a robot held for seconds behind an obstacle included.
 //! With eq. 83 at scale 1 and `w_max = 2` the second inequality needs
 //! `l >= 0.05 / 1.93 = 0.026 m` in the body frame and `0.044 m` in the error frame
-//! with `E = 0.5`: the default `l = 0.03` is for the body frame. A bound that
+//! with `E = 0.5`: the default `l = 0.03` is for the body frame. A config file that
+//! leaves `cbf.lookahead_m` out gets the least lever meeting the second inequality
+//! when 0.03 does not (`CbfConfig::default_lookahead_m`). A bound that
 //! fails either inequality is refused at load time, naming the bound and the limits,
 //! unless `accept_unguaranteed = true`. Beyond `E` the filter still tightens by the
 //! actual error, and a row it cannot meet takes the QP's slack: counted as infeasible.

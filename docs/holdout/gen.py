@@ -4,7 +4,7 @@
 key takes the code's defaults), drawn by a generator that shares no code with
 `lab suite`'s (lab/src/suite/gen.rs), with other distributions: obstacle radii 0.1 to
 0.9 m placed up to 1.2 m off the path, reference speeds 0.3 to 2.2 m/s, robot limits
-v_max 2 to 4 m/s and w_max 1.8 to 3 rad/s in 30 % of the cases, sensor noise on in
+v_max 2 to 4 m/s and w_max 1 to 3 rad/s in 30 % of the cases, sensor noise on in
 20 %, any of the four controllers. The suite runs them as its shipped configs and
 decides blockedness and stalls as for its own:
 
@@ -12,9 +12,9 @@ decides blockedness and stalls as for its own:
     cargo run --release --bin lab -- suite --count 0 --configs DIR --only shipped \
         --no-timing --out DIR/suite
 
-(README, "Held-out scenarios"). w_max stays at or above 1.8 rad/s: below about
-1.74 rad/s the default look-ahead (0.03 m) cannot reject eq. 83's sideways slip, and
-the config is refused with the look-ahead it needs (cbf.robust).
+(README, "Held-out scenarios"). Below about 1.74 rad/s of w_max the look-ahead 0.03 m
+cannot reject eq. 83's sideways slip; these configs leave cbf.lookahead_m out, so they
+get the lever that can (CbfConfig::default_lookahead_m).
 """
 import math
 import os
@@ -100,7 +100,7 @@ def scenario(seed, i):
         offset = [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-math.pi, math.pi)]
     plant = ""
     if rng.random() < 0.3:
-        plant = f"[plant]\nv_max_mps = {rng.uniform(2.0, 4.0):.2f}\nw_max_radps = {rng.uniform(1.8, 3.0):.2f}\n"
+        plant = f"[plant]\nv_max_mps = {rng.uniform(2.0, 4.0):.2f}\nw_max_radps = {rng.uniform(1.0, 3.0):.2f}\n"
     if rng.random() < 0.2:
         plant += ("" if plant else "[plant]\n") + "[plant.noise]\nenabled = true\n"
     controller = rng.choice(["asmc", "asmc", "pd", "backstepping", "mpc"])

@@ -144,7 +144,8 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
 
 #[test]
 fn a_bound_the_input_box_cannot_reject_is_refused_naming_bound_and_limits() {
-    let text = wall("[cbf.robust]\ndisturbance_bound = [0.1, 0.5, 0.07]\n");
+    let text =
+        wall("[cbf]\nlookahead_m = 0.03\n[cbf.robust]\ndisturbance_bound = [0.1, 0.5, 0.07]\n");
     let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
     assert!(
         e.contains("cbf.robust.disturbance_bound")
@@ -153,8 +154,10 @@ fn a_bound_the_input_box_cannot_reject_is_refused_naming_bound_and_limits() {
             && e.contains("|v| <= 3.5"),
         "{e}"
     );
-    // A larger disturbance scale is refused the same way ...
-    let e = Scenario::from_toml_str(&wall("[plant.disturbance]\nscale = 5.0\n"), "x")
+    // A larger disturbance scale with the look-ahead stated at 0.03 is refused the same
+    // way ...
+    let stated = "[plant.disturbance]\nscale = 5.0\n[cbf]\nlookahead_m = 0.03\n";
+    let e = Scenario::from_toml_str(&wall(stated), "x")
         .unwrap_err()
         .to_string();
     assert!(e.contains("cannot be rejected"), "{e}");
@@ -162,10 +165,59 @@ fn a_bound_the_input_box_cannot_reject_is_refused_naming_bound_and_limits() {
     assert!(e.contains("lookahead_m >= 0.1515"), "{e}");
     let lever = "[plant.disturbance]\nscale = 5.0\n[cbf]\nlookahead_m = 0.16\n";
     assert!(Scenario::from_toml_str(&wall(lever), "x").is_ok());
+    // ... which a config leaving the key out gets (raised 1 %, to the mm above).
+    let s = Scenario::from_toml_str(&wall("[plant.disturbance]\nscale = 5.0\n"), "x").unwrap();
+    assert_eq!(s.cbf().lookahead_m, 0.154);
     // ... unless the user accepts running without the guarantee.
     let ok =
         wall("[cbf.robust]\ndisturbance_bound = [0.1, 0.5, 0.07]\naccept_unguaranteed = true\n");
     assert!(Scenario::from_toml_str(&ok, "x").is_ok());
+    // Left out, the look-ahead is the lever that rejects the stated bound.
+    let s = Scenario::from_toml_str(
+        &wall("[cbf.robust]\ndisturbance_bound = [0.1, 0.5, 0.07]\n"),
+        "x",
+    )
+    .unwrap();
+    assert_eq!(s.cbf().lookahead_m, 0.262);
+}
+
+#[test]
+fn a_config_leaving_the_lookahead_out_gets_the_least_lever_its_robot_can_reject_with() {
+    let l = |extra: &str| {
+        Scenario::from_toml_str(&wall(extra), "x")
+            .map(|s| s.cbf().lookahead_m)
+            .map_err(|e| e.to_string())
+    };
+    // The default robot (w_max 2) keeps 0.03: 0.05 / 1.93 = 0.026 is below it.
+    assert_eq!(l(""), Ok(0.03));
+    // A slow-turning robot: 0.05 / (1.6 - 0.07) = 0.0327, raised 1 % to the mm above.
+    let slow = "[plant]\nw_max_radps = 1.6\n";
+    assert_eq!(l(slow), Ok(0.034));
+    // Stated, the value is the user's, and too short a lever is refused naming the least.
+    let e = l(&format!("{slow}[cbf]\nlookahead_m = 0.03\n")).unwrap_err();
+    assert!(e.contains("lookahead_m >= 0.0327"), "{e}");
+    // The error frame couples dth to E = 0.5: (0.05 + 0.035) / 1.93 = 0.0440.
+    let frame = "[plant.disturbance]\nframe = \"error\"\n";
+    assert_eq!(l(frame), Ok(0.045));
+    // Without the guarantee, or for the heading barrier (its own check), the default is kept.
+    assert_eq!(
+        l(&format!("{slow}[cbf.robust]\naccept_unguaranteed = true\n")),
+        Ok(0.03)
+    );
+    assert_eq!(
+        l("[plant.disturbance]\nenabled = false\n[plant]\nw_max_radps = 1.0\n"),
+        Ok(0.03)
+    );
+    // No lever rejects a bound at or above w_max: the check's error stays.
+    let e = l("[plant]\nw_max_radps = 0.06\n").unwrap_err();
+    assert!(e.contains("no lookahead_m can"), "{e}");
+    // The run's config.toml states the lever that ran.
+    let s = Scenario::from_toml_str(&wall(slow), "x").unwrap();
+    assert!(
+        s.to_toml().contains("lookahead_m = 0.034"),
+        "{}",
+        s.to_toml()
+    );
 }
 
 #[test]

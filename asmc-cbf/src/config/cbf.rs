@@ -70,7 +70,10 @@ pub struct CbfConfig {
     #[serde(default = "d_alpha")]
     pub alpha: f64,
     /// Look-ahead distance l of the barrier point, m. Default 0.03 (product; the paper
-    /// configs use 0.3, the filter before the shaping layer), range [`LOOKAHEAD_M`].
+    /// configs use 0.3, the filter before the shaping layer), raised for a config file
+    /// that leaves the key out to the least lever that rejects its disturbance bound
+    /// when 0.03 cannot ([`CbfConfig::default_lookahead_m`]: a robot turning slower
+    /// than 1.74 rad/s, or the error frame), range [`LOOKAHEAD_M`].
     /// Small is tight: the look-ahead point keeps `R + margin + l` and a gap needs
     /// `2 (margin + l)` (with the robust rows, through `relax_squeezes`). The lower limit is rejecting the disturbance across the
     /// heading, `l w_max >= dy + dth l` ([`crate::layer`]): 0.026 m for eq. 83 at
@@ -149,6 +152,40 @@ fn d_slack() -> f64 {
 }
 
 impl CbfConfig {
+    /// The look-ahead a config that leaves `cbf.lookahead_m` out gets: 0.03 m, or, when
+    /// that lever cannot reject the disturbance bound across the heading
+    /// (`dy + dth (E + l) <= l w_max`, [`crate::layer`]), the least one that can,
+    /// `(dy + dth E) / (w_max - dth)`, raised by 1 % and rounded up to the millimetre
+    /// (so the inequality holds with room, and the value reads well in the run's
+    /// config.toml). 0.03 when no lever can (`w_max <= dth`, or the bound along the
+    /// heading exceeds `v_max`; the load-time check then says why), when the guarantee
+    /// is off (`robust.enabled = false`, `accept_unguaranteed`), for the heading
+    /// formulation (its own check, over every heading), and when the plant's numbers
+    /// are out of range (their own errors report it).
+    pub fn default_lookahead_m(&self, plant: &PlantConfig) -> f64 {
+        let floor = d_lookahead();
+        if self.formulation == CbfFormulation::Heading || self.robust.accept_unguaranteed {
+            return floor;
+        }
+        let [dx, dy, dth] = self.robust.bound(plant);
+        let e = if plant.disturbance.couples_to_error() {
+            self.robust.error_bound_m
+        } else {
+            0.0
+        };
+        let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
+        if !(wmax > dth && dx + dth * e <= vmax) {
+            return floor;
+        }
+        let least = (dy + dth * e) / (wmax - dth);
+        let l = (least * 1.01 * 1000.0).ceil() / 1000.0;
+        if l.is_finite() && LOOKAHEAD_M.contains(l) {
+            l.max(floor)
+        } else {
+            floor
+        }
+    }
+
     /// The filter as it was before the safety layer (issue 8/14): look-ahead 0.3 m, no
     /// robust tightening, no shaping. `configs/paper/` runs it as the paper's baseline.
     pub fn paper() -> Self {

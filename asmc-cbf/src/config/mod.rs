@@ -393,14 +393,19 @@ impl Scenario {
         Self::from_toml_str(&text, &shown)
     }
 
-    /// Parse and validate TOML text; `origin` names it in errors.
+    /// Parse and validate TOML text; `origin` names it in errors. A `cbf.lookahead_m`
+    /// the text leaves out is derived from its plant ([`CbfConfig::default_lookahead_m`]).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let parse_error = |e: &dyn fmt::Display| ConfigError::Parse {
             path: origin.to_string(),
             message: check::clip_message(&e.to_string()),
         };
         let given: toml::Value = toml::from_str(text).map_err(|e| parse_error(&e))?;
-        let raw: RawScenario = toml::from_str(text).map_err(|e| parse_error(&e))?;
+        let mut raw: RawScenario = toml::from_str(text).map_err(|e| parse_error(&e))?;
+        let stated = |table: &str, key: &str| given.get(table).and_then(|t| t.get(key)).is_some();
+        if !stated("cbf", "lookahead_m") {
+            raw.cbf.lookahead_m = raw.cbf.default_lookahead_m(&raw.plant);
+        }
         let mut c = Checker::default();
         if let Ok(parsed) = toml::Value::try_from(&raw) {
             array_lengths(&given, &parsed, "", &mut c);
