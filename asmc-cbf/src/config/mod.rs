@@ -312,10 +312,11 @@ impl Scenario {
     pub fn with(&self, change: impl FnOnce(&mut RawScenario)) -> Result<Scenario, ConfigError> {
         let mut raw = self.raw.clone();
         change(&mut raw);
-        raw.validate().map_err(|errors| ConfigError::Override {
-            name: raw.run.name.clone(),
-            errors,
-        })
+        raw.validate_from(Some(self))
+            .map_err(|errors| ConfigError::Override {
+                name: raw.run.name.clone(),
+                errors,
+            })
     }
 
     /// The tracked reference's clock is governed ([`crate::govern`]): the safety
@@ -433,6 +434,14 @@ impl RawScenario {
     /// Check every field and build the typed scenario. All failures are reported at
     /// once.
     pub fn validate(&self) -> Result<Scenario, Invalid> {
+        self.validate_from(None)
+    }
+
+    /// [`RawScenario::validate`], taking the shaped reference and its retiming from
+    /// `prior` when this raw differs from `prior`'s only in `run.controller` and
+    /// `run.seed`, which neither reads: planning them is most of a validation's time
+    /// (the suite sets the controller of every case for each run, `lab::with_overrides`).
+    fn validate_from(&self, prior: Option<&Scenario>) -> Result<Scenario, Invalid> {
         let mut c = Checker::default();
         let r = &self.run;
         r.check(&mut c);
@@ -507,15 +516,27 @@ impl RawScenario {
         let (Some(reference), Some(initial)) = (reference, initial) else {
             unreachable!("a missing reference or start pose was reported as an error above");
         };
-        let shaped = self.shaped(&reference, &obstacles, &robust).map(|mut sh| {
-            let f = &self.cbf.shaping;
-            if f.turn_at_start && f.retime {
-                let cap = f.retime_turn_fraction * self.plant.w_max_radps;
-                sh.turn_at_start(initial.theta_rad, cap);
-            }
-            sh
+        let same_plan = prior.filter(|p| {
+            let mut other = self.clone();
+            other.run.controller = p.raw.run.controller;
+            other.run.seed = p.raw.run.seed;
+            other == p.raw
         });
-        let warp = self.warp(shaped.as_ref());
+        let (shaped, warp) = match same_plan {
+            Some(p) => (p.shaped.clone(), p.warp.clone()),
+            None => {
+                let shaped = self.shaped(&reference, &obstacles, &robust).map(|mut sh| {
+                    let f = &self.cbf.shaping;
+                    if f.turn_at_start && f.retime {
+                        let cap = f.retime_turn_fraction * self.plant.w_max_radps;
+                        sh.turn_at_start(initial.theta_rad, cap);
+                    }
+                    sh
+                });
+                let warp = self.warp(shaped.as_ref());
+                (shaped, warp)
+            }
+        };
         Ok(Scenario {
             raw: self.clone(),
             dt_s: period,
@@ -759,6 +780,30 @@ kind = "paper_ellipse"
         );
         let e = Scenario::from_toml_str(&text, "x").unwrap_err().to_string();
         assert!(e.contains("unknown field") && e.contains("blend"), "{e}");
+    }
+
+    #[test]
+    fn an_override_of_controller_or_seed_keeps_the_plan_and_any_other_replans() {
+        let text = format!("{MIN}\n[[obstacles]]\ncenter_m = [-4.0, 2.0]\nradius_m = 0.4\n");
+        let s = Scenario::from_toml_str(&text, "x").unwrap();
+        assert!(s.shaped().is_some());
+        let run = |r: &mut RawScenario| {
+            r.run.controller = ControllerKind::Pd;
+            r.run.seed = 7;
+        };
+        let mut raw = s.raw().clone();
+        run(&mut raw);
+        // The reused plan is the one a validation from scratch makes.
+        assert_eq!(s.with(run).unwrap(), raw.validate().unwrap());
+        // A plan input changed with them is planned again.
+        let wider = |r: &mut RawScenario| {
+            run(r);
+            r.cbf.shaping.width_m = 1.2;
+        };
+        let w = s.with(wider).unwrap();
+        wider(&mut raw);
+        assert_eq!(w, raw.validate().unwrap());
+        assert_ne!(w.shaped(), s.shaped());
     }
 
     #[test]

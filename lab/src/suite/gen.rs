@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Length of every generated and fixed scenario, s.
 pub const DURATION_S: f64 = 12.0;
@@ -228,8 +228,8 @@ pub fn suite_with(
     tick: &(dyn Fn() + Sync),
 ) -> anyhow::Result<Vec<Case>> {
     let mut cases = match configs {
-        Some(dir) => shipped(dir)?,
-        None => Vec::new(),
+        Some(dir) if keep(Category::Shipped) => shipped_with(dir, tick)?,
+        _ => Vec::new(),
     };
     cases.extend(fixed());
     let drawn: anyhow::Result<Vec<Case>> = (0..count)
@@ -245,10 +245,8 @@ pub fn suite_with(
     Ok(cases)
 }
 
-/// Every `*.toml` directly in `dir`, in file-name order, as run by `lab sim` except
-/// that a `[hil]` section is dropped (the suite simulates the controller; the rest of
-/// the scenario is unchanged).
-pub fn shipped(dir: &Path) -> anyhow::Result<Vec<Case>> {
+/// Every `*.toml` directly in `dir`, in file-name order.
+pub fn shipped_paths(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let entries = std::fs::read_dir(dir)
         .with_context(|| format!("reading the configs folder {}", dir.display()))?;
     let mut paths: Vec<_> = entries
@@ -256,25 +254,45 @@ pub fn shipped(dir: &Path) -> anyhow::Result<Vec<Case>> {
         .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "toml"))
         .collect();
     paths.sort();
-    let mut cases = Vec::with_capacity(paths.len());
-    for p in paths {
-        let s = Scenario::load(&p)?
-            .with(|raw| raw.hil = None)
-            .with_context(|| format!("{} without [hil]", p.display()))?;
-        let name = p.file_stem().map_or_else(
-            || s.name().to_string(),
-            |x| x.to_string_lossy().into_owned(),
-        );
-        cases.push(Case {
-            name,
-            category: Category::Shipped,
-            origin: Origin::Shipped(p.display().to_string()),
-            kind: kind_of(&s.raw().reference),
-            blocked: is_blocked(&s),
-            scenario: s,
-        });
-    }
-    Ok(cases)
+    Ok(paths)
+}
+
+/// Every `*.toml` directly in `dir`, in file-name order, as run by `lab sim` except
+/// that a `[hil]` section is dropped (the suite simulates the controller; the rest of
+/// the scenario is unchanged).
+pub fn shipped(dir: &Path) -> anyhow::Result<Vec<Case>> {
+    shipped_with(dir, &|| {})
+}
+
+/// [`shipped`], loading the files in parallel (each plans its shaped reference),
+/// calling `tick` once per file loaded. A folder with several bad files names the
+/// first in file-name order.
+fn shipped_with(dir: &Path, tick: &(dyn Fn() + Sync)) -> anyhow::Result<Vec<Case>> {
+    let loaded: Vec<anyhow::Result<Case>> = shipped_paths(dir)?
+        .into_par_iter()
+        .map(|p| {
+            let mut s = Scenario::load(&p)?;
+            if s.raw().hil.is_some() {
+                s = s
+                    .with(|raw| raw.hil = None)
+                    .with_context(|| format!("{} without [hil]", p.display()))?;
+            }
+            let name = p.file_stem().map_or_else(
+                || s.name().to_string(),
+                |x| x.to_string_lossy().into_owned(),
+            );
+            tick();
+            Ok(Case {
+                name,
+                category: Category::Shipped,
+                origin: Origin::Shipped(p.display().to_string()),
+                kind: kind_of(&s.raw().reference),
+                blocked: is_blocked(&s),
+                scenario: s,
+            })
+        })
+        .collect();
+    loaded.into_iter().collect()
 }
 
 /// A scenario with the code's defaults, `reference` and nothing else.

@@ -23,7 +23,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// Default `--count`: ten full rounds of the generator's (kind, category) pairs; with
-/// the fixed and shipped scenarios and four controllers about 340 s of CPU, three
+/// the fixed and shipped scenarios and four controllers about 220 s of CPU, two
 /// minutes on two cores (README `lab suite`).
 pub const DEFAULT_COUNT: u64 = 660;
 
@@ -38,8 +38,8 @@ within 1 m of the reference, obstacles inflated by cbf.margin_m) never count sta
 Excess clearance: min clearance - margin, per obstacle the reference itself enters.
 Excess clearance is aggregated over the open runs that did not stall.
 Writes DIR/suite.json, DIR/suite.csv and DIR/suite.png; the README (`lab suite`)
-defines every field. The default (670 scenarios x 4 controllers) takes about 340 s of
-CPU, three minutes on two cores (drawing the scenarios, a progress bar of its own,
+defines every field. The default (670 scenarios x 4 controllers) takes about 220 s of
+CPU, two minutes on two cores (drawing the scenarios, a progress bar of its own,
 then the runs); both wall times are printed.
 
 Examples:
@@ -244,7 +244,11 @@ fn progress_bar(show: bool, len: usize, what: &str) -> ProgressBar {
 /// Generate the suite and run it.
 pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
     let keep = |c: gen::Category| o.only.is_empty() || o.only.contains(&c);
-    let to_draw = (0..o.count).filter(|&i| keep(gen::category_of(i))).count();
+    let shipped = match &o.configs {
+        Some(dir) if keep(gen::Category::Shipped) => gen::shipped_paths(dir)?.len(),
+        _ => 0,
+    };
+    let to_draw = shipped + (0..o.count).filter(|&i| keep(gen::category_of(i))).count();
     let drawing = progress_bar(o.progress, to_draw, "scenarios drawn");
     let draw_start = Instant::now();
     let mut cases = gen::suite_with(o.count, o.seed, o.configs.as_deref(), &keep, &|| {
