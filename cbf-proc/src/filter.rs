@@ -525,8 +525,9 @@ impl SafetyFilter {
     /// filter (Reis et al., "CBF-based QPs introduce undesirable asymptotically stable
     /// equilibria", 2021). So when the feasible solution keeps less than half of the
     /// forward speed the nominal asks for, and the binding obstacle (the violated row
-    /// with the largest right-hand side, i.e. the smallest `h`) lies ahead, the problem is solved again with the target
-    /// turn rate `w = side w_max`: a full turn away from that obstacle, to the side it
+    /// with the largest right-hand side, i.e. the smallest `h`) lies ahead, the
+    /// problem is solved again with the target turn rate `w = side w_max`: a full
+    /// turn away from that obstacle, to the side it
     /// chose first for as long as its row stays violated by the nominal command (no
     /// dithering between sides). A robot nosed into the V between two circles is
     /// *wedged*: the look-ahead point's swing would cut into one row or the other, so
@@ -540,8 +541,9 @@ impl SafetyFilter {
     /// whose reference lies straight behind the robot backs it at full speed, and its
     /// heading error sits at its wrap (`+-pi`), so its turn rate changes sign from
     /// period to period and the held robot stands; the turn takes it off the wrap, and
-    /// the law turns it round (suite seed 55, case 656). Only the target changes: the rows, and so the
-    /// guarantee, are the same, and a re-solve that cannot meet them is discarded.
+    /// the law turns it round (suite seed 55, case 656). Only the target changes: the
+    /// rows, and so the guarantee, are the same, and a re-solve that cannot meet them
+    /// is discarded.
     fn escape(&mut self, target: Command) -> (Command, FilterPath, bool) {
         let u0 = target.saturate(&self.limits);
         for (side, r) in self.escape_side.iter_mut().zip(&self.rows) {

@@ -75,10 +75,11 @@ pub struct CbfConfig {
     /// when 0.03 cannot ([`CbfConfig::default_lookahead_m`]: a robot turning slower
     /// than 1.74 rad/s, or the error frame), range [`LOOKAHEAD_M`].
     /// Small is tight: the look-ahead point keeps `R + margin + l` and a gap needs
-    /// `2 (margin + l)` (with the robust rows, through `relax_squeezes`). The lower limit is rejecting the disturbance across the
-    /// heading, `l w_max >= dy + dth l` ([`crate::layer`]): 0.026 m for eq. 83 at
-    /// scale 1 and `w_max = 2`, so 0.03 covers scale <= 1.15; a larger bound is
-    /// refused at load time with a message that names the lever it needs.
+    /// `2 (margin + l)` (with the robust rows, through `relax_squeezes`). The lower
+    /// limit is rejecting the disturbance across the heading,
+    /// `l w_max >= dy + dth l` ([`crate::layer`]): 0.026 m for eq. 83 at scale 1 and
+    /// `w_max = 2`, so 0.03 covers scale <= 1.15; a stated lever too short for the
+    /// bound is refused at load time with a message that names the lever it needs.
     #[serde(default = "d_lookahead")]
     pub lookahead_m: f64,
     /// Extra safety margin added to every radius, m. Default 0.05, range [`MARGIN_M`].
@@ -414,7 +415,8 @@ pub struct ShapingConfig {
     #[serde(default = "yes")]
     pub enabled: bool,
     /// Clearance the shaped path keeps beyond the radius at which the filter's
-    /// look-ahead row lets a tangential pass through, m. Default 0.03, range [`SHAPING_CLEARANCE_M`].
+    /// look-ahead row lets a tangential pass through, m. Default 0.03, range
+    /// [`SHAPING_CLEARANCE_M`].
     #[serde(default = "d_shape_clear")]
     pub clearance_m: f64,
     /// Smoothing length along the path (Gaussian standard deviation), m. Longer is
