@@ -221,6 +221,21 @@ fn a_config_leaving_the_lookahead_out_gets_the_least_lever_its_robot_can_reject_
 }
 
 #[test]
+fn a_layer_file_leaving_the_lookahead_out_derives_it_per_scenario_as_a_config_does() {
+    let slow = Scenario::from_toml_str(&wall("[plant]\nw_max_radps = 1.6\n"), "x").unwrap();
+    let lever = |layer: &str| {
+        let layer = lab::suite::LayerOverride::from_toml_str(layer).unwrap();
+        let mut raw = slow.raw().clone();
+        layer.change(&mut raw);
+        raw.cbf.lookahead_m
+    };
+    // Left out: the slow robot's own lever, not CbfConfig's 0.03 (which it would refuse).
+    assert_eq!(lever("[cbf]\nalpha = 2.0\n"), 0.034);
+    // Stated: the file's value, checked as given when the case is validated.
+    assert_eq!(lever("[cbf]\nlookahead_m = 0.05\n"), 0.05);
+}
+
+#[test]
 fn a_start_inside_the_inflated_obstacle_is_refused_before_the_run() {
     let text = "[run]\nname = \"t\"\nduration_s = 5.0\n[reference]\nkind = \"line\"\nvelocity_mps = [1.0, 0.0]\n\
                 [[obstacles]]\ncenter_m = [0.5, 0.0]\nradius_m = 0.4\n";

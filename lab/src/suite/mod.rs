@@ -125,6 +125,11 @@ pub struct LayerOverride {
     pub cbf: asmc_cbf::config::CbfConfig,
     #[serde(default)]
     pub controller: Option<LayerController>,
+    /// Whether the file states `cbf.lookahead_m`. One that leaves it out gives each
+    /// scenario the lever derived from its own plant, as a config file that leaves it
+    /// out does ([`asmc_cbf::config::CbfConfig::default_lookahead_m`]).
+    #[serde(skip)]
+    pub lookahead_stated: bool,
 }
 
 /// `[controller]` of a `--layer` file: only the ASMC.
@@ -139,12 +144,26 @@ impl LayerOverride {
     pub fn load(path: &std::path::Path) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading --layer {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("parsing --layer {}", path.display()))
+        Self::from_toml_str(&text).with_context(|| format!("parsing --layer {}", path.display()))
+    }
+
+    /// Parse a `--layer` file's text.
+    pub fn from_toml_str(text: &str) -> Result<Self, toml::de::Error> {
+        let mut layer: Self = toml::from_str(text)?;
+        let given: toml::Value = toml::from_str(text)?;
+        layer.lookahead_stated = given
+            .get("cbf")
+            .and_then(|t| t.get("lookahead_m"))
+            .is_some();
+        Ok(layer)
     }
 
     /// Put these settings into `raw`.
     pub fn change(&self, raw: &mut asmc_cbf::config::RawScenario) {
         raw.cbf = self.cbf.clone();
+        if !self.lookahead_stated {
+            raw.cbf.lookahead_m = raw.cbf.default_lookahead_m(&raw.plant);
+        }
         if let Some(c) = &self.controller {
             raw.controller.asmc = c.asmc.clone();
         }
@@ -272,11 +291,13 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
                 let s = c
                     .scenario
                     .with(|raw| {
-                        if let Some(l) = &o.layer {
-                            l.change(raw);
-                        }
+                        // The frame first: a layer that leaves the lever out derives
+                        // it for the frame the case runs in.
                         if let Some(f) = o.frame {
                             raw.plant.disturbance.frame = f;
+                        }
+                        if let Some(l) = &o.layer {
+                            l.change(raw);
                         }
                         raw.plant.noise.enabled |= o.noise;
                     })
