@@ -425,8 +425,10 @@ pub struct ShapingConfig {
     #[serde(default = "d_shape_width")]
     pub width_m: f64,
     /// Largest sideways deformation, m: an obstacle set that needs more is left to the
-    /// filter (which then stops the robot: `blocked`). Default 1.5, range
-    /// [`SHAPING_MAX_OFFSET_M`].
+    /// filter (which then stops the robot: `blocked`). Default 1.7 (1.5 until
+    /// 2026-12-25, which left two open cases to stall in front of a cluster: seed 48's
+    /// 205 of the suite, whose way round needs about 1.58 m, and a held-out one;
+    /// README "Safety layer"), range [`SHAPING_MAX_OFFSET_M`].
     #[serde(default = "d_shape_max")]
     pub max_offset_m: f64,
     /// Retime the shaped reference in its steep spans ([`crate::retime`]): where the
@@ -533,7 +535,7 @@ fn d_shape_width() -> f64 {
     0.6
 }
 fn d_shape_max() -> f64 {
-    1.5
+    1.7
 }
 
 impl Default for ShapingConfig {
