@@ -583,12 +583,17 @@ fn circle(c: [f64; 2], r: f64) -> String {
     )
 }
 
+/// The bend limit (`cbf.shaping.max_offset_m`) the feature tests below were made at,
+/// the default until 2026-12-25. With 1.7, the default since, their cases no longer
+/// stall without the feature (the lobe's detour, the cluster gap's narrow plan, the
+/// backing escape; the corner's plan has no steep span), so they would test nothing.
+const BEND_MADE_AT_M: f64 = 1.5;
+
 /// Suite seed 17, case 359: a lobe of a figure-eight through a cluster of eight
 /// circles, with the product defaults (disturbances on, no sensor noise, as the
 /// suite runs it), without the replans from the robot (they would rescue it without
-/// the detour too: this is the detour's test) and at the 1.5 m of bend the shaping
-/// had (`max_offset_m`, the default until 2026-12-25: with 1.7 the run without the
-/// detour does not stall either, so the case would test nothing). `detour` is `cbf.shaping.detour`.
+/// the detour too: this is the detour's test), at [`BEND_MADE_AT_M`]. `detour` is
+/// `cbf.shaping.detour`.
 fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"lobe\"\nduration_s = 12.0\n\
@@ -598,7 +603,7 @@ fn lobe_through_a_cluster(detour: bool) -> asmc_cbf::Scenario {
          omega_radps = 0.18613194298326843\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
          [cbf]\nescape_backing = false\n\
-         [cbf.shaping]\ndetour = {detour}\nreplan = false\nmax_offset_m = 1.5\n"
+         [cbf.shaping]\ndetour = {detour}\nreplan = false\nmax_offset_m = {BEND_MADE_AT_M}\n"
     );
     for (c, r) in [
         ([5.576023466488451, -0.1548355374101166], 0.338368831456026),
@@ -715,9 +720,7 @@ fn passes_with_a_narrow_plan_only(
 
 /// Suite seed 63, case 227: a figure-eight lobe into a cluster of thirteen circles
 /// whose only way through is a narrow gap between the cluster and a circle below it;
-/// the product defaults but `cbf.shaping.narrow`, at the 1.5 m of bend the shaping had
-/// (`max_offset_m`, the default until 2026-12-25; with 1.7 the run without the narrow
-/// plan does not stall either).
+/// the product defaults but `cbf.shaping.narrow`, at [`BEND_MADE_AT_M`].
 fn cluster_gap(narrow: bool) -> asmc_cbf::Scenario {
     let mut text = format!(
         "[run]\nname = \"neck\"\nduration_s = 12.0\n\
@@ -726,7 +729,7 @@ fn cluster_gap(narrow: bool) -> asmc_cbf::Scenario {
          amplitude_m = [3.9400242017376295, 2.470010016789185]\n\
          omega_radps = 0.13586322292947683\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
-         [cbf.shaping]\nnarrow = {narrow}\nmax_offset_m = 1.5\n"
+         [cbf.shaping]\nnarrow = {narrow}\nmax_offset_m = {BEND_MADE_AT_M}\n"
     );
     for (c, r) in [
         ([2.2426603171952206, 2.8228404475521844], 0.4885208328985746),
@@ -776,10 +779,8 @@ fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
     // steep, so the window is planned in the plane; the detour starts within its
     // Gaussians' reach of the corner, and unless the corner is retimed with it the
     // robot comes out of the corner late, cuts inside the detour and stops in the
-    // pocket between the circles (it stood still for 6.9 s). At the 1.5 m of bend the
-    // shaping had (`max_offset_m`, the default until 2026-12-25): with 1.7 the plan
-    // has no steep span, so there is no corner to slow.
-    let mut text = String::from(
+    // pocket between the circles (it stood still for 6.9 s). At BEND_MADE_AT_M.
+    let mut text = format!(
         "[run]\nname = \"corner\"\nduration_s = 12.0\n\
          [reference]\nkind = \"waypoints\"\n\
          points_m = [[1.9872664299406604, 0.45987838023344185], \
@@ -788,7 +789,7 @@ fn a_sharp_corner_of_the_task_just_before_a_detour_is_slowed_with_it() {
          [4.431421741967334, -11.675249449065001]]\n\
          speed_mps = 1.2685283828816265\ncorner_blend_s = 0.5\n\
          [plant.disturbance]\nenabled = true\n[plant.noise]\nenabled = false\n\
-         [cbf.shaping]\nmax_offset_m = 1.5\n",
+         [cbf.shaping]\nmax_offset_m = {BEND_MADE_AT_M}\n",
     );
     for c in [
         [0.385609685877325, -4.2508174709296185],
@@ -1179,12 +1180,11 @@ fn a_robot_backing_into_a_circle_behind_it_turns_round_and_runs_through() {
     // held it, and its heading dithered at the heading error's wrap (e_theta = +-pi),
     // 5 m behind at the end (as without `cbf.escape_backing`). The escape now turns a
     // robot held backing too, and the ASMC, off the wrap, turns it round and drives it
-    // on. At the 1.5 m of bend the shaping had (`max_offset_m`, the default until
-    // 2026-12-25): with 1.7 the run without the escape does not stall either.
+    // on. At BEND_MADE_AT_M.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/backing-656.toml");
     let on = asmc_cbf::Scenario::load(&path)
         .unwrap()
-        .with(|raw| raw.cbf.shaping.max_offset_m = 1.5)
+        .with(|raw| raw.cbf.shaping.max_offset_m = BEND_MADE_AT_M)
         .unwrap();
     let off = on.with(|raw| raw.cbf.escape_backing = false).unwrap();
     runs_through(&on, "656", Category::Mixed);

@@ -187,6 +187,23 @@ impl CbfConfig {
         }
     }
 
+    /// Whether a TOML file's text, parsed as `given`, states `cbf.lookahead_m`.
+    pub fn states_lookahead(given: &toml::Value) -> bool {
+        given
+            .get("cbf")
+            .and_then(|t| t.get("lookahead_m"))
+            .is_some()
+    }
+
+    /// Keep a stated look-ahead as it is; give one left out the default for `plant`
+    /// ([`Self::default_lookahead_m`]). A config file and a `lab suite --layer` file
+    /// both settle theirs this way.
+    pub fn settle_lookahead(&mut self, stated: bool, plant: &PlantConfig) {
+        if !stated {
+            self.lookahead_m = self.default_lookahead_m(plant);
+        }
+    }
+
     /// The filter as it was before the safety layer (issue 8/14): look-ahead 0.3 m, no
     /// robust tightening, no shaping. `configs/paper/` runs it as the paper's baseline.
     pub fn paper() -> Self {

@@ -403,10 +403,8 @@ impl Scenario {
         };
         let given: toml::Value = toml::from_str(text).map_err(|e| parse_error(&e))?;
         let mut raw: RawScenario = toml::from_str(text).map_err(|e| parse_error(&e))?;
-        let stated = |table: &str, key: &str| given.get(table).and_then(|t| t.get(key)).is_some();
-        if !stated("cbf", "lookahead_m") {
-            raw.cbf.lookahead_m = raw.cbf.default_lookahead_m(&raw.plant);
-        }
+        raw.cbf
+            .settle_lookahead(CbfConfig::states_lookahead(&given), &raw.plant);
         let mut c = Checker::default();
         if let Ok(parsed) = toml::Value::try_from(&raw) {
             array_lengths(&given, &parsed, "", &mut c);

@@ -149,21 +149,18 @@ impl LayerOverride {
 
     /// Parse a `--layer` file's text.
     pub fn from_toml_str(text: &str) -> Result<Self, toml::de::Error> {
-        let mut layer: Self = toml::from_str(text)?;
         let given: toml::Value = toml::from_str(text)?;
-        layer.lookahead_stated = given
-            .get("cbf")
-            .and_then(|t| t.get("lookahead_m"))
-            .is_some();
-        Ok(layer)
+        let lookahead_stated = asmc_cbf::config::CbfConfig::states_lookahead(&given);
+        Ok(Self {
+            lookahead_stated,
+            ..given.try_into()?
+        })
     }
 
     /// Put these settings into `raw`.
     pub fn change(&self, raw: &mut asmc_cbf::config::RawScenario) {
         raw.cbf = self.cbf.clone();
-        if !self.lookahead_stated {
-            raw.cbf.lookahead_m = raw.cbf.default_lookahead_m(&raw.plant);
-        }
+        raw.cbf.settle_lookahead(self.lookahead_stated, &raw.plant);
         if let Some(c) = &self.controller {
             raw.controller.asmc = c.asmc.clone();
         }
