@@ -218,6 +218,10 @@ pub enum Command {
     /// parallel; collisions, stalls, RMSE, excess clearance, step-time p99 into
     /// suite.json, suite.csv and suite.png.
     Suite(suite::SuiteArgs),
+    /// What a change did to the suite: two builds' suite.json (or folders of them, one
+    /// per seed) run for run; stalls and collisions fixed and new, runs changed, RMSE
+    /// and clearance moves, excess clearance before and after.
+    Diff(suite::diff::DiffArgs),
     /// Replay a live run (`runtime run`'s folder) period for period: each period's
     /// command source from live.csv (fresh, hold, brake, with the faults) applied in the
     /// same order. Prints the first period where replay and record differ (exit 1).
@@ -252,6 +256,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Complexity(a) => studies::run_complexity(a),
         Command::Report(a) => studies::run_report(a),
         Command::Suite(a) => suite::run(a),
+        Command::Diff(a) => suite::diff::run(a),
         Command::Replay(a) => replay::run(a),
     }
 }

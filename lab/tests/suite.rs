@@ -1190,3 +1190,167 @@ fn a_robot_backing_into_a_circle_behind_it_turns_round_and_runs_through() {
     runs_through(&on, "656", Category::Mixed);
     stalls_off_passes_on(&off, &on, ("656", Category::Mixed, "waypoints"), 0.5);
 }
+
+/// `lab diff`: two builds' suites (here: the product layer and the paper's filter, on
+/// the same small suite) compared run for run; every count it prints is recounted here
+/// from the two suites' own scores.
+#[test]
+fn diff_counts_what_changed_between_two_suites_run_for_run() {
+    use lab::suite::diff::{self, SuiteName, Suites};
+    let before = run_suite(&small(false)).unwrap();
+    let paper = lab::suite::LayerOverride::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/layer/A-paper.toml"),
+    )
+    .unwrap();
+    let after = run_suite(&SuiteOptions {
+        layer: Some(paper),
+        ..small(false)
+    })
+    .unwrap();
+    let side = |s: &lab::suite::Suite| -> Suites {
+        [(SuiteName("s9".into()), output::to_json(s))]
+            .into_iter()
+            .collect()
+    };
+    let steps = diff::Steps {
+        rmse_m: 0.02,
+        clearance_m: 0.03,
+    };
+    let d = diff::diff(&side(&before), &side(&after), steps).unwrap();
+    assert_eq!(d.suites, ["s9"]);
+    assert_eq!(d.controllers.len(), 2);
+    let mut anything = 0;
+    for c in &d.controllers {
+        // (case, score, blocked) of this controller's runs
+        struct Run {
+            case: String,
+            score: score::Score,
+            blocked: bool,
+        }
+        let runs = |s: &lab::suite::Suite| -> Vec<Run> {
+            s.runs
+                .iter()
+                .filter(|r| r.controller.to_string() == c.controller)
+                .map(|r| Run {
+                    case: s.cases[r.case].name.clone(),
+                    score: r.score.clone(),
+                    blocked: s.cases[r.case].blocked,
+                })
+                .collect()
+        };
+        let (a, b) = (runs(&before), runs(&after));
+        // a case the layer refuses is left out of its suite (and out of the diff)
+        let pairs: Vec<(&Run, &Run)> = a
+            .iter()
+            .filter_map(|x| b.iter().find(|y| y.case == x.case).map(|y| (x, y)))
+            .collect();
+        assert_eq!(d.only_base, 2 * (a.len() - pairs.len()));
+        let count = |f: &dyn Fn(&Run, &Run) -> bool| pairs.iter().filter(|(x, y)| f(x, y)).count();
+        let stall = |r: &Run| !r.blocked && r.score.stall.is_stall();
+        let dx = |x: &Run, y: &Run| y.score.rmse_x_m - x.score.rmse_x_m;
+        assert_eq!(c.runs, pairs.len());
+        assert_eq!(c.changed, count(&|x, y| x.score != y.score));
+        assert_eq!(
+            c.changed_open,
+            count(&|x, y| x.score != y.score && !x.blocked)
+        );
+        assert_eq!(c.stalls, [count(&|x, _| stall(x)), count(&|_, y| stall(y))]);
+        assert_eq!(c.stalls_new.len(), count(&|x, y| !stall(x) && stall(y)));
+        assert_eq!(c.stalls_fixed.len(), count(&|x, y| stall(x) && !stall(y)));
+        for (x, y) in &pairs {
+            if !stall(x) && stall(y) {
+                let named = c
+                    .stalls_new
+                    .iter()
+                    .any(|n| n.starts_with(&format!("s9/{} (", y.case)));
+                assert!(
+                    named,
+                    "{} not named among the new stalls {:?}",
+                    y.case, c.stalls_new
+                );
+            }
+        }
+        assert_eq!(
+            c.collisions_new.len(),
+            count(&|x, y| !x.score.collision && y.score.collision)
+        );
+        assert_eq!(c.rmse_grew, count(&|x, y| !x.blocked && dx(x, y) > 0.02));
+        assert_eq!(c.rmse_fell, count(&|x, y| !x.blocked && dx(x, y) < -0.02));
+        let kind: ControllerKind = c.controller.parse().unwrap();
+        let p95 = |s: &lab::suite::Suite| output::aggregate(s, kind).excess_clearance.p95_m;
+        assert_eq!(c.excess[0][1], p95(&before));
+        assert_eq!(c.excess[1][1], p95(&after));
+        anything += c.changed + c.stalls_new.len();
+    }
+    // the paper's filter moves the robot differently from the product layer's
+    assert!(anything > 0, "nothing changed: the test compares nothing");
+
+    // A suite against itself: nothing changed.
+    let same = diff::diff(&side(&before), &side(&before), steps).unwrap();
+    for c in &same.controllers {
+        assert_eq!((c.changed, c.rmse_grew, c.blocked_further), (0, 0, 0));
+        assert!(c.stalls_new.is_empty() && c.stalls_fixed.is_empty());
+    }
+
+    // The binary, on folders of per-seed folders as `lab suite --out` writes them, and
+    // its refusals.
+    let dir = scratch("diff");
+    for (name, s) in [("base", &before), ("new", &after)] {
+        output::write(s, &dir.join(name).join("s9"), false).unwrap();
+    }
+    let arg = |p: &str| dir.join(p).to_str().unwrap().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_lab"))
+        .args(["diff", &arg("base"), &arg("new")])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for c in &d.controllers {
+        let line = format!("  stalls (open)     {} -> {};", c.stalls[0], c.stalls[1]);
+        assert!(text.contains(&line), "{line:?} not in\n{text}");
+        assert!(
+            text.contains(&format!(
+                "{}: {} runs, {} changed",
+                c.controller, c.runs, c.changed
+            )),
+            "{text}"
+        );
+    }
+    // a different seed is not the same cases
+    let other = dir.join("other").join("s9");
+    output::write(&before, &other, false).unwrap();
+    let json = other.join("suite.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    v["suite"]["seed"] = 10.into();
+    std::fs::write(&json, serde_json::to_vec(&v).unwrap()).unwrap();
+    for (args, needle) in [
+        (
+            vec![arg("base"), arg("other")],
+            "a different `seed` (9 against 10)",
+        ),
+        (vec![arg("base"), arg("base/s9")], "different suites"),
+        (vec![arg("base"), arg("missing")], "no such file or folder"),
+        (
+            vec![
+                arg("base"),
+                dir.to_str().unwrap().to_string() + "/base/s9/suite.csv",
+            ],
+            "parsing",
+        ),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_lab"))
+            .arg("diff")
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {needle:?} not in {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

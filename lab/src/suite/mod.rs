@@ -10,6 +10,7 @@
 //! so a stop is not a stall there.
 
 pub mod corridor;
+pub mod diff;
 pub mod gen;
 pub mod output;
 pub mod score;
