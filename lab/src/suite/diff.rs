@@ -17,10 +17,11 @@ use std::path::{Path, PathBuf};
 /// `lab diff`.
 #[derive(Debug, Args)]
 #[command(after_help = "\
-Both sides must hold the same suites (seed, count, scenarios): a folder of per-seed
-folders is paired by folder name, and a seed, count or case list that differs is an
-error. Runs are paired by (case, controller). A run has changed when any of its scored
-fields (everything in suite.json's `runs` entry) differs.
+Both sides must hold the same suites: a folder of per-seed folders is paired by folder
+name, and a seed, count, --only, disturbance frame or noise setting that differs is an
+error, as is a case blocked in one and open in the other. Runs are paired by (case,
+controller); runs in one side only (a shipped config added) are left out and counted.
+A run has changed when any of its scored fields (its `runs` entry) differs.
 
 Examples:
   lab suite --seed 3 --no-timing --out runs/before     (on the old build)
