@@ -21,7 +21,7 @@ Both sides must hold the same suites: a folder of per-seed folders is paired by 
 name, and a seed, count, --only, disturbance frame or noise setting that differs is an
 error, as is a case blocked in one and open in the other. Runs are paired by (case,
 controller); runs in one side only (a shipped config added) are left out and counted.
-A run has changed when any of its scored fields (its `runs` entry) differs.
+A run has changed when any of its scores (its `runs` entry but `origin`) differs.
 
 Examples:
   lab suite --seed 3 --no-timing --out runs/before     (on the old build)
@@ -234,7 +234,7 @@ impl Tally {
         let c = &mut self.counts;
         let open = y["blocked"] == Value::Bool(false);
         c.runs += 1;
-        if x != y {
+        if scored(x) != scored(y) {
             c.changed += 1;
             c.changed_open += usize::from(open);
         }
@@ -293,6 +293,20 @@ impl Tally {
         }
         c
     }
+}
+
+/// Where a run's case came from: the path of a shipped config (or the generator's
+/// seed and stream), not a score, so two copies of the same configs in two folders
+/// compare equal.
+const NOT_SCORED: [&str; 1] = ["origin"];
+
+/// A run's entry without the keys that are not scores ([`NOT_SCORED`]).
+fn scored(r: &Value) -> Vec<(&String, &Value)> {
+    r.as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(k, _)| !NOT_SCORED.contains(&k.as_str()))
+        .collect()
 }
 
 /// A suite's runs by (case, controller).
@@ -359,8 +373,16 @@ pub fn diff(base: &Suites, new: &Suites, steps: Steps) -> anyhow::Result<Diff> {
         suites: base.keys().map(|k| k.0.clone()).collect(),
         ..Diff::default()
     };
-    // in the order the controllers first appear
+    // in the order of the first suite's table (`suite.controllers`), then as they come
     let mut tallies: Vec<Tally> = Vec::new();
+    let listed = base.values().next().map(|b| &b["suite"]["controllers"]);
+    for ctl in listed.and_then(Value::as_array).into_iter().flatten() {
+        if let Some(ctl) = ctl.as_str() {
+            let mut t = Tally::default();
+            t.counts.controller = ctl.to_string();
+            tallies.push(t);
+        }
+    }
     for (key, b) in base {
         let n = &new[key];
         let suite = key.0.as_str();
@@ -400,7 +422,11 @@ pub fn diff(base: &Suites, new: &Suites, steps: Steps) -> anyhow::Result<Diff> {
             }
         }
     }
-    d.controllers = tallies.into_iter().map(Tally::finish).collect();
+    d.controllers = tallies
+        .into_iter()
+        .filter(|t| t.counts.runs > 0)
+        .map(Tally::finish)
+        .collect();
     if d.controllers.is_empty() {
         bail!("BASE and NEW share no run (no case run with the same controller in both)");
     }
