@@ -57,6 +57,12 @@ pub const PAPER_ITERATIONS: usize = 8;
 /// turn too), m/s ([`SafetyFilter`]'s escape).
 pub const WEDGE_BACK_MPS: f64 = 0.3;
 
+/// For how many periods in a row (1 s at 50 Hz) the escape for a robot held backing
+/// asks its turn at the speed the rows allow, per binding obstacle; after that a
+/// robot still held there is blocked, and it is asked at the nominal's speed, which
+/// lets the robot settle ([`SafetyFilter`]'s escape).
+pub const BACKING_TURN_PERIODS: usize = 50;
+
 /// Which step of the filter produced the command: the log's own enum, so the
 /// filter, the lab and the live logger share one definition.
 pub use asmc_cbf::log::FilterPath;
@@ -115,6 +121,9 @@ pub struct SafetyFilter {
     bearing: Vec<[f64; 2]>,
     /// Per obstacle, the turn direction the escape keeps while that row binds (0: none).
     escape_side: Vec<f64>,
+    /// Per obstacle, the periods in a row the backing turn has been asked at the
+    /// allowed speed while that row binds ([`BACKING_TURN_PERIODS`]).
+    escape_periods: Vec<usize>,
     /// Per row of `rows`, the robust tightening `kappa` it holds (normalised units, as
     /// [`Row::normalized`] scales it; look-ahead rows, only with `relax_squeezes`): what a
     /// squeeze relaxes.
@@ -206,6 +215,7 @@ impl SafetyFilter {
             robust: cfg.robust.resolve(&plant, cfg.lookahead_m),
             bearing: vec![[0.0; 2]; n],
             escape_side: vec![0.0; n],
+            escape_periods: vec![0; n],
             kappa: vec![0.0; n],
             relaxed: vec![Row::default(); n],
             dist: vec![[f64::INFINITY, 0.0]; n],
@@ -541,14 +551,23 @@ impl SafetyFilter {
     /// whose reference lies straight behind the robot backs it at full speed, and its
     /// heading error sits at its wrap (`+-pi`), so its turn rate changes sign from
     /// period to period and the held robot stands; the turn takes it off the wrap, and
-    /// the law turns it round (suite seed 55, case 656). Only the target changes: the
+    /// the law turns it round (suite seed 55, case 656). The backing turn is asked at
+    /// the speed the first solve allowed, not at the nominal's (which, far beyond the
+    /// box, would buy its speed back with the turn rate), for the first
+    /// [`BACKING_TURN_PERIODS`] periods that row binds. Only the target changes: the
     /// rows, and so the guarantee, are the same, and a re-solve that cannot meet them
     /// is discarded.
     fn escape(&mut self, target: Command) -> (Command, FilterPath, bool) {
         let u0 = target.saturate(&self.limits);
-        for (side, r) in self.escape_side.iter_mut().zip(&self.rows) {
+        for ((side, periods), r) in self
+            .escape_side
+            .iter_mut()
+            .zip(self.escape_periods.iter_mut())
+            .zip(&self.rows)
+        {
             if r.residual(u0) >= 0.0 {
                 *side = 0.0;
+                *periods = 0;
             }
         }
         let first = self.solve_rows(target);
@@ -574,7 +593,25 @@ impl SafetyFilter {
             let away = -dir * self.bearing[i][1];
             self.escape_side[i] = if away == 0.0 { 1.0 } else { away };
         }
-        let turn = Command::new(target.v_mps, self.escape_side[i] * self.limits.w_max_radps);
+        // Backing, the turn keeps the speed the rows allowed (`first`'s), not the
+        // nominal's: a tracking law whose reference lies far behind asks for many times
+        // the box (it is clamped to `NOMINAL_CLAMP` times it only), and in the cost `W`,
+        // whose cheap component is the turn rate, the projection of that speed onto
+        // the binding row buys back a sliver of it with the turn rate and undoes the
+        // turn (held-out seed 3, `h0031`: a target turn of +2 rad/s came out -0.19,
+        // and the robot crept backwards along the circle for 7 s). For
+        // `BACKING_TURN_PERIODS` only: held at a wall, the full turn swings the robot
+        // along it from circle to circle for good, where a blocked robot must settle
+        // (lab's `tests/layer.rs`). Forwards the nominal's speed stays in the target:
+        // what it buys back there carries a robot through a narrow gap (README,
+        // "Safety layer", item 3).
+        let v_turn = if dir < 0.0 && self.escape_periods[i] < BACKING_TURN_PERIODS {
+            self.escape_periods[i] += 1;
+            first.0.v_mps
+        } else {
+            target.v_mps
+        };
+        let turn = Command::new(v_turn, self.escape_side[i] * self.limits.w_max_radps);
         let second = self.solve_rows(turn);
         if second.2 {
             return first;

@@ -116,3 +116,45 @@ fn a_robot_backing_head_on_into_an_obstacle_turns_away_instead_of_standing() {
         );
     }
 }
+
+/// A tracking law whose reference lies far behind the robot asks to back at many times
+/// the box (eq. 43 asked -16 to -32 m/s in held-out seed 3's `h0031`). The escape's
+/// turn is then asked at the speed the rows allow: at the nominal's, the filter's
+/// projection buys a sliver of that speed back with the turn rate (the cheap component
+/// of its cost), the turn comes out a fraction of `w_max` or of the other sign, and
+/// the robot creeps backwards along the circle instead of getting round it.
+#[test]
+fn a_robot_backing_into_an_obstacle_at_far_beyond_the_box_still_turns_and_gets_round() {
+    let o = OBSTACLE;
+    // the rear aimed a little off the obstacle's centre, to either side
+    for (y0, th0) in [(0.3, 0.4), (-0.3, -0.5), (0.2, 0.5)] {
+        let start = Pose::new(-3.0, y0, std::f64::consts::PI + th0);
+        let far_back = |p: &Pose| {
+            let c = backing_pursuit([3.0, 0.0], p, 2.0);
+            Command::new(-16.0, c.w_radps)
+        };
+        let (end, min) = drive(&CbfConfig::default(), start, &o, far_back);
+        assert!(
+            min > 0.0,
+            "start {y0}, {th0}: entered the obstacle (clearance {min} m)"
+        );
+        assert!(
+            end.x_m > o.center_x_m + o.radius_m,
+            "start {y0}, {th0}: still in front of the obstacle at the end ({end:?})"
+        );
+        let forwards_only = CbfConfig {
+            escape_backing: false,
+            ..CbfConfig::default()
+        };
+        let (held, min) = drive(&forwards_only, start, &o, far_back);
+        assert!(
+            min > 0.0,
+            "start {y0}, {th0}: escaping forwards only, clearance {min} m"
+        );
+        assert!(
+            held.x_m < o.center_x_m,
+            "start {y0}, {th0}: escaping forwards only, the robot got round ({held:?}): \
+             the case does not test the deadlock"
+        );
+    }
+}

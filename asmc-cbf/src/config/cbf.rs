@@ -113,8 +113,9 @@ pub struct CbfConfig {
     pub escape: bool,
     /// The escape for a robot held backing (product default true; `configs/paper/`
     /// false; only with `escape`): when the rows take most of the backing speed away
-    /// and the binding obstacle lies behind, the full turn swings the rear away from
-    /// it, pulling forward slowly where that turn is forbidden too. A tracking law
+    /// and the binding obstacle lies behind, the full turn (asked at the speed the
+    /// rows allow, not at the nominal's) swings the rear away from it, pulling forward
+    /// slowly where that turn is forbidden too. A tracking law
     /// whose reference lies straight behind the robot backs it, its heading error
     /// sitting at the wrap, and held there it stood (cbf-proc `filter.rs`, "Escape").
     #[serde(default = "yes")]
