@@ -485,22 +485,22 @@ impl Diff {
                 "{}: {} runs, {} changed ({} of them open)",
                 c.controller, c.runs, c.changed, c.changed_open
             );
-            let _ = writeln!(
-                s,
-                "  collisions        {} -> {}; fixed: {}; new: {}",
-                c.collisions[0],
-                c.collisions[1],
-                list(&c.collisions_fixed),
-                list(&c.collisions_new)
-            );
-            let _ = writeln!(
-                s,
-                "  stalls (open)     {} -> {}; fixed: {}; new: {}",
-                c.stalls[0],
-                c.stalls[1],
-                list(&c.stalls_fixed),
-                list(&c.stalls_new)
-            );
+            for (what, [before, after], fixed, new) in [
+                (
+                    "collisions   ",
+                    c.collisions,
+                    &c.collisions_fixed,
+                    &c.collisions_new,
+                ),
+                ("stalls (open)", c.stalls, &c.stalls_fixed, &c.stalls_new),
+            ] {
+                let _ = writeln!(
+                    s,
+                    "  {what}     {before} -> {after}; fixed: {}; new: {}",
+                    list(fixed),
+                    list(new)
+                );
+            }
             let _ = writeln!(
                 s,
                 "  open runs         RMSE x grew by more than {rmse_step_m} m in {}, fell by as much in {}",
