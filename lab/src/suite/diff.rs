@@ -153,9 +153,9 @@ pub struct ControllerDiff {
     /// step.
     pub blocked_further: usize,
     pub blocked_nearer: usize,
-    /// Median over the suites of the aggregate's excess figures (per circle median,
-    /// per circle p95, isolated p95, per group p95), base and new; `None` where no
-    /// suite has the figure.
+    /// Median over the suites (nearest rank, as the suite's own percentiles) of the
+    /// aggregate's excess figures (per circle median, per circle p95, isolated p95,
+    /// per group p95), base and new; `None` where no suite has the figure.
     pub excess: [[Option<f64>; 4]; 2],
 }
 
@@ -167,20 +167,6 @@ pub struct Diff {
     /// Runs in one side only (a shipped config added or removed).
     pub only_base: usize,
     pub only_new: usize,
-}
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
 }
 
 fn label(suite: &str, case: &str) -> String {
@@ -228,6 +214,24 @@ struct Tally {
     excess: [[Vec<f64>; 4]; 2],
 }
 
+/// Count a verdict (a stall, a collision) of one pair of runs: `x` and `y` are the
+/// BASE and NEW run's note when it has the verdict, `None` when not.
+fn before_after(
+    count: &mut [usize; 2],
+    fixed: &mut Vec<String>,
+    new: &mut Vec<String>,
+    x: Option<String>,
+    y: Option<String>,
+) {
+    count[0] += usize::from(x.is_some());
+    count[1] += usize::from(y.is_some());
+    match (x, y) {
+        (Some(note), None) => fixed.push(note),
+        (None, Some(note)) => new.push(note),
+        _ => {}
+    }
+}
+
 impl Tally {
     /// Count the pair of runs `x` (BASE) and `y` (NEW) of case `case` in suite `suite`.
     fn count(&mut self, suite: &str, case: &str, x: &Value, y: &Value, steps: Steps) {
@@ -238,24 +242,22 @@ impl Tally {
             c.changed += 1;
             c.changed_open += usize::from(open);
         }
-        let (sx, sy) = (stalled(x), stalled(y));
-        c.stalls[0] += usize::from(sx);
-        c.stalls[1] += usize::from(sy);
-        if sx && !sy {
-            c.stalls_fixed.push(stall_note(suite, x));
-        }
-        if sy && !sx {
-            c.stalls_new.push(stall_note(suite, y));
-        }
-        let (cx, cy) = (collided(x), collided(y));
-        c.collisions[0] += usize::from(cx);
-        c.collisions[1] += usize::from(cy);
-        if cx && !cy {
-            c.collisions_fixed.push(label(suite, case));
-        }
-        if cy && !cx {
-            c.collisions_new.push(label(suite, case));
-        }
+        let stall = |r: &Value| stalled(r).then(|| stall_note(suite, r));
+        let collision = |r: &Value| collided(r).then(|| label(suite, case));
+        before_after(
+            &mut c.stalls,
+            &mut c.stalls_fixed,
+            &mut c.stalls_new,
+            stall(x),
+            stall(y),
+        );
+        before_after(
+            &mut c.collisions,
+            &mut c.collisions_fixed,
+            &mut c.collisions_new,
+            collision(x),
+            collision(y),
+        );
         let step = |k: &str| match (num(x, k), num(y, k)) {
             (Some(a), Some(b)) => b - a,
             _ => 0.0,
@@ -288,7 +290,7 @@ impl Tally {
         let mut c = self.counts;
         for (side, pools) in self.excess.into_iter().enumerate() {
             for (k, pool) in pools.into_iter().enumerate() {
-                c.excess[side][k] = median(pool);
+                c.excess[side][k] = super::score::quantile(&pool, 0.5);
             }
         }
         c
