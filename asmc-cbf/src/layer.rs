@@ -78,14 +78,21 @@
 //! variance `s_p^2`, heading variance `s_th^2` and delay `tau`:
 //! `m = n_sigma (sqrt(2) s_p + l s_th) + (v_max + l w_max) tau`; `n_sigma =
 //! robust.noise_sigmas` (default 2). Gaussian noise is unbounded, so this is a
-//! statistical statement, not a guarantee: `cbf-proc/tests/robust.rs` measures the
+//! statistical statement, not a guarantee: `lab/tests/layer.rs` measures the
 //! violation rate at the default.
+//!
+//! That is the margin at the raw measurement. By default (`estimate_pose`) the filter
+//! runs a pose observer that predicts with the applied command and blends the
+//! measurement in, and its rows use the estimate with the observer's own margin:
+//! the raw one in the first period, falling to about half of it within a few tenths
+//! of a second ([`crate::estimate`] derives it).
 //!
 //! # Preview shaping
 //!
 //! See [`crate::shaping`].
 
 pub use crate::config::{RobustConfig, ShapingConfig};
+use crate::estimate::ObserverDesign;
 
 /// Eq. 83's peak magnitudes `(|dx|, |dy|, |dth|)` at `scale = 1`: m/s, m/s, rad/s.
 pub const EQ83_PEAKS: [f64; 3] = [0.1, 0.05, 0.07];
@@ -95,12 +102,25 @@ pub const EQ83_PEAKS: [f64; 3] = [0.1, 0.05, 0.07];
 pub struct Robustness {
     /// Box bound `[dx, dy, dth]`, m/s, m/s, rad/s (zeros: no tightening).
     pub bound: [f64; 3],
-    /// Extra radius against sensor noise and delay, m.
+    /// Extra radius against sensor noise and delay at the raw measurement, m (the
+    /// observer's first period, and the whole run without it).
     pub sensor_margin_m: f64,
     /// The plant's yaw disturbance moves the robot by `dth x e` (the paper's error
     /// frame, `plant.disturbance.frame = "error"`): the rows then tighten by the
     /// tracking error too. `false` (the body frame): the error does not enter.
     pub error_coupling: bool,
+    /// The pose observer the filter runs under sensor noise ([`crate::estimate`]);
+    /// `None`: the rows use the raw measurement and `sensor_margin_m`.
+    pub observer: Option<ObserverDesign>,
+}
+
+impl Robustness {
+    /// The sensor margin once the observer has settled (`sensor_margin_m` without
+    /// one), m: what the preview plans round and a view draws.
+    pub fn settled_margin_m(&self) -> f64 {
+        self.observer
+            .map_or(self.sensor_margin_m, |o| o.stationary_margin_m())
+    }
 }
 
 /// Softness `sigma` of the heading barrier's offset `L Psi(c)` (module docs of

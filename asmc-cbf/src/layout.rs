@@ -133,6 +133,18 @@ fn nominal_fields() -> Vec<Field> {
         f!(Nominal, w_radps, "f64", "nominal w, rad/s"),
         f!(Nominal, rho, "f64[2]", "adaptive gains rho1_hat, rho2_hat"),
         f!(Nominal, s, "f64[2]", "sliding variables s1, s2"),
+        f!(
+            Nominal,
+            applied_v_mps,
+            "f64",
+            "v applied over period k-1 (from State), m/s"
+        ),
+        f!(
+            Nominal,
+            applied_w_radps,
+            "f64",
+            "w applied over period k-1, rad/s"
+        ),
     ];
     nominal.extend(nested("stamps", stamps(offset_of!(Nominal, stamps))));
     nominal.extend(nested(

@@ -9,6 +9,7 @@
 pub mod bridge;
 pub mod config;
 pub mod detour;
+pub mod estimate;
 pub mod geometry;
 pub mod govern;
 pub mod layer;

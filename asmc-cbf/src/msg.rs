@@ -160,6 +160,10 @@ pub struct Nominal {
     pub rho: [f64; 2],
     /// Sliding variables `s1, s2` (eq. 28).
     pub s: [f64; 2],
+    /// The command the plant applied over the period before (from [`State`]): the
+    /// filter's pose observer predicts with it.
+    pub applied_v_mps: f64,
+    pub applied_w_radps: f64,
 }
 
 impl Nominal {
@@ -177,6 +181,8 @@ impl Nominal {
             w_radps: u.w_radps,
             rho,
             s,
+            applied_v_mps: state.applied_v_mps,
+            applied_w_radps: state.applied_w_radps,
             ..Self::default()
         }
     }
@@ -186,6 +192,10 @@ impl Nominal {
     }
     pub fn command(&self) -> Command {
         Command::new(self.v_mps, self.w_radps)
+    }
+    /// The command the plant applied over the period before this tick.
+    pub fn applied(&self) -> Command {
+        Command::new(self.applied_v_mps, self.applied_w_radps)
     }
 }
 

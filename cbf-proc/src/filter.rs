@@ -44,6 +44,7 @@ use crate::exact::{Exact, ExactQp};
 use crate::qp::{BuildError, CbfQp, QpError};
 pub use crate::qp::{MAX_ROWS, NOMINAL_CLAMP};
 use asmc_cbf::config::{CbfConfig, CbfFormulation, Invalid, PlantConfig, MAX_OBSTACLES};
+use asmc_cbf::estimate::PoseObserver;
 use asmc_cbf::layer::Robustness;
 use asmc_cbf::{Command, InputLimits, Obstacle, Pose, Scenario};
 
@@ -115,6 +116,12 @@ pub struct SafetyFilter {
     both: Vec<Row>,
     paper: Vec<PaperBarrier>,
     robust: Robustness,
+    /// The pose observer under sensor noise ([`Robustness::observer`]); read only by
+    /// [`SafetyFilter::filter_measured`].
+    observer: Option<PoseObserver>,
+    /// The sensor margin of this step's rows, m: `robust.sensor_margin_m` at the raw
+    /// measurement, the observer's margin at its estimate.
+    step_margin_m: f64,
     /// Per obstacle, at this step's pose: `[cos, side]`, the cosine between the heading
     /// and the direction to the obstacle's centre, and which side it lies on (+1 left,
     /// -1 right, 0 dead ahead or behind). Read by the escape ([`Self::escape`]).
@@ -149,7 +156,7 @@ impl SafetyFilter {
     /// building the clarabel solver can fail.
     pub fn from_scenario(s: &Scenario) -> Result<Self, FilterError> {
         let mut f = Self::build(s.cbf(), s.obstacles(), s.limits())?;
-        f.robust = s.robust();
+        f.set_robustness(s.robust());
         Ok(f)
     }
 
@@ -157,6 +164,12 @@ impl SafetyFilter {
     /// `cfg.robust` and the default plant: eq. 83 at scale 1, no noise, no delay).
     pub fn set_robustness(&mut self, r: Robustness) {
         self.robust = r;
+        self.observer = r.observer.map(PoseObserver::new);
+    }
+
+    /// The pose observer, when the rows run on its estimate (sensor noise on).
+    pub fn observer(&self) -> Option<&PoseObserver> {
+        self.observer.as_ref()
     }
 
     pub fn robustness(&self) -> Robustness {
@@ -212,7 +225,10 @@ impl SafetyFilter {
             rows: vec![Row::default(); n],
             both: vec![Row::default(); 2 * n],
             paper: Vec::with_capacity(n),
-            robust: cfg.robust.resolve(&plant, cfg.lookahead_m),
+            // the default plant has no noise, so the period (for the observer) is not read
+            robust: cfg.robust.resolve(&plant, cfg.lookahead_m, 0.02),
+            observer: None,
+            step_margin_m: 0.0,
             bearing: vec![[0.0; 2]; n],
             escape_side: vec![0.0; n],
             escape_periods: vec![0; n],
@@ -250,16 +266,48 @@ impl SafetyFilter {
         self.filter_tracking(pose, None, u_nom)
     }
 
-    /// One filter step at the measured `pose`; `reference_xy` is the position the
-    /// plant's disturbance couples the tracking error to (the scenario's reference at
-    /// this tick), used by the robust tightening. Never panics; the command is always
-    /// finite and within limits.
+    /// One filter step for tick `tick`'s measured pose, as the executors call it.
+    /// With the pose observer (sensor noise on, [`Robustness::observer`]) the rows are
+    /// built at its estimate with its margin (`asmc_cbf::estimate`); without it this is
+    /// [`SafetyFilter::filter_tracking`] at `measured`. `applied` is the command the
+    /// plant applied over the period before (tick - 1 to tick; zero at tick 0).
+    pub fn filter_measured(
+        &mut self,
+        tick: u64,
+        measured: &Pose,
+        applied: Command,
+        reference_xy: Option<[f64; 2]>,
+        u_nom: Command,
+    ) -> FilterOutput {
+        let Some(observer) = self.observer.as_mut() else {
+            return self.filter_tracking(measured, reference_xy, u_nom);
+        };
+        let e = observer.update(tick, measured, applied);
+        self.step(&e.pose, e.margin_m, reference_xy, u_nom)
+    }
+
+    /// One filter step at the measured `pose`, with the raw measurement's sensor
+    /// margin (no observer); `reference_xy` is the position the plant's disturbance
+    /// couples the tracking error to (the scenario's reference at this tick), used by
+    /// the robust tightening. Never panics; the command is always finite and within
+    /// limits.
     pub fn filter_tracking(
         &mut self,
         pose: &Pose,
         reference_xy: Option<[f64; 2]>,
         u_nom: Command,
     ) -> FilterOutput {
+        self.step(pose, self.robust.sensor_margin_m, reference_xy, u_nom)
+    }
+
+    fn step(
+        &mut self,
+        pose: &Pose,
+        sensor_margin_m: f64,
+        reference_xy: Option<[f64; 2]>,
+        u_nom: Command,
+    ) -> FilterOutput {
+        self.step_margin_m = sensor_margin_m;
         let mut out = FilterOutput {
             u: Command::ZERO,
             h: [0.0; MAX_OBSTACLES],
@@ -342,7 +390,7 @@ impl SafetyFilter {
             err_m,
         };
         let (alpha, l) = (self.cfg.alpha, self.cfg.lookahead_m);
-        let margin = self.cfg.margin_m + self.robust.sensor_margin_m;
+        let margin = self.cfg.margin_m + self.step_margin_m;
         let n = self.obstacles.len();
         let (sn, cs) = pose.theta_rad.sin_cos();
         for (i, o) in self.obstacles.iter().enumerate() {

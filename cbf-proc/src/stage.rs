@@ -22,11 +22,12 @@ impl FilterOutput {
 }
 
 impl SafetyFilter {
-    /// Filter the nominal command of `n` at the pose `n` was computed from; the robust
-    /// rows couple to the scenario's reference `n` carries.
+    /// Filter the nominal command of `n` at the pose `n` was computed from (through the
+    /// pose observer, with the command `n` says was applied, when sensor noise is on);
+    /// the robust rows couple to the scenario's reference `n` carries.
     pub fn answer(&mut self, n: &Nominal) -> Safe {
         let reference_xy = Some([n.reference.x_m, n.reference.y_m]);
-        self.filter_tracking(&n.pose(), reference_xy, n.command())
+        self.filter_measured(n.seq, &n.pose(), n.applied(), reference_xy, n.command())
             .to_safe(n)
     }
 }

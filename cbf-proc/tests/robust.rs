@@ -123,6 +123,7 @@ fn closed_loop(
         bound: BOUND,
         sensor_margin_m: 0.0,
         error_coupling: !body,
+        observer: None,
     });
     let mut x = [start.x_m, start.y_m, start.theta_rad];
     let mut min = f64::INFINITY;
@@ -317,6 +318,7 @@ fn without_tightening_the_same_push_gets_closer() {
             bound,
             sensor_margin_m: 0.0,
             error_coupling: true,
+            observer: None,
         });
         let mut x = [0.0, 0.01, 0.0];
         let mut min = f64::INFINITY;
@@ -368,6 +370,7 @@ fn through_gap(cfg: &CbfConfig, gap: f64) -> (f64, f64) {
             bound: BOUND,
             sensor_margin_m: 0.0,
             error_coupling: false,
+            observer: None,
         });
         let mut x = [0.0, 0.0, 0.0];
         for _ in 0..400 {

@@ -130,13 +130,14 @@ pub fn simulate_with(s: &Scenario, opts: SimOptions) -> anyhow::Result<SimResult
         let (out, f) = match times.as_mut() {
             None => {
                 let out = controller.step(&rc, &meas, dt);
-                (out, filter.filter_tracking(&meas, rxy, out.u))
+                let f = filter.filter_measured(k as u64, &meas, plant.last_applied(), rxy, out.u);
+                (out, f)
             }
             Some(tm) => {
                 let t0 = Instant::now();
                 let out = controller.step(&rc, &meas, dt);
                 let t1 = Instant::now();
-                let f = filter.filter_tracking(&meas, rxy, out.u);
+                let f = filter.filter_measured(k as u64, &meas, plant.last_applied(), rxy, out.u);
                 let t2 = Instant::now();
                 tm.controller_ns.push((t1 - t0).as_nanos() as u64);
                 tm.filter_ns.push((t2 - t1).as_nanos() as u64);

@@ -222,8 +222,11 @@ pub fn replay(dir: &Path) -> Result<Replay> {
                     Nominals::Board(rows) => {
                         let row = &rows[j as usize];
                         if live[j as usize].source != CommandSource::Fresh {
-                            // The board's late answer was never logged; the filter
-                            // keeps no state, so skipping it changes nothing.
+                            // The board's late answer was never logged, so the
+                            // filter skips this tick. Its state (the escape's side,
+                            // and with sensor noise the pose observer, which restarts
+                            // at the gap) may then differ from the live filter's,
+                            // which answered it: such a replay can diverge here.
                             return None;
                         }
                         let r = s.reference().sample(state.t_s);

@@ -102,6 +102,13 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
     // 1 ms delay on the product ellipse, 20 seeds. Gaussian noise is unbounded, so this
     // is a statistical statement: the share of periods in which the *true* pose is
     // inside the filter's inflated circle (its barrier negative at the true pose).
+    //
+    // The filter's rows run on its pose observer's estimate (asmc_cbf::estimate). A
+    // copy of the observer, fed what the filter was fed (the measurement and the
+    // command applied over the period before), gives the estimate and margin of every
+    // period: the estimate's look-ahead point must be within that margin of the true
+    // one as often as the raw measurement's is within the raw margin, at about half
+    // the margin.
     let base = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../configs/ellipse.toml"
@@ -114,6 +121,12 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
         1,
     );
     let (mut bad, mut total, mut collisions) = (0usize, 0usize, 0usize);
+    let (mut outside_est, mut outside_raw, mut margin_sum) = (0usize, 0usize, 0.0);
+    let design = scenario(&base)
+        .robust()
+        .observer
+        .expect("noise on: an observer");
+    let raw = scenario(&base).robust().sensor_margin_m;
     for seed in 1..=20u64 {
         let s = scenario(&base.replace("seed = 1 ", &format!("seed = {seed} ")));
         assert!(s.plant().noise.enabled && s.robust().sensor_margin_m > 0.0);
@@ -122,24 +135,43 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
         collisions += usize::from(r.metrics.collision);
         let o = &s.obstacles()[0];
         let l = s.cbf().lookahead_m;
+        let point =
+            |p: &asmc_cbf::Pose| [p.x_m + l * p.theta_rad.cos(), p.y_m + l * p.theta_rad.sin()];
         let rad = o.radius_m + l + s.cbf().margin_m;
-        for row in &r.rows {
-            let p = row.pose;
-            let d = (p.x_m + l * p.theta_rad.cos() - o.center_x_m)
-                .hypot(p.y_m + l * p.theta_rad.sin() - o.center_y_m);
-            bad += usize::from(d < rad);
+        let mut observer = asmc_cbf::estimate::PoseObserver::new(design);
+        let mut applied = asmc_cbf::Command::ZERO;
+        for (k, row) in r.rows.iter().enumerate() {
+            let [x, y] = point(&row.pose);
+            bad += usize::from((x - o.center_x_m).hypot(y - o.center_y_m) < rad);
             total += 1;
+            let e = observer.update(k as u64, &row.measured, applied);
+            applied = row.u_applied;
+            let off = |q: [f64; 2]| (q[0] - x).hypot(q[1] - y);
+            outside_est += usize::from(off(point(&e.pose)) > e.margin_m);
+            outside_raw += usize::from(off(point(&row.measured)) > raw);
+            margin_sum += e.margin_m;
         }
     }
     let rate = bad as f64 / total as f64;
+    let mean_margin = margin_sum / total as f64;
     println!(
-        "sensor noise (20 seeds x 750 periods, noise_sigmas 2, margin {:.3} m): true-pose barrier \
-         violated in {bad} of {total} periods = {:.4} %, {collisions} collisions",
-        scenario(&base).robust().sensor_margin_m,
+        "sensor noise (20 seeds x 750 periods, noise_sigmas 2): raw margin {raw:.3} m, \
+         observer's settled {:.3} m (mean {mean_margin:.3}); barrier point off by more than \
+         the margin: observer {outside_est}, raw measurement {outside_raw} of {total}; \
+         true-pose barrier violated in {bad} periods = {:.4} %, {collisions} collisions",
+        design.stationary_margin_m(),
         100.0 * rate
     );
     assert_eq!(collisions, 0);
     assert!(rate < 0.01, "violation rate {rate}");
+    assert!(
+        mean_margin < 0.6 * raw,
+        "mean margin {mean_margin} raw {raw}"
+    );
+    assert!(
+        outside_est <= outside_raw.max(total / 100),
+        "observer off beyond its margin in {outside_est} periods, raw in {outside_raw}"
+    );
 }
 
 #[test]

@@ -173,7 +173,7 @@ pub fn scene(s: &Scenario, t_ns: u64) -> SceneUpdate {
             o.radius_m,
             color(0.9, 0.1, 0.1, 1.0),
         ));
-        let inflated = o.radius_m + s.cbf().margin_m + s.robust().sensor_margin_m;
+        let inflated = o.radius_m + s.cbf().margin_m + s.robust().settled_margin_m();
         obstacles.lines.push(circle(
             o.center_x_m,
             o.center_y_m,

@@ -5,6 +5,7 @@
 use super::check::{Checker, Invalid, Range};
 use super::plant::PlantConfig;
 use super::{one, yes};
+use crate::estimate::ObserverDesign;
 use crate::geometry::{InputLimits, Obstacle};
 use crate::layer::{Robustness, EQ83_PEAKS};
 use serde::{Deserialize, Serialize};
@@ -268,6 +269,11 @@ pub struct RobustConfig {
     /// range [`NOISE_SIGMAS`].
     #[serde(default = "two")]
     pub noise_sigmas: f64,
+    /// With sensor noise on, the filter's rows use its pose observer's estimate and
+    /// margin ([`crate::estimate`]) instead of the raw measurement's. Default true;
+    /// false: the raw measurement and `noise_sigmas (sqrt(2) s_p + l s_th)`.
+    #[serde(default = "yes")]
+    pub estimate_pose: bool,
     /// Run even when the input box cannot reject the bound (no guarantee). Default
     /// false: such a config is refused.
     #[serde(default)]
@@ -288,6 +294,7 @@ impl Default for RobustConfig {
             disturbance_bound: None,
             error_bound_m: 0.5,
             noise_sigmas: 2.0,
+            estimate_pose: true,
             accept_unguaranteed: false,
         }
     }
@@ -325,12 +332,47 @@ impl RobustConfig {
         noise + delay
     }
 
-    pub fn resolve(&self, plant: &PlantConfig, lookahead_m: f64) -> Robustness {
+    /// The tightening for look-ahead `l` and control period `period_s` (the observer's
+    /// prediction step).
+    pub fn resolve(&self, plant: &PlantConfig, lookahead_m: f64, period_s: f64) -> Robustness {
         Robustness {
             bound: self.bound(plant),
             sensor_margin_m: self.sensor_margin_m(plant, lookahead_m),
             error_coupling: plant.disturbance.couples_to_error(),
+            observer: self.observer(plant, lookahead_m, period_s),
         }
+    }
+
+    /// The pose observer's design ([`crate::estimate`]): with the rows tightened,
+    /// `estimate_pose` and sensor noise on; else `None`.
+    pub fn observer(
+        &self,
+        plant: &PlantConfig,
+        lookahead_m: f64,
+        period_s: f64,
+    ) -> Option<ObserverDesign> {
+        if !(self.enabled && self.estimate_pose && plant.noise.enabled) {
+            return None;
+        }
+        let [dx, dy, dth] = self.bound(plant);
+        let e = if plant.disturbance.couples_to_error() {
+            self.error_bound_m
+        } else {
+            0.0
+        };
+        let delay = plant.measurement_delay_s;
+        Some(ObserverDesign::new(
+            period_s,
+            delay,
+            plant.noise.position_variance_m2.sqrt(),
+            plant.noise.heading_variance_rad2.sqrt(),
+            self.noise_sigmas,
+            dx.hypot(dy) + dth * e,
+            dth,
+            plant.v_max_mps,
+            lookahead_m,
+            (plant.v_max_mps + lookahead_m * plant.w_max_radps) * delay,
+        ))
     }
 
     /// Range checks, then the rejectability check of [`crate::layer`] for look-ahead

@@ -349,12 +349,13 @@ impl Scenario {
     }
 
     /// Radius at which the filter's row lets the robot centre pass an obstacle of
-    /// radius `r` tangentially without acting, m: `r + margin + sensor margin` for the
+    /// radius `r` tangentially without acting, m: `r + margin + sensor margin` (the
+    /// observer's settled one, [`Robustness::settled_margin_m`]) for the
     /// centre row, and for the look-ahead row (`h_l = |p - c|^2 - (r_c + l)^2`,
     /// `|p - c|^2 = |q - c|^2 + l^2` when passing tangentially)
     /// `sqrt(r_c^2 + 2 l r_c)`; for the heading barrier `r_c + L Psi(0)`.
     pub fn pass_radius_m(cbf: &CbfConfig, robust: &Robustness, r: f64) -> f64 {
-        let rc = r + cbf.margin_m + robust.sensor_margin_m;
+        let rc = r + cbf.margin_m + robust.settled_margin_m();
         let l = cbf.lookahead_m;
         match cbf.formulation {
             CbfFormulation::Heading => rc + crate::layer::heading_tangent_offset_m(l),
@@ -503,7 +504,7 @@ impl RawScenario {
             }
             (None, None) => None,
         };
-        let robust = f.robust.resolve(p, f.lookahead_m);
+        let robust = f.robust.resolve(p, f.lookahead_m, period);
         if let Some(initial) = initial {
             check_start_clear(&mut c, &initial, &obstacles);
             if f.enabled && f.formulation != CbfFormulation::Paper {

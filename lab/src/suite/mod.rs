@@ -98,8 +98,9 @@ pub struct SuiteArgs {
     pub disturbance_frame: Option<DisturbanceFrame>,
     /// Turn every scenario's sensor noise on (`[plant.noise] enabled = true`, with each
     /// scenario's variances: 0.002 m^2 and 0.0025 rad^2 unless a config says otherwise).
-    /// The filter then adds its noise margin (`cbf.robust.noise_sigmas`); Gaussian noise
-    /// is unbounded, so the collisions counted are a statistical statement.
+    /// The filter then runs its rows on its pose observer's estimate and adds the
+    /// observer's noise margin (`cbf.robust.estimate_pose`, `noise_sigmas`); Gaussian
+    /// noise is unbounded, so the collisions counted are a statistical statement.
     #[arg(long)]
     pub noise: bool,
 }

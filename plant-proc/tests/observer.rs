@@ -1,0 +1,105 @@
+//! The safety filter's pose observer (`asmc_cbf::estimate`) against the plant's own
+//! disturbed kinematics (`disturbed_rates`) and its sensor noise source, with the
+//! disturbance at the corners of the `[cbf.robust]` box rather than eq. 83's gentle
+//! signal: the margin the observer reports must cover its error as often as the raw
+//! margin covers the raw measurement's, whatever the disturbance does inside the box.
+
+use asmc_cbf::config::{NoiseConfig, PlantConfig, RobustConfig};
+use asmc_cbf::estimate::PoseObserver;
+use asmc_cbf::{BodyError, Command, Pose};
+use plant_proc::{disturbed_rates, SensorNoise, SENSOR_NOISE_STREAM};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const DT: f64 = 0.02;
+const L: f64 = 0.03;
+
+/// RK4 over one period of the body-frame plant under a constant `u` and `d`.
+fn advance(x: &mut [f64; 3], u: Command, d: [f64; 3]) {
+    let f = |s: &[f64; 3]| {
+        let [p, q, w] = disturbed_rates(u, d, &BodyError::default());
+        let (sn, c) = s[2].sin_cos();
+        [p * c - q * sn, p * sn + q * c, w]
+    };
+    let n = 10;
+    let h = DT / n as f64;
+    for _ in 0..n {
+        let k1 = f(x);
+        let a = |k: &[f64; 3], t: f64| [x[0] + t * k[0], x[1] + t * k[1], x[2] + t * k[2]];
+        let k2 = f(&a(&k1, h / 2.0));
+        let k3 = f(&a(&k2, h / 2.0));
+        let k4 = f(&a(&k3, h));
+        for i in 0..3 {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+}
+
+fn point(p: &Pose) -> [f64; 2] {
+    [p.x_m + L * p.theta_rad.cos(), p.y_m + L * p.theta_rad.sin()]
+}
+
+#[test]
+fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
+    let plant = PlantConfig {
+        noise: NoiseConfig {
+            enabled: true,
+            ..NoiseConfig::default()
+        },
+        ..PlantConfig::default()
+    };
+    let robust = RobustConfig::default();
+    let design = robust
+        .observer(&plant, L, DT)
+        .expect("noise on: an observer");
+    let raw = robust.sensor_margin_m(&plant, L);
+    let bound = robust.bound(&plant);
+    let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
+    let (mut total, mut out_est, mut out_raw, mut restarts) = (0usize, 0usize, 0usize, 0u64);
+    for seed in 0..40u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut noise = SensorNoise::new(&plant.noise, seed, SENSOR_NOISE_STREAM);
+        let mut obs = PoseObserver::new(design);
+        let mut x = [0.0, 0.0, rng.random_range(-3.0..3.0)];
+        let (mut u, mut d) = (Command::ZERO, [0.0; 3]);
+        let mut applied = Command::ZERO;
+        for k in 0..1000u64 {
+            let z = noise.corrupt(Pose::new(x[0], x[1], x[2]));
+            let e = obs.update(k, &z, applied);
+            let truth = point(&Pose::new(x[0], x[1], x[2]));
+            let off = |q: [f64; 2]| (q[0] - truth[0]).hypot(q[1] - truth[1]);
+            out_est += usize::from(off(point(&e.pose)) > e.margin_m);
+            out_raw += usize::from(off(point(&z)) > raw);
+            total += 1;
+            // Commands anywhere in the box, held for 5 to 50 periods; the disturbance
+            // at a random corner of the box (every component at its bound), held as
+            // long, so the drift it causes builds up to the observer's bound.
+            if k % rng.random_range(5..50) == 0 {
+                u = Command::new(rng.random_range(-vmax..vmax), rng.random_range(-wmax..wmax));
+                d = bound.map(|b| if rng.random_bool(0.5) { b } else { -b });
+            }
+            advance(&mut x, u, d);
+            applied = u;
+        }
+        restarts += obs.restarts();
+    }
+    let rate = |n: usize| n as f64 / total as f64;
+    println!(
+        "observer (margin {:.3} m settled, raw {raw:.3} m, 40 runs x 1000 periods, disturbance \
+         at the box's corners): barrier point off by more than the margin in {out_est} periods \
+         ({:.2} %), the raw measurement in {out_raw} ({:.2} %); {restarts} restarts",
+        design.stationary_margin_m(),
+        100.0 * rate(out_est),
+        100.0 * rate(out_raw)
+    );
+    assert!(design.stationary_margin_m() < 0.6 * raw);
+    // 2 sigma per axis: the noise part's 2-D tail is exp(-4) = 1.8 %; the drift part is
+    // bounded, so the observer's rate stays near the raw measurement's.
+    assert!(
+        rate(out_est) < 0.02,
+        "observer off beyond its margin: {}",
+        rate(out_est)
+    );
+    assert!(rate(out_est) <= rate(out_raw) + 0.005);
+    assert!(restarts <= 40, "{restarts} restarts in 40 runs");
+}
