@@ -20,9 +20,11 @@
 //! With `e = x - x_true`: `e_k = (1 - K)(e_{k-1} + eta_k) + K n_k`, where `n_k` is
 //! the measurement noise and `eta_k` the prediction's error over the period. For the
 //! heading `|eta| <= dt dth_bar`; for the position `|eta| <= dt (|(dx_bar, dy_bar)| +
-//! dth_bar e_bar + v_max |e_th|)`: the disturbance's push and slip, the error frame's
-//! rotation term `dth |e|` (with `|e| <= error_bound_m`, only in that frame), and the
-//! heading error turning the predicted velocity. So `e` is the sum of
+//! dth_bar |e_r| + v_max |e_th|)`: the disturbance's push and slip, the error frame's
+//! rotation term `dth |e_r|` (only in that frame: `e_r` is the tracking error against
+//! the reference, taken each period at the prediction plus the last margin, so a
+//! robot held far behind its reference gets the wider bound it needs), and the heading
+//! error turning the predicted velocity. So `e` is the sum of
 //! - a noise part, Gaussian, per axis of variance `V_k = (1 - K)^2 V_{k-1} + K^2 s^2`
 //!   (stationary `K s^2 / (2 - K)`), and
 //! - a drift part of norm at most `B_k = (1 - K)(B_{k-1} + eta_bar)` (stationary
@@ -39,7 +41,8 @@
 //!
 //! # Gains, and the start
 //!
-//! The gains minimise the stationary margin over a grid of `[K_MIN, 1]`. `K = 1` is
+//! The gains minimise the stationary margin over a grid of `[K_MIN, 1]` (in the error
+//! frame at `|e_r| = error_bound_m`). `K = 1` is
 //! the raw measurement, so the observer never needs more than the raw margin; the
 //! floor [`K_MIN`] keeps its memory within 0.4 s at 50 Hz, for a model that is only
 //! as good as the bound. It starts at the first measurement with
@@ -78,9 +81,14 @@ pub struct ObserverDesign {
     pub sigma_th_rad: f64,
     /// Standard deviations covered (`cbf.robust.noise_sigmas`).
     pub n_sigma: f64,
-    /// Position drift rate the model leaves out, apart from the heading error's part:
-    /// `|(dx_bar, dy_bar)| + dth_bar e_bar`, m/s.
+    /// Position drift rate the model leaves out, apart from the heading error's and the
+    /// tracking error's parts: `|(dx_bar, dy_bar)|`, m/s.
     pub drift_p_mps: f64,
+    /// The error frame's coupling: drift `dth_bar |e_r|` per metre of tracking error,
+    /// 1/s (0 in the body frame).
+    pub drift_e_per_s: f64,
+    /// The tracking error the gains are designed at (`error_bound_m`; error frame), m.
+    pub error_design_m: f64,
     /// Heading drift rate the model leaves out, `dth_bar`, rad/s.
     pub drift_th_radps: f64,
     /// `|v|` bound, m/s: how fast a heading error turns the predicted position.
@@ -115,6 +123,8 @@ impl ObserverDesign {
         sigma_th_rad: f64,
         n_sigma: f64,
         drift_p_mps: f64,
+        drift_e_per_s: f64,
+        error_design_m: f64,
         drift_th_radps: f64,
         v_max_mps: f64,
         lookahead_m: f64,
@@ -127,6 +137,8 @@ impl ObserverDesign {
             sigma_th_rad,
             n_sigma,
             drift_p_mps,
+            drift_e_per_s,
+            error_design_m,
             drift_th_radps,
             v_max_mps,
             lookahead_m,
@@ -163,7 +175,7 @@ impl ObserverDesign {
             b_th: (1.0 - kt) / kt * self.eta_th(),
         };
         let s = Spread {
-            b_p: (1.0 - kp) / kp * self.eta_p(&s),
+            b_p: (1.0 - kp) / kp * self.eta_p(&s, self.error_design_m),
             ..s
         };
         self.margin(&s)
@@ -191,10 +203,11 @@ impl ObserverDesign {
         self.dt_s * self.drift_th_radps
     }
 
-    /// The position prediction's error bound over one period from spread `s`.
-    fn eta_p(&self, s: &Spread) -> f64 {
+    /// The position prediction's error bound over one period from spread `s`, with the
+    /// tracking error at most `e_r_m`.
+    fn eta_p(&self, s: &Spread, e_r_m: f64) -> f64 {
         let e_th = self.heading_error(s) + self.eta_th();
-        self.dt_s * (self.drift_p_mps + self.v_max_mps * e_th)
+        self.dt_s * (self.drift_p_mps + self.drift_e_per_s * e_r_m + self.v_max_mps * e_th)
     }
 
     fn margin(&self, s: &Spread) -> f64 {
@@ -254,10 +267,18 @@ impl PoseObserver {
     }
 
     /// Blend tick `tick`'s measurement `z`; `applied` is the command the plant applied
-    /// over the period before it (tick - 1 to tick). A tick that does not follow the
-    /// last one, a non-finite input or an innovation beyond the gate restarts the
-    /// observer at `z`.
-    pub fn update(&mut self, tick: u64, z: &Pose, applied: Command) -> Estimate {
+    /// over the period before it (tick - 1 to tick), `reference_xy` the position the
+    /// error frame's disturbance couples the tracking error to (read only in that
+    /// frame; `None` there counts the error at the design's bound). A tick that does
+    /// not follow the last one, a non-finite input or an innovation beyond the gate
+    /// restarts the observer at `z`.
+    pub fn update(
+        &mut self,
+        tick: u64,
+        z: &Pose,
+        applied: Command,
+        reference_xy: Option<[f64; 2]>,
+    ) -> Estimate {
         let d = self.design;
         let before = std::mem::replace(&mut self.before, applied);
         let follows = match self.estimate {
@@ -268,7 +289,12 @@ impl PoseObserver {
             let mut p = arc(&x, before, d.delay_s);
             p = arc(&p, applied, d.dt_s - d.delay_s);
             let s = self.spread;
-            let eta_p = d.eta_p(&s);
+            let e_r = match reference_xy {
+                _ if d.drift_e_per_s == 0.0 => 0.0,
+                Some([xr, yr]) => (xr - p.x_m).hypot(yr - p.y_m) + d.margin(&s),
+                None => d.error_design_m,
+            };
+            let eta_p = d.eta_p(&s, e_r);
             let eta_th = d.eta_th();
             let nu = [z.x_m - p.x_m, z.y_m - p.y_m];
             let nu_th = wrap_angle(z.theta_rad - p.theta_rad);
@@ -345,6 +371,8 @@ mod tests {
             0.0025f64.sqrt(),
             2.0,
             0.1f64.hypot(0.05),
+            0.0,
+            0.0,
             0.07,
             3.5,
             0.3,
@@ -361,7 +389,9 @@ mod tests {
         assert!(m < 0.6 * raw, "stationary {m} raw {raw}");
         assert!(d.k_p < 1.0 && d.k_th < 1.0);
         // Without noise the raw margin is 0 and the design keeps it (K = 1).
-        let quiet = ObserverDesign::new(0.02, 0.0, 0.0, 0.0, 2.0, 0.11, 0.07, 3.5, 0.3, 0.0);
+        let quiet = ObserverDesign::new(
+            0.02, 0.0, 0.0, 0.0, 2.0, 0.11, 0.0, 0.0, 0.07, 3.5, 0.3, 0.0,
+        );
         assert_eq!(quiet.stationary_margin_m(), 0.0);
     }
 
@@ -370,20 +400,20 @@ mod tests {
         let d = paper_hil();
         let mut o = PoseObserver::new(d);
         let z = Pose::new(1.0, 2.0, 0.5);
-        let first = o.update(0, &z, Command::ZERO);
+        let first = o.update(0, &z, Command::ZERO, None);
         assert!(first.restarted && (first.margin_m - d.raw_margin_m()).abs() < 1e-12);
         // The noise part falls as the drift part grows: never above the raw margin,
         // not always monotone.
         let mut last = first.margin_m;
         for k in 1..200 {
-            let e = o.update(k, &z, Command::ZERO);
+            let e = o.update(k, &z, Command::ZERO, None);
             assert!(!e.restarted);
             assert!(e.margin_m < first.margin_m, "margin back at raw at {k}");
             last = e.margin_m;
         }
         assert!((last - d.stationary_margin_m()).abs() < 1e-6 * d.raw_margin_m());
         // A gap in the ticks restarts it, at the raw margin again.
-        let e = o.update(300, &z, Command::ZERO);
+        let e = o.update(300, &z, Command::ZERO, None);
         assert!(e.restarted && (e.margin_m - d.raw_margin_m()).abs() < 1e-12);
         assert_eq!(o.restarts(), 1);
     }
@@ -392,10 +422,10 @@ mod tests {
     fn a_jump_beyond_the_gate_restarts_at_the_measurement() {
         let mut o = PoseObserver::new(paper_hil());
         for k in 0..50 {
-            o.update(k, &Pose::new(0.0, 0.0, 0.0), Command::ZERO);
+            o.update(k, &Pose::new(0.0, 0.0, 0.0), Command::ZERO, None);
         }
         let z = Pose::new(1.0, 0.0, 0.0);
-        let e = o.update(50, &z, Command::ZERO);
+        let e = o.update(50, &z, Command::ZERO, None);
         assert!(e.restarted && e.pose == z && o.restarts() == 1);
     }
 

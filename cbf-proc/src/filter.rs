@@ -282,7 +282,7 @@ impl SafetyFilter {
         let Some(observer) = self.observer.as_mut() else {
             return self.filter_tracking(measured, reference_xy, u_nom);
         };
-        let e = observer.update(tick, measured, applied);
+        let e = observer.update(tick, measured, applied, reference_xy);
         self.step(&e.pose, e.margin_m, reference_xy, u_nom)
     }
 

@@ -144,7 +144,7 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
             let [x, y] = point(&row.pose);
             bad += usize::from((x - o.center_x_m).hypot(y - o.center_y_m) < rad);
             total += 1;
-            let e = observer.update(k as u64, &row.measured, applied);
+            let e = observer.update(k as u64, &row.measured, applied, None);
             applied = row.u_applied;
             let off = |q: [f64; 2]| (q[0] - x).hypot(q[1] - y);
             outside_est += usize::from(off(point(&e.pose)) > e.margin_m);

@@ -3,8 +3,12 @@
 //! disturbance at the corners of the `[cbf.robust]` box rather than eq. 83's gentle
 //! signal: the margin the observer reports must cover its error as often as the raw
 //! margin covers the raw measurement's, whatever the disturbance does inside the box.
+//! In the paper's error frame too, with the robot far behind its reference, where the
+//! yaw disturbance swings it at `dth |e|`.
 
-use asmc_cbf::config::{NoiseConfig, PlantConfig, RobustConfig};
+use asmc_cbf::config::{
+    DisturbanceConfig, DisturbanceFrame, NoiseConfig, PlantConfig, RobustConfig,
+};
 use asmc_cbf::estimate::PoseObserver;
 use asmc_cbf::{BodyError, Command, Pose};
 use plant_proc::{disturbed_rates, SensorNoise, SENSOR_NOISE_STREAM};
@@ -14,10 +18,14 @@ use rand_chacha::ChaCha8Rng;
 const DT: f64 = 0.02;
 const L: f64 = 0.03;
 
-/// RK4 over one period of the body-frame plant under a constant `u` and `d`.
-fn advance(x: &mut [f64; 3], u: Command, d: [f64; 3]) {
+/// RK4 over one period of the plant under a constant `u` and `d`; with `reference`
+/// (the error frame) the disturbance couples to the error against that point.
+fn advance(x: &mut [f64; 3], u: Command, d: [f64; 3], reference: Option<[f64; 2]>) {
     let f = |s: &[f64; 3]| {
-        let [p, q, w] = disturbed_rates(u, d, &BodyError::default());
+        let e = reference.map_or(BodyError::default(), |[xr, yr]| {
+            BodyError::between(xr, yr, 0.0, &Pose::new(s[0], s[1], s[2]))
+        });
+        let [p, q, w] = disturbed_rates(u, d, &e);
         let (sn, c) = s[2].sin_cos();
         [p * c - q * sn, p * sn + q * c, w]
     };
@@ -39,15 +47,22 @@ fn point(p: &Pose) -> [f64; 2] {
     [p.x_m + L * p.theta_rad.cos(), p.y_m + L * p.theta_rad.sin()]
 }
 
-#[test]
-fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
+/// Periods beyond the observer's margin, beyond the raw margin, all periods, the
+/// observer's restarts, its settled margin and the raw one, over 40 runs of 1000
+/// periods.
+fn coverage(frame: DisturbanceFrame) -> (usize, usize, usize, u64, f64, f64) {
     let plant = PlantConfig {
         noise: NoiseConfig {
             enabled: true,
             ..NoiseConfig::default()
         },
+        disturbance: DisturbanceConfig {
+            frame,
+            ..DisturbanceConfig::default()
+        },
         ..PlantConfig::default()
     };
+    let error_frame = frame == DisturbanceFrame::Error;
     let robust = RobustConfig::default();
     let design = robust
         .observer(&plant, L, DT)
@@ -61,11 +76,16 @@ fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
         let mut noise = SensorNoise::new(&plant.noise, seed, SENSOR_NOISE_STREAM);
         let mut obs = PoseObserver::new(design);
         let mut x = [0.0, 0.0, rng.random_range(-3.0..3.0)];
+        // Error frame: a reference held 1 to 8 m away, so the swing is up to 0.56 m/s.
+        let reference = error_frame.then(|| {
+            let (r, a) = (rng.random_range(1.0..8.0), rng.random_range(-3.0..3.0));
+            [r * f64::cos(a), r * f64::sin(a)]
+        });
         let (mut u, mut d) = (Command::ZERO, [0.0; 3]);
         let mut applied = Command::ZERO;
         for k in 0..1000u64 {
             let z = noise.corrupt(Pose::new(x[0], x[1], x[2]));
-            let e = obs.update(k, &z, applied);
+            let e = obs.update(k, &z, applied, reference);
             let truth = point(&Pose::new(x[0], x[1], x[2]));
             let off = |q: [f64; 2]| (q[0] - truth[0]).hypot(q[1] - truth[1]);
             out_est += usize::from(off(point(&e.pose)) > e.margin_m);
@@ -78,28 +98,46 @@ fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
                 u = Command::new(rng.random_range(-vmax..vmax), rng.random_range(-wmax..wmax));
                 d = bound.map(|b| if rng.random_bool(0.5) { b } else { -b });
             }
-            advance(&mut x, u, d);
+            advance(&mut x, u, d, reference);
             applied = u;
         }
         restarts += obs.restarts();
     }
-    let rate = |n: usize| n as f64 / total as f64;
-    println!(
-        "observer (margin {:.3} m settled, raw {raw:.3} m, 40 runs x 1000 periods, disturbance \
-         at the box's corners): barrier point off by more than the margin in {out_est} periods \
-         ({:.2} %), the raw measurement in {out_raw} ({:.2} %); {restarts} restarts",
+    (
+        out_est,
+        out_raw,
+        total,
+        restarts,
         design.stationary_margin_m(),
-        100.0 * rate(out_est),
-        100.0 * rate(out_raw)
-    );
-    assert!(design.stationary_margin_m() < 0.6 * raw);
-    // 2 sigma per axis: the noise part's 2-D tail is exp(-4) = 1.8 %; the drift part is
-    // bounded, so the observer's rate stays near the raw measurement's.
-    assert!(
-        rate(out_est) < 0.02,
-        "observer off beyond its margin: {}",
-        rate(out_est)
-    );
-    assert!(rate(out_est) <= rate(out_raw) + 0.005);
-    assert!(restarts <= 40, "{restarts} restarts in 40 runs");
+        raw,
+    )
+}
+
+#[test]
+fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
+    for frame in [DisturbanceFrame::Body, DisturbanceFrame::Error] {
+        let (out_est, out_raw, total, restarts, settled, raw) = coverage(frame);
+        let rate = |n: usize| n as f64 / total as f64;
+        println!(
+            "observer, {frame:?} frame (margin {settled:.3} m settled, raw {raw:.3} m, 40 runs x \
+             1000 periods, disturbance at the box's corners): barrier point off by more than \
+             the margin in {out_est} periods ({:.2} %), the raw measurement in {out_raw} \
+             ({:.2} %); {restarts} restarts",
+            100.0 * rate(out_est),
+            100.0 * rate(out_raw)
+        );
+        assert!(
+            settled < 0.6 * raw,
+            "{frame:?}: settled {settled} raw {raw}"
+        );
+        // 2 sigma per axis: the noise part's 2-D tail is exp(-4) = 1.8 %; the drift
+        // part is bounded, so the observer's rate stays near the raw measurement's.
+        assert!(
+            rate(out_est) < 0.02,
+            "{frame:?}: off beyond its margin: {}",
+            rate(out_est)
+        );
+        assert!(rate(out_est) <= rate(out_raw) + 0.005, "{frame:?}");
+        assert!(restarts <= 40, "{frame:?}: {restarts} restarts in 40 runs");
+    }
 }
