@@ -282,8 +282,18 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let folder = report::write_run(&dir, &s, &res.rows, &json, !a.no_plots)
         .with_context(|| format!("writing run folder {}", dir.display()))?;
 
+    let r = s.robust();
+    let sensor = match r.observer {
+        _ if !s.cbf().enabled || r.sensor_margin_m == 0.0 => String::new(),
+        Some(o) => format!(
+            " | pose observer, sensor margin {:.3} m settled ({:.3} m raw)",
+            o.stationary_margin_m(),
+            r.sensor_margin_m
+        ),
+        None => format!(" | sensor margin {:.3} m", r.sensor_margin_m),
+    };
     println!(
-        "lab sim: {} | controller {} | seed {} | {} obstacle(s) | cbf {}",
+        "lab sim: {} | controller {} | seed {} | {} obstacle(s) | cbf {}{sensor}",
         s.name(),
         s.controller(),
         s.seed(),
