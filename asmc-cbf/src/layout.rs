@@ -184,6 +184,18 @@ fn safe_fields() -> Vec<Field> {
         ),
         f!(Safe, active, "u8", "1: the filter changed the command"),
         f!(Safe, infeasible, "u8", "1: barrier not met within the box"),
+        f!(
+            Safe,
+            filter_pose,
+            "f64[3]",
+            "pose the rows were built at (observer's estimate under noise), X m, Y m, rad"
+        ),
+        f!(
+            Safe,
+            sensor_margin_m,
+            "f64",
+            "sensor margin the rows added, m"
+        ),
     ];
     safe.extend(nested("stamps", stamps(offset_of!(Safe, stamps))));
     safe.extend(nested("reference", reference(offset_of!(Safe, reference))));
@@ -272,6 +284,18 @@ fn record_fields() -> Vec<Field> {
             stale_mask,
             "u64",
             "bit i: Safe of tick seq-1-i arrived late this period"
+        ),
+        f!(
+            Record,
+            filter_pose,
+            "f64[3]",
+            "pose the filter's rows were built at, X m, Y m, rad"
+        ),
+        f!(
+            Record,
+            sensor_margin_m,
+            "f64",
+            "sensor margin of the filter's rows, m"
         ),
     ];
     record.extend(nested("stamps", stamps(offset_of!(Record, stamps))));

@@ -127,6 +127,11 @@ pub struct LogRow {
     pub filter_active: bool,
     /// The barrier could not be met within the input box (slack or fallback used).
     pub filter_infeasible: bool,
+    /// The pose the filter's rows were built at: its pose observer's estimate under
+    /// sensor noise, else the measured pose.
+    pub filter_pose: Pose,
+    /// The sensor margin the filter's rows added to every radius, m.
+    pub sensor_margin_m: f64,
 }
 
 impl Default for LogRow {
@@ -156,6 +161,8 @@ impl Default for LogRow {
             filter_path: FilterPath::Disabled,
             filter_active: false,
             filter_infeasible: false,
+            filter_pose: Pose::default(),
+            sensor_margin_m: 0.0,
         }
     }
 }
@@ -212,7 +219,7 @@ pub enum LogError {
 }
 
 /// Float columns after `t_s, seq`, in order (see [`LogRow::floats`]).
-const FLOATS: [&str; 27] = [
+const FLOATS: [&str; 31] = [
     "x_m",
     "y_m",
     "theta_rad",
@@ -240,13 +247,17 @@ const FLOATS: [&str; 27] = [
     "rho2",
     "s1",
     "s2",
+    "filter_x_m",
+    "filter_y_m",
+    "filter_theta_rad",
+    "sensor_margin_m",
 ];
 /// Flag and path columns after the floats.
 const FLAGS: [&str; 3] = ["filter_active", "filter_infeasible", "filter_path"];
 
 impl LogRow {
     /// The float columns in [`FLOATS`] order.
-    fn floats(&self) -> [f64; 27] {
+    fn floats(&self) -> [f64; 31] {
         [
             self.pose.x_m,
             self.pose.y_m,
@@ -275,11 +286,15 @@ impl LogRow {
             self.rho[1],
             self.s[0],
             self.s[1],
+            self.filter_pose.x_m,
+            self.filter_pose.y_m,
+            self.filter_pose.theta_rad,
+            self.sensor_margin_m,
         ]
     }
 
     /// Inverse of [`LogRow::floats`].
-    fn set_floats(&mut self, v: &[f64; 27]) {
+    fn set_floats(&mut self, v: &[f64; 31]) {
         self.pose = Pose::new(v[0], v[1], v[2]);
         self.measured = Pose::new(v[3], v[4], v[5]);
         self.xd_m = v[6];
@@ -300,6 +315,8 @@ impl LogRow {
         self.u_applied = Command::new(v[21], v[22]);
         self.rho = [v[23], v[24]];
         self.s = [v[25], v[26]];
+        self.filter_pose = Pose::new(v[27], v[28], v[29]);
+        self.sensor_margin_m = v[30];
     }
 }
 
@@ -475,7 +492,7 @@ pub fn read_csv_from(r: impl BufRead) -> Result<Vec<LogRow>, LogError> {
                 format!("column `seq`: `{}` is not an integer", cells[seq_col]),
             )
         })?;
-        let mut v = [0.0; 27];
+        let mut v = [0.0; 31];
         for (slot, &c) in v.iter_mut().zip(&float_cols) {
             *slot = num(c)?;
         }

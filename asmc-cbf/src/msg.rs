@@ -267,6 +267,11 @@ pub struct Safe {
     pub active: u8,
     /// 1 when the barrier could not be met within the box.
     pub infeasible: u8,
+    /// The pose the filter's rows were built at (its pose observer's estimate under
+    /// sensor noise, else the measured pose).
+    pub filter_pose: [f64; 3],
+    /// The sensor margin the rows added to every radius, m.
+    pub sensor_margin_m: f64,
 }
 
 impl Default for Safe {
@@ -291,6 +296,8 @@ impl Default for Safe {
             path: 0,
             active: 0,
             infeasible: 0,
+            filter_pose: [0.0; 3],
+            sensor_margin_m: 0.0,
         }
     }
 }
@@ -313,6 +320,7 @@ impl Safe {
             x_m: n.x_m,
             y_m: n.y_m,
             theta_rad: n.theta_rad,
+            filter_pose: [n.x_m, n.y_m, n.theta_rad],
             ..Self::default()
         }
     }
@@ -521,6 +529,10 @@ pub struct Record {
     /// controller computed it after its deadline, e.g. after a stall). `lab replay`
     /// steps its controller on exactly these ticks, as the live one did.
     pub stale_mask: u64,
+    /// The pose the filter's rows were built at (`Safe::filter_pose`).
+    pub filter_pose: [f64; 3],
+    /// The sensor margin of the filter's rows, m (`Safe::sensor_margin_m`).
+    pub sensor_margin_m: f64,
 }
 
 impl Default for Record {
@@ -553,6 +565,8 @@ impl Default for Record {
             tick_overshoot_ns: 0,
             faults_total: 0,
             stale_mask: 0,
+            filter_pose: [0.0; 3],
+            sensor_margin_m: 0.0,
         }
     }
 }
@@ -608,6 +622,8 @@ impl Record {
         row.filter_path = path_from_u8(self.path);
         row.filter_active = self.active != 0;
         row.filter_infeasible = self.infeasible != 0;
+        row.filter_pose = pose3(&self.filter_pose);
+        row.sensor_margin_m = self.sensor_margin_m;
         row
     }
 

@@ -86,6 +86,11 @@ pub struct FilterOutput {
     pub path: FilterPath,
     /// Why clarabel gave nothing usable, when it did not (then `path` is `Fallback`).
     pub solver_error: Option<QpError>,
+    /// The pose the rows were built at: the pose observer's estimate under sensor
+    /// noise ([`SafetyFilter::filter_measured`]), else the measured pose given.
+    pub pose: Pose,
+    /// The sensor margin this step's rows added to every radius, m.
+    pub sensor_margin_m: f64,
 }
 
 /// Why a filter could not be built.
@@ -316,6 +321,8 @@ impl SafetyFilter {
             infeasible: true,
             path: FilterPath::Fallback,
             solver_error: None,
+            pose: *pose,
+            sensor_margin_m,
         };
         self.solver_error = None;
         let target = self.nominal_target(u_nom);

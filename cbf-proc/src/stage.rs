@@ -16,6 +16,8 @@ impl FilterOutput {
             active: self.active as u8,
             infeasible: self.infeasible as u8,
             path: path_to_u8(self.path),
+            filter_pose: [self.pose.x_m, self.pose.y_m, self.pose.theta_rad],
+            sensor_margin_m: self.sensor_margin_m,
             ..Safe::reply(n)
         }
     }

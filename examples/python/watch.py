@@ -79,6 +79,8 @@ class Record(ctypes.Structure):
         ("tick_overshoot_ns", ctypes.c_uint64),
         ("faults_total", ctypes.c_uint64),
         ("stale_mask", ctypes.c_uint64),
+        ("filter_pose", ctypes.c_double * 3),
+        ("sensor_margin_m", ctypes.c_double),
     ]
 
     @staticmethod

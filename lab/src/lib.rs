@@ -96,6 +96,8 @@ pub fn fill_row(row: &mut LogRow, out: &ControlOutput, f: &FilterOutput) {
     row.filter_path = f.path;
     row.filter_active = f.active;
     row.filter_infeasible = f.infeasible;
+    row.filter_pose = f.pose;
+    row.sensor_margin_m = f.sensor_margin_m;
 }
 
 /// Run the scenario lock-step (see the module docs for the exact order).

@@ -106,7 +106,7 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
     // The filter's rows run on its pose observer's estimate (asmc_cbf::estimate). A
     // copy of the observer, fed what the filter was fed (the measurement and the
     // command applied over the period before), gives the estimate and margin of every
-    // period: the estimate's look-ahead point must be within that margin of the true
+    // period, which log.csv's filter columns must equal: the estimate's look-ahead point must be within that margin of the true
     // one as often as the raw measurement's is within the raw margin, at about half
     // the margin.
     let base = std::fs::read_to_string(concat!(
@@ -145,6 +145,8 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
             bad += usize::from((x - o.center_x_m).hypot(y - o.center_y_m) < rad);
             total += 1;
             let e = observer.update(k as u64, &row.measured, applied, None);
+            // The log carries the filter's estimate and margin: the copy's, bit for bit.
+            assert_eq!((row.filter_pose, row.sensor_margin_m), (e.pose, e.margin_m));
             applied = row.u_applied;
             let off = |q: [f64; 2]| (q[0] - x).hypot(q[1] - y);
             outside_est += usize::from(off(point(&e.pose)) > e.margin_m);

@@ -13,7 +13,7 @@
 //! | `/scene` | `foxglove.SceneUpdate`: obstacles (radius, inflated radius), the reference path, robot and reference markers | at the start, then every second |
 //! | `/scene/driven` | `foxglove.SceneUpdate`: the driven path (entities of 50 periods each) | yes |
 //! | `/commands` | JSON `{nominal, safe, applied}`, each `{v_mps, w_radps}` | yes |
-//! | `/barriers` | JSON `{h, clearance_m, h_min, active, infeasible, path}` | yes |
+//! | `/barriers` | JSON `{h, clearance_m, h_min, active, infeasible, path, filter_pose, sensor_margin_m}` (the pose the rows were built at: the pose observer's estimate under sensor noise) | yes |
 //! | `/controller` | JSON `{rho, s, err_x_m, err_y_m, err_theta_rad}` | yes |
 //! | `/live` | JSON: latencies (ns), fault, command source, faults so far, wall stamps | yes (live runs only) |
 //!
@@ -75,7 +75,7 @@ const CHUNK: u64 = 50;
 // written out, no `$ref` and no `["integer", "null"]`; a field it cannot parse drops the
 // whole topic from the viewer. `the_json_schemas_are_ones_foxglove_parses` keeps them so.
 const COMMANDS_SCHEMA: &str = r##"{"type":"object","properties":{"nominal":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}},"safe":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}},"applied":{"type":"object","properties":{"v_mps":{"type":"number"},"w_radps":{"type":"number"}}}}}"##;
-const BARRIERS_SCHEMA: &str = r##"{"type":"object","properties":{"h":{"type":"array","items":{"type":"number"}},"clearance_m":{"type":"array","items":{"type":"number"}},"h_min":{"type":"number"},"active":{"type":"boolean"},"infeasible":{"type":"boolean"},"path":{"type":"string"}}}"##;
+const BARRIERS_SCHEMA: &str = r##"{"type":"object","properties":{"h":{"type":"array","items":{"type":"number"}},"clearance_m":{"type":"array","items":{"type":"number"}},"h_min":{"type":"number"},"active":{"type":"boolean"},"infeasible":{"type":"boolean"},"path":{"type":"string"},"filter_pose":{"type":"object","properties":{"x_m":{"type":"number"},"y_m":{"type":"number"},"theta_rad":{"type":"number"}}},"sensor_margin_m":{"type":"number"}}}"##;
 const CONTROLLER_SCHEMA: &str = r##"{"type":"object","properties":{"rho":{"type":"array","items":{"type":"number"}},"s":{"type":"array","items":{"type":"number"}},"err_x_m":{"type":"number"},"err_y_m":{"type":"number"},"err_theta_rad":{"type":"number"}}}"##;
 const LIVE_SCHEMA: &str = r##"{"type":"object","properties":{"seq":{"type":"integer"},"fault":{"type":"string"},"command":{"type":"string"},"faults_total":{"type":"integer"},"e2e_ns":{"type":"integer"},"plant_to_controller_ns":{"type":"integer"},"controller_to_cbf_ns":{"type":"integer"},"cbf_to_plant_ns":{"type":"integer"},"controller_compute_ns":{"type":"integer"},"cbf_compute_ns":{"type":"integer"},"plant_compute_ns":{"type":"integer"},"tick_overshoot_ns":{"type":"integer"},"stamp_ns":{"type":"integer"},"wall_unix_ns":{"type":"integer"}}}"##;
 
@@ -322,6 +322,12 @@ pub fn barriers_json(row: &LogRow) -> serde_json::Value {
         "active": row.filter_active,
         "infeasible": row.filter_infeasible,
         "path": row.filter_path.as_str(),
+        "filter_pose": {
+            "x_m": row.filter_pose.x_m,
+            "y_m": row.filter_pose.y_m,
+            "theta_rad": row.filter_pose.theta_rad,
+        },
+        "sensor_margin_m": row.sensor_margin_m,
     })
 }
 

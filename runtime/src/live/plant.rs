@@ -331,6 +331,8 @@ impl Periods {
                 rec.path = m.path;
                 rec.active = m.active;
                 rec.infeasible = m.infeasible;
+                rec.filter_pose = m.filter_pose;
+                rec.sensor_margin_m = m.sensor_margin_m;
             }
             None => {
                 // No usable command this period: the log shows the failsafe's (or the
@@ -345,6 +347,8 @@ impl Periods {
                     rec.s = m.s;
                     rec.h = m.h;
                     rec.path = m.path;
+                    rec.filter_pose = m.filter_pose;
+                    rec.sensor_margin_m = m.sensor_margin_m;
                 }
             }
         }
