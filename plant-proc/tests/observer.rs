@@ -49,8 +49,9 @@ fn point(p: &Pose) -> [f64; 2] {
 
 /// Periods beyond the observer's margin, beyond the raw margin, all periods, the
 /// observer's restarts, its settled margin and the raw one, over 40 runs of 1000
-/// periods.
-fn coverage(frame: DisturbanceFrame) -> (usize, usize, usize, u64, f64, f64) {
+/// periods. `per_period`: the observer is given the reference, so in the error frame
+/// it bounds the swing with each period's tracking error (else at `error_bound_m`).
+fn coverage(frame: DisturbanceFrame, per_period: bool) -> (usize, usize, usize, u64, f64, f64) {
     let plant = PlantConfig {
         noise: NoiseConfig {
             enabled: true,
@@ -85,7 +86,7 @@ fn coverage(frame: DisturbanceFrame) -> (usize, usize, usize, u64, f64, f64) {
         let mut applied = Command::ZERO;
         for k in 0..1000u64 {
             let z = noise.corrupt(Pose::new(x[0], x[1], x[2]));
-            let e = obs.update(k, &z, applied, reference);
+            let e = obs.update(k, &z, applied, reference.filter(|_| per_period));
             let truth = point(&Pose::new(x[0], x[1], x[2]));
             let off = |q: [f64; 2]| (q[0] - truth[0]).hypot(q[1] - truth[1]);
             out_est += usize::from(off(point(&e.pose)) > e.margin_m);
@@ -116,7 +117,7 @@ fn coverage(frame: DisturbanceFrame) -> (usize, usize, usize, u64, f64, f64) {
 #[test]
 fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
     for frame in [DisturbanceFrame::Body, DisturbanceFrame::Error] {
-        let (out_est, out_raw, total, restarts, settled, raw) = coverage(frame);
+        let (out_est, out_raw, total, restarts, settled, raw) = coverage(frame, true);
         let rate = |n: usize| n as f64 / total as f64;
         println!(
             "observer, {frame:?} frame (margin {settled:.3} m settled, raw {raw:.3} m, 40 runs x \
@@ -140,4 +141,17 @@ fn the_observers_margin_covers_its_error_under_any_disturbance_in_the_box() {
         assert!(rate(out_est) <= rate(out_raw) + 0.005, "{frame:?}");
         assert!(restarts <= 40, "{frame:?}: {restarts} restarts in 40 runs");
     }
+    // The per-period bound is what covers a robot far behind its reference: at the
+    // design's error_bound_m the same runs leave the margin far more often.
+    let (at_bound, _, total, ..) = coverage(DisturbanceFrame::Error, false);
+    let (per_period, ..) = coverage(DisturbanceFrame::Error, true);
+    println!(
+        "observer, Error frame, swing counted at error_bound_m: beyond the margin in \
+         {at_bound} periods ({:.2} %)",
+        100.0 * at_bound as f64 / total as f64
+    );
+    assert!(
+        at_bound > 10 * per_period.max(1),
+        "{at_bound} vs {per_period}"
+    );
 }
