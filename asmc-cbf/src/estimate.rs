@@ -43,13 +43,20 @@
 //!
 //! The gains minimise the stationary margin over a grid of `[K_MIN, 1]` (in the error
 //! frame at `|e_r| = error_bound_m`). `K = 1` is
-//! the raw measurement, so the observer never needs more than the raw margin; the
+//! the raw measurement, so the design never needs more than the raw margin; the
 //! floor [`K_MIN`] keeps its memory within 0.4 s at 50 Hz, for a model that is only
 //! as good as the bound. It starts at the first measurement with
 //! `K_k = max(K, 1 / (k + 1))` (the running mean until the gain is reached): `m_0` is
 //! the raw margin, and `m_k` falls to the stationary value within about `1 / K`
 //! periods. The recursions give `m_k` exactly, period by period, independent of the
-//! data.
+//! data in the body frame (in the error frame `|e_r|` enters).
+//!
+//! # Never more than the raw margin
+//!
+//! In the error frame a robot far behind its reference drifts fast (`dth |e_r|`), and
+//! `m_k` can exceed the raw margin. Such a period hands the filter the raw
+//! measurement and the raw margin instead (both statements hold period by period);
+//! the observer runs on underneath.
 //!
 //! # When the model is wrong
 //!
@@ -331,9 +338,17 @@ impl PoseObserver {
             *z
         });
         self.estimate = pose.is_finite().then_some((tick, pose));
+        let (margin, raw) = (d.margin(&self.spread), d.raw_margin_m());
+        if margin > raw {
+            return Estimate {
+                pose: *z,
+                margin_m: raw,
+                restarted,
+            };
+        }
         Estimate {
             pose,
-            margin_m: d.margin(&self.spread),
+            margin_m: margin,
             restarted,
         }
     }
@@ -416,6 +431,41 @@ mod tests {
         let e = o.update(300, &z, Command::ZERO, None);
         assert!(e.restarted && (e.margin_m - d.raw_margin_m()).abs() < 1e-12);
         assert_eq!(o.restarts(), 1);
+    }
+
+    #[test]
+    fn far_behind_its_reference_in_the_error_frame_it_falls_back_to_the_measurement() {
+        // Eq. 83's box, the yaw term coupled to the error (error_bound_m 0.5).
+        let d = ObserverDesign::new(
+            0.02,
+            0.0,
+            0.002f64.sqrt(),
+            0.0025f64.sqrt(),
+            2.0,
+            0.1f64.hypot(0.05),
+            0.07,
+            0.5,
+            0.07,
+            3.5,
+            0.3,
+            0.0,
+        );
+        let mut o = PoseObserver::new(d);
+        let z = Pose::new(0.0, 0.0, 0.0);
+        let (mut near, mut far) = (0.0, 0.0);
+        for k in 0..200 {
+            near = o.update(k, &z, Command::ZERO, Some([0.5, 0.0])).margin_m;
+        }
+        for k in 200..400 {
+            let e = o.update(k, &z, Command::ZERO, Some([40.0, 0.0]));
+            assert!(e.margin_m <= d.raw_margin_m() && !e.restarted);
+            far = e.margin_m;
+            if k == 399 {
+                assert_eq!(e.pose, z);
+            }
+        }
+        assert!(near < 0.6 * d.raw_margin_m());
+        assert_eq!(far, d.raw_margin_m());
     }
 
     #[test]
