@@ -377,8 +377,11 @@ fn arc(x: &Pose, u: Command, h: f64) -> Pose {
 mod tests {
     use super::*;
 
-    fn paper_hil() -> ObserverDesign {
-        // The paper's HIL noise, eq. 83 in the body frame, v_max 3.5, l 0.3, no delay.
+    /// The paper's HIL noise, eq. 83's box, v_max 3.5, l 0.3, no delay; with the yaw
+    /// term coupled to a tracking error designed at `error_m` (the error frame; 0: the
+    /// body frame).
+    fn paper_hil_at(error_m: f64) -> ObserverDesign {
+        let drift_e = if error_m > 0.0 { 0.07 } else { 0.0 };
         ObserverDesign::new(
             0.02,
             0.0,
@@ -386,13 +389,17 @@ mod tests {
             0.0025f64.sqrt(),
             2.0,
             0.1f64.hypot(0.05),
-            0.0,
-            0.0,
+            drift_e,
+            error_m,
             0.07,
             3.5,
             0.3,
             0.0,
         )
+    }
+
+    fn paper_hil() -> ObserverDesign {
+        paper_hil_at(0.0)
     }
 
     #[test]
@@ -435,21 +442,8 @@ mod tests {
 
     #[test]
     fn far_behind_its_reference_in_the_error_frame_it_falls_back_to_the_measurement() {
-        // Eq. 83's box, the yaw term coupled to the error (error_bound_m 0.5).
-        let d = ObserverDesign::new(
-            0.02,
-            0.0,
-            0.002f64.sqrt(),
-            0.0025f64.sqrt(),
-            2.0,
-            0.1f64.hypot(0.05),
-            0.07,
-            0.5,
-            0.07,
-            3.5,
-            0.3,
-            0.0,
-        );
+        // The yaw term coupled to the error (error_bound_m 0.5).
+        let d = paper_hil_at(0.5);
         let mut o = PoseObserver::new(d);
         let z = Pose::new(0.0, 0.0, 0.0);
         let (mut near, mut far) = (0.0, 0.0);

@@ -124,9 +124,6 @@ pub struct SafetyFilter {
     /// The pose observer under sensor noise ([`Robustness::observer`]); read only by
     /// [`SafetyFilter::filter_measured`].
     observer: Option<PoseObserver>,
-    /// The sensor margin of this step's rows, m: `robust.sensor_margin_m` at the raw
-    /// measurement, the observer's margin at its estimate.
-    step_margin_m: f64,
     /// Per obstacle, at this step's pose: `[cos, side]`, the cosine between the heading
     /// and the direction to the obstacle's centre, and which side it lies on (+1 left,
     /// -1 right, 0 dead ahead or behind). Read by the escape ([`Self::escape`]).
@@ -170,11 +167,6 @@ impl SafetyFilter {
     pub fn set_robustness(&mut self, r: Robustness) {
         self.robust = r;
         self.observer = r.observer.map(PoseObserver::new);
-    }
-
-    /// The pose observer, when the rows run on its estimate (sensor noise on).
-    pub fn observer(&self) -> Option<&PoseObserver> {
-        self.observer.as_ref()
     }
 
     pub fn robustness(&self) -> Robustness {
@@ -233,7 +225,6 @@ impl SafetyFilter {
             // the default plant has no noise, so the period (for the observer) is not read
             robust: cfg.robust.resolve(&plant, cfg.lookahead_m, 0.02),
             observer: None,
-            step_margin_m: 0.0,
             bearing: vec![[0.0; 2]; n],
             escape_side: vec![0.0; n],
             escape_periods: vec![0; n],
@@ -312,7 +303,6 @@ impl SafetyFilter {
         reference_xy: Option<[f64; 2]>,
         u_nom: Command,
     ) -> FilterOutput {
-        self.step_margin_m = sensor_margin_m;
         let mut out = FilterOutput {
             u: Command::ZERO,
             h: [0.0; MAX_OBSTACLES],
@@ -326,7 +316,7 @@ impl SafetyFilter {
         };
         self.solver_error = None;
         let target = self.nominal_target(u_nom);
-        if !pose.is_finite() || !self.build_rows(pose, reference_xy, &mut out.h) {
+        if !pose.is_finite() || !self.build_rows(pose, sensor_margin_m, reference_xy, &mut out.h) {
             out.h = [0.0; MAX_OBSTACLES];
             out.active = differs(out.u, u_nom);
             return out;
@@ -376,10 +366,12 @@ impl SafetyFilter {
     }
 
     /// The barrier value of every obstacle into `h`, and the formulation's rows into
-    /// `self.rows` / `self.both` / `self.paper`; `false` when any is not finite.
+    /// `self.rows` / `self.both` / `self.paper`, every radius grown by `margin +
+    /// sensor_margin_m`; `false` when any is not finite.
     fn build_rows(
         &mut self,
         pose: &Pose,
+        sensor_margin_m: f64,
         reference_xy: Option<[f64; 2]>,
         h: &mut [f64; MAX_OBSTACLES],
     ) -> bool {
@@ -397,7 +389,7 @@ impl SafetyFilter {
             err_m,
         };
         let (alpha, l) = (self.cfg.alpha, self.cfg.lookahead_m);
-        let margin = self.cfg.margin_m + self.step_margin_m;
+        let margin = self.cfg.margin_m + sensor_margin_m;
         let n = self.obstacles.len();
         let (sn, cs) = pose.theta_rad.sin_cos();
         for (i, o) in self.obstacles.iter().enumerate() {

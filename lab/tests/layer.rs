@@ -122,6 +122,8 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
     );
     let (mut bad, mut total, mut collisions) = (0usize, 0usize, 0usize);
     let (mut outside_est, mut outside_raw, mut margin_sum) = (0usize, 0usize, 0.0);
+    // Position error of the estimate and of the measurement against the true pose.
+    let (mut err_est, mut err_meas) = (0.0, 0.0);
     let design = scenario(&base)
         .robust()
         .observer
@@ -152,10 +154,18 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
             outside_est += usize::from(off(point(&e.pose)) > e.margin_m);
             outside_raw += usize::from(off(point(&row.measured)) > raw);
             margin_sum += e.margin_m;
+            let off_xy = |q: &asmc_cbf::Pose| (q.x_m - row.pose.x_m).hypot(q.y_m - row.pose.y_m);
+            err_est += off_xy(&e.pose);
+            err_meas += off_xy(&row.measured);
         }
     }
     let rate = bad as f64 / total as f64;
     let mean_margin = margin_sum / total as f64;
+    let (err_est, err_meas) = (err_est / total as f64, err_meas / total as f64);
+    println!(
+        "mean position error against the true pose: estimate {err_est:.4} m, measurement \
+         {err_meas:.4} m"
+    );
     println!(
         "sensor noise (20 seeds x 750 periods, noise_sigmas 2): raw margin {raw:.3} m, \
          observer's settled {:.3} m (mean {mean_margin:.3}); barrier point off by more than \
@@ -166,6 +176,10 @@ fn with_sensor_noise_the_violation_rate_at_the_configured_margin_is_small() {
     );
     assert_eq!(collisions, 0);
     assert!(rate < 0.01, "violation rate {rate}");
+    assert!(
+        err_est < 0.6 * err_meas,
+        "estimate {err_est} measurement {err_meas}"
+    );
     assert!(
         mean_margin < 0.6 * raw,
         "mean margin {mean_margin} raw {raw}"

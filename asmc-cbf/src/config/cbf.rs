@@ -171,11 +171,7 @@ impl CbfConfig {
             return floor;
         }
         let [dx, dy, dth] = self.robust.bound(plant);
-        let e = if plant.disturbance.couples_to_error() {
-            self.robust.error_bound_m
-        } else {
-            0.0
-        };
+        let e = self.robust.coupled_error_m(plant);
         let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
         if !(wmax > dth && dx + dth * e <= vmax) {
             return floor;
@@ -328,8 +324,23 @@ impl RobustConfig {
         } else {
             0.0
         };
-        let delay = (plant.v_max_mps + lookahead_m * plant.w_max_radps) * plant.measurement_delay_s;
-        noise + delay
+        noise + Self::delay_margin_m(plant, lookahead_m)
+    }
+
+    /// The delay term of the sensor margin, `(v_max + l w_max) delay`, m: how far the
+    /// barrier point can move while the measurement is in flight.
+    pub fn delay_margin_m(plant: &PlantConfig, lookahead_m: f64) -> f64 {
+        (plant.v_max_mps + lookahead_m * plant.w_max_radps) * plant.measurement_delay_s
+    }
+
+    /// The tracking error the rows' bound covers, m: `error_bound_m` where the plant
+    /// couples the yaw disturbance to the error (the paper's error frame), else 0.
+    pub fn coupled_error_m(&self, plant: &PlantConfig) -> f64 {
+        if plant.disturbance.couples_to_error() {
+            self.error_bound_m
+        } else {
+            0.0
+        }
     }
 
     /// The tightening for look-ahead `l` and control period `period_s` (the observer's
@@ -355,15 +366,10 @@ impl RobustConfig {
             return None;
         }
         let [dx, dy, dth] = self.bound(plant);
-        let e = if plant.disturbance.couples_to_error() {
-            self.error_bound_m
-        } else {
-            0.0
-        };
-        let delay = plant.measurement_delay_s;
+        let e = self.coupled_error_m(plant);
         Some(ObserverDesign::new(
             period_s,
-            delay,
+            plant.measurement_delay_s,
             plant.noise.position_variance_m2.sqrt(),
             plant.noise.heading_variance_rad2.sqrt(),
             self.noise_sigmas,
@@ -373,7 +379,7 @@ impl RobustConfig {
             dth,
             plant.v_max_mps,
             lookahead_m,
-            (plant.v_max_mps + lookahead_m * plant.w_max_radps) * delay,
+            Self::delay_margin_m(plant, lookahead_m),
         ))
     }
 
@@ -418,11 +424,7 @@ impl RobustConfig {
         }
         let [dx, dy, dth] = self.bound(plant);
         // The error enters the bound only where the plant couples the yaw term to it.
-        let e = if plant.disturbance.couples_to_error() {
-            self.error_bound_m
-        } else {
-            0.0
-        };
+        let e = self.coupled_error_m(plant);
         let l = lookahead_m;
         let (vmax, wmax) = (plant.v_max_mps, plant.w_max_radps);
         if let Some(rc) = heading_keep_m {
