@@ -3,7 +3,10 @@
 //! order of cost:
 //!
 //! 1. **Unconstrained**: `clip(u_nom)` already satisfies every row. With a diagonal `W`
-//!    the box-only problem separates per component, so this is the optimum.
+//!    the box-only problem separates per component, so this is the optimum. (With
+//!    `cbf.keep_curvature` the target is `k u_nom` instead, scaled into the box along
+//!    its ray, and every step below measures the change from it: the rows are the
+//!    same, so what is safe is the same.)
 //! 2. **ClosedForm**: some row `i` is violated; the W-metric projection of `u_nom` onto
 //!    its half-plane ([`crate::barrier::project`]) lies in the box and satisfies every
 //!    other row. It is the optimum of a relaxation (row `i` only) and feasible for the
@@ -531,10 +534,18 @@ impl SafetyFilter {
                 x.clamp(-NOMINAL_CLAMP * m, NOMINAL_CLAMP * m)
             }
         };
-        Command::new(
+        let (v, w) = (
             c(u.v_mps, self.limits.v_max_mps),
             c(u.w_radps, self.limits.w_max_radps),
-        )
+        );
+        if self.cfg.keep_curvature {
+            // One factor for both: the largest k <= 1 with |k v| <= v_max, |k w| <= w_max.
+            let k = (self.limits.v_max_mps / v.abs())
+                .min(self.limits.w_max_radps / w.abs())
+                .min(1.0);
+            return Command::new(v * k, w * k);
+        }
+        Command::new(v, w)
     }
 
     /// Steps 1-4 of the module docs for the rows in `self.rows`; first with the

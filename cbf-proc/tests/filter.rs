@@ -49,6 +49,39 @@ fn far_from_obstacle_the_clipped_nominal_passes_through() {
 }
 
 #[test]
+fn far_from_obstacle_keep_curvature_scales_the_nominal_into_the_box_along_its_ray() {
+    // cbf.keep_curvature: v and w shrink by one factor, so the path's curvature w / v
+    // is the nominal's; without it (the default, and the paper's layer) each axis is
+    // clipped on its own (the test above).
+    assert!(!CbfConfig::default().keep_curvature && !CbfConfig::paper().keep_curvature);
+    let cfg = CbfConfig {
+        keep_curvature: true,
+        ..CbfConfig::default()
+    };
+    let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();
+    let pose = Pose::new(6.0, 0.0, 1.57);
+    for (nominal, want) in [
+        // over the speed limit: v at v_max, w by the same factor
+        (Command::new(5.0, -0.5), Command::new(3.5, -0.35)),
+        // over the yaw limit: w at w_max, v by the same factor
+        (Command::new(2.0, 8.0), Command::new(0.5, 2.0)),
+        // over both, backing: the tighter of the two factors
+        (Command::new(-7.0, -3.0), Command::new(-3.5, -1.5)),
+        // inside the box: unchanged
+        (Command::new(1.0, 1.0), Command::new(1.0, 1.0)),
+    ] {
+        let out = f.filter(&pose, nominal);
+        assert_eq!(out.path, FilterPath::Unconstrained);
+        assert!(close(out.u, want, 1e-12), "{nominal:?} -> {:?}", out.u);
+        let curvature = |u: Command| u.w_radps / u.v_mps;
+        assert!((curvature(out.u) - curvature(nominal)).abs() < 1e-12);
+    }
+    // A NaN component counts as 0 and an infinite one as its clamp, as before.
+    let out = f.filter(&pose, Command::new(f64::NAN, f64::INFINITY));
+    assert!(close(out.u, Command::new(0.0, 2.0), 1e-12));
+}
+
+#[test]
 fn head_on_approach_takes_the_closed_form_and_meets_the_row_with_equality() {
     let cfg = CbfConfig::paper();
     let mut f = SafetyFilter::new(&cfg, &[paper_obstacle()], LIM).unwrap();

@@ -130,6 +130,16 @@ pub struct CbfConfig {
     /// false (it has no robust rows).
     #[serde(default = "yes")]
     pub relax_squeezes: bool,
+    /// Bring a nominal command that lies outside the input box into it along its
+    /// ray, `v` and `w` scaled by one factor, so the path keeps the curvature `w / v`
+    /// the controller asked for, only slower; instead of clipping each axis on its
+    /// own, which keeps the speed and turns less than asked. Default false: measured
+    /// on the held-out scenarios it helps the ASMC and costs PD and backstepping, whose
+    /// yaw rate sits at its limit for long stretches and which then crawl (README
+    /// "Safety layer", H16). Only the QP's target changes; the rows decide what is
+    /// safe.
+    #[serde(default)]
+    pub keep_curvature: bool,
     /// `[cbf.robust]`: tightening against the disturbance bound and sensor noise.
     #[serde(default)]
     pub robust: RobustConfig,
@@ -239,6 +249,7 @@ impl Default for CbfConfig {
             escape: true,
             escape_backing: true,
             relax_squeezes: true,
+            keep_curvature: false,
             robust: RobustConfig::default(),
             shaping: ShapingConfig::default(),
         }
