@@ -224,6 +224,7 @@ fn small(timing: bool) -> SuiteOptions {
         layer: None,
         frame: None,
         noise: false,
+        skip_invalid: false,
     }
 }
 
@@ -448,6 +449,90 @@ fn bad_arguments_are_refused_with_a_clear_message() {
     ] {
         assert!(text.contains(n), "`{n}` not in lab suite --help:\n{text}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A folder with configs that do not load: without `--skip-invalid` the error names
+/// every bad file and the flag, and nothing is written; with it the suite runs the good
+/// one and names the bad ones on stderr, in the summary and in suite.json.
+#[test]
+fn a_config_that_does_not_load_stops_the_suite_or_with_skip_invalid_is_left_out_and_named() {
+    let dir = scratch("skip-invalid");
+    let cfg = dir.join("configs");
+    std::fs::create_dir_all(&cfg).unwrap();
+    let line = std::fs::read_to_string(configs().join("line.toml")).unwrap();
+    std::fs::write(cfg.join("a-good.toml"), &line).unwrap();
+    std::fs::write(cfg.join("b-broken.toml"), "[run\nname = ").unwrap();
+    let invalid = line.replace("rate_hz = 50.0", "rate_hz = -50.0");
+    assert_ne!(
+        invalid, line,
+        "configs/line.toml no longer sets rate_hz = 50.0"
+    );
+    std::fs::write(cfg.join("c-invalid.toml"), invalid).unwrap();
+    let out = dir.join("out");
+    let base = [
+        "suite",
+        "--quiet",
+        "--no-timing",
+        "--no-plots",
+        "--count",
+        "0",
+        "--only",
+        "shipped",
+        "--controller",
+        "pd",
+        "--configs",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (code, err) = lab(&base);
+    assert_eq!(code, Some(1), "{err}");
+    for needle in [
+        "2 of the 3 configs in",
+        "--skip-invalid",
+        "b-broken.toml",
+        "c-invalid.toml",
+        "rate_hz",
+    ] {
+        assert!(err.contains(needle), "`{needle}` not in:\n{err}");
+    }
+    assert!(!err.contains("a-good.toml"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!out.exists(), "a refused suite wrote output");
+
+    let mut args = base.to_vec();
+    args.push("--skip-invalid");
+    let run = Command::new(env!("CARGO_BIN_EXE_lab"))
+        .args(&args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&run.stderr);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{err}");
+    assert_eq!(err.matches("left out (--skip-invalid)").count(), 2, "{err}");
+    assert!(
+        stdout.contains("left out: 2 configs that do not load, 0 cases the settings refuse"),
+        "{stdout}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("suite.json")).unwrap()).unwrap();
+    assert_eq!(json["suite"]["scenarios"], 1);
+    let names: Vec<&str> = json["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["case"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["a-good"]);
+    let left = json["suite"]["left_out"].as_array().unwrap();
+    assert_eq!(left.len(), 2, "{left:?}");
+    for (l, file) in left.iter().zip(["b-broken.toml", "c-invalid.toml"]) {
+        assert_eq!(l["by"], "config");
+        assert!(l["case"].as_str().unwrap().ends_with(file), "{l}");
+        assert!(l["reason"].as_str().unwrap().contains(file), "{l}");
+    }
+    assert!(left[1]["reason"].as_str().unwrap().contains("rate_hz"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -207,7 +207,7 @@ pub fn is_blocked(s: &Scenario) -> bool {
 /// The whole suite: the shipped configs of `configs` (if given), the fixed cases, then
 /// `count` generated cases of `seed`.
 pub fn suite(count: usize, seed: u64, configs: Option<&Path>) -> anyhow::Result<Vec<Case>> {
-    suite_with(count, seed, configs, &|_| true, &|| {})
+    Ok(suite_with(count, seed, configs, false, &|_| true, &|| {})?.0)
 }
 
 /// The category of generated case `index` (known before it is drawn).
@@ -219,17 +219,20 @@ pub fn category_of(index: usize) -> Category {
 /// keeps its number, so it is the same case as in the whole suite; the shipped and
 /// fixed cases are all returned) and calling `tick` once per case drawn, from rayon's
 /// threads. The cases are drawn in parallel: each has its own random stream
-/// ([`generate`]), so the result is the same as drawn one after the other.
+/// ([`generate`]), so the result is the same as drawn one after the other. With
+/// `skip_invalid` a shipped config that does not load is left out and returned as a
+/// [`LeftOut`]; without, it is an error naming every such file ([`shipped_with`]).
 pub fn suite_with(
     count: usize,
     seed: u64,
     configs: Option<&Path>,
+    skip_invalid: bool,
     keep: &(dyn Fn(Category) -> bool + Sync),
     tick: &(dyn Fn() + Sync),
-) -> anyhow::Result<Vec<Case>> {
-    let mut cases = match configs {
-        Some(dir) if keep(Category::Shipped) => shipped_with(dir, tick)?,
-        _ => Vec::new(),
+) -> anyhow::Result<(Vec<Case>, Vec<LeftOut>)> {
+    let (mut cases, left_out) = match configs {
+        Some(dir) if keep(Category::Shipped) => shipped_with(dir, skip_invalid, tick)?,
+        _ => (Vec::new(), Vec::new()),
     };
     cases.extend(fixed());
     let drawn: anyhow::Result<Vec<Case>> = (0..count)
@@ -242,7 +245,37 @@ pub fn suite_with(
         })
         .collect();
     cases.extend(drawn?);
-    Ok(cases)
+    Ok((cases, left_out))
+}
+
+/// Why a case is not in the suite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LeftOutBy {
+    /// A shipped config that does not load (`lab suite --skip-invalid`).
+    Config,
+    /// A case the `--layer` / `--disturbance-frame` / `--noise` settings refuse.
+    Settings,
+}
+
+impl LeftOutBy {
+    /// The name in suite.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            LeftOutBy::Config => "config",
+            LeftOutBy::Settings => "settings",
+        }
+    }
+}
+
+/// A case left out of the suite, with the reason, so that nothing leaves the suite
+/// unsaid (suite.json's `suite.left_out`, and the printed summary).
+#[derive(Clone, Debug)]
+pub struct LeftOut {
+    /// The case's name, or for a config that does not load, its path.
+    pub case: String,
+    pub by: LeftOutBy,
+    /// The error with its causes (`{:#}`); a TOML parse error spans several lines.
+    pub reason: String,
 }
 
 /// Every `*.toml` directly in `dir`, in file-name order.
@@ -261,38 +294,76 @@ pub fn shipped_paths(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 /// that a `[hil]` section is dropped (the suite simulates the controller; the rest of
 /// the scenario is unchanged).
 pub fn shipped(dir: &Path) -> anyhow::Result<Vec<Case>> {
-    shipped_with(dir, &|| {})
+    Ok(shipped_with(dir, false, &|| {})?.0)
 }
 
 /// [`shipped`], loading the files in parallel (each plans its shaped reference),
-/// calling `tick` once per file loaded. A folder with several bad files names the
-/// first in file-name order.
-fn shipped_with(dir: &Path, tick: &(dyn Fn() + Sync)) -> anyhow::Result<Vec<Case>> {
-    let loaded: Vec<anyhow::Result<Case>> = shipped_paths(dir)?
-        .into_par_iter()
+/// calling `tick` once per file loaded. A file that does not load is, with
+/// `skip_invalid`, left out and returned with its reason; without, the error names
+/// every such file of the folder, in file-name order, and the flag.
+fn shipped_with(
+    dir: &Path,
+    skip_invalid: bool,
+    tick: &(dyn Fn() + Sync),
+) -> anyhow::Result<(Vec<Case>, Vec<LeftOut>)> {
+    let paths = shipped_paths(dir)?;
+    let loaded: Vec<anyhow::Result<Case>> = paths
+        .par_iter()
         .map(|p| {
-            let mut s = Scenario::load(&p)?;
-            if s.raw().hil.is_some() {
-                s = s
-                    .with(|raw| raw.hil = None)
-                    .with_context(|| format!("{} without [hil]", p.display()))?;
-            }
-            let name = p.file_stem().map_or_else(
-                || s.name().to_string(),
-                |x| x.to_string_lossy().into_owned(),
-            );
+            let c = shipped_case(p);
             tick();
-            Ok(Case {
-                name,
-                category: Category::Shipped,
-                origin: Origin::Shipped(p.display().to_string()),
-                kind: kind_of(&s.raw().reference),
-                blocked: is_blocked(&s),
-                scenario: s,
-            })
+            c
         })
         .collect();
-    loaded.into_iter().collect()
+    let mut cases = Vec::with_capacity(loaded.len());
+    let mut left_out = Vec::new();
+    for (p, c) in paths.iter().zip(loaded) {
+        match c {
+            Ok(c) => cases.push(c),
+            Err(e) => left_out.push(LeftOut {
+                case: p.display().to_string(),
+                by: LeftOutBy::Config,
+                reason: format!("{e:#}"),
+            }),
+        }
+    }
+    if !left_out.is_empty() && !skip_invalid {
+        let mut msg = format!(
+            "{} of the {} configs in {} do not load (fix them, or pass --skip-invalid to \
+             run the suite without them):",
+            left_out.len(),
+            paths.len(),
+            dir.display()
+        );
+        // Each error names its file; a multi-line one stays under its bullet.
+        for l in &left_out {
+            msg.push_str(&format!("\n- {}", l.reason.replace('\n', "\n  ")));
+        }
+        anyhow::bail!(msg);
+    }
+    Ok((cases, left_out))
+}
+
+/// The shipped config at `p` as a case, without its `[hil]` section.
+fn shipped_case(p: &Path) -> anyhow::Result<Case> {
+    let mut s = Scenario::load(p)?;
+    if s.raw().hil.is_some() {
+        s = s
+            .with(|raw| raw.hil = None)
+            .with_context(|| format!("{} without [hil]", p.display()))?;
+    }
+    let name = p.file_stem().map_or_else(
+        || s.name().to_string(),
+        |x| x.to_string_lossy().into_owned(),
+    );
+    Ok(Case {
+        name,
+        category: Category::Shipped,
+        origin: Origin::Shipped(p.display().to_string()),
+        kind: kind_of(&s.raw().reference),
+        blocked: is_blocked(&s),
+        scenario: s,
+    })
 }
 
 /// A scenario with the code's defaults, `reference` and nothing else.
@@ -761,7 +832,7 @@ mod tests {
         let tick = || {
             ticks.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         };
-        let all = suite_with(n, 3, None, &|_| true, &tick).unwrap();
+        let (all, _) = suite_with(n, 3, None, false, &|_| true, &tick).unwrap();
         let fixed_n = fixed().len();
         assert_eq!(all.len(), fixed_n + n);
         assert_eq!(ticks.load(std::sync::atomic::Ordering::Relaxed), n);
@@ -771,7 +842,7 @@ mod tests {
             assert_eq!(c.scenario.raw(), one.scenario.raw(), "case {i}");
             assert_eq!(c.blocked, one.blocked, "case {i}");
         }
-        let heads = suite_with(n, 3, None, &|c| c == Category::HeadOn, &|| {}).unwrap();
+        let (heads, _) = suite_with(n, 3, None, false, &|c| c == Category::HeadOn, &|| {}).unwrap();
         let drawn = &heads[fixed_n..];
         assert_eq!(drawn.len(), 2);
         for c in drawn {

@@ -74,6 +74,11 @@ pub struct SuiteArgs {
     /// Leave the shipped configs out.
     #[arg(long)]
     pub no_configs: bool,
+    /// Run the suite without the configs of `--configs` that do not load, naming each
+    /// (on stderr, and in suite.json's `suite.left_out`); without it, such a config
+    /// stops the suite with an error that names every bad file.
+    #[arg(long)]
+    pub skip_invalid: bool,
     /// Do not time the steps; suite.json and suite.csv then hold no timing at all.
     #[arg(long)]
     pub no_timing: bool,
@@ -198,6 +203,9 @@ pub struct SuiteOptions {
     pub frame: Option<DisturbanceFrame>,
     /// Sensor noise on in every scenario (`--noise`).
     pub noise: bool,
+    /// Leave out a shipped config that does not load instead of stopping
+    /// (`--skip-invalid`).
+    pub skip_invalid: bool,
 }
 
 /// One run of the suite: a case with a controller.
@@ -218,6 +226,9 @@ pub struct Suite {
     pub options: SuiteOptions,
     pub cases: Vec<gen::Case>,
     pub runs: Vec<RunResult>,
+    /// The cases not run, and why: configs that do not load (`--skip-invalid`) and
+    /// cases the settings refuse, in suite order.
+    pub left_out: Vec<gen::LeftOut>,
     /// Wall time of the runs (generation excluded), s.
     pub wall_s: f64,
     /// Wall time of drawing the generated scenarios, checking every case's
@@ -269,10 +280,21 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
     let to_draw = shipped + (0..o.count).filter(|&i| keep(gen::category_of(i))).count();
     let drawing = progress_bar(o.progress, to_draw, "scenarios drawn");
     let draw_start = Instant::now();
-    let mut cases = gen::suite_with(o.count, o.seed, o.configs.as_deref(), &keep, &|| {
-        drawing.inc(1)
-    })?;
+    let (mut cases, mut left_out) = gen::suite_with(
+        o.count,
+        o.seed,
+        o.configs.as_deref(),
+        o.skip_invalid,
+        &keep,
+        &|| drawing.inc(1),
+    )?;
     drawing.finish_and_clear();
+    for l in &left_out {
+        eprintln!(
+            "lab suite: left out (--skip-invalid): {}",
+            l.reason.replace('\n', "\n  ")
+        );
+    }
     // The shipped and fixed cases of other categories, before the settings validate
     // them again.
     cases.retain(|c| keep(c.category));
@@ -284,7 +306,7 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         let before = cases.len();
         // One validation per case (it plans the shaped reference again), in parallel;
         // collected in order, so the first refusal is the first case's.
-        let settled: Vec<Result<gen::Case, String>> = cases
+        let settled: Vec<Result<gen::Case, gen::LeftOut>> = cases
             .into_par_iter()
             .map(|mut c| {
                 let s = c
@@ -306,23 +328,25 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
                             c.name
                         )
                     })
-                    .map_err(|e| format!("{e:#}"))?;
+                    .map_err(|e| gen::LeftOut {
+                        case: c.name.clone(),
+                        by: gen::LeftOutBy::Settings,
+                        reason: format!("{e:#}"),
+                    })?;
                 c.scenario = s;
                 Ok(c)
             })
             .collect();
         let mut kept = Vec::with_capacity(before);
-        // The first refusal's reason, so a setting every case refuses says why.
-        let mut first_refusal: Option<String> = None;
+        let refused_from = left_out.len();
         for r in settled {
             match r {
                 Ok(c) => kept.push(c),
-                Err(why) => {
-                    first_refusal.get_or_insert(why);
-                }
+                Err(l) => left_out.push(l),
             }
         }
-        if let Some(why) = &first_refusal {
+        // The first refusal's reason, so a setting every case refuses says why.
+        if let Some(why) = left_out.get(refused_from).map(|l| &l.reason) {
             if kept.is_empty() {
                 anyhow::bail!(
                     "the --layer / --disturbance-frame / --noise settings refuse every case; \
@@ -368,6 +392,7 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
         options: o.clone(),
         cases,
         runs: runs?,
+        left_out,
         wall_s,
         draw_s,
         threads: rayon::current_num_threads(),
@@ -409,6 +434,7 @@ pub fn run(a: SuiteArgs) -> anyhow::Result<()> {
         layer: a.layer.as_deref().map(LayerOverride::load).transpose()?,
         frame: a.disturbance_frame,
         noise: a.noise,
+        skip_invalid: a.skip_invalid,
     };
     let dir = a
         .out

@@ -329,6 +329,11 @@ pub fn to_json(suite: &Suite) -> Value {
             "stall_lag_m": score::STALL_LAG_M,
             "stall_stop_speed_mps": score::STOP_SPEED_MPS,
             "stall_stop_s": score::STALL_STOP_S,
+            "left_out": suite.left_out.iter().map(|l| json!({
+                "case": l.case,
+                "by": l.by.name(),
+                "reason": l.reason,
+            })).collect::<Vec<_>>(),
         },
         "aggregate": o.controllers.iter().map(|&c| aggregate(suite, c)).collect::<Vec<_>>(),
         "by_category": by_category(suite),
@@ -444,6 +449,16 @@ pub fn summary(suite: &Suite) -> String {
     }
     if o.noise {
         changed.push_str(" | sensor noise on");
+    }
+    if !suite.left_out.is_empty() {
+        let by = |b: gen::LeftOutBy| suite.left_out.iter().filter(|l| l.by == b).count();
+        let _ = write!(
+            changed,
+            " | left out: {} configs that do not load, {} cases the settings refuse \
+             (suite.json suite.left_out)",
+            by(gen::LeftOutBy::Config),
+            by(gen::LeftOutBy::Settings)
+        );
     }
     let mut s = format!(
         "lab suite: seed {} | {} scenarios ({} blocked, {} open) | controllers {}{changed}\n\n",
