@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Held-out scenarios for the safety layer: configs written the way a user writes them
+r"""Held-out scenarios for the safety layer: configs written the way a user writes them
 (only [run], [reference], [initial], sometimes [plant], and the obstacles; every other
 key takes the code's defaults), drawn by a generator that shares no code with
 `lab suite`'s (lab/src/suite/gen.rs), with other distributions: obstacle radii 0.1 to
@@ -12,9 +12,10 @@ decides blockedness and stalls as for its own:
     cargo run --release --bin lab -- suite --count 0 --configs DIR --only shipped \
         --no-timing --out DIR/suite
 
-(README, "Held-out scenarios"). Below about 1.74 rad/s of w_max the look-ahead 0.03 m
-cannot reject eq. 83's sideways slip; these configs leave cbf.lookahead_m out, so they
-get the lever that can (CbfConfig::default_lookahead_m).
+(add --skip-invalid to run the others when the loader refuses a draw, as it does
+seed 7's h0184; README, "Held-out scenarios"). Below about 1.74 rad/s of w_max the
+look-ahead 0.03 m cannot reject eq. 83's sideways slip; these configs leave
+cbf.lookahead_m out, so they get the lever that can (CbfConfig::default_lookahead_m).
 """
 import math
 import os
