@@ -512,7 +512,10 @@ fn a_config_that_does_not_load_stops_the_suite_or_with_skip_invalid_is_left_out_
     assert!(run.status.success(), "{err}");
     assert_eq!(err.matches("left out (--skip-invalid)").count(), 2, "{err}");
     assert!(
-        stdout.contains("left out: 2 configs that do not load, 0 cases the settings refuse"),
+        stdout.contains(
+            "left out (suite.json suite.left_out): configs that do not load 2, \
+             cases the settings refuse 0"
+        ),
         "{stdout}"
     );
     let json: serde_json::Value =
@@ -533,6 +536,62 @@ fn a_config_that_does_not_load_stops_the_suite_or_with_skip_invalid_is_left_out_
         assert!(l["reason"].as_str().unwrap().contains(file), "{l}");
     }
     assert!(left[1]["reason"].as_str().unwrap().contains("rate_hz"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A case the `--layer` settings refuse is left out, counted in the summary and named
+/// with its reason in suite.json (before, only stderr said so).
+#[test]
+fn a_case_the_settings_refuse_is_named_in_suite_json() {
+    let dir = scratch("settings-refuse");
+    // A 1 m margin inflates the circles over 021-narrow_gap-ellipse's start, and not
+    // over the other narrow gaps' of seed 9.
+    let layer = dir.join("margin.toml");
+    std::fs::write(&layer, "[cbf]\nmargin_m = 1.0\n").unwrap();
+    let out = dir.join("out");
+    let run = Command::new(env!("CARGO_BIN_EXE_lab"))
+        .args([
+            "suite",
+            "--quiet",
+            "--no-timing",
+            "--no-plots",
+            "--no-configs",
+        ])
+        .args(["--count", "22", "--seed", "9", "--only", "narrow_gap"])
+        .args(["--controller", "pd", "--layer"])
+        .arg(&layer)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(err.contains("refuse 1 of 4 cases (left out)"), "{err}");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        stdout.contains("configs that do not load 0, cases the settings refuse 1"),
+        "{stdout}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("suite.json")).unwrap()).unwrap();
+    let left = json["suite"]["left_out"].as_array().unwrap();
+    assert_eq!(left.len(), 1, "{left:?}");
+    assert_eq!(left[0]["case"], "021-narrow_gap-ellipse");
+    assert_eq!(left[0]["by"], "settings");
+    assert!(
+        left[0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("inside the filter's inflated obstacles"),
+        "{}",
+        left[0]
+    );
+    assert_eq!(json["suite"]["scenarios"], 3);
+    assert!(json["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["case"] != "021-narrow_gap-ellipse"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -454,8 +454,8 @@ pub fn summary(suite: &Suite) -> String {
         let by = |b: gen::LeftOutBy| suite.left_out.iter().filter(|l| l.by == b).count();
         let _ = write!(
             changed,
-            " | left out: {} configs that do not load, {} cases the settings refuse \
-             (suite.json suite.left_out)",
+            " | left out (suite.json suite.left_out): configs that do not load {}, \
+             cases the settings refuse {}",
             by(gen::LeftOutBy::Config),
             by(gen::LeftOutBy::Settings)
         );
