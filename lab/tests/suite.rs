@@ -210,6 +210,12 @@ fn the_summary_names_the_collisions_and_the_stalls() {
         .count();
     assert!(after.contains(&format!("stalls {stalls}: ")), "{after}");
     assert!(output::summary(&suite).contains("--dump-configs DIR"));
+    // small(): seed 9, 11 generated cases (and the fixed ones)
+    assert!(
+        output::summary(&suite).starts_with("lab suite: seed 9 (11 generated) | "),
+        "{}",
+        output::summary(&suite)
+    );
 }
 
 fn small(timing: bool) -> SuiteOptions {
@@ -511,6 +517,11 @@ fn a_config_that_does_not_load_stops_the_suite_or_with_skip_invalid_is_left_out_
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "{err}");
     assert_eq!(err.matches("left out (--skip-invalid)").count(), 2, "{err}");
+    // --count 0: the seed drew nothing, so the first line names none
+    assert!(
+        stdout.starts_with("lab suite: no generated cases | 1 scenarios"),
+        "{stdout}"
+    );
     assert!(
         stdout.contains(
             "left out (suite.json suite.left_out): configs that do not load 2, \

@@ -460,9 +460,20 @@ pub fn summary(suite: &Suite) -> String {
             by(gen::LeftOutBy::Settings)
         );
     }
+    // The seed only draws the generated cases: a run of shipped configs alone (the
+    // held-out scenarios) says so instead of naming a seed it never used.
+    let generated = suite
+        .cases
+        .iter()
+        .filter(|c| matches!(c.origin, gen::Origin::Generated { .. }))
+        .count();
+    let drawn = if generated == 0 {
+        "no generated cases".to_string()
+    } else {
+        format!("seed {} ({generated} generated)", o.seed)
+    };
     let mut s = format!(
-        "lab suite: seed {} | {} scenarios ({} blocked, {} open) | controllers {}{changed}\n\n",
-        o.seed,
+        "lab suite: {drawn} | {} scenarios ({} blocked, {} open) | controllers {}{changed}\n\n",
         suite.cases.len(),
         n_blocked,
         suite.cases.len() - n_blocked,
