@@ -278,6 +278,13 @@ pub struct LeftOut {
     pub reason: String,
 }
 
+impl LeftOut {
+    /// The reason with its continuation lines indented, for a line of its own.
+    pub fn reason_indented(&self) -> String {
+        self.reason.replace('\n', "\n  ")
+    }
+}
+
 /// Every `*.toml` directly in `dir`, in file-name order.
 pub fn shipped_paths(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let entries = std::fs::read_dir(dir)
@@ -337,7 +344,7 @@ fn shipped_with(
         );
         // Each error names its file; a multi-line one stays under its bullet.
         for l in &left_out {
-            msg.push_str(&format!("\n- {}", l.reason.replace('\n', "\n  ")));
+            msg.push_str(&format!("\n- {}", l.reason_indented()));
         }
         anyhow::bail!(msg);
     }

@@ -292,7 +292,7 @@ pub fn run_suite(o: &SuiteOptions) -> anyhow::Result<Suite> {
     for l in &left_out {
         eprintln!(
             "lab suite: left out (--skip-invalid): {}",
-            l.reason.replace('\n', "\n  ")
+            l.reason_indented()
         );
     }
     // The shipped and fixed cases of other categories, before the settings validate
